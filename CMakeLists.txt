@@ -1,0 +1,40 @@
+cmake_minimum_required(VERSION 3.22)
+project(walkgen LANGUAGES CXX VERSION 0.1.0)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(WALKGEN_BUILD_TESTS "Build the GoogleTest suites" ON)
+set(WALKGEN_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data/bandai-namco" CACHE PATH
+    "Bandai-Namco walking clips (tests that need them skip when absent)")
+
+find_package(absl CONFIG REQUIRED)
+find_package(Torch REQUIRED)
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+
+# LibTorch's CMake config adds its flags globally through TORCH_CXX_FLAGS; they are only
+# needed by targets that link it, which get them through the imported target.
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+add_subdirectory(motion)
+#add_subdirectory(diffusion)
+#add_subdirectory(batching)
+#add_subdirectory(proto)
+#add_subdirectory(server)
+#add_subdirectory(client)
+add_subdirectory(tools)
+#add_subdirectory(bench)
+
+if(WALKGEN_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()

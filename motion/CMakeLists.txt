@@ -1,0 +1,12 @@
+# Motion representation: BVH I/O, skeleton and forward kinematics, model features,
+# normalization and the dataset index. Plain C++ and Abseil; no tensors, no network.
+add_library(walkgen_motion
+  bvh.cc
+  dataset.cc
+  features.cc
+  geometry.cc
+  skeleton.cc
+)
+add_library(walkgen::motion ALIAS walkgen_motion)
+target_include_directories(walkgen_motion PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(walkgen_motion PUBLIC absl::status absl::statusor absl::strings absl::str_format absl::span)

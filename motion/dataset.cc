@@ -1,0 +1,195 @@
+#include "motion/dataset.h"
+
+#include <algorithm>
+#include <filesystem>
+#include <map>
+#include <tuple>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "motion/status_macros.h"
+
+namespace walkgen {
+namespace fs = std::filesystem;
+
+const std::vector<std::string>& ContentNames() {
+  static const std::vector<std::string> k = {"walk", "walk-turn-left", "walk-turn-right",
+                                             "walk-back", "walk-left", "walk-right"};
+  return k;
+}
+
+const std::vector<std::string>& StyleNames() {
+  static const std::vector<std::string> k = {
+      "normal", "active", "elderly", "exhausted", "feminine", "masculine", "youthful",  // both
+      "happy", "sad", "angry", "proud", "not-confident", "childish", "musical", "giant", "chimpira"};
+  return k;
+}
+
+namespace {
+int IndexOf(const std::vector<std::string>& v, absl::string_view s) {
+  for (size_t i = 0; i < v.size(); ++i)
+    if (v[i] == s) return static_cast<int>(i);
+  return -1;
+}
+
+absl::string_view MergeStyle(absl::string_view s) {
+  if (s == "masculinity") return "masculine";
+  if (s == "old") return "elderly";
+  if (s == "tired") return "exhausted";
+  return s;
+}
+
+// FNV-1a: stable across platforms and standard libraries, unlike std::hash.
+uint64_t StableHash(absl::string_view s) {
+  uint64_t h = 1469598103934665603ull;
+  for (char c : s) {
+    h ^= static_cast<unsigned char>(c);
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+}  // namespace
+
+int ContentId(absl::string_view name) { return IndexOf(ContentNames(), name); }
+int StyleId(absl::string_view name) { return IndexOf(StyleNames(), name); }
+
+absl::StatusOr<ClipInfo> ParseClipName(absl::string_view stem) {
+  ClipInfo info;
+  info.name = std::string(stem);
+  absl::string_view rest;
+  if (absl::StartsWith(stem, "dataset-1_")) {
+    info.dataset = 1;
+  } else if (absl::StartsWith(stem, "dataset-2_")) {
+    info.dataset = 2;
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat("clip name '", stem, "' does not start with dataset-1_ or dataset-2_"));
+  }
+  rest = stem.substr(10);
+  // Longest content name first, so "walk-turn-left" is not read as "walk".
+  std::vector<std::string> contents = ContentNames();
+  std::sort(contents.begin(), contents.end(), [](auto& a, auto& b) { return a.size() > b.size(); });
+  for (const std::string& c : contents) {
+    if (absl::StartsWith(rest, c + "_")) {
+      info.content = ContentId(c);
+      rest = rest.substr(c.size() + 1);
+      break;
+    }
+  }
+  if (info.content < 0) return absl::InvalidArgumentError(absl::StrCat("clip '", stem, "': unknown content"));
+  const size_t take = rest.rfind('_');
+  if (take == absl::string_view::npos) return absl::InvalidArgumentError(absl::StrCat("clip '", stem, "': no take number"));
+  info.source_style = std::string(rest.substr(0, take));
+  info.style = StyleId(MergeStyle(info.source_style));
+  if (info.style < 0) return absl::InvalidArgumentError(absl::StrCat("clip '", stem, "': unknown style '", info.source_style, "'"));
+  return info;
+}
+
+absl::StatusOr<std::vector<ClipInfo>> IndexDataset(const std::string& dir) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec))
+    return absl::NotFoundError(absl::StrCat("data folder '", dir, "' does not exist (pass --data DIR)"));
+  std::vector<ClipInfo> clips;
+  for (const char* sub : {"dataset-1/data", "dataset-2/data"}) {
+    const fs::path p = fs::path(dir) / sub;
+    if (!fs::is_directory(p, ec)) continue;
+    for (const auto& e : fs::directory_iterator(p, ec)) {
+      if (e.path().extension() != ".bvh") continue;
+      ASSIGN_OR_RETURN(ClipInfo info, ParseClipName(e.path().stem().string()));
+      info.path = e.path().string();
+      clips.push_back(std::move(info));
+    }
+  }
+  if (clips.empty())
+    return absl::NotFoundError(absl::StrCat("data folder '", dir, "' holds no dataset-{1,2}/data/*.bvh clips"));
+  std::sort(clips.begin(), clips.end(), [](const ClipInfo& a, const ClipInfo& b) { return a.name < b.name; });
+
+  std::map<std::tuple<int, int, int>, std::vector<ClipInfo*>> cells;
+  for (ClipInfo& c : clips) cells[{c.dataset, c.content, c.style}].push_back(&c);
+  for (auto& [key, members] : cells) {
+    const size_t n_val = (members.size() + 5) / 10;  // round(n / 10)
+    std::sort(members.begin(), members.end(),
+              [](ClipInfo* a, ClipInfo* b) { return StableHash(a->name) < StableHash(b->name); });
+    for (size_t i = 0; i < n_val; ++i) members[i]->split = Split::kValidation;
+  }
+  return clips;
+}
+
+std::pair<int, int> LongestContinuousRange(const FeatureSpec& spec, const Skeleton& sk, const Motion& m,
+                                           double max_step) {
+  GlobalPose pose;
+  Vec3 prev;
+  int best_begin = 0, best_end = 0, begin = 0;
+  for (int f = 0; f < m.num_frames; ++f) {
+    ForwardKinematics(sk, m, f, &pose);
+    const Vec3 p = pose.positions[spec.root];
+    if (f > 0 && (p - prev).Norm() > max_step) begin = f;
+    if (f + 1 - begin > best_end - best_begin) {
+      best_begin = begin;
+      best_end = f + 1;
+    }
+    prev = p;
+  }
+  return {best_begin, best_end};
+}
+
+Motion SliceMotion(const Motion& m, int begin, int end) {
+  Motion out;
+  out.frame_time = m.frame_time;
+  out.num_frames = end - begin;
+  out.num_joints = m.num_joints;
+  const size_t a = static_cast<size_t>(begin) * m.num_joints, b = static_cast<size_t>(end) * m.num_joints;
+  out.translations.assign(m.translations.begin() + a, m.translations.begin() + b);
+  out.rotations.assign(m.rotations.begin() + a, m.rotations.begin() + b);
+  return out;
+}
+
+absl::StatusOr<LoadedDataset> LoadDataset(const std::vector<ClipInfo>& clips, int max_clips) {
+  LoadedDataset ds;
+  const size_t n = max_clips > 0 ? std::min<size_t>(clips.size(), max_clips) : clips.size();
+  if (n == 0) return absl::InvalidArgumentError("no clips to load");
+  for (size_t i = 0; i < n; ++i) {
+    ASSIGN_OR_RETURN(BvhClip bvh, ReadBvhFile(clips[i].path));
+    if (i == 0) {
+      ds.skeleton = bvh.skeleton;
+      ASSIGN_OR_RETURN(ds.spec, FeatureSpec::ForSkeleton(ds.skeleton));
+    } else if (bvh.skeleton.NumJoints() != ds.skeleton.NumJoints()) {
+      return absl::InvalidArgumentError(absl::StrCat(clips[i].path, ": skeleton differs from the first clip's"));
+    }
+    ClipFeatures cf;
+    cf.info = clips[i];
+    const auto [begin, end] = LongestContinuousRange(ds.spec, bvh.skeleton, bvh.motion);
+    ASSIGN_OR_RETURN(cf.features, Encode(ds.spec, bvh.skeleton, SliceMotion(bvh.motion, begin, end)));
+    ds.clips.push_back(std::move(cf));
+  }
+  return ds;
+}
+
+Window SampleWindow(const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int length,
+                    std::mt19937_64* rng) {
+  int64_t total = 0;
+  for (int i : pool) total += clips[i].features.num_frames;
+  std::uniform_int_distribution<int64_t> pick(0, std::max<int64_t>(0, total - 1));
+  int64_t r = pick(*rng);
+  Window w;
+  for (int i : pool) {
+    const int64_t n = clips[i].features.num_frames;
+    if (r < n) {
+      w.clip = i;
+      break;
+    }
+    r -= n;
+  }
+  if (w.clip < 0) w.clip = pool.back();
+  const int frames = clips[w.clip].features.num_frames;
+  if (frames <= length) {
+    w.start = 0;
+    w.valid_frames = frames;
+  } else {
+    std::uniform_int_distribution<int> s(0, frames - length);
+    w.start = s(*rng);
+    w.valid_frames = length;
+  }
+  return w;
+}
+
+}  // namespace walkgen

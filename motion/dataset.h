@@ -1,0 +1,83 @@
+// The Bandai-Namco walking dataset: label vocabulary, clip index, train/validation split,
+// loading into feature arrays and random training windows.
+//
+// Styles: the two datasets' style lists are merged where they name the same manner of
+// walking: identical names (normal, feminine, active) and three clear synonyms
+// (dataset-1 masculinity -> masculine, old -> elderly, tired -> exhausted). That gives
+// 16 styles; the other nine dataset-1 styles stay separate.
+#pragma once
+
+#include <cstdint>
+#include <random>
+#include <string>
+#include "absl/strings/string_view.h"
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "motion/bvh.h"
+#include "motion/features.h"
+
+namespace walkgen {
+
+// The default data folder, relative to the working directory (the repository root).
+inline constexpr char kDefaultDataDir[] = "../shared/data/bandai-namco";
+
+const std::vector<std::string>& ContentNames();
+const std::vector<std::string>& StyleNames();
+// Index in ContentNames()/StyleNames(), or -1.
+int ContentId(absl::string_view name);
+int StyleId(absl::string_view name);
+
+enum class Split { kTrain, kValidation };
+
+struct ClipInfo {
+  std::string path;
+  std::string name;  // file stem, e.g. dataset-2_walk-turn-left_elderly_012
+  int dataset = 0;   // 1 or 2
+  int content = -1;
+  int style = -1;
+  std::string source_style;  // the style as the file names it, before merging
+  Split split = Split::kTrain;
+};
+
+// Parses "dataset-N_{content}_{style}_{take}" against the known label lists.
+absl::StatusOr<ClipInfo> ParseClipName(absl::string_view stem);
+
+// Lists every .bvh under <dir>/dataset-{1,2}/data, labelled and split. Sorted by name.
+// The split is deterministic: in each (dataset, content, style) cell of n clips, the
+// round(n / 10) clips whose names hash lowest go to validation.
+absl::StatusOr<std::vector<ClipInfo>> IndexDataset(const std::string& dir);
+
+struct ClipFeatures {
+  ClipInfo info;
+  Features features;  // not normalised
+};
+
+struct LoadedDataset {
+  Skeleton skeleton;  // of the first clip; every clip must have the same joint names
+  FeatureSpec spec;
+  std::vector<ClipFeatures> clips;
+};
+
+// The longest run of frames [begin, end) whose root moves less than `max_step` cm per
+// frame. Two dataset-1 clips open with 30 frames in which joint_Root slides away and then
+// snaps back (a 120 cm jump in one frame); training on the jump would teach teleports.
+std::pair<int, int> LongestContinuousRange(const FeatureSpec& spec, const Skeleton& skeleton,
+                                           const Motion& motion, double max_step = 25.0);
+Motion SliceMotion(const Motion& motion, int begin, int end);
+
+// Loads and encodes the given clips, each cut to its LongestContinuousRange. `max_clips` > 0 caps the count (for smoke tests).
+absl::StatusOr<LoadedDataset> LoadDataset(const std::vector<ClipInfo>& clips, int max_clips = 0);
+
+// A random training window: `length` frames from one clip, chosen with probability
+// proportional to clip length. Clips shorter than `length` are used whole and the rest
+// is zero with valid = false.
+struct Window {
+  int clip = -1;
+  int start = 0;
+  int valid_frames = 0;
+};
+Window SampleWindow(const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int length,
+                    std::mt19937_64* rng);
+
+}  // namespace walkgen
