@@ -1,0 +1,31 @@
+// The contract between the batch scheduler and whatever runs the denoiser. The scheduler
+// sees only these two interfaces: it knows nothing about tensors, models or the network.
+#pragma once
+
+#include "absl/status/status.h"
+#include "absl/types/span.h"
+
+namespace walkgen {
+
+// One request's sampling state (noisy motion, its own random generator, its step schedule).
+// Owned by the scheduler while the request is active; touched only on the scheduler thread.
+class DenoiseJob {
+ public:
+  virtual ~DenoiseJob() = default;
+  // Reverse-diffusion steps this job runs in all, and how many are done (0 at creation).
+  virtual int total_steps() const = 0;
+  virtual int steps_done() const = 0;
+  bool done() const { return steps_done() >= total_steps(); }
+};
+
+// Runs denoising passes. Step() must advance every job by exactly one step using ONE
+// forward of the network for the whole batch (each job at its own timestep and length),
+// and each job's result must not depend on its batch mates beyond float rounding.
+// A non-OK status fails every job of the pass.
+class DenoiseEngine {
+ public:
+  virtual ~DenoiseEngine() = default;
+  virtual absl::Status Step(absl::Span<DenoiseJob* const> jobs) = 0;
+};
+
+}  // namespace walkgen

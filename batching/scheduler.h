@@ -1,0 +1,96 @@
+// BatchScheduler: iteration-level (continuous) batching of reverse-diffusion passes.
+//
+// Requests enter a bounded queue. One scheduler thread runs passes; each pass
+//   1. drops active and queued requests that were cancelled or whose deadline passed,
+//   2. admits queued requests into free slots (up to max_batch active),
+//   3. calls DenoiseEngine::Step once for all active jobs (each at its own step),
+//   4. tells each request's sink about a preview (every `preview_every` steps) and
+//      completes finished requests, freeing their slots.
+// Requests join and leave between passes, so a late arrival never waits for a whole
+// sampling run. When nothing is active, the first request to arrive waits up to
+// `max_wait` for company before the first pass (or less, if max_batch fill up sooner).
+//
+// Thread-safety: Submit, Shutdown and stats may be called from any thread. Sink callbacks
+// run on the scheduler thread, one at a time; they must not block for long and must not
+// call back into the scheduler.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "batching/denoise_engine.h"
+
+namespace walkgen {
+
+// Receives one request's progress. Exactly one of OnFinal / OnError is called, exactly once,
+// after which the scheduler drops its reference.
+class RequestSink {
+ public:
+  virtual ~RequestSink() = default;
+  // The job has just completed step `job.steps_done()` (< total) and a preview was due.
+  virtual void OnPreview(const DenoiseJob& job) = 0;
+  // The job has completed all its steps.
+  virtual void OnFinal(const DenoiseJob& job) = 0;
+  // CANCELLED (the cancel flag was set), DEADLINE_EXCEEDED, UNAVAILABLE (shutdown with
+  // drain disabled) or the engine's error.
+  virtual void OnError(const absl::Status& status) = 0;
+};
+
+struct ScheduleRequest {
+  std::unique_ptr<DenoiseJob> job;
+  std::shared_ptr<RequestSink> sink;
+  int preview_every = 0;  // 0: no previews
+  absl::Time deadline = absl::InfiniteFuture();
+  // Set (from any thread) to cancel; the request leaves before the next pass.
+  std::shared_ptr<std::atomic<bool>> cancelled;
+};
+
+// What one pass did, for metrics.
+struct PassStats {
+  int batch_size = 0;
+  int queue_depth = 0;  // still waiting after admission
+  absl::Duration latency;
+};
+
+class BatchScheduler {
+ public:
+  struct Options {
+    int max_batch = 16;        // jobs per denoiser forward, >= 1
+    int max_queue = 256;       // waiting (not yet admitted) requests, >= 0
+    absl::Duration max_wait = absl::Milliseconds(5);  // a lone request's wait for company
+    // Called on the scheduler thread after every pass.
+    std::function<void(const PassStats&)> on_pass;
+    // Injected for tests; defaults to absl::Now.
+    std::function<absl::Time()> now;
+  };
+
+  // InvalidArgument for bad options. `engine` is not owned and must outlive the scheduler.
+  static absl::StatusOr<std::unique_ptr<BatchScheduler>> Create(const Options& options, DenoiseEngine* engine);
+  // Drains (as Shutdown(true)) and joins the thread.
+  ~BatchScheduler();
+
+  // Never blocks. On OK the scheduler owns the request and will call its sink exactly once
+  // with a final or an error. Otherwise the request is dropped without any sink callback:
+  // RESOURCE_EXHAUSTED when max_queue requests are already waiting, UNAVAILABLE after
+  // Shutdown began, INVALID_ARGUMENT for a request without job or sink.
+  absl::Status Submit(ScheduleRequest request);
+
+  // Stops accepting. With drain, queued and active requests run to completion; otherwise
+  // they fail with UNAVAILABLE. Blocks until the scheduler is idle. Idempotent.
+  void Shutdown(bool drain = true);
+
+  int queue_depth() const;
+  int active() const;
+
+ private:
+  class Impl;
+  explicit BatchScheduler(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace walkgen

@@ -1,0 +1,123 @@
+// MotionModel: the trained styled-walk diffusion model, as the rest of walkgen sees it.
+// No LibTorch types in this header (the implementation keeps them behind a pimpl), so the
+// server, CLI and tests compile without ATen.
+//
+// A model file (one LibTorch archive, see model_file.md) carries the denoiser weights (EMA),
+// the hyper-parameters, the feature normalisation statistics, the content and style
+// vocabularies and the skeleton; it loads without the dataset.
+//
+// Thread-safety: Load/Create/NewJob/Decode are safe from any thread. Step() must be called
+// from one thread at a time (the scheduler thread), which enters inference mode itself.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "batching/denoise_engine.h"
+#include "motion/features.h"
+#include "motion/skeleton.h"
+
+namespace walkgen {
+
+enum class SamplerKind { kDdpm, kDdim };
+
+// Architecture and diffusion hyper-parameters, stored in the model file.
+struct ModelConfig {
+  int feature_dim = 0;      // set from the FeatureSpec
+  int num_contents = 6;
+  int num_styles = 16;
+  int base_channels = 128;  // U-Net widths: base, 1.5x base, 2x base
+  int blocks_per_level = 2;
+  int embed_dim = 128;      // timestep / content / style embedding width
+  int diffusion_steps = 100;
+};
+
+struct ModelInfo {
+  std::vector<std::string> contents;
+  std::vector<std::string> styles;
+  Skeleton skeleton;
+  FeatureSpec spec;
+  double fps = 30.0;
+  int min_frames = 16;
+  int max_frames = 600;
+  int diffusion_steps = 100;  // T; DDPM runs all T, DDIM 1..T
+  std::string version;        // e.g. "walkgen-v1 (sha256 prefix of the file)"
+  int64_t parameters = 0;
+};
+
+// What a request asks the model for. Validated by NewJob.
+struct SampleSpec {
+  int content = 0;      // index into ModelInfo::contents
+  int style = 0;        // index into ModelInfo::styles
+  uint64_t seed = 0;
+  int frames = 120;
+  SamplerKind sampler = SamplerKind::kDdpm;
+  int steps = 0;        // 0: T for DDPM, 20 for DDIM. DDPM accepts only T.
+  float guidance = 1.0f;  // classifier-free guidance scale; 1 = conditional only, 0 = unconditional
+};
+
+// Style transfer of an input motion (on the model's skeleton).
+struct TransferSpec {
+  Motion input;
+  int style = 0;
+  int content = -1;     // -1: inferred from the input's root trajectory
+  float strength = 0.5f;  // (0, 1]: noise the input to step round(strength * T), then denoise
+  uint64_t seed = 0;
+  SamplerKind sampler = SamplerKind::kDdpm;
+  float guidance = 1.0f;
+};
+
+// A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:
+// left heel, left toe, right heel, right toe).
+struct GeneratedMotion {
+  Motion motion;
+  std::vector<float> contacts;
+  int content = 0, style = 0;
+  int step = 0, total_steps = 0;
+};
+
+class MotionModel : public DenoiseEngine {
+ public:
+  // Errors: NotFound (no file), InvalidArgument naming what is wrong for a truncated,
+  // corrupt or foreign file.
+  static absl::StatusOr<std::unique_ptr<MotionModel>> Load(const std::string& path);
+  // A randomly initialised model with the given skeleton, for tests and for training.
+  static absl::StatusOr<std::unique_ptr<MotionModel>> CreateRandom(const ModelConfig& config, const Skeleton& skeleton,
+                                                                    const NormStats& stats, uint64_t seed);
+  ~MotionModel() override;
+
+  absl::Status Save(const std::string& path) const;
+  const ModelInfo& info() const;
+  const ModelConfig& config() const;
+
+  // InvalidArgument naming the field (content, style, frames, steps, guidance, strength,
+  // input) when the spec is out of range.
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> NewJob(const SampleSpec& spec) const;
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> NewTransferJob(const TransferSpec& spec) const;
+
+  // DenoiseEngine: one forward for all jobs (any mix of lengths, steps, samplers), then each
+  // job's own sampler update with its own generator.
+  absl::Status Step(absl::Span<DenoiseJob* const> jobs) override;
+
+  // The job's current prediction of the clean motion (x̂0), or the final sample once done.
+  absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job) const;
+
+  // Convenience for tools: runs one job to completion on the calling thread.
+  absl::StatusOr<GeneratedMotion> Generate(const SampleSpec& spec);
+
+  // Content inferred from a motion's root trajectory (see motion_model.cc for the rule).
+  int InferContent(const Motion& motion) const;
+
+  struct Impl;  // public so the trainer (same library) can reach the network
+
+  Impl* impl() { return impl_.get(); }
+
+ private:
+  explicit MotionModel(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace walkgen
