@@ -24,14 +24,12 @@ pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 # needed by targets that link it, which get them through the imported target.
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
-add_subdirectory(motion)
-#add_subdirectory(diffusion)
-#add_subdirectory(batching)
-#add_subdirectory(proto)
-#add_subdirectory(server)
-#add_subdirectory(client)
-add_subdirectory(tools)
-#add_subdirectory(bench)
+# Components land one folder at a time; each folder is one library target (plus thin tools).
+foreach(component motion batching diffusion eval proto server client tools bench)
+  if(EXISTS ${CMAKE_SOURCE_DIR}/${component}/CMakeLists.txt)
+    add_subdirectory(${component})
+  endif()
+endforeach()
 
 if(WALKGEN_BUILD_TESTS)
   enable_testing()

@@ -1,0 +1,44 @@
+// Status matchers for GoogleTest (abseil 20220623 has no status_matchers.h), and the
+// data-folder lookup that lets data-dependent tests skip with a clear message.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "gtest/gtest.h"
+
+namespace walkgen::testing {
+
+inline const absl::Status& GetStatus(const absl::Status& s) { return s; }
+template <typename T>
+const absl::Status& GetStatus(const absl::StatusOr<T>& s) {
+  return s.status();
+}
+
+// The dataset folder used by CI; tests call this and GTEST_SKIP when it is empty.
+inline std::string DataDir() {
+  const char* env = std::getenv("WALKGEN_DATA");
+  std::string dir = env ? env : WALKGEN_DATA_DIR;
+  std::error_code ec;
+  if (!std::filesystem::is_directory(std::filesystem::path(dir) / "dataset-2", ec)) return "";
+  return dir;
+}
+
+}  // namespace walkgen::testing
+
+#define EXPECT_OK(expr) EXPECT_TRUE(::walkgen::testing::GetStatus(expr).ok()) << ::walkgen::testing::GetStatus(expr)
+#define ASSERT_OK(expr) ASSERT_TRUE(::walkgen::testing::GetStatus(expr).ok()) << ::walkgen::testing::GetStatus(expr)
+// Asserts the status code and that the message contains `substr`.
+#define EXPECT_STATUS(expr, code, substr)                                         \
+  do {                                                                            \
+    const ::absl::Status _st = ::walkgen::testing::GetStatus(expr);               \
+    EXPECT_EQ(_st.code(), code) << _st;                                           \
+    EXPECT_NE(std::string(_st.message()).find(substr), std::string::npos) << _st; \
+  } while (0)
+
+#define SKIP_WITHOUT_DATA()                                                               \
+  if (::walkgen::testing::DataDir().empty())                                              \
+  GTEST_SKIP() << "dataset not found at " WALKGEN_DATA_DIR                                \
+                  " (set WALKGEN_DATA or -DWALKGEN_DATA_DIR); data-dependent test skipped"
