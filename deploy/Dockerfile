@@ -1,0 +1,65 @@
+# syntax=docker/dockerfile:1
+# walkgen server image: build with the repository root as the context,
+#   docker build -f deploy/Dockerfile -t walkgen:latest .
+#   podman build -f deploy/Dockerfile -t walkgen:latest .
+# The shipped model (models/walkgen.pt) must be in the context; see deploy/README.md.
+
+# --- builder: Debian's -dev packages, Release build, tests off ------------------------
+FROM debian:bookworm AS build
+ARG BUILD_JOBS=""
+# The CMake targets the runtime image needs.
+ARG WALKGEN_TARGETS="walkgen-server walkgen"
+
+COPY scripts/install-deps.sh /src/scripts/install-deps.sh
+RUN /src/scripts/install-deps.sh && rm -rf /var/lib/apt/lists/*
+
+COPY . /src
+RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DWALKGEN_BUILD_TESTS=OFF \
+ && cmake --build /build -j"${BUILD_JOBS:-$(nproc)}" --target ${WALKGEN_TARGETS} \
+ && strip --strip-unneeded /build/server/walkgen-server /build/client/walkgen
+
+# The runtime packages are exactly those owning the shared libraries the two binaries load,
+# pinned to the versions they were built against. libopenblas0-pthread is named explicitly:
+# libtorch reaches it through the libblas.so.3 alternative, and without it the reference
+# BLAS runs matrix products ~25x slower.
+RUN set -eu; \
+    for lib in $(ldd /build/server/walkgen-server /build/client/walkgen | awk '$2 == "=>" && $3 ~ /^\// {print $3}' | sort -u); do \
+      dpkg -S "$lib" 2>/dev/null || dpkg -S "$(readlink -f "$lib")" 2>/dev/null || true; \
+    done | cut -d: -f1 | sort -u > /tmp/owners; \
+    echo libopenblas0-pthread >> /tmp/owners; \
+    sort -u /tmp/owners | xargs dpkg-query -W -f='${Package}=${Version}\n' > /build/runtime-packages.txt; \
+    cat /build/runtime-packages.txt
+
+# --- runtime: only the shared libraries, the two binaries and the model ----------------
+FROM debian:bookworm-slim AS runtime
+COPY --from=build /build/runtime-packages.txt /tmp/runtime-packages.txt
+RUN apt-get update -qq \
+ && xargs -a /tmp/runtime-packages.txt apt-get install -y -qq --no-install-recommends \
+ && rm -rf /var/lib/apt/lists/* /tmp/runtime-packages.txt \
+ && useradd --system --uid 10001 --user-group --home-dir /nonexistent --shell /usr/sbin/nologin walkgen
+
+COPY --from=build /build/server/walkgen-server /build/client/walkgen /usr/local/bin/
+COPY deploy/docker-entrypoint.sh /usr/local/bin/walkgen-entrypoint
+COPY models/ /opt/walkgen/models/
+COPY proto/ /opt/walkgen/proto/
+
+# Every server flag can also be set by environment (see deploy/docker-entrypoint.sh);
+# command-line flags given to `docker run IMAGE --flag=...` come last and win.
+ENV WALKGEN_LISTEN=0.0.0.0:50051 \
+    WALKGEN_MODEL=/opt/walkgen/models/walkgen.pt \
+    WALKGEN_METRICS_PORT=9090 \
+    WALKGEN_THREADS=2 \
+    WALKGEN_GRACE_S=10 \
+    WALKGEN_LOG_LEVEL=info
+
+USER 10001:10001
+WORKDIR /opt/walkgen
+EXPOSE 50051 9090
+# grpc.health.v1 through the bundled CLI (Debian has no grpc_health_probe). start-period
+# covers loading and warming up the model.
+HEALTHCHECK --interval=10s --timeout=5s --start-period=60s --retries=3 \
+  CMD ["/usr/local/bin/walkgen-entrypoint", "healthcheck"]
+# The server handles SIGTERM itself (drain within --grace_s, exit 0); the entrypoint execs it
+# so it is PID 1 and receives the signal directly.
+STOPSIGNAL SIGTERM
+ENTRYPOINT ["/usr/local/bin/walkgen-entrypoint"]
