@@ -1,0 +1,11 @@
+# Iteration-level batch scheduler. Knows only the DenoiseEngine/DenoiseJob interfaces:
+# plain C++ and Abseil, no tensors, no gRPC, no protobuf.
+find_package(Threads REQUIRED)
+add_library(walkgen_batching
+  scheduler.cc
+)
+add_library(walkgen::batching ALIAS walkgen_batching)
+target_include_directories(walkgen_batching PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(walkgen_batching
+  PUBLIC absl::status absl::statusor absl::synchronization absl::time absl::span
+  PRIVATE absl::strings absl::core_headers Threads::Threads)

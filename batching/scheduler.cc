@@ -1,0 +1,290 @@
+#include "batching/scheduler.h"
+
+#include <algorithm>
+#include <deque>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/types/span.h"
+
+namespace walkgen {
+namespace {
+
+// One accepted request. Its sink hears exactly one terminal callback: Finish and Fail move
+// the sink out, so a second call is impossible, and an Entry destroyed without either still
+// tells its sink (a scheduler bug must not leave a client stream hanging forever).
+class Entry {
+ public:
+  Entry(ScheduleRequest request, absl::Time enqueued_at)
+      : request_(std::move(request)), enqueued_at_(enqueued_at) {}
+  ~Entry() {
+    if (request_.sink != nullptr) {
+      request_.sink->OnError(absl::InternalError("batch scheduler dropped the request without completing it"));
+    }
+  }
+  Entry(const Entry&) = delete;
+  Entry& operator=(const Entry&) = delete;
+
+  DenoiseJob* job() const { return request_.job.get(); }
+  absl::Time enqueued_at() const { return enqueued_at_; }
+
+  // Why this request must leave before the next pass, or OK if it may stay.
+  absl::Status CheckAlive(absl::Time now) const {
+    if (request_.cancelled != nullptr && request_.cancelled->load(std::memory_order_acquire)) {
+      return absl::CancelledError("request cancelled");
+    }
+    if (request_.deadline <= now) {
+      return absl::DeadlineExceededError(
+          absl::StrCat("deadline passed after ", request_.job->steps_done(), " of ",
+                       request_.job->total_steps(), " steps"));
+    }
+    return absl::OkStatus();
+  }
+
+  bool PreviewDue() const {
+    const int every = request_.preview_every;
+    return every > 0 && !request_.job->done() && request_.job->steps_done() % every == 0;
+  }
+  void Preview() { request_.sink->OnPreview(*request_.job); }
+  void Finish() {
+    std::shared_ptr<RequestSink> sink = std::move(request_.sink);
+    sink->OnFinal(*request_.job);
+  }
+  void Fail(const absl::Status& status) {
+    std::shared_ptr<RequestSink> sink = std::move(request_.sink);
+    sink->OnError(status);
+  }
+
+  // Set by the scheduler thread after a pass: the entry leaves the active set.
+  bool leaving = false;
+
+ private:
+  ScheduleRequest request_;
+  const absl::Time enqueued_at_;  // real time, for max_wait
+};
+
+using Dropped = std::vector<std::pair<std::unique_ptr<Entry>, absl::Status>>;
+
+// Lets Shutdown recognise a call from a sink callback, which must not join its own thread.
+thread_local const void* current_scheduler = nullptr;
+
+}  // namespace
+
+class BatchScheduler::Impl {
+ public:
+  Impl(const Options& options, DenoiseEngine* engine)
+      : options_(options),
+        engine_(engine),
+        now_(options.now ? options.now : [] { return absl::Now(); }),
+        thread_([this] { Run(); }) {}
+
+  ~Impl() { Shutdown(/*drain=*/true); }
+
+  absl::Status Submit(ScheduleRequest request) {
+    if (request.job == nullptr) return absl::InvalidArgumentError("request has no job");
+    if (request.sink == nullptr) return absl::InvalidArgumentError("request has no sink");
+    if (request.preview_every < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("preview_every must be >= 0, got ", request.preview_every));
+    }
+    if (request.job->done()) {
+      // Step() must advance every job by one step, so a job with nothing left cannot join.
+      return absl::InvalidArgumentError(
+          absl::StrCat("job has no steps left (steps_done=", request.job->steps_done(),
+                       ", total_steps=", request.job->total_steps(), ")"));
+    }
+    absl::MutexLock lock(&mu_);
+    if (stopping_) return absl::UnavailableError("batch scheduler is shutting down");
+    // Requests that fit a free slot are admitted at the next pass, so they do not count as
+    // waiting; max_queue bounds only the backlog beyond max_batch.
+    const int free_slots = std::max(0, options_.max_batch - static_cast<int>(active_.size()));
+    if (static_cast<int64_t>(queue_.size()) >= int64_t{options_.max_queue} + free_slots) {
+      return absl::ResourceExhaustedError(
+          absl::StrCat("queue full (max_queue=", options_.max_queue, ")"));
+    }
+    queue_.push_back(std::make_unique<Entry>(std::move(request), absl::Now()));
+    return absl::OkStatus();
+  }
+
+  void Shutdown(bool drain) {
+    {
+      absl::MutexLock lock(&mu_);
+      stopping_ = true;
+      if (!drain) drain_ = false;  // a later non-draining call may cut a drain short
+    }
+    if (current_scheduler == this) return;  // called from a sink: the loop ends on its own
+    absl::MutexLock lock(&join_mu_);
+    if (thread_.joinable()) thread_.join();
+  }
+
+  int queue_depth() const {
+    absl::MutexLock lock(&mu_);
+    return static_cast<int>(queue_.size());
+  }
+  int active() const {
+    absl::MutexLock lock(&mu_);
+    return static_cast<int>(active_.size());
+  }
+
+ private:
+  bool HasWorkOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    return stopping_ || !queue_.empty() || !active_.empty();
+  }
+  bool BatchFullOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    return stopping_ || static_cast<int>(queue_.size()) >= options_.max_batch;
+  }
+
+  // Moves cancelled and expired requests (active and queued) into `dropped`.
+  void SweepLocked(absl::Time now, Dropped* dropped) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    auto sweep = [&](auto& container) {
+      auto keep = container.begin();
+      for (auto it = container.begin(); it != container.end(); ++it) {
+        absl::Status alive = (*it)->CheckAlive(now);
+        if (alive.ok()) {
+          if (keep != it) *keep = std::move(*it);
+          ++keep;
+        } else {
+          dropped->emplace_back(std::move(*it), std::move(alive));
+        }
+      }
+      container.erase(keep, container.end());
+    };
+    sweep(active_);
+    sweep(queue_);
+  }
+
+  void AbortAllLocked(Dropped* dropped) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    const absl::Status status =
+        absl::UnavailableError("batch scheduler shut down before the request completed");
+    for (auto& entry : active_) dropped->emplace_back(std::move(entry), status);
+    for (auto& entry : queue_) dropped->emplace_back(std::move(entry), status);
+    active_.clear();
+    queue_.clear();
+  }
+
+  void Run() {
+    current_scheduler = this;
+    for (;;) {
+      Dropped dropped;
+      std::vector<Entry*> batch;
+      int depth = 0;
+      bool finished = false;
+      {
+        absl::MutexLock lock(&mu_);
+        mu_.Await(absl::Condition(this, &Impl::HasWorkOrStopping));
+        if (active_.empty() && !BatchFullOrStopping() && options_.max_wait > absl::ZeroDuration()) {
+          // A lone request waits (real time) for company, measured from its arrival.
+          mu_.AwaitWithDeadline(absl::Condition(this, &Impl::BatchFullOrStopping),
+                                queue_.front()->enqueued_at() + options_.max_wait);
+        }
+        if (stopping_ && !drain_) {
+          AbortAllLocked(&dropped);
+        } else {
+          SweepLocked(now_(), &dropped);
+          while (static_cast<int>(active_.size()) < options_.max_batch && !queue_.empty()) {
+            active_.push_back(std::move(queue_.front()));
+            queue_.pop_front();
+          }
+        }
+        batch.reserve(active_.size());
+        for (const auto& entry : active_) batch.push_back(entry.get());
+        depth = static_cast<int>(queue_.size());
+        finished = stopping_ && queue_.empty() && active_.empty();
+      }
+      // Callbacks (and any entry destruction) happen without the lock.
+      for (auto& [entry, status] : dropped) entry->Fail(status);
+      dropped.clear();
+      if (!batch.empty()) RunPass(batch, depth);
+      if (finished) return;
+    }
+  }
+
+  void RunPass(const std::vector<Entry*>& batch, int depth) {
+    std::vector<DenoiseJob*> jobs;
+    jobs.reserve(batch.size());
+    for (Entry* entry : batch) jobs.push_back(entry->job());
+
+    const absl::Time start = absl::Now();
+    const absl::Status status = engine_->Step(absl::MakeConstSpan(jobs));
+    const absl::Duration latency = absl::Now() - start;
+
+    for (Entry* entry : batch) entry->leaving = !status.ok() || entry->job()->done();
+    std::vector<std::unique_ptr<Entry>> leaving;
+    {
+      absl::MutexLock lock(&mu_);
+      auto keep = std::stable_partition(active_.begin(), active_.end(),
+                                        [](const std::unique_ptr<Entry>& e) { return !e->leaving; });
+      std::move(keep, active_.end(), std::back_inserter(leaving));
+      active_.erase(keep, active_.end());
+    }
+    // `batch` still points at the leaving entries: `leaving` owns them until the end.
+    for (Entry* entry : batch) {
+      if (!status.ok()) {
+        entry->Fail(status);
+      } else if (entry->leaving) {
+        entry->Finish();
+      } else if (entry->PreviewDue()) {
+        entry->Preview();
+      }
+    }
+    leaving.clear();
+
+    if (options_.on_pass) {
+      PassStats stats;
+      stats.batch_size = static_cast<int>(batch.size());
+      stats.queue_depth = depth;
+      stats.latency = latency;
+      options_.on_pass(stats);
+    }
+  }
+
+  const Options options_;
+  DenoiseEngine* const engine_;
+  const std::function<absl::Time()> now_;
+
+  mutable absl::Mutex mu_;
+  std::deque<std::unique_ptr<Entry>> queue_ ABSL_GUARDED_BY(mu_);
+  // Changed only by the scheduler thread (under mu_), so the Entry objects it holds stay
+  // valid for that thread between its locked sections.
+  std::vector<std::unique_ptr<Entry>> active_ ABSL_GUARDED_BY(mu_);
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  bool drain_ ABSL_GUARDED_BY(mu_) = true;
+
+  absl::Mutex join_mu_;  // concurrent Shutdown calls: one joins, the others wait for it
+  // Last member: starts after everything above is initialised.
+  std::thread thread_;
+};
+
+absl::StatusOr<std::unique_ptr<BatchScheduler>> BatchScheduler::Create(const Options& options,
+                                                                       DenoiseEngine* engine) {
+  if (engine == nullptr) return absl::InvalidArgumentError("engine must not be null");
+  if (options.max_batch < 1) {
+    return absl::InvalidArgumentError(absl::StrCat("max_batch must be >= 1, got ", options.max_batch));
+  }
+  if (options.max_queue < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("max_queue must be >= 0, got ", options.max_queue));
+  }
+  if (options.max_wait < absl::ZeroDuration()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_wait must be >= 0, got ", absl::FormatDuration(options.max_wait)));
+  }
+  return std::unique_ptr<BatchScheduler>(
+      new BatchScheduler(std::make_unique<Impl>(options, engine)));
+}
+
+BatchScheduler::BatchScheduler(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+
+BatchScheduler::~BatchScheduler() {
+  if (impl_ != nullptr) impl_->Shutdown(/*drain=*/true);
+}
+
+absl::Status BatchScheduler::Submit(ScheduleRequest request) { return impl_->Submit(std::move(request)); }
+void BatchScheduler::Shutdown(bool drain) { impl_->Shutdown(drain); }
+int BatchScheduler::queue_depth() const { return impl_->queue_depth(); }
+int BatchScheduler::active() const { return impl_->active(); }
+
+}  // namespace walkgen

@@ -1,0 +1,804 @@
+// BatchScheduler against a fake engine that can hold a pass open, so every interleaving
+// below is forced by the test rather than hoped for with sleeps.
+#include "batching/scheduler.h"
+
+#include <algorithm>
+#include <atomic>
+#include <climits>
+#include <memory>
+#include <random>
+#include <thread>
+#include <vector>
+
+#include "absl/synchronization/mutex.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "tests/test_util.h"
+
+// tests/test_util.h's EXPECT_STATUS names its parameter `code`, which the preprocessor also
+// substitutes into `_st.code()`, so it does not compile; this is the same check until it is fixed.
+#define EXPECT_STATUS_IS(expr, want_code, substr)                                  \
+  do {                                                                            \
+    const ::absl::Status _st = ::walkgen::testing::GetStatus(expr);               \
+    EXPECT_EQ(_st.code(), want_code) << _st;                                      \
+    EXPECT_NE(std::string(_st.message()).find(substr), std::string::npos) << _st; \
+  } while (0)
+
+namespace walkgen {
+namespace {
+
+using ::testing::ElementsAre;
+
+constexpr absl::Duration kTimeout = absl::Seconds(30);
+
+// What a job went through; outlives the job, which the scheduler destroys on completion.
+struct JobLog {
+  std::atomic<int> steps{0};
+  absl::Mutex mu;
+  std::vector<int> batch_sizes ABSL_GUARDED_BY(mu);
+};
+
+class FakeJob : public DenoiseJob {
+ public:
+  FakeJob(int id, int total, std::shared_ptr<JobLog> log) : id_(id), total_(total), log_(std::move(log)) {}
+  int total_steps() const override { return total_; }
+  int steps_done() const override { return steps_; }
+  int id() const { return id_; }
+  void Advance(int batch_size) {
+    ++steps_;
+    log_->steps.fetch_add(1);
+    absl::MutexLock lock(&log_->mu);
+    log_->batch_sizes.push_back(batch_size);
+  }
+
+ private:
+  const int id_;
+  const int total_;
+  int steps_ = 0;
+  std::shared_ptr<JobLog> log_;
+};
+
+// Records every pass's job ids. A gate lets passes 1..allowed run; later passes block inside
+// Step until the test allows them, which holds the scheduler thread mid-pass.
+class FakeEngine : public DenoiseEngine {
+ public:
+  absl::Status Step(absl::Span<DenoiseJob* const> jobs) override {
+    std::vector<int> ids;
+    bool stepped_done = false;
+    for (DenoiseJob* job : jobs) {
+      ids.push_back(static_cast<FakeJob*>(job)->id());
+      stepped_done |= job->done();
+    }
+    bool fail = false;
+    {
+      absl::MutexLock lock(&mu_);
+      passes_.push_back(ids);
+      stepped_done_job_ |= stepped_done;
+      const int pass = static_cast<int>(passes_.size());
+      auto allowed = [this, pass]() ABSL_NO_THREAD_SAFETY_ANALYSIS { return pass <= allowed_; };
+      mu_.Await(absl::Condition(&allowed));
+      fail = pass == fail_on_pass_;
+    }
+    if (fail) return absl::InternalError("engine exploded");
+    for (DenoiseJob* job : jobs) static_cast<FakeJob*>(job)->Advance(static_cast<int>(jobs.size()));
+    return absl::OkStatus();
+  }
+
+  // Passes after the first `n` block until Allow/Release.
+  void HoldAfter(int n) {
+    absl::MutexLock lock(&mu_);
+    allowed_ = n;
+  }
+  void Allow(int k) {
+    absl::MutexLock lock(&mu_);
+    allowed_ += k;
+  }
+  void Release() { HoldAfter(INT_MAX); }
+  void FailOnPass(int pass) {
+    absl::MutexLock lock(&mu_);
+    fail_on_pass_ = pass;
+  }
+  // True once Step has been entered `n` times.
+  bool WaitForPass(int n) {
+    absl::MutexLock lock(&mu_);
+    auto entered = [this, n]() ABSL_NO_THREAD_SAFETY_ANALYSIS { return static_cast<int>(passes_.size()) >= n; };
+    return mu_.AwaitWithTimeout(absl::Condition(&entered), kTimeout);
+  }
+  std::vector<std::vector<int>> passes() {
+    absl::MutexLock lock(&mu_);
+    return passes_;
+  }
+  bool stepped_done_job() {
+    absl::MutexLock lock(&mu_);
+    return stepped_done_job_;
+  }
+
+ private:
+  absl::Mutex mu_;
+  std::vector<std::vector<int>> passes_ ABSL_GUARDED_BY(mu_);
+  int allowed_ ABSL_GUARDED_BY(mu_) = INT_MAX;
+  int fail_on_pass_ ABSL_GUARDED_BY(mu_) = -1;
+  bool stepped_done_job_ ABSL_GUARDED_BY(mu_) = false;
+};
+
+std::atomic<int> terminal_sequence{0};
+
+class RecordingSink : public RequestSink {
+ public:
+  void OnPreview(const DenoiseJob& job) override {
+    absl::MutexLock lock(&mu_);
+    if (terminal_ > 0) preview_after_terminal_ = true;
+    previews_.push_back(job.steps_done());
+  }
+  void OnFinal(const DenoiseJob& job) override {
+    absl::MutexLock lock(&mu_);
+    ++terminal_;
+    ++finals_;
+    final_steps_ = job.steps_done();
+    order_ = ++terminal_sequence;
+  }
+  void OnError(const absl::Status& status) override {
+    absl::MutexLock lock(&mu_);
+    ++terminal_;
+    errors_.push_back(status);
+    order_ = ++terminal_sequence;
+  }
+
+  bool WaitTerminal(absl::Duration timeout = kTimeout) {
+    absl::MutexLock lock(&mu_);
+    auto done = [this]() ABSL_NO_THREAD_SAFETY_ANALYSIS { return terminal_ > 0; };
+    return mu_.AwaitWithTimeout(absl::Condition(&done), timeout);
+  }
+  int terminal() {
+    absl::MutexLock lock(&mu_);
+    return terminal_;
+  }
+  int finals() {
+    absl::MutexLock lock(&mu_);
+    return finals_;
+  }
+  int final_steps() {
+    absl::MutexLock lock(&mu_);
+    return final_steps_;
+  }
+  int order() {
+    absl::MutexLock lock(&mu_);
+    return order_;
+  }
+  std::vector<int> previews() {
+    absl::MutexLock lock(&mu_);
+    return previews_;
+  }
+  std::vector<absl::Status> errors() {
+    absl::MutexLock lock(&mu_);
+    return errors_;
+  }
+  bool preview_after_terminal() {
+    absl::MutexLock lock(&mu_);
+    return preview_after_terminal_;
+  }
+  // The only error, or OK when there is none (or several).
+  absl::Status error() {
+    absl::MutexLock lock(&mu_);
+    return errors_.size() == 1 ? errors_[0] : absl::OkStatus();
+  }
+
+ private:
+  absl::Mutex mu_;
+  int terminal_ ABSL_GUARDED_BY(mu_) = 0;
+  int finals_ ABSL_GUARDED_BY(mu_) = 0;
+  int final_steps_ ABSL_GUARDED_BY(mu_) = -1;
+  int order_ ABSL_GUARDED_BY(mu_) = 0;
+  bool preview_after_terminal_ ABSL_GUARDED_BY(mu_) = false;
+  std::vector<int> previews_ ABSL_GUARDED_BY(mu_);
+  std::vector<absl::Status> errors_ ABSL_GUARDED_BY(mu_);
+};
+
+class FakeClock {
+ public:
+  absl::Time Now() {
+    absl::MutexLock lock(&mu_);
+    return now_;
+  }
+  void Advance(absl::Duration d) {
+    absl::MutexLock lock(&mu_);
+    now_ += d;
+  }
+
+ private:
+  absl::Mutex mu_;
+  absl::Time now_ ABSL_GUARDED_BY(mu_) = absl::FromUnixSeconds(1'700'000'000);
+};
+
+// One caller's view of a request.
+struct Client {
+  int id = 0;
+  std::shared_ptr<JobLog> log = std::make_shared<JobLog>();
+  std::shared_ptr<RecordingSink> sink = std::make_shared<RecordingSink>();
+  std::shared_ptr<std::atomic<bool>> cancelled = std::make_shared<std::atomic<bool>>(false);
+};
+
+class SchedulerTest : public ::testing::Test {
+ protected:
+  SchedulerTest() {
+    options_.max_batch = 16;
+    options_.max_queue = 64;
+    options_.max_wait = absl::ZeroDuration();  // tests that need company set it
+    options_.now = [this] { return clock_.Now(); };
+    options_.on_pass = [this](const PassStats& stats) {
+      absl::MutexLock lock(&stats_mu_);
+      stats_.push_back(stats);
+    };
+  }
+
+  void Start() {
+    auto scheduler = BatchScheduler::Create(options_, &engine_);
+    ASSERT_OK(scheduler);
+    scheduler_ = std::move(scheduler).value();
+  }
+
+  absl::Status Submit(Client* client, int id, int steps, int preview_every = 0,
+                      absl::Time deadline = absl::InfiniteFuture()) {
+    client->id = id;
+    ScheduleRequest request;
+    request.job = std::make_unique<FakeJob>(id, steps, client->log);
+    request.sink = client->sink;
+    request.preview_every = preview_every;
+    request.deadline = deadline;
+    request.cancelled = client->cancelled;
+    return scheduler_->Submit(std::move(request));
+  }
+
+  // Polls Submit until it reports UNAVAILABLE: shutdown has begun on another thread.
+  // Probes accepted before that carry job id kProbe and run like any request.
+  static constexpr int kProbe = 999;
+  bool WaitUntilRejecting() {
+    const absl::Time give_up = absl::Now() + kTimeout;
+    while (absl::Now() < give_up) {
+      Client probe;
+      absl::Status s = Submit(&probe, kProbe, 1);
+      if (s.code() == absl::StatusCode::kUnavailable) return probe.sink->terminal() == 0;
+      if (!s.ok()) return false;
+      absl::SleepFor(absl::Milliseconds(1));
+    }
+    return false;
+  }
+  // Passes that stepped any job other than a probe.
+  int PassesWithoutProbes() {
+    int n = 0;
+    for (const auto& pass : engine_.passes()) {
+      n += std::any_of(pass.begin(), pass.end(), [](int id) { return id != kProbe; });
+    }
+    return n;
+  }
+
+  std::vector<PassStats> stats() {
+    absl::MutexLock lock(&stats_mu_);
+    return stats_;
+  }
+
+  FakeClock clock_;
+  FakeEngine engine_;
+  BatchScheduler::Options options_;
+  absl::Mutex stats_mu_;
+  std::vector<PassStats> stats_ ABSL_GUARDED_BY(stats_mu_);
+  std::unique_ptr<BatchScheduler> scheduler_;  // last: destroyed (drained) before the fakes
+};
+
+std::vector<int> Sorted(std::vector<int> v) {
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
+TEST_F(SchedulerTest, SingleRequestGetsPreviewsThenOneFinal) {
+  Start();
+  Client a;
+  ASSERT_OK(Submit(&a, 0, 10, /*preview_every=*/3));
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  EXPECT_THAT(a.sink->previews(), ElementsAre(3, 6, 9));
+  EXPECT_EQ(a.sink->finals(), 1);
+  EXPECT_EQ(a.sink->final_steps(), 10);
+  EXPECT_TRUE(a.sink->errors().empty());
+
+  // No preview for the last step: the final carries it.
+  Client b;
+  ASSERT_OK(Submit(&b, 1, 9, /*preview_every=*/3));
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  EXPECT_THAT(b.sink->previews(), ElementsAre(3, 6));
+  EXPECT_EQ(b.sink->finals(), 1);
+
+  Client c;
+  ASSERT_OK(Submit(&c, 2, 4));  // preview_every = 0: none
+  ASSERT_TRUE(c.sink->WaitTerminal());
+  EXPECT_TRUE(c.sink->previews().empty());
+
+  scheduler_->Shutdown();
+  EXPECT_EQ(a.sink->terminal(), 1);
+  EXPECT_EQ(b.sink->terminal(), 1);
+  EXPECT_EQ(c.sink->terminal(), 1);
+  EXPECT_EQ(a.log->steps, 10);
+  EXPECT_EQ(engine_.passes().size(), 10u + 9u + 4u);
+  EXPECT_FALSE(engine_.stepped_done_job());
+}
+
+TEST_F(SchedulerTest, OneStepCallPerPassWithAllActiveJobs) {
+  engine_.HoldAfter(0);
+  Start();
+  Client first;
+  ASSERT_OK(Submit(&first, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  std::vector<Client> clients(8);
+  for (int i = 0; i < 8; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 3));
+  EXPECT_EQ(scheduler_->queue_depth(), 8);
+  EXPECT_EQ(scheduler_->active(), 1);
+  engine_.Release();
+  for (auto& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 4u);  // [first], then all eight together, three times
+  EXPECT_THAT(passes[0], ElementsAre(0));
+  for (int p = 1; p < 4; ++p) EXPECT_THAT(Sorted(passes[p]), ElementsAre(1, 2, 3, 4, 5, 6, 7, 8));
+  for (auto& c : clients) {
+    EXPECT_EQ(c.sink->finals(), 1);
+    absl::MutexLock lock(&c.log->mu);
+    EXPECT_THAT(c.log->batch_sizes, ElementsAre(8, 8, 8));
+  }
+}
+
+TEST_F(SchedulerTest, MaxBatchIsRespected) {
+  options_.max_batch = 3;
+  engine_.HoldAfter(0);
+  Start();
+  Client first;
+  ASSERT_OK(Submit(&first, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  std::vector<Client> clients(7);
+  for (int i = 0; i < 7; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 2));
+  engine_.Release();
+  for (auto& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 7u);
+  EXPECT_THAT(Sorted(passes[1]), ElementsAre(1, 2, 3));
+  EXPECT_THAT(Sorted(passes[2]), ElementsAre(1, 2, 3));
+  EXPECT_THAT(Sorted(passes[3]), ElementsAre(4, 5, 6));
+  EXPECT_THAT(Sorted(passes[4]), ElementsAre(4, 5, 6));
+  EXPECT_THAT(passes[5], ElementsAre(7));
+  EXPECT_THAT(passes[6], ElementsAre(7));
+  for (const auto& pass : passes) EXPECT_LE(pass.size(), 3u);
+  for (auto& c : clients) EXPECT_EQ(c.sink->finals(), 1);
+}
+
+TEST_F(SchedulerTest, RequestsJoinBetweenPasses) {
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b;
+  ASSERT_OK(Submit(&a, 0, 10));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 3));
+  engine_.Allow(1);
+  ASSERT_TRUE(engine_.WaitForPass(2));
+  // B is stepped in the very next pass, while A still has 9 steps to go.
+  EXPECT_THAT(Sorted(engine_.passes()[1]), ElementsAre(0, 1));
+  EXPECT_EQ(a.log->steps, 1);
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  EXPECT_LT(b.sink->order(), a.sink->order());
+  EXPECT_EQ(a.sink->final_steps(), 10);
+  EXPECT_EQ(b.sink->final_steps(), 3);
+}
+
+TEST_F(SchedulerTest, JobsWithDifferentStepCountsLeaveIndependently) {
+  engine_.HoldAfter(0);
+  Start();
+  Client x, a, b;
+  ASSERT_OK(Submit(&x, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&a, 1, 2, /*preview_every=*/1));
+  ASSERT_OK(Submit(&b, 2, 5, /*preview_every=*/1));
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  scheduler_->Shutdown();
+
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 6u);
+  EXPECT_THAT(Sorted(passes[1]), ElementsAre(1, 2));
+  EXPECT_THAT(Sorted(passes[2]), ElementsAre(1, 2));
+  for (int p = 3; p < 6; ++p) EXPECT_THAT(passes[p], ElementsAre(2));
+  EXPECT_LT(a.sink->order(), b.sink->order());
+  EXPECT_THAT(a.sink->previews(), ElementsAre(1));
+  EXPECT_THAT(b.sink->previews(), ElementsAre(1, 2, 3, 4));
+  EXPECT_FALSE(a.sink->preview_after_terminal());
+  EXPECT_FALSE(b.sink->preview_after_terminal());
+}
+
+TEST_F(SchedulerTest, CancelledRequestLeavesAtNextPassAndFreesItsSlot) {
+  options_.max_batch = 1;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, c;
+  ASSERT_OK(Submit(&a, 0, 100));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 2));
+  ASSERT_OK(Submit(&c, 2, 2));
+  a.cancelled->store(true);  // active: leaves before pass 2
+  c.cancelled->store(true);  // queued: never stepped
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+
+  EXPECT_STATUS_IS(a.sink->error(), absl::StatusCode::kCancelled, "cancelled");
+  EXPECT_STATUS_IS(c.sink->error(), absl::StatusCode::kCancelled, "cancelled");
+  EXPECT_EQ(a.sink->finals(), 0);
+  EXPECT_EQ(a.log->steps, 1);
+  EXPECT_EQ(c.log->steps, 0);
+  EXPECT_EQ(b.sink->finals(), 1);
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 3u);
+  EXPECT_THAT(passes[1], ElementsAre(1));  // A's slot went to B at once
+  EXPECT_THAT(passes[2], ElementsAre(1));
+}
+
+TEST_F(SchedulerTest, DeadlineExceededUsesInjectedClock) {
+  options_.max_batch = 2;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, d;
+  ASSERT_OK(Submit(&a, 0, 100, 0, clock_.Now() + absl::Seconds(1)));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 2, 0, clock_.Now() + absl::Seconds(1)));
+  ASSERT_OK(Submit(&d, 2, 2, 0, clock_.Now() + absl::Hours(1)));
+  clock_.Advance(absl::Seconds(2));
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  ASSERT_TRUE(d.sink->WaitTerminal());
+
+  EXPECT_STATUS_IS(a.sink->error(), absl::StatusCode::kDeadlineExceeded, "deadline");
+  EXPECT_STATUS_IS(b.sink->error(), absl::StatusCode::kDeadlineExceeded, "deadline");
+  EXPECT_EQ(a.log->steps, 1);
+  EXPECT_EQ(b.log->steps, 0);
+  EXPECT_EQ(d.sink->finals(), 1);
+
+  // Already expired on arrival: accepted (Submit never judges time), failed before any step.
+  Client late;
+  ASSERT_OK(Submit(&late, 3, 2, 0, clock_.Now() - absl::Seconds(1)));
+  ASSERT_TRUE(late.sink->WaitTerminal());
+  EXPECT_STATUS_IS(late.sink->error(), absl::StatusCode::kDeadlineExceeded, "deadline");
+  EXPECT_EQ(late.log->steps, 0);
+}
+
+TEST_F(SchedulerTest, FullQueueIsRejectedAtOnceWithoutCallback) {
+  options_.max_batch = 1;
+  options_.max_queue = 2;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, c, d;
+  ASSERT_OK(Submit(&a, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 1));
+  ASSERT_OK(Submit(&c, 2, 1));
+  // The engine is held, so returning at all proves Submit does not wait for room.
+  EXPECT_STATUS_IS(Submit(&d, 3, 1), absl::StatusCode::kResourceExhausted, "queue full (max_queue=2)");
+  EXPECT_EQ(scheduler_->queue_depth(), 2);
+  engine_.Release();
+  for (Client* client : {&a, &b, &c}) ASSERT_TRUE(client->sink->WaitTerminal());
+  Client e;  // room again
+  ASSERT_OK(Submit(&e, 4, 1));
+  ASSERT_TRUE(e.sink->WaitTerminal());
+  scheduler_->Shutdown();
+  EXPECT_EQ(d.sink->terminal(), 0);
+  EXPECT_EQ(d.log->steps, 0);
+  for (Client* client : {&a, &b, &c, &e}) EXPECT_EQ(client->sink->finals(), 1);
+}
+
+TEST_F(SchedulerTest, ZeroMaxQueueAdmitsOnlyIntoFreeSlots) {
+  options_.max_batch = 2;
+  options_.max_queue = 0;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, c;
+  ASSERT_OK(Submit(&a, 0, 1));
+  ASSERT_OK(Submit(&b, 1, 1));
+  EXPECT_STATUS_IS(Submit(&c, 2, 1), absl::StatusCode::kResourceExhausted, "max_queue=0");
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  scheduler_->Shutdown();
+  EXPECT_EQ(c.sink->terminal(), 0);
+}
+
+TEST_F(SchedulerTest, SubmitAfterShutdownIsUnavailable) {
+  Start();
+  scheduler_->Shutdown();
+  scheduler_->Shutdown(false);  // idempotent
+  Client a;
+  EXPECT_STATUS_IS(Submit(&a, 0, 1), absl::StatusCode::kUnavailable, "shutting down");
+  EXPECT_EQ(a.sink->terminal(), 0);
+  EXPECT_TRUE(engine_.passes().empty());
+}
+
+TEST_F(SchedulerTest, InvalidRequestsAreRejectedWithoutCallback) {
+  Start();
+  auto sink = std::make_shared<RecordingSink>();
+  ScheduleRequest no_job;
+  no_job.sink = sink;
+  EXPECT_STATUS_IS(scheduler_->Submit(std::move(no_job)), absl::StatusCode::kInvalidArgument, "no job");
+
+  ScheduleRequest no_sink;
+  no_sink.job = std::make_unique<FakeJob>(0, 1, std::make_shared<JobLog>());
+  EXPECT_STATUS_IS(scheduler_->Submit(std::move(no_sink)), absl::StatusCode::kInvalidArgument, "no sink");
+
+  Client a, b;
+  EXPECT_STATUS_IS(Submit(&a, 1, 3, /*preview_every=*/-1), absl::StatusCode::kInvalidArgument, "preview_every");
+  EXPECT_STATUS_IS(Submit(&b, 2, 0), absl::StatusCode::kInvalidArgument, "total_steps=0");
+  scheduler_->Shutdown();
+  EXPECT_EQ(sink->terminal(), 0);
+  EXPECT_EQ(a.sink->terminal(), 0);
+  EXPECT_EQ(b.sink->terminal(), 0);
+  EXPECT_TRUE(engine_.passes().empty());
+}
+
+TEST_F(SchedulerTest, DrainingShutdownCompletesInFlightAndQueuedRequests) {
+  options_.max_batch = 1;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, c;
+  ASSERT_OK(Submit(&a, 0, 3, /*preview_every=*/1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 2));
+  ASSERT_OK(Submit(&c, 2, 2));
+
+  std::atomic<int> returned{0};
+  // Two concurrent calls: both must block until the scheduler is idle.
+  std::thread t1([&] { scheduler_->Shutdown(true); returned.fetch_add(1); });
+  std::thread t2([&] { scheduler_->Shutdown(true); returned.fetch_add(1); });
+  ASSERT_TRUE(WaitUntilRejecting());
+  EXPECT_EQ(returned.load(), 0);  // the engine still holds pass 1
+  engine_.Release();
+  t1.join();
+  t2.join();
+  EXPECT_EQ(returned.load(), 2);
+  for (Client* client : {&a, &b, &c}) {
+    EXPECT_EQ(client->sink->terminal(), 1);
+    EXPECT_EQ(client->sink->finals(), 1);
+  }
+  EXPECT_THAT(a.sink->previews(), ElementsAre(1, 2));
+  EXPECT_EQ(scheduler_->active(), 0);
+  EXPECT_EQ(scheduler_->queue_depth(), 0);
+  EXPECT_EQ(PassesWithoutProbes(), 3 + 2 + 2);
+}
+
+TEST_F(SchedulerTest, NonDrainingShutdownFailsEverythingUnavailable) {
+  options_.max_batch = 1;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, c;
+  ASSERT_OK(Submit(&a, 0, 5));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 2));
+  ASSERT_OK(Submit(&c, 2, 2));
+  std::thread t([&] { scheduler_->Shutdown(false); });
+  ASSERT_TRUE(WaitUntilRejecting());
+  engine_.Release();
+  t.join();
+  for (Client* client : {&a, &b, &c}) {
+    EXPECT_EQ(client->sink->terminal(), 1);
+    EXPECT_STATUS_IS(client->sink->error(), absl::StatusCode::kUnavailable, "shut down");
+  }
+  EXPECT_EQ(a.log->steps, 1);
+  EXPECT_EQ(b.log->steps, 0);
+  EXPECT_EQ(engine_.passes().size(), 1u);
+}
+
+TEST_F(SchedulerTest, NonDrainingShutdownCutsADrainShort) {
+  options_.max_batch = 1;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b;
+  ASSERT_OK(Submit(&a, 0, 5));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 2));
+  std::thread draining([&] { scheduler_->Shutdown(true); });
+  ASSERT_TRUE(WaitUntilRejecting());
+  // Shutdown(false) sets its flag before it blocks; the release comes long after that.
+  std::thread releaser([&] {
+    absl::SleepFor(absl::Milliseconds(200));
+    engine_.Release();
+  });
+  scheduler_->Shutdown(false);
+  releaser.join();
+  draining.join();
+  EXPECT_EQ(a.sink->terminal(), 1);
+  EXPECT_EQ(b.sink->terminal(), 1);
+  EXPECT_STATUS_IS(b.sink->error(), absl::StatusCode::kUnavailable, "shut down");
+  EXPECT_EQ(b.log->steps, 0);
+}
+
+TEST_F(SchedulerTest, EngineErrorFailsAllJobsOfThePass) {
+  engine_.HoldAfter(0);
+  engine_.FailOnPass(2);
+  Start();
+  Client a, b, c;
+  ASSERT_OK(Submit(&a, 0, 5));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 5));
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  EXPECT_STATUS_IS(a.sink->error(), absl::StatusCode::kInternal, "engine exploded");
+  EXPECT_STATUS_IS(b.sink->error(), absl::StatusCode::kInternal, "engine exploded");
+  // The scheduler keeps serving after a failed pass.
+  ASSERT_OK(Submit(&c, 2, 2));
+  ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+  EXPECT_EQ(c.sink->finals(), 1);
+  EXPECT_EQ(a.sink->terminal(), 1);
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 4u);
+  EXPECT_THAT(Sorted(passes[1]), ElementsAre(0, 1));
+  EXPECT_THAT(passes[2], ElementsAre(2));
+}
+
+TEST_F(SchedulerTest, LoneRequestWaitsForCompanyUpToMaxWait) {
+  options_.max_batch = 4;
+  // Generous so a loaded 2-core machine cannot stretch 20 ms past it.
+  options_.max_wait = absl::Milliseconds(1000);
+  Start();
+  Client a, b;
+  ASSERT_OK(Submit(&a, 0, 2));
+  absl::SleepFor(absl::Milliseconds(20));
+  ASSERT_OK(Submit(&b, 1, 2));
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 2u);
+  EXPECT_THAT(Sorted(passes[0]), ElementsAre(0, 1));
+}
+
+TEST_F(SchedulerTest, LoneRequestRunsAfterMaxWaitWithoutCompany) {
+  options_.max_batch = 4;
+  options_.max_wait = absl::Milliseconds(100);
+  Start();
+  Client a;
+  const absl::Time start = absl::Now();
+  ASSERT_OK(Submit(&a, 0, 1));
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  EXPECT_GE(absl::Now() - start, absl::Milliseconds(100));
+  EXPECT_EQ(a.sink->finals(), 1);
+}
+
+TEST_F(SchedulerTest, FullBatchOrShutdownEndsTheWaitEarly) {
+  options_.max_batch = 2;
+  options_.max_wait = absl::Hours(1);
+  Start();
+  Client a, b;
+  ASSERT_OK(Submit(&a, 0, 1));
+  ASSERT_OK(Submit(&b, 1, 1));
+  ASSERT_TRUE(a.sink->WaitTerminal());  // would take an hour if a full batch still waited
+  ASSERT_TRUE(b.sink->WaitTerminal());
+  EXPECT_THAT(Sorted(engine_.passes()[0]), ElementsAre(0, 1));
+
+  Client lone;
+  ASSERT_OK(Submit(&lone, 2, 1));
+  scheduler_->Shutdown(true);  // drains without waiting out max_wait
+  EXPECT_EQ(lone.sink->finals(), 1);
+}
+
+TEST_F(SchedulerTest, InvalidOptionsAreRejected) {
+  BatchScheduler::Options bad = options_;
+  bad.max_batch = 0;
+  EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_batch");
+  bad = options_;
+  bad.max_queue = -1;
+  EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_queue");
+  bad = options_;
+  bad.max_wait = absl::Milliseconds(-1);
+  EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_wait");
+  EXPECT_STATUS_IS(BatchScheduler::Create(options_, nullptr), absl::StatusCode::kInvalidArgument, "engine");
+  BatchScheduler::Options defaults;  // real clock, no on_pass
+  EXPECT_OK(BatchScheduler::Create(defaults, &engine_));
+}
+
+TEST_F(SchedulerTest, ReportsPassStats) {
+  options_.max_batch = 2;
+  engine_.HoldAfter(0);
+  Start();
+  Client a, b, c, d;
+  ASSERT_OK(Submit(&a, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  absl::SleepFor(absl::Milliseconds(30));  // a lower bound on pass 1's latency, not a race
+  ASSERT_OK(Submit(&b, 1, 1));
+  ASSERT_OK(Submit(&c, 2, 1));
+  ASSERT_OK(Submit(&d, 3, 1));
+  engine_.Release();
+  scheduler_->Shutdown();  // joins the thread: every on_pass call has happened
+  const auto s = stats();
+  ASSERT_EQ(s.size(), 3u);
+  EXPECT_EQ(s[0].batch_size, 1);
+  EXPECT_EQ(s[0].queue_depth, 0);
+  EXPECT_GE(s[0].latency, absl::Milliseconds(30));
+  EXPECT_EQ(s[1].batch_size, 2);
+  EXPECT_EQ(s[1].queue_depth, 1);
+  EXPECT_EQ(s[2].batch_size, 1);
+  EXPECT_EQ(s[2].queue_depth, 0);
+  for (const auto& stat : s) EXPECT_GE(stat.latency, absl::ZeroDuration());
+}
+
+TEST_F(SchedulerTest, DestructorDrains) {
+  Start();
+  std::vector<Client> clients(5);
+  for (int i = 0; i < 5; ++i) ASSERT_OK(Submit(&clients[i], i, 50));
+  scheduler_.reset();
+  for (auto& c : clients) {
+    EXPECT_EQ(c.sink->finals(), 1);
+    EXPECT_EQ(c.log->steps, 50);
+  }
+}
+
+// Many threads, random lengths, cancellations and expired deadlines: every accepted request
+// hears exactly one terminal callback and the engine never sees a finished job.
+TEST_F(SchedulerTest, EveryAcceptedRequestCompletesExactlyOnce) {
+  options_.max_batch = 8;
+  options_.max_queue = 1000;
+  options_.max_wait = absl::Milliseconds(1);
+  Start();
+  constexpr int kThreads = 4, kPerThread = 60;
+  std::vector<Client> clients(kThreads * kPerThread);
+  std::vector<int> totals(clients.size());
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      std::mt19937 rng(t);
+      for (int k = 0; k < kPerThread; ++k) {
+        const int i = t * kPerThread + k;
+        totals[i] = 1 + static_cast<int>(rng() % 20);
+        const bool expired = i % 11 == 0 && i % 7 != 0;
+        const absl::Time deadline = expired ? clock_.Now() - absl::Seconds(1) : absl::InfiniteFuture();
+        ASSERT_OK(Submit(&clients[i], i, totals[i], /*preview_every=*/i % 3, deadline));
+        if (i % 7 == 0) clients[i].cancelled->store(true);
+        if (k % 10 == 0) absl::SleepFor(absl::Milliseconds(1));
+      }
+    });
+  }
+  for (auto& th : threads) th.join();
+  scheduler_->Shutdown(true);
+  for (size_t i = 0; i < clients.size(); ++i) {
+    RecordingSink& sink = *clients[i].sink;
+    ASSERT_EQ(sink.terminal(), 1) << "request " << i;
+    EXPECT_FALSE(sink.preview_after_terminal());
+    if (i % 7 == 0) {
+      // Cancelled right after Submit; it may have finished first.
+      if (sink.finals() == 0) {
+        EXPECT_EQ(sink.error().code(), absl::StatusCode::kCancelled);
+      }
+    } else if (i % 11 == 0) {  // expired on arrival
+      EXPECT_EQ(sink.error().code(), absl::StatusCode::kDeadlineExceeded) << "request " << i;
+      EXPECT_EQ(clients[i].log->steps, 0);
+    } else {
+      EXPECT_EQ(sink.finals(), 1) << "request " << i;
+      EXPECT_EQ(sink.final_steps(), totals[i]);
+      EXPECT_EQ(clients[i].log->steps, totals[i]);
+    }
+  }
+  EXPECT_FALSE(engine_.stepped_done_job());
+  for (const auto& pass : engine_.passes()) {
+    EXPECT_LE(pass.size(), 8u);
+    EXPECT_EQ(Sorted(pass), [&] {
+      auto v = Sorted(pass);
+      v.erase(std::unique(v.begin(), v.end()), v.end());
+      return v;
+    }()) << "a job appeared twice in one pass";
+  }
+}
+
+}  // namespace
+}  // namespace walkgen
