@@ -1,0 +1,13 @@
+# Voluntary disruptions (node drains, upgrades) keep at least one replica serving.
+apiVersion: policy/v1
+kind: PodDisruptionBudget
+metadata:
+  name: walkgen
+  labels:
+    app.kubernetes.io/name: walkgen
+spec:
+  minAvailable: 1
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: walkgen
+      app.kubernetes.io/component: server
