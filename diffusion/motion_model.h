@@ -79,6 +79,10 @@ struct GeneratedMotion {
   int step = 0, total_steps = 0;
 };
 
+// Sets LibTorch's intra-op thread count (0 keeps the default) once per process; later
+// calls do nothing (inter-op threads may only be set once).
+void SetComputeThreads(int threads);
+
 class MotionModel : public DenoiseEngine {
  public:
   // Errors: NotFound (no file), InvalidArgument naming what is wrong for a truncated,

@@ -1,0 +1,481 @@
+#include "diffusion/motion_model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "diffusion/model_impl.h"
+#include "motion/bvh.h"
+#include "motion/status_macros.h"
+
+namespace walkgen {
+
+namespace {
+constexpr char kFormat[] = "walkgen-model";
+constexpr int64_t kFormatVersion = 1;
+constexpr int kDefaultDdimSteps = 20;
+constexpr float kMaxGuidance = 10.0f;
+
+uint64_t Fnv1a(const std::string& bytes) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : bytes) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+// The step indices a job visits, descending. DDPM: every step from `start` down to 0.
+// DDIM: `steps` indices spread evenly over [0, start].
+std::vector<int> Timesteps(SamplerKind sampler, int start, int steps) {
+  std::vector<int> ts;
+  if (sampler == SamplerKind::kDdpm || steps >= start + 1) {
+    for (int t = start; t >= 0; --t) ts.push_back(t);
+    return ts;
+  }
+  for (int i = steps - 1; i >= 0; --i) {
+    const int t = steps == 1 ? start : static_cast<int>(std::lround(static_cast<double>(i) * start / (steps - 1)));
+    if (ts.empty() || ts.back() != t) ts.push_back(t);
+  }
+  return ts;
+}
+}  // namespace
+
+// One request's sampling state. Every random draw comes from `gen`, seeded from the
+// request's seed, so a sample depends only on (model, spec), never on its batch mates.
+class SampleJob : public DenoiseJob {
+ public:
+  int total_steps() const override { return static_cast<int>(timesteps.size()); }
+  int steps_done() const override { return done_steps; }
+
+  int frames = 0;
+  int content = 0, style = 0;
+  float guidance = 1.0f;
+  SamplerKind sampler = SamplerKind::kDdpm;
+  std::vector<int> timesteps;
+  int done_steps = 0;
+  at::Generator gen;
+  torch::Tensor x;       // (1, D, frames): x_t, then x_0 when done
+  torch::Tensor x0_hat;  // (1, D, frames): latest clean prediction
+  torch::Tensor noise;   // (1, D, frames): reused buffer for ancestral noise
+  RootStart start;
+};
+
+MotionModel::MotionModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+MotionModel::~MotionModel() = default;
+const ModelInfo& MotionModel::info() const { return impl_->info; }
+const ModelConfig& MotionModel::config() const { return impl_->config; }
+
+void SetComputeThreads(int threads) {
+  static std::once_flag once;
+  std::call_once(once, [threads] {
+    if (threads > 0) at::set_num_threads(threads);
+    // Inter-op parallelism is unused (one forward at a time) and may only be set once.
+    at::set_num_interop_threads(1);
+  });
+}
+
+absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::CreateRandom(const ModelConfig& config,
+                                                                       const Skeleton& skeleton,
+                                                                       const NormStats& stats, uint64_t seed) {
+  auto impl = std::make_unique<Impl>();
+  ASSIGN_OR_RETURN(impl->info.spec, FeatureSpec::ForSkeleton(skeleton));
+  impl->config = config;
+  impl->config.feature_dim = impl->info.spec.Dim();
+  if (static_cast<int>(stats.mean.size()) != impl->config.feature_dim || stats.std.size() != stats.mean.size())
+    return absl::InvalidArgumentError(absl::StrCat("normalisation statistics have ", stats.mean.size(),
+                                                   " features; the skeleton needs ", impl->config.feature_dim));
+  if (config.base_channels < 8 || config.base_channels % 4 != 0 || config.embed_dim < 4 ||
+      config.embed_dim % 2 != 0 || config.blocks_per_level < 1 || config.diffusion_steps < 2)
+    return absl::InvalidArgumentError("invalid model config");
+  try {
+    torch::manual_seed(seed);
+    impl->net = UNet1D(impl->config);
+    impl->net->eval();
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("creating the network failed: ", e.what()));
+  }
+  impl->info.skeleton = skeleton;
+  impl->info.contents = ContentNamesForModel(impl->config.num_contents);
+  impl->info.styles = StyleNamesForModel(impl->config.num_styles);
+  impl->stats = stats;
+  impl->Finish("walkgen-random");
+  return std::unique_ptr<MotionModel>(new MotionModel(std::move(impl)));
+}
+
+std::vector<std::string> ContentNamesForModel(int n) {
+  std::vector<std::string> names = ContentNames();
+  names.resize(n, "");
+  for (int i = 0; i < n; ++i)
+    if (names[i].empty()) names[i] = absl::StrCat("content-", i);
+  return names;
+}
+
+std::vector<std::string> StyleNamesForModel(int n) {
+  std::vector<std::string> names = StyleNames();
+  names.resize(n, "");
+  for (int i = 0; i < n; ++i)
+    if (names[i].empty()) names[i] = absl::StrCat("style-", i);
+  return names;
+}
+
+void MotionModel::Impl::Finish(const std::string& version) {
+  schedule = NoiseSchedule(config.diffusion_steps);
+  info.diffusion_steps = config.diffusion_steps;
+  info.version = version;
+  info.parameters = CountParameters(*net);
+  const int D = config.feature_dim;
+  mean = torch::from_blob(stats.mean.data(), {1, D, 1}, torch::kFloat32).clone();
+  std = torch::from_blob(stats.std.data(), {1, D, 1}, torch::kFloat32).clone();
+  sqrt_ab.clear();
+  sqrt_1mab.clear();
+  for (double ab : schedule.alpha_bar) {
+    sqrt_ab.push_back(std::sqrt(ab));
+    sqrt_1mab.push_back(std::sqrt(1 - ab));
+  }
+}
+
+absl::Status MotionModel::Save(const std::string& path) const {
+  try {
+    torch::serialize::OutputArchive ar;
+    ar.write("format", c10::IValue(std::string(kFormat)));
+    ar.write("format_version", c10::IValue(kFormatVersion));
+    const ModelConfig& c = impl_->config;
+    ar.write("config", torch::tensor(std::vector<int64_t>{c.feature_dim, c.num_contents, c.num_styles, c.base_channels,
+                                                          c.blocks_per_level, c.embed_dim, c.diffusion_steps}));
+    ar.write("mean", impl_->mean.flatten());
+    ar.write("std", impl_->std.flatten());
+    ar.write("contents", c10::IValue(absl::StrJoin(impl_->info.contents, "\n")));
+    ar.write("styles", c10::IValue(absl::StrJoin(impl_->info.styles, "\n")));
+    ar.write("skeleton_bvh", c10::IValue(WriteBvhHierarchy(impl_->info.skeleton)));
+    torch::serialize::OutputArchive weights;
+    impl_->net->save(weights);
+    ar.write("model", weights);
+    ar.save_to(path);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("saving model to ", path, " failed: ", e.what()));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("model file '", path, "' cannot be opened"));
+  std::stringstream buf;
+  buf << in.rdbuf();
+  const std::string bytes = buf.str();
+  if (bytes.size() < 4 || bytes.compare(0, 2, "PK") != 0)
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "' is not a walkgen model (not a LibTorch archive)"));
+  auto impl = std::make_unique<Impl>();
+  try {
+    torch::serialize::InputArchive ar;
+    std::istringstream is(bytes);
+    ar.load_from(is);
+    c10::IValue v;
+    if (!ar.try_read("format", v) || !v.isString() || v.toStringRef() != kFormat)
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "' is a LibTorch archive but not a walkgen model"));
+    if (!ar.try_read("format_version", v) || !v.isInt() || v.toInt() != kFormatVersion)
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "': unsupported walkgen model format version"));
+    torch::Tensor cfg, mean, std;
+    ar.read("config", cfg);
+    if (cfg.numel() != 7) return absl::InvalidArgumentError(absl::StrCat("'", path, "': bad config record"));
+    auto c = cfg.to(torch::kInt64);
+    ModelConfig& mc = impl->config;
+    mc.feature_dim = c[0].item<int>();
+    mc.num_contents = c[1].item<int>();
+    mc.num_styles = c[2].item<int>();
+    mc.base_channels = c[3].item<int>();
+    mc.blocks_per_level = c[4].item<int>();
+    mc.embed_dim = c[5].item<int>();
+    mc.diffusion_steps = c[6].item<int>();
+    if (mc.feature_dim <= 0 || mc.num_contents <= 0 || mc.num_styles <= 0 || mc.base_channels < 8 ||
+        mc.base_channels > 4096 || mc.blocks_per_level < 1 || mc.blocks_per_level > 16 || mc.embed_dim < 4 ||
+        mc.embed_dim > 4096 || mc.diffusion_steps < 2 || mc.diffusion_steps > 10000)
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "': config out of range"));
+    ar.read("mean", mean);
+    ar.read("std", std);
+    if (mean.numel() != mc.feature_dim || std.numel() != mc.feature_dim)
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "': normalisation statistics do not match the config"));
+    mean = mean.to(torch::kFloat32).contiguous();
+    std = std.to(torch::kFloat32).contiguous();
+    impl->stats.mean.assign(mean.data_ptr<float>(), mean.data_ptr<float>() + mc.feature_dim);
+    impl->stats.std.assign(std.data_ptr<float>(), std.data_ptr<float>() + mc.feature_dim);
+    ar.read("contents", v);
+    impl->info.contents = absl::StrSplit(v.toStringRef(), '\n');
+    ar.read("styles", v);
+    impl->info.styles = absl::StrSplit(v.toStringRef(), '\n');
+    if (static_cast<int>(impl->info.contents.size()) != mc.num_contents ||
+        static_cast<int>(impl->info.styles.size()) != mc.num_styles)
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "': label lists do not match the config"));
+    ar.read("skeleton_bvh", v);
+    absl::StatusOr<BvhClip> sk = ParseBvh(v.toStringRef() + "MOTION\nFrames: 0\nFrame Time: 0.0333333\n");
+    if (!sk.ok()) return absl::InvalidArgumentError(absl::StrCat("'", path, "': bad skeleton: ", sk.status().message()));
+    impl->info.skeleton = sk->skeleton;
+    ASSIGN_OR_RETURN(impl->info.spec, FeatureSpec::ForSkeleton(impl->info.skeleton));
+    if (impl->info.spec.Dim() != mc.feature_dim)
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "': skeleton does not match the feature size"));
+    impl->net = UNet1D(mc);
+    torch::serialize::InputArchive weights;
+    ar.read("model", weights);
+    impl->net->load(weights);
+    impl->net->eval();
+  } catch (const std::exception& e) {
+    std::string what = e.what();
+    what = what.substr(0, what.find('\n'));
+    return absl::InvalidArgumentError(
+        absl::StrCat("'", path, "' is truncated, corrupt or not a walkgen model: ", what));
+  }
+  impl->Finish(absl::StrFormat("walkgen-v1-%08x", static_cast<uint32_t>(Fnv1a(bytes))));
+  return std::unique_ptr<MotionModel>(new MotionModel(std::move(impl)));
+}
+
+absl::Status ValidateCommon(const ModelInfo& info, int style, float guidance, SamplerKind sampler) {
+  if (style < 0 || style >= static_cast<int>(info.styles.size()))
+    return absl::InvalidArgumentError(absl::StrCat("style: id ", style, " out of range [0, ", info.styles.size(), ")"));
+  if (!std::isfinite(guidance) || guidance < 0 || guidance > kMaxGuidance)
+    return absl::InvalidArgumentError(absl::StrCat("guidance: must be finite in [0, ", kMaxGuidance, "], got ", guidance));
+  if (sampler != SamplerKind::kDdpm && sampler != SamplerKind::kDdim)
+    return absl::InvalidArgumentError("sampler: unknown sampler");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec& s) const {
+  const ModelInfo& info = impl_->info;
+  const int T = impl_->config.diffusion_steps;
+  if (s.content < 0 || s.content >= static_cast<int>(info.contents.size()))
+    return absl::InvalidArgumentError(absl::StrCat("content: id ", s.content, " out of range [0, ", info.contents.size(), ")"));
+  RETURN_IF_ERROR(ValidateCommon(info, s.style, s.guidance, s.sampler));
+  if (s.frames < info.min_frames || s.frames > info.max_frames)
+    return absl::InvalidArgumentError(
+        absl::StrCat("frames: ", s.frames, " out of range [", info.min_frames, ", ", info.max_frames, "]"));
+  int steps = s.steps;
+  if (s.sampler == SamplerKind::kDdpm) {
+    if (steps != 0 && steps != T)
+      return absl::InvalidArgumentError(absl::StrCat("steps: DDPM runs all ", T, " steps; got ", steps, " (use DDIM for fewer)"));
+    steps = T;
+  } else {
+    if (steps == 0) steps = kDefaultDdimSteps;
+    if (steps < 1 || steps > T) return absl::InvalidArgumentError(absl::StrCat("steps: DDIM needs 1 to ", T, ", got ", steps));
+  }
+  auto job = std::make_unique<SampleJob>();
+  job->frames = s.frames;
+  job->content = s.content;
+  job->style = s.style;
+  job->guidance = s.guidance;
+  job->sampler = s.sampler;
+  job->timesteps = Timesteps(s.sampler, T - 1, steps);
+  try {
+    job->gen = at::detail::createCPUGenerator(s.seed);
+    const int D = impl_->config.feature_dim;
+    job->x = torch::randn({1, D, s.frames}, job->gen);
+    job->x0_hat = torch::zeros_like(job->x);
+    job->noise = torch::empty_like(job->x);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("creating a sample failed: ", e.what()));
+  }
+  return std::unique_ptr<DenoiseJob>(std::move(job));
+}
+
+int MotionModel::InferContent(const Motion& motion) const {
+  // A rule on the root trajectory, in the character's own frame: total turn beyond 60
+  // degrees is a turn; otherwise the dominant direction of travel picks walk, walk-back,
+  // walk-left or walk-right. Mirrors how the dataset's contents differ.
+  const ModelInfo& info = impl_->info;
+  absl::StatusOr<Features> f = Encode(info.spec, info.skeleton, motion);
+  if (!f.ok()) return 0;
+  double turn = 0, lateral = 0, forward = 0;
+  for (int i = 0; i + 1 < f->num_frames; ++i) {
+    turn += f->Row(i)[3];
+    lateral += f->Row(i)[1];
+    forward += f->Row(i)[2];
+  }
+  auto id = [&](const char* name) {
+    for (size_t i = 0; i < info.contents.size(); ++i)
+      if (info.contents[i] == name) return static_cast<int>(i);
+    return 0;
+  };
+  constexpr double kTurn = 60.0 * M_PI / 180.0;
+  if (turn > kTurn) return id("walk-turn-left");
+  if (turn < -kTurn) return id("walk-turn-right");
+  if (std::abs(lateral) > std::abs(forward)) return lateral > 0 ? id("walk-left") : id("walk-right");
+  return forward < 0 ? id("walk-back") : id("walk");
+}
+
+absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const TransferSpec& s) const {
+  const ModelInfo& info = impl_->info;
+  const int T = impl_->config.diffusion_steps;
+  RETURN_IF_ERROR(ValidateCommon(info, s.style, s.guidance, s.sampler));
+  if (!std::isfinite(s.strength) || s.strength <= 0 || s.strength > 1)
+    return absl::InvalidArgumentError(absl::StrCat("strength: must be in (0, 1], got ", s.strength));
+  if (s.input.num_joints != info.skeleton.NumJoints())
+    return absl::InvalidArgumentError(absl::StrCat("input: motion has ", s.input.num_joints, " joints; the model skeleton has ",
+                                                   info.skeleton.NumJoints()));
+  if (s.input.num_frames < info.min_frames || s.input.num_frames > info.max_frames)
+    return absl::InvalidArgumentError(absl::StrCat("input: ", s.input.num_frames, " frames, out of range [", info.min_frames,
+                                                   ", ", info.max_frames, "]"));
+  int content = s.content;
+  if (content < 0) content = InferContent(s.input);
+  if (content >= static_cast<int>(info.contents.size()))
+    return absl::InvalidArgumentError(absl::StrCat("content: id ", content, " out of range"));
+  ASSIGN_OR_RETURN(Features feat, Encode(info.spec, info.skeleton, s.input));
+  impl_->stats.Normalize(&feat);
+
+  const int start = std::clamp(static_cast<int>(std::lround(s.strength * T)), 1, T) - 1;
+  auto job = std::make_unique<SampleJob>();
+  job->frames = s.input.num_frames;
+  job->content = content;
+  job->style = s.style;
+  job->guidance = s.guidance;
+  job->sampler = s.sampler;
+  job->timesteps =
+      Timesteps(s.sampler, start, std::max(1, static_cast<int>(std::lround(kDefaultDdimSteps * s.strength))));
+  job->start = InitialRoot(info.spec, info.skeleton, s.input);
+  try {
+    const int D = impl_->config.feature_dim;
+    job->gen = at::detail::createCPUGenerator(s.seed);
+    // feat.data is frames x D; the network wants (1, D, frames).
+    auto x0 = torch::from_blob(feat.data.data(), {1, job->frames, D}, torch::kFloat32).permute({0, 2, 1}).contiguous();
+    auto eps = torch::randn({1, D, job->frames}, job->gen);
+    job->x = impl_->sqrt_ab[start] * x0 + impl_->sqrt_1mab[start] * eps;
+    job->x0_hat = x0.clone();
+    job->noise = torch::empty_like(job->x);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("creating a transfer failed: ", e.what()));
+  }
+  return std::unique_ptr<DenoiseJob>(std::move(job));
+}
+
+absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
+  if (jobs.empty()) return absl::OkStatus();
+  try {
+    c10::InferenceMode guard;
+    return impl_->StepBatch(jobs);
+  } catch (const std::exception& e) {
+    std::string what = e.what();
+    return absl::InternalError(absl::StrCat("denoising pass failed: ", what.substr(0, what.find('\n'))));
+  }
+}
+
+absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
+  const int D = config.feature_dim;
+  int rows = 0, lmax = 0;
+  for (DenoiseJob* j : jobs) {
+    auto* job = static_cast<SampleJob*>(j);
+    if (job->done()) return absl::InternalError("Step called with a finished job");
+    rows += job->guidance != 1.0f ? 2 : 1;
+    lmax = std::max(lmax, job->frames);
+  }
+  const int L = PaddedLength(lmax);
+  // The batch buffers persist between passes and only grow, so steady-state passes
+  // allocate nothing here.
+  if (in_x.size(0) < rows || in_x.size(2) < L) {
+    const int64_t r = std::max<int64_t>(rows, in_x.defined() ? in_x.size(0) : 0);
+    const int64_t l = std::max<int64_t>(L, in_x.defined() ? in_x.size(2) : 0);
+    in_x = torch::zeros({r, D, l});
+    in_mask = torch::zeros({r, 1, l});
+    in_t = torch::zeros({r}, torch::kInt64);
+    in_c = torch::zeros({r}, torch::kInt64);
+    in_s = torch::zeros({r}, torch::kInt64);
+  }
+  auto x = in_x.narrow(0, 0, rows).narrow(2, 0, L);
+  auto mask = in_mask.narrow(0, 0, rows).narrow(2, 0, L);
+  x.zero_();
+  mask.zero_();
+  auto t_acc = in_t.accessor<int64_t, 1>();
+  auto c_acc = in_c.accessor<int64_t, 1>();
+  auto s_acc = in_s.accessor<int64_t, 1>();
+  int r = 0;
+  for (DenoiseJob* j : jobs) {
+    auto* job = static_cast<SampleJob*>(j);
+    const int t = job->timesteps[job->done_steps];
+    const int copies = job->guidance != 1.0f ? 2 : 1;
+    for (int k = 0; k < copies; ++k, ++r) {
+      x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
+      mask[r].narrow(1, 0, job->frames).fill_(1.0f);
+      t_acc[r] = t;
+      // The second copy is the unconditional branch of classifier-free guidance.
+      c_acc[r] = k == 0 ? job->content : config.num_contents;
+      s_acc[r] = k == 0 ? job->style : config.num_styles;
+    }
+  }
+  auto eps_all = net->forward(x, in_t.narrow(0, 0, rows), in_c.narrow(0, 0, rows), in_s.narrow(0, 0, rows), mask);
+
+  r = 0;
+  for (DenoiseJob* j : jobs) {
+    auto* job = static_cast<SampleJob*>(j);
+    auto eps = eps_all[r].narrow(1, 0, job->frames).unsqueeze(0);
+    if (job->guidance != 1.0f) {
+      auto eps_u = eps_all[r + 1].narrow(1, 0, job->frames).unsqueeze(0);
+      eps = eps_u + job->guidance * (eps - eps_u);
+      r += 2;
+    } else {
+      r += 1;
+    }
+    const int t = job->timesteps[job->done_steps];
+    const bool last = job->done_steps + 1 == job->total_steps();
+    const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
+    // x0 = (x_t - sqrt(1 - ab) eps) / sqrt(ab), clipped: normalised features beyond +-6 std
+    // never occur in the data and only feed instability back into the chain.
+    job->x0_hat = ((job->x - sqrt_1mab[t] * eps) / sqrt_ab[t]).clamp_(-6.0, 6.0);
+    const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
+    if (job->sampler == SamplerKind::kDdpm) {
+      // Posterior q(x_{t-1} | x_t, x0) of Ho et al. with the clipped x0.
+      const double ab = schedule.alpha_bar[t], beta = schedule.beta[t];
+      const double c0 = std::sqrt(ab_prev) * beta / (1 - ab);
+      const double ct = std::sqrt(1 - beta) * (1 - ab_prev) / (1 - ab);
+      job->x = c0 * job->x0_hat + ct * job->x;
+      if (!last) {
+        const double var = beta * (1 - ab_prev) / (1 - ab);
+        job->noise.normal_(0.0, 1.0, job->gen);
+        job->x.add_(job->noise, std::sqrt(var));
+      }
+    } else {
+      // DDIM, eta = 0: re-derive eps from the clipped x0 so both stay consistent.
+      auto eps_c = (job->x - sqrt_ab[t] * job->x0_hat) / sqrt_1mab[t];
+      job->x = std::sqrt(ab_prev) * job->x0_hat + std::sqrt(1 - ab_prev) * eps_c;
+    }
+    if (last) job->x0_hat = job->x;
+    ++job->done_steps;
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j) const {
+  const auto& job = static_cast<const SampleJob&>(j);
+  GeneratedMotion out;
+  try {
+    c10::InferenceMode guard;
+    auto x = (job.x0_hat * impl_->std + impl_->mean)[0].t().contiguous();  // (frames, D)
+    Features f;
+    f.num_frames = job.frames;
+    f.dim = impl_->config.feature_dim;
+    f.data.assign(x.data_ptr<float>(), x.data_ptr<float>() + x.numel());
+    out.motion = walkgen::Decode(impl_->info.spec, impl_->info.skeleton, f, job.start, 1.0 / impl_->info.fps);
+    out.contacts.resize(static_cast<size_t>(job.frames) * 4);
+    const int off = impl_->info.spec.ContactOffset();
+    for (int i = 0; i < job.frames; ++i)
+      for (int c = 0; c < 4; ++c) out.contacts[i * 4 + c] = std::clamp(f.Row(i)[off + c], 0.0f, 1.0f);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("decoding failed: ", e.what()));
+  }
+  out.content = job.content;
+  out.style = job.style;
+  out.step = job.done_steps;
+  out.total_steps = job.total_steps();
+  return out;
+}
+
+absl::StatusOr<GeneratedMotion> MotionModel::Generate(const SampleSpec& spec) {
+  ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, NewJob(spec));
+  DenoiseJob* p = job.get();
+  while (!p->done()) RETURN_IF_ERROR(Step(absl::MakeSpan(&p, 1)));
+  return Decode(*p);
+}
+
+}  // namespace walkgen

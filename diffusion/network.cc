@@ -1,0 +1,168 @@
+#include "diffusion/network.h"
+
+#include <cmath>
+
+namespace walkgen {
+namespace F = torch::nn::functional;
+
+MaskedGroupNormImpl::MaskedGroupNormImpl(int g, int channels) : groups(g) {
+  weight = register_parameter("weight", torch::ones({channels}));
+  bias = register_parameter("bias", torch::zeros({channels}));
+}
+
+torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::Tensor& mask) {
+  const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
+  auto xg = x.view({B, groups, C / groups, L});
+  auto m = mask.view({B, 1, 1, L});
+  auto count = (m.sum({2, 3}, true) * (C / groups)).clamp_min(1.0);
+  auto mean = (xg * m).sum({2, 3}, true) / count;
+  auto centered = (xg - mean) * m;
+  auto var = centered.pow(2).sum({2, 3}, true) / count;
+  auto y = (centered * torch::rsqrt(var + 1e-5)).view({B, C, L});
+  return y * weight.view({1, C, 1}) + bias.view({1, C, 1});
+}
+
+static int Groups(int channels) {
+  for (int g : {32, 16, 8, 4, 2})
+    if (channels % g == 0 && channels / g >= 4) return g;
+  return 1;
+}
+
+ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
+  norm1 = register_module("norm1", MaskedGroupNorm(Groups(in), in));
+  conv1 = register_module("conv1", torch::nn::Conv1d(torch::nn::Conv1dOptions(in, out, 3).padding(1)));
+  norm2 = register_module("norm2", MaskedGroupNorm(Groups(out), out));
+  conv2 = register_module("conv2", torch::nn::Conv1d(torch::nn::Conv1dOptions(out, out, 3).padding(1)));
+  film = register_module("film", torch::nn::Linear(cond_dim, 2 * out));
+  if (in != out) skip = register_module("skip", torch::nn::Conv1d(torch::nn::Conv1dOptions(in, out, 1)));
+  // Start each block as (nearly) the identity: a standard trick that stabilises deep U-Nets.
+  torch::NoGradGuard ng;
+  conv2->weight.mul_(0.1);
+  film->weight.zero_();
+  film->bias.zero_();
+}
+
+torch::Tensor ResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask) {
+  auto h = conv1(torch::silu(norm1(x, mask))) * mask;
+  auto ss = film(cond).unsqueeze(-1).chunk(2, 1);
+  h = norm2(h, mask) * (1 + ss[0]) + ss[1];
+  h = conv2(torch::silu(h)) * mask;
+  auto s = skip ? skip(x) : x;
+  return (s + h) * mask;
+}
+
+UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
+  const int C = c.base_channels, E = c.embed_dim;
+  widths = {C, C * 3 / 2, C * 2};
+  content_embed = register_module("content_embed", torch::nn::Embedding(c.num_contents + 1, E));
+  style_embed = register_module("style_embed", torch::nn::Embedding(c.num_styles + 1, E));
+  cond_mlp = register_module("cond_mlp", torch::nn::Sequential(torch::nn::Linear(3 * E, 2 * E), torch::nn::SiLU(),
+                                                               torch::nn::Linear(2 * E, 2 * E)));
+  const int cond_dim = 2 * E;
+  in_conv = register_module("in_conv", torch::nn::Conv1d(torch::nn::Conv1dOptions(c.feature_dim, C, 3).padding(1)));
+  down_blocks = register_module("down_blocks", torch::nn::ModuleList());
+  up_blocks = register_module("up_blocks", torch::nn::ModuleList());
+  downsamples = register_module("downsamples", torch::nn::ModuleList());
+  upsamples = register_module("upsamples", torch::nn::ModuleList());
+  int ch = C;
+  for (size_t level = 0; level < widths.size(); ++level) {
+    for (int b = 0; b < c.blocks_per_level; ++b) {
+      down_blocks->push_back(ResBlock(ch, widths[level], cond_dim));
+      ch = widths[level];
+    }
+    if (level + 1 < widths.size())
+      downsamples->push_back(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, ch, 3).stride(2).padding(1)));
+  }
+  mid1 = register_module("mid1", ResBlock(ch, ch, cond_dim));
+  mid2 = register_module("mid2", ResBlock(ch, ch, cond_dim));
+  for (int level = static_cast<int>(widths.size()) - 1; level >= 0; --level) {
+    for (int b = 0; b < c.blocks_per_level; ++b) {
+      // The first block of each level takes the skip connection from the down path.
+      const int in = (b == 0) ? ch + widths[level] : ch;
+      up_blocks->push_back(ResBlock(in, widths[level], cond_dim));
+      ch = widths[level];
+    }
+    if (level > 0)
+      upsamples->push_back(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, widths[level - 1], 3).padding(1)));
+    if (level > 0) ch = widths[level - 1];
+  }
+  out_norm = register_module("out_norm", MaskedGroupNorm(Groups(ch), ch));
+  out_conv = register_module("out_conv", torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, c.feature_dim, 3).padding(1)));
+  torch::NoGradGuard ng;
+  out_conv->weight.zero_();
+  out_conv->bias.zero_();
+}
+
+static torch::Tensor TimestepEmbedding(const torch::Tensor& t, int dim) {
+  const int half = dim / 2;
+  auto freqs = torch::exp(-std::log(10000.0) * torch::arange(half, torch::kFloat32) / half);
+  auto args = t.to(torch::kFloat32).unsqueeze(1) * freqs.unsqueeze(0);
+  return torch::cat({torch::sin(args), torch::cos(args)}, 1);
+}
+
+torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t, const torch::Tensor& content,
+                                  const torch::Tensor& style, const torch::Tensor& mask) {
+  auto cond = cond_mlp->forward(
+      torch::cat({TimestepEmbedding(t, config.embed_dim), content_embed(content), style_embed(style)}, 1));
+  cond = torch::silu(cond);
+
+  std::vector<torch::Tensor> masks = {mask};
+  std::vector<torch::Tensor> skips;
+  auto h = in_conv(x) * mask;
+  size_t bi = 0;
+  const size_t levels = widths.size();
+  for (size_t level = 0; level < levels; ++level) {
+    const auto& m = masks[level];
+    for (int b = 0; b < config.blocks_per_level; ++b) h = down_blocks[bi++]->as<ResBlock>()->forward(h, cond, m);
+    skips.push_back(h);
+    if (level + 1 < levels) {
+      h = downsamples[level]->as<torch::nn::Conv1d>()->forward(h);
+      // Frame j of the coarser level covers frames 2j and 2j+1; it is valid if 2j is.
+      masks.push_back(masks[level].index({torch::indexing::Slice(), torch::indexing::Slice(),
+                                          torch::indexing::Slice(0, torch::indexing::None, 2)}));
+      h = h * masks.back();
+    }
+  }
+  h = mid1(h, cond, masks.back());
+  h = mid2(h, cond, masks.back());
+  bi = 0;
+  size_t ui = 0;
+  for (int level = static_cast<int>(levels) - 1; level >= 0; --level) {
+    const auto& m = masks[level];
+    for (int b = 0; b < config.blocks_per_level; ++b) {
+      if (b == 0) h = torch::cat({h, skips[level]}, 1);
+      h = up_blocks[bi++]->as<ResBlock>()->forward(h, cond, m);
+    }
+    if (level > 0) {
+      const auto& finer = masks[level - 1];
+      h = F::interpolate(h, F::InterpolateFuncOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest));
+      h = h.narrow(2, 0, finer.size(2));
+      h = upsamples[ui++]->as<torch::nn::Conv1d>()->forward(h) * finer;
+    }
+  }
+  return out_conv(torch::silu(out_norm(h, mask))) * mask;
+}
+
+NoiseSchedule::NoiseSchedule(int steps) : T(steps) {
+  auto f = [&](double t) {
+    const double s = 0.008;
+    const double c = std::cos((t / T + s) / (1 + s) * M_PI / 2);
+    return c * c;
+  };
+  beta.resize(T);
+  alpha_bar.resize(T);
+  double prod = 1.0;
+  for (int t = 0; t < T; ++t) {
+    beta[t] = std::min(1.0 - f(t + 1) / f(t), 0.999);
+    prod *= 1.0 - beta[t];
+    alpha_bar[t] = prod;
+  }
+}
+
+int64_t CountParameters(torch::nn::Module& m) {
+  int64_t n = 0;
+  for (const auto& p : m.parameters()) n += p.numel();
+  return n;
+}
+
+}  // namespace walkgen

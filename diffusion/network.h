@@ -1,0 +1,73 @@
+// The denoiser eps_theta(x_t, t, c, s): a 1D-convolution U-Net over time with FiLM
+// conditioning, and the cosine noise schedule. Internal to diffusion/ (includes LibTorch).
+//
+// Why a conv U-Net: it is translation-equivariant in time, so it generalises from 48-160
+// frame training windows to 16-600 frame requests, and convolutions run through oneDNN at
+// 130-260 GFLOP/s on this CPU, far above what attention over 600 frames would get.
+//
+// Exact masking: samples of different lengths share one forward. Every layer zeroes frames
+// past a sample's length, and the group norms take their statistics over valid frames only,
+// so a sample's output does not depend on how far it was padded (float rounding aside).
+#pragma once
+
+#include <vector>
+
+#include "diffusion/motion_model.h"
+#include "diffusion/torch_includes.h"
+
+namespace walkgen {
+
+// Group norm whose statistics ignore masked frames. x: (B, C, L), mask: (B, 1, L).
+struct MaskedGroupNormImpl : torch::nn::Module {
+  MaskedGroupNormImpl(int groups, int channels);
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& mask);
+  int groups;
+  torch::Tensor weight, bias;
+};
+TORCH_MODULE(MaskedGroupNorm);
+
+// GN -> SiLU -> conv -> GN with FiLM (scale, shift from the condition) -> SiLU -> conv, plus
+// a skip projection.
+struct ResBlockImpl : torch::nn::Module {
+  ResBlockImpl(int in, int out, int cond_dim);
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask);
+  MaskedGroupNorm norm1{nullptr}, norm2{nullptr};
+  torch::nn::Conv1d conv1{nullptr}, conv2{nullptr}, skip{nullptr};
+  torch::nn::Linear film{nullptr};
+};
+TORCH_MODULE(ResBlock);
+
+struct UNet1DImpl : torch::nn::Module {
+  explicit UNet1DImpl(const ModelConfig& config);
+  // x: (B, D, L) noisy normalised features; t: (B) int64 step indices in [0, T);
+  // content, style: (B) int64, with num_contents / num_styles meaning "null" (dropped);
+  // mask: (B, 1, L) 1 for valid frames. L must be a multiple of 4. Returns eps, (B, D, L).
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& t, const torch::Tensor& content,
+                        const torch::Tensor& style, const torch::Tensor& mask);
+
+  ModelConfig config;
+  torch::nn::Embedding content_embed{nullptr}, style_embed{nullptr};
+  torch::nn::Sequential cond_mlp{nullptr};
+  torch::nn::Conv1d in_conv{nullptr}, out_conv{nullptr};
+  torch::nn::ModuleList down_blocks{nullptr}, up_blocks{nullptr}, downsamples{nullptr}, upsamples{nullptr};
+  ResBlock mid1{nullptr}, mid2{nullptr};
+  MaskedGroupNorm out_norm{nullptr};
+  std::vector<int> widths;
+};
+TORCH_MODULE(UNet1D);
+
+// Cosine schedule (Nichol & Dhariwal 2021) with T steps: betas clipped at 0.999.
+struct NoiseSchedule {
+  explicit NoiseSchedule(int T);
+  int T;
+  std::vector<double> beta, alpha_bar;  // index t = 0..T-1; alpha_bar[t] = prod_{s<=t} (1 - beta[s])
+  double AlphaBarPrev(int t) const { return t > 0 ? alpha_bar[t - 1] : 1.0; }
+};
+
+// Frames rounded up to what the U-Net needs (a multiple of 4).
+inline int PaddedLength(int frames) { return (frames + 3) / 4 * 4; }
+
+// Number of trainable parameters.
+int64_t CountParameters(torch::nn::Module& m);
+
+}  // namespace walkgen
