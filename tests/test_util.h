@@ -31,10 +31,10 @@ inline std::string DataDir() {
 #define EXPECT_OK(expr) EXPECT_TRUE(::walkgen::testing::GetStatus(expr).ok()) << ::walkgen::testing::GetStatus(expr)
 #define ASSERT_OK(expr) ASSERT_TRUE(::walkgen::testing::GetStatus(expr).ok()) << ::walkgen::testing::GetStatus(expr)
 // Asserts the status code and that the message contains `substr`.
-#define EXPECT_STATUS(expr, code, substr)                                         \
+#define EXPECT_STATUS(expr, want_code, substr)                                    \
   do {                                                                            \
     const ::absl::Status _st = ::walkgen::testing::GetStatus(expr);               \
-    EXPECT_EQ(_st.code(), code) << _st;                                           \
+    EXPECT_EQ(_st.code(), want_code) << _st;                                      \
     EXPECT_NE(std::string(_st.message()).find(substr), std::string::npos) << _st; \
   } while (0)
 
