@@ -1,0 +1,709 @@
+// walkgen: command-line client for the walkgen server (see client/README.md).
+#include <signal.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <random>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/match.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/clock.h"
+#include "client/client.h"
+#include "client/pose_io.h"
+#include "client/preview.h"
+
+namespace walkgen {
+namespace {
+
+// Exit codes (documented in --help and client/README.md).
+constexpr int kExitOk = 0;
+constexpr int kExitFile = 1;         // a local file could not be read or written
+constexpr int kExitUsage = 2;        // bad arguments, or the server rejected the request
+constexpr int kExitUnreachable = 3;  // server unreachable/unavailable, or timed out
+constexpr int kExitBusy = 4;         // server queue full
+constexpr int kExitServer = 5;       // any other server error
+constexpr int kExitInterrupted = 130;
+
+constexpr char kHelp[] = R"(walkgen: styled walking motion from a walkgen server
+
+usage: walkgen [global options] <command> [options]
+
+commands:
+  catalog                 contents, styles, skeleton and limits of the server
+  health                  check that the server is serving
+  synth                   synthesize walks and write them as BVH, JSON or CSV
+  transfer                restyle a BVH clip
+  preview FILE.bvh        render a PNG filmstrip of a BVH file (no server needed)
+  help [command]          this text, or a command's options
+
+global options (anywhere on the line):
+  --server HOST:PORT      server address (default $WALKGEN_SERVER or localhost:50051)
+  --timeout SECONDS       deadline per request, retries included (default 120)
+  --tls                   connect with TLS (system root certificates)
+  --tls-roots FILE.pem    root certificates for TLS (implies --tls)
+  --quiet                 no progress bar and no summary lines
+  -h, --help              help
+
+exit codes:
+  0    success
+  1    a local file could not be read or written (missing, unparseable, no permission)
+  2    invalid arguments: a bad command line, or the server rejected the request
+       (the server's message is shown, e.g. an unknown style)
+  3    server unreachable or unavailable, or no answer within --timeout
+  4    server busy (its queue is full; retry later)
+  5    any other server error
+  130  interrupted (Ctrl-C); the server drops the request
+)";
+
+constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [options] -o OUT
+
+  --content NAME|ID       what the walk does, e.g. walk-turn-left (see `walkgen catalog`)
+  --style NAME|ID         how it looks, e.g. elderly
+  --seconds S | --frames N  length (default 4 seconds), within the catalog limits
+  --seed N                random seed (default: the server picks; with --count a random base)
+  --sampler ddpm|ddim     ddpm runs all T steps; ddim runs --steps (default 20)
+  --steps N               denoising steps (ddim only; 0 = sampler default)
+  --guidance G            classifier-free guidance scale in [0, 10] (default 1)
+  --count N               N variations with seeds seed..seed+N-1, written to OUT_000.ext ...
+  -o, --output FILE       .bvh, .json (poses and joint positions) or .csv (joint positions)
+  --format bvh|json|csv   override the format the extension implies
+  --preview FILE.png      also render a preview filmstrip (1200x400 PNG)
+)";
+
+constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --style S [options] -o OUT
+
+  --input FILE.bvh        motion on the model skeleton (e.g. a synth output or a dataset clip)
+  --style NAME|ID         target style
+  --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.5)
+  --content NAME|ID       content; default infers it from the input's root path
+  --seed N  --sampler ddpm|ddim  --guidance G
+  -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
+)";
+
+constexpr char kPreviewHelp[] = R"(usage: walkgen preview FILE.bvh -o FILE.png [--figures N]
+
+  Renders N (default 8) evenly spaced stick-figure poses seen from the side (left limbs
+  blue, right limbs red, feet in contact orange) and the root path seen from above, as a
+  1200x400 PNG. Needs no server.
+)";
+
+// ---------------------------------------------------------------------------------------
+// Command line
+
+struct Args {
+  std::string command;
+  std::vector<std::string> positional;
+  std::map<std::string, std::string> values;  // option -> value ("" for flags)
+  bool Has(const std::string& k) const { return values.count(k) > 0; }
+  std::string Get(const std::string& k, const std::string& def = "") const {
+    auto it = values.find(k);
+    return it == values.end() ? def : it->second;
+  }
+};
+
+const std::set<std::string>& GlobalFlags() {
+  static const auto* s = new std::set<std::string>{"tls", "quiet", "help"};
+  return *s;
+}
+const std::set<std::string>& GlobalValues() {
+  static const auto* s = new std::set<std::string>{"server", "timeout", "tls-roots"};
+  return *s;
+}
+const std::map<std::string, std::set<std::string>>& CommandOptions() {
+  static const auto* m = new std::map<std::string, std::set<std::string>>{
+      {"catalog", {}},
+      {"health", {}},
+      {"help", {}},
+      {"synth",
+       {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "count", "output", "format",
+        "preview"}},
+      {"transfer",
+       {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview"}},
+      {"preview", {"output", "figures"}},
+  };
+  return *m;
+}
+
+// Returns an error message, or "" on success.
+std::string ParseArgs(int argc, char** argv, Args* args) {
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "-h") a = "--help";
+    if (a == "-o") a = "--output";
+    if (a.size() > 2 && a.compare(0, 2, "--") == 0) {
+      std::string name = a.substr(2), value;
+      bool inline_value = false;
+      if (size_t eq = name.find('='); eq != std::string::npos) {
+        value = name.substr(eq + 1);
+        name = name.substr(0, eq);
+        inline_value = true;
+      }
+      const bool flag = GlobalFlags().count(name) > 0;
+      bool known = flag || GlobalValues().count(name) > 0;
+      if (!known) {
+        auto it = CommandOptions().find(args->command);
+        known = it != CommandOptions().end() && it->second.count(name) > 0;
+      }
+      if (!known) {
+        if (args->command.empty())
+          return absl::StrCat("unknown option --", name, " before the command (see walkgen --help)");
+        return absl::StrCat("unknown option --", name, " for '", args->command, "' (see walkgen help ", args->command,
+                            ")");
+      }
+      if (flag) {
+        if (inline_value) return absl::StrCat("--", name, " takes no value");
+      } else if (!inline_value) {
+        if (i + 1 >= argc) return absl::StrCat("--", name, " needs a value");
+        value = argv[++i];
+      }
+      if (args->values.count(name)) return absl::StrCat("--", name, " given twice");
+      args->values[name] = value;
+    } else if (args->command.empty()) {
+      if (!CommandOptions().count(a)) return absl::StrCat("unknown command '", a, "' (see walkgen --help)");
+      args->command = a;
+    } else {
+      args->positional.push_back(a);
+    }
+  }
+  return "";
+}
+
+// Reads typed option values; the first problem is kept and reported as a usage error.
+class Options {
+ public:
+  explicit Options(const Args& args) : args_(args) {}
+  bool Has(const std::string& k) const { return args_.Has(k); }
+  std::string Get(const std::string& k, const std::string& def = "") const { return args_.Get(k, def); }
+
+  template <typename T>
+  T Number(const std::string& key, T lo, T hi, T def) {
+    if (!args_.Has(key)) return def;
+    const std::string s = args_.Get(key);
+    bool ok;
+    T v{};
+    if constexpr (std::is_floating_point<T>::value) {
+      double d;
+      ok = absl::SimpleAtod(s, &d) && std::isfinite(d);
+      v = static_cast<T>(d);
+    } else {
+      ok = absl::SimpleAtoi(s, &v);
+    }
+    if (!ok || v < lo || v > hi) {
+      Error(absl::StrCat("--", key, " must be a number in [", lo, ", ", hi, "]; was '", s, "'"));
+      return def;
+    }
+    return v;
+  }
+  void Require(const std::string& key, absl::string_view why = "") {
+    if (!args_.Has(key)) Error(absl::StrCat("--", key, " is required", why));
+  }
+  void Error(absl::string_view message) {
+    if (error_.empty()) error_ = std::string(message);
+  }
+  bool ok() const { return error_.empty(); }
+  const std::string& error() const { return error_; }
+
+ private:
+  const Args& args_;
+  std::string error_;
+};
+
+// ---------------------------------------------------------------------------------------
+// Errors and exits
+
+int ExitCodeFor(const absl::Status& st) {
+  switch (st.code()) {
+    case absl::StatusCode::kInvalidArgument:
+    case absl::StatusCode::kNotFound:
+    case absl::StatusCode::kOutOfRange:
+    case absl::StatusCode::kFailedPrecondition:
+      return kExitUsage;
+    case absl::StatusCode::kUnavailable:
+    case absl::StatusCode::kDeadlineExceeded:
+      return kExitUnreachable;
+    case absl::StatusCode::kResourceExhausted:
+      return kExitBusy;
+    case absl::StatusCode::kCancelled:
+      return kExitInterrupted;
+    default:
+      return kExitServer;
+  }
+}
+
+int Fail(int code, absl::string_view message) {
+  std::cerr << "walkgen: error: " << message << "\n";
+  return code;
+}
+
+int FailUsage(const Args& args, absl::string_view message) {
+  return Fail(kExitUsage, absl::StrCat(message, " (see walkgen help ", args.command, ")"));
+}
+
+// A server status: its code picks the exit; the message is shown as the server sent it.
+int FailServer(const absl::Status& st) {
+  const int code = ExitCodeFor(st);
+  if (code == kExitInterrupted) return Fail(code, "interrupted");
+  if (code == kExitUsage) return Fail(code, absl::StrCat("the server rejected the request: ", st.message()));
+  if (code == kExitBusy) return Fail(code, absl::StrCat("the server is busy, retry later: ", st.message()));
+  return Fail(code, st.message());
+}
+
+std::atomic<bool> g_interrupted{false};
+extern "C" void OnSigint(int) { g_interrupted.store(true); }
+
+// Forwards Ctrl-C to a cancel token (a signal handler may not take the token's mutex).
+class InterruptWatcher {
+ public:
+  explicit InterruptWatcher(CancelToken* token) : token_(token) {
+    struct sigaction sa {};
+    sa.sa_handler = &OnSigint;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, nullptr);
+    sigaction(SIGTERM, &sa, nullptr);
+    thread_ = std::thread([this] {
+      while (!stop_.load()) {
+        if (g_interrupted.load()) {
+          token_->Cancel();
+          return;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      }
+    });
+  }
+  ~InterruptWatcher() {
+    stop_.store(true);
+    thread_.join();
+  }
+
+ private:
+  CancelToken* token_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
+// ---------------------------------------------------------------------------------------
+// Progress bar (stderr, terminals only)
+
+class Progress {
+ public:
+  Progress(bool enabled, int jobs, int estimated_steps, std::string label)
+      : enabled_(enabled), done_(jobs, 0), total_(jobs, estimated_steps), label_(std::move(label)),
+        start_(absl::Now()) {}
+
+  void Update(int job, int done, int total) {
+    if (!enabled_) return;
+    absl::MutexLock lock(&mu_);
+    if (total > 0) total_[job] = total;
+    done_[job] = std::max(done_[job], std::min(done, total_[job]));
+    const absl::Time now = absl::Now();
+    if (now - last_draw_ < absl::Milliseconds(100) && done < total) return;
+    last_draw_ = now;
+    Draw(now);
+  }
+  void Finish() {
+    if (!enabled_) return;
+    absl::MutexLock lock(&mu_);
+    if (drawn_) std::fputs("\n", stderr);
+  }
+
+ private:
+  void Draw(absl::Time now) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    long done = 0, total = 0;
+    for (size_t i = 0; i < done_.size(); ++i) {
+      done += done_[i];
+      total += total_[i];
+    }
+    constexpr int kWidth = 30;
+    const int fill = total > 0 ? static_cast<int>(kWidth * done / total) : 0;
+    const double elapsed = absl::ToDoubleSeconds(now - start_);
+    std::string eta = "--:--";
+    if (done > 0 && total > done) eta = Clock(elapsed * (total - done) / done);
+    if (total > 0 && done >= total) eta = "00:00";
+    std::fprintf(stderr, "\r\x1b[K%s [%s%s] %ld/%ld steps  %s elapsed  ETA %s", label_.c_str(),
+                 std::string(fill, '#').c_str(), std::string(kWidth - fill, '.').c_str(), done, total,
+                 Clock(elapsed).c_str(), eta.c_str());
+    std::fflush(stderr);
+    drawn_ = true;
+  }
+  static std::string Clock(double s) {
+    const long t = static_cast<long>(s + 0.5);
+    return absl::StrFormat("%02ld:%02ld", t / 60, t % 60);
+  }
+
+  const bool enabled_;
+  absl::Mutex mu_;
+  std::vector<int> done_ ABSL_GUARDED_BY(mu_);
+  std::vector<int> total_ ABSL_GUARDED_BY(mu_);
+  const std::string label_;
+  const absl::Time start_;
+  absl::Time last_draw_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
+  bool drawn_ ABSL_GUARDED_BY(mu_) = false;
+};
+
+// ---------------------------------------------------------------------------------------
+// Commands
+
+struct Context {
+  const Args& args;
+  bool quiet = false;
+  std::unique_ptr<WalkGenClient> client;
+};
+
+WalkGenClient::Options ClientOptions(Options& opt) {
+  WalkGenClient::Options o;
+  const char* env = std::getenv("WALKGEN_SERVER");
+  o.target = opt.Get("server", env != nullptr && *env ? env : "localhost:50051");
+  o.timeout = absl::Seconds(opt.Number<double>("timeout", 0.001, 86400.0, 120.0));
+  o.tls = opt.Has("tls") || opt.Has("tls-roots");
+  o.tls_root_certs_path = opt.Get("tls-roots");
+  return o;
+}
+
+// Creates the client (no connection yet: the first call makes it).
+int Connect(Context& ctx, const WalkGenClient::Options& options) {
+  absl::StatusOr<std::unique_ptr<WalkGenClient>> client = WalkGenClient::Create(options);
+  if (!client.ok())
+    return Fail(client.status().code() == absl::StatusCode::kNotFound ? kExitFile : kExitUsage,
+                client.status().message());
+  ctx.client = *std::move(client);
+  return kExitOk;
+}
+
+std::string Pad(absl::string_view s, size_t w) {
+  std::string out(s);
+  if (out.size() < w) out.append(w - out.size(), ' ');
+  return out;
+}
+
+int RunCatalog(Context& ctx) {
+  absl::StatusOr<v1::Catalog> cat = ctx.client->GetCatalog();
+  if (!cat.ok()) return FailServer(cat.status());
+  const v1::Limits& l = cat->limits();
+  const double fps = cat->fps() > 0 ? cat->fps() : 30;
+  std::cout << "server    " << ctx.client->options().target << "\n"
+            << "model     " << cat->model_version() << "\n"
+            << "fps       " << cat->fps() << "\n"
+            << "skeleton  " << cat->skeleton_size() << " joints\n"
+            << absl::StrFormat("frames    %u..%u (%.1f..%.1f s)\n", l.min_frames(), l.max_frames(),
+                               l.min_frames() / fps, l.max_frames() / fps)
+            << "steps     " << l.max_steps() << " (DDPM runs all; DDIM 1.." << l.max_steps() << ")\n"
+            << "guidance  0.." << l.max_guidance() << "\n"
+            << "batch     " << l.max_batch() << " requests per denoising pass\n"
+            << "bvh input " << l.max_bvh_bytes() << " bytes at most\n";
+  const size_t rows = std::max(cat->contents_size(), cat->styles_size());
+  size_t w = 8;
+  for (const v1::Label& c : cat->contents()) w = std::max(w, c.name().size() + 6);
+  std::cout << "\n" << Pad("CONTENTS", w) << "  STYLES\n";
+  for (size_t i = 0; i < rows; ++i) {
+    std::string left, right;
+    if (i < static_cast<size_t>(cat->contents_size()))
+      left = absl::StrFormat("%3u  %s", cat->contents(i).id(), cat->contents(i).name());
+    if (i < static_cast<size_t>(cat->styles_size()))
+      right = absl::StrFormat("%3u  %s", cat->styles(i).id(), cat->styles(i).name());
+    std::cout << Pad(left, w) << "  " << right << "\n";
+  }
+  return kExitOk;
+}
+
+int RunHealth(Context& ctx) {
+  absl::Status st = ctx.client->CheckHealth();
+  if (!st.ok()) return FailServer(st);
+  if (!ctx.quiet) std::cout << "SERVING (" << ctx.client->options().target << ")\n";
+  return kExitOk;
+}
+
+// out.bvh -> out_007.bvh
+std::string IndexedPath(const std::string& path, int i, int count) {
+  if (count == 1) return path;
+  const size_t slash = path.find_last_of('/');
+  const size_t dot = path.find_last_of('.');
+  const std::string suffix = absl::StrFormat("_%03d", i);
+  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return path + suffix;
+  return path.substr(0, dot) + suffix + path.substr(dot);
+}
+
+v1::Sampler ParseSampler(Options& opt) {
+  const std::string s = opt.Get("sampler", "ddpm");
+  if (s == "ddpm") return v1::SAMPLER_DDPM;
+  if (s == "ddim") return v1::SAMPLER_DDIM;
+  opt.Error(absl::StrCat("--sampler must be ddpm or ddim; was '", s, "'"));
+  return v1::SAMPLER_DDPM;
+}
+
+struct Job {
+  std::string output, preview;
+  std::function<absl::Status(const StreamCallbacks&, CancelToken*)> run;
+  SynthesisResult result;
+  absl::Status status;
+  double seconds = 0;
+};
+
+// Runs the jobs (a few at a time, so the server can batch them), writes the outputs.
+int RunJobs(Context& ctx, const v1::Catalog& catalog, std::vector<Job>& jobs, OutputFormat format,
+            int estimated_steps, const std::string& label) {
+  absl::StatusOr<Skeleton> skeleton = SkeletonFromCatalog(catalog);
+  if (!skeleton.ok()) return Fail(kExitServer, absl::StrCat("server catalog: ", skeleton.status().message()));
+  const bool show = !ctx.quiet && isatty(2);
+  Progress progress(show, static_cast<int>(jobs.size()), estimated_steps, label);
+  CancelToken cancel;
+  InterruptWatcher watcher(&cancel);
+  std::atomic<size_t> next{0};
+  absl::Mutex mu;
+  absl::Status first_error;
+  auto worker = [&] {
+    for (size_t i = next++; i < jobs.size(); i = next++) {
+      Job& job = jobs[i];
+      StreamCallbacks cb;
+      cb.on_header = [&, i](const v1::Header& h) {
+        jobs[i].result.header = h;
+        progress.Update(static_cast<int>(i), 0, static_cast<int>(h.steps()));
+      };
+      cb.on_preview = [&, i](const v1::Preview& p) {
+        progress.Update(static_cast<int>(i), static_cast<int>(p.step()), static_cast<int>(p.total_steps()));
+      };
+      cb.on_final = [&, i](const v1::Final& f) {
+        jobs[i].result.final = f;
+        progress.Update(static_cast<int>(i), static_cast<int>(f.total_steps()), static_cast<int>(f.total_steps()));
+      };
+      const absl::Time t0 = absl::Now();
+      job.status = job.run(cb, &cancel);
+      job.seconds = absl::ToDoubleSeconds(absl::Now() - t0);
+      if (!job.status.ok()) {
+        absl::MutexLock lock(&mu);
+        if (first_error.ok() && !(job.status.code() == absl::StatusCode::kCancelled && !g_interrupted.load()))
+          first_error = job.status;
+        cancel.Cancel();  // one failure fails the command; stop the others early
+      }
+    }
+  };
+  const int parallel = static_cast<int>(std::min<size_t>(jobs.size(), 8));
+  std::vector<std::thread> threads;
+  for (int t = 0; t < parallel; ++t) threads.emplace_back(worker);
+  for (std::thread& t : threads) t.join();
+  progress.Finish();
+  if (g_interrupted.load()) return Fail(kExitInterrupted, "interrupted");
+  if (!first_error.ok()) return FailServer(first_error);
+
+  for (Job& job : jobs) {
+    const double fps = job.result.header.fps() > 0 ? job.result.header.fps() : catalog.fps();
+    absl::StatusOr<ClientMotion> motion = MotionFromPoses(*skeleton, job.result.final.poses(), fps);
+    if (!motion.ok()) return Fail(kExitServer, absl::StrCat("server sent bad poses: ", motion.status().message()));
+    MotionMetadata meta{&job.result.header};
+    if (absl::Status st = WriteMotionFile(job.output, format, *motion, meta); !st.ok())
+      return Fail(kExitFile, st.message());
+    if (!job.preview.empty())
+      if (absl::Status st = RenderPreviewPng(*motion, job.preview); !st.ok()) return Fail(kExitFile, st.message());
+    if (!ctx.quiet) {
+      const v1::Header& h = job.result.header;
+      std::cout << absl::StrFormat("wrote %s: %s / %s, seed %u, %d frames (%.1f s), %s %u steps, %.1f s\n",
+                                   job.output, h.content(), h.style(), h.seed(), motion->clip.motion.num_frames,
+                                   motion->clip.motion.num_frames / fps,
+                                   h.sampler() == v1::SAMPLER_DDIM ? "ddim" : "ddpm", h.steps(), job.seconds);
+      if (!job.preview.empty()) std::cout << "wrote " << job.preview << "\n";
+    }
+  }
+  return kExitOk;
+}
+
+// Output paths and format; checks every file can be written before any work starts.
+// Returns kExitOk, or the exit code after reporting.
+int PrepareOutputs(const Args& args, Options& opt, int count, std::vector<Job>* jobs, OutputFormat* format) {
+  opt.Require("output");
+  const std::string out = opt.Get("output");
+  const std::string preview = opt.Get("preview");
+  if (opt.Has("preview") && preview.empty()) opt.Error("--preview needs a file name");
+  if (opt.ok()) {
+    absl::StatusOr<OutputFormat> f = opt.Has("format") ? ParseOutputFormat(opt.Get("format")) : FormatFromPath(out);
+    if (f.ok()) {
+      *format = *f;
+    } else {
+      opt.Error(f.status().message());
+    }
+  }
+  if (!opt.ok()) return FailUsage(args, opt.error());
+  jobs->resize(count);
+  for (int i = 0; i < count; ++i) {
+    (*jobs)[i].output = IndexedPath(out, i, count);
+    if (!preview.empty()) (*jobs)[i].preview = IndexedPath(preview, i, count);
+    for (const std::string& p : {(*jobs)[i].output, (*jobs)[i].preview}) {
+      if (p.empty()) continue;
+      if (absl::Status st = CheckWritable(p); !st.ok()) return Fail(kExitFile, st.message());
+    }
+  }
+  return kExitOk;
+}
+
+int PreviewEvery(bool show, int estimated_steps) {
+  // ~25 updates per run bound the traffic (each preview carries the whole clip's poses).
+  return show ? std::max(1, estimated_steps / 25) : 0;
+}
+
+int RunSynth(Context& ctx) {
+  const Args& a = ctx.args;
+  Options opt(a);
+  if (!a.positional.empty()) opt.Error(absl::StrCat("unexpected argument '", a.positional[0], "'"));
+  opt.Require("content");
+  opt.Require("style");
+  if (a.Has("seconds") && a.Has("frames")) opt.Error("give --seconds or --frames, not both");
+  const int count = opt.Number<int>("count", 1, 1000, 1);
+  v1::SynthesizeRequest base;
+  base.set_content(a.Get("content"));
+  base.set_style(a.Get("style"));
+  if (a.Has("frames")) {
+    base.set_frames(opt.Number<uint32_t>("frames", 1, 1000000, 0));
+  } else {
+    base.set_seconds(opt.Number<float>("seconds", 0.001f, 100000.0f, 4.0f));
+  }
+  base.set_sampler(ParseSampler(opt));
+  base.set_steps(opt.Number<uint32_t>("steps", 0, 1000000, 0));
+  // Range checks on guidance (and strength below) are the server's, so its limits apply.
+  if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  // With --count and no --seed the base is random but printed, so any variation can be
+  // regenerated alone.
+  const bool has_seed = a.Has("seed") || count > 1;
+  const uint64_t seed = opt.Number<uint64_t>("seed", 0, UINT64_MAX, std::random_device{}() % 1000000);
+  const WalkGenClient::Options copts = ClientOptions(opt);
+  std::vector<Job> jobs;
+  OutputFormat format = OutputFormat::kBvh;
+  if (int rc = PrepareOutputs(a, opt, count, &jobs, &format); rc != kExitOk) return rc;
+  if (int rc = Connect(ctx, copts); rc != kExitOk) return rc;
+
+  absl::StatusOr<v1::Catalog> catalog = ctx.client->GetCatalog();
+  if (!catalog.ok()) return FailServer(catalog.status());
+  const int estimated = base.sampler() == v1::SAMPLER_DDIM ? (base.steps() ? base.steps() : 20)
+                                                           : static_cast<int>(catalog->limits().max_steps());
+  const bool show = !ctx.quiet && isatty(2);
+  base.set_preview_every(PreviewEvery(show, estimated));
+  for (int i = 0; i < count; ++i) {
+    v1::SynthesizeRequest r = base;
+    if (has_seed) r.set_seed(seed + i);
+    WalkGenClient* client = ctx.client.get();
+    jobs[i].run = [client, r](const StreamCallbacks& cb, CancelToken* cancel) {
+      return client->SynthesizeStream(r, cb, cancel);
+    };
+  }
+  return RunJobs(ctx, *catalog, jobs, format, estimated, count > 1 ? absl::StrCat("synth x", count) : "synth");
+}
+
+int RunTransfer(Context& ctx) {
+  const Args& a = ctx.args;
+  Options opt(a);
+  if (!a.positional.empty()) opt.Error(absl::StrCat("unexpected argument '", a.positional[0], "'"));
+  opt.Require("input");
+  opt.Require("style");
+  v1::TransferRequest r;
+  r.set_style(a.Get("style"));
+  r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, 0.5f));
+  if (a.Has("content")) r.set_content(a.Get("content"));
+  if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
+  r.set_sampler(ParseSampler(opt));
+  if (a.Has("guidance")) r.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  const WalkGenClient::Options copts = ClientOptions(opt);
+  std::vector<Job> jobs;
+  OutputFormat format = OutputFormat::kBvh;
+  if (int rc = PrepareOutputs(a, opt, 1, &jobs, &format); rc != kExitOk) return rc;
+
+  const std::string input = a.Get("input");
+  std::ifstream in(input, std::ios::binary);
+  if (!in) return Fail(kExitFile, absl::StrCat("cannot read ", input, ": ", std::strerror(errno)));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) return Fail(kExitFile, absl::StrCat("cannot read ", input, ": read error"));
+  // Parse locally first: a broken file gets the reader's line-numbered message.
+  if (absl::StatusOr<BvhClip> clip = ParseBvh(text.str()); !clip.ok())
+    return Fail(kExitFile, absl::StrCat("cannot read ", input, ": ", clip.status().message()));
+  r.set_bvh(text.str());
+  if (int rc = Connect(ctx, copts); rc != kExitOk) return rc;
+
+  absl::StatusOr<v1::Catalog> catalog = ctx.client->GetCatalog();
+  if (!catalog.ok()) return FailServer(catalog.status());
+  const int estimated = std::max(1, static_cast<int>(std::lround(catalog->limits().max_steps() *
+                                                                 std::clamp(r.strength(), 0.0f, 1.0f))));
+  const bool show = !ctx.quiet && isatty(2);
+  r.set_preview_every(PreviewEvery(show, estimated));
+  WalkGenClient* client = ctx.client.get();
+  jobs[0].run = [client, r](const StreamCallbacks& cb, CancelToken* cancel) {
+    return client->TransferStream(r, cb, cancel);
+  };
+  return RunJobs(ctx, *catalog, jobs, format, estimated, "transfer");
+}
+
+int RunPreview(Context& ctx) {
+  const Args& a = ctx.args;
+  Options opt(a);
+  if (a.positional.size() != 1) opt.Error("preview takes one BVH file (walkgen preview FILE.bvh -o FILE.png)");
+  opt.Require("output");
+  PreviewOptions options;
+  options.figures = opt.Number<int>("figures", 1, 64, options.figures);
+  if (!opt.ok()) return FailUsage(a, opt.error());
+  const std::string out = a.Get("output");
+  if (absl::Status st = CheckWritable(out); !st.ok()) return Fail(kExitFile, st.message());
+  absl::StatusOr<BvhClip> clip = ReadBvhFile(a.positional[0]);
+  if (!clip.ok()) return Fail(kExitFile, absl::StrCat("cannot read ", clip.status().message()));
+  absl::StatusOr<ClientMotion> motion = ClientMotionFromBvh(*std::move(clip));
+  if (!motion.ok()) return Fail(kExitFile, motion.status().message());
+  if (absl::Status st = RenderPreviewPng(*motion, out, options); !st.ok()) {
+    return Fail(kExitFile, st.message());
+  }
+  if (!ctx.quiet) std::cout << "wrote " << out << " (" << options.width << "x" << options.height << ")\n";
+  return kExitOk;
+}
+
+int RunSimple(Context& ctx, int (*run)(Context&)) {
+  Options opt(ctx.args);
+  if (!ctx.args.positional.empty()) opt.Error(absl::StrCat("unexpected argument '", ctx.args.positional[0], "'"));
+  const WalkGenClient::Options copts = ClientOptions(opt);
+  if (!opt.ok()) return FailUsage(ctx.args, opt.error());
+  if (int rc = Connect(ctx, copts); rc != kExitOk) return rc;
+  return run(ctx);
+}
+
+int Main(int argc, char** argv) {
+  Args args;
+  if (std::string err = ParseArgs(argc, argv, &args); !err.empty()) return Fail(kExitUsage, err);
+  if (args.command.empty() || args.command == "help" || args.Has("help")) {
+    const std::string topic = args.command == "help" ? (args.positional.empty() ? "" : args.positional[0])
+                                                     : args.command;
+    if (topic == "synth") {
+      std::cout << kSynthHelp;
+    } else if (topic == "transfer") {
+      std::cout << kTransferHelp;
+    } else if (topic == "preview") {
+      std::cout << kPreviewHelp;
+    } else {
+      std::cout << kHelp;
+    }
+    // A bare `walkgen` is a usage error (scripts that forget the command should notice).
+    return args.command.empty() && !args.Has("help") ? kExitUsage : kExitOk;
+  }
+  Context ctx{args, false, nullptr};
+  ctx.quiet = args.Has("quiet");
+  if (args.command == "preview") return RunPreview(ctx);
+  if (args.command == "catalog") return RunSimple(ctx, &RunCatalog);
+  if (args.command == "health") return RunSimple(ctx, &RunHealth);
+  if (args.command == "synth") return RunSynth(ctx);
+  if (args.command == "transfer") return RunTransfer(ctx);
+  return Fail(kExitUsage, absl::StrCat("unknown command '", args.command, "'"));
+}
+
+}  // namespace
+}  // namespace walkgen
+
+int main(int argc, char** argv) { return walkgen::Main(argc, argv); }
