@@ -33,7 +33,12 @@ class Lexer {
     *tok = {text_.substr(start, pos_ - start), line_};
     return true;
   }
-  int line() const { return line_; }
+  // The current line; at the end of the file, the last line (not the empty one after a
+  // final line break), so "file ends" errors name a line the file has.
+  int line() const {
+    if (pos_ >= text_.size() && line_ > 1 && !text_.empty() && text_.back() == '\n') return line_ - 1;
+    return line_;
+  }
   // Returns the rest of the current line (without the line break) and moves past it.
   bool NextLine(absl::string_view* out, int* line_no) {
     if (pos_ >= text_.size()) return false;
@@ -183,6 +188,10 @@ absl::Status ParseJointBody(Lexer* lx, int open_line, Skeleton* sk, int self, in
         return ErrorAt(lx->line(), absl::StrCat("End Site opened on line ", line, " is not closed with '}'"));
       if (sk->joints[self].has_end_site) return ErrorAt(line, "second End Site in one joint");
       sk->joints[self].has_end_site = true;
+    } else if (t.text == "MOTION") {
+      return ErrorAt(t.line, absl::StrCat("'MOTION' inside joint '", sk->joints[self].name,
+                                          "' (unbalanced braces: the joint that starts on line ",
+                                          open_line, " is not closed)"));
     } else if (t.text == "{") {
       return ErrorAt(t.line, "unexpected '{' (unbalanced braces)");
     } else {
@@ -244,7 +253,7 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
   if (frames_claim < 0 || frames_claim != std::floor(frames_claim))
     return ErrorAt(frames_line, absl::StrCat("Frames must be a non-negative integer, got ", frames_claim));
   if (frames_claim > limits.max_frames)
-    return ErrorAt(frames_line, absl::StrCat("Frames: ", frames_claim, " exceeds the limit of ", limits.max_frames));
+    return ErrorAt(frames_line, absl::StrFormat("Frames: %.0f exceeds the limit of %d", frames_claim, limits.max_frames));
   RETURN_IF_ERROR(ExpectWord(&lx, "Frame"));
   RETURN_IF_ERROR(ExpectWord(&lx, "Time:"));
   double frame_time;

@@ -166,6 +166,7 @@ absl::StatusOr<LoadedDataset> LoadDataset(const std::vector<ClipInfo>& clips, in
 
 Window SampleWindow(const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int length,
                     std::mt19937_64* rng) {
+  if (pool.empty()) return Window{};  // nothing to draw from: clip stays -1
   int64_t total = 0;
   for (int i : pool) total += clips[i].features.num_frames;
   std::uniform_int_distribution<int64_t> pick(0, std::max<int64_t>(0, total - 1));
