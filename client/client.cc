@@ -104,7 +104,7 @@ WalkGenClient::WalkGenClient(Options options, std::shared_ptr<grpc::Channel> cha
 
 WalkGenClient::~WalkGenClient() = default;
 
-absl::Status WalkGenClient::ToAbsl(const grpc::Status& status, bool received, absl::Time deadline) const {
+absl::Status WalkGenClient::ToAbsl(const grpc::Status& status, bool received) const {
   const auto code = static_cast<absl::StatusCode>(status.error_code());
   const std::string& msg = status.error_message();
   if (code == absl::StatusCode::kUnavailable && !received) {
@@ -114,10 +114,11 @@ absl::Status WalkGenClient::ToAbsl(const grpc::Status& status, bool received, ab
       return absl::UnavailableError(absl::StrCat("server at ", options_.target, " is unavailable: ", msg));
     return absl::UnavailableError(absl::StrCat("server unreachable at ", options_.target, ": ", msg));
   }
-  if (code == absl::StatusCode::kDeadlineExceeded && absl::Now() >= deadline) {
+  if (code == absl::StatusCode::kDeadlineExceeded) {
+    // Ours or the server's (it enforces the deadline we sent): the same deadline either way.
     return absl::DeadlineExceededError(absl::StrCat("no complete answer from ", options_.target, " within ",
-                                                    absl::FormatDuration(options_.timeout),
-                                                    " (deadline exceeded; raise the timeout for long clips)"));
+                                                    absl::FormatDuration(options_.timeout), " (", msg,
+                                                    "; raise the timeout for long clips)"));
   }
   return absl::Status(code, msg);
 }
@@ -139,13 +140,13 @@ absl::Status WalkGenClient::Call(absl::string_view what, const Attempt& attempt,
     const bool retry = status.error_code() == grpc::StatusCode::UNAVAILABLE && !received &&
                        n < options_.max_attempts;
     if (!retry) {
-      absl::Status st = ToAbsl(status, received, deadline);
+      absl::Status st = ToAbsl(status, received);
       if (n > 1 && st.code() == absl::StatusCode::kUnavailable)
         st = absl::UnavailableError(absl::StrCat(st.message(), " (", what, ": ", n, " attempts)"));
       return st;
     }
     const absl::Duration sleep = std::min(backoff * jitter(rng), deadline - absl::Now());
-    if (sleep <= absl::ZeroDuration()) return ToAbsl(status, received, deadline);
+    if (sleep <= absl::ZeroDuration()) return ToAbsl(status, received);
     if (cancel != nullptr) {
       if (!cancel->SleepFor(sleep)) return CancelledError();
     } else {

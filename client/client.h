@@ -130,7 +130,7 @@ class WalkGenClient {
   // with deadline, cancellation and retry handling.
   using Attempt = std::function<grpc::Status(grpc::ClientContext*, bool* received)>;
   absl::Status Call(absl::string_view what, const Attempt& attempt, CancelToken* cancel);
-  absl::Status ToAbsl(const grpc::Status& status, bool received, absl::Time deadline) const;
+  absl::Status ToAbsl(const grpc::Status& status, bool received) const;
 
   template <typename Request>
   absl::Status Stream(const Request& request, const StreamCallbacks& callbacks, CancelToken* cancel);

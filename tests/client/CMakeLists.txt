@@ -1,0 +1,16 @@
+# Client tests: pose_io and preview (no server), the client library against a scripted
+# in-process service, and the CLI end to end against a real WalkGenServer.
+walkgen_test(NAME client_pose_io_test LABEL unit
+  SOURCES pose_io_test.cc
+  LIBS walkgen::client walkgen::client_preview PkgConfig::CAIRO absl::strings)
+
+walkgen_test(NAME client_library_test LABEL unit
+  SOURCES client_test.cc
+  LIBS walkgen::client)
+
+if(TARGET walkgen_server)
+  walkgen_test(NAME client_cli_test LABEL integration TIMEOUT 600
+    SOURCES cli_test.cc
+    LIBS walkgen::server walkgen::client walkgen::client_preview PkgConfig::CAIRO util)
+  add_dependencies(client_cli_test walkgen)
+endif()
