@@ -278,6 +278,7 @@ TEST(FeaturesRealData, RoundTripEveryClip) {
     ASSERT_OK(bvh);
     absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(bvh->skeleton);
     ASSERT_OK(spec);
+    ASSERT_EQ(spec->Dim(), 134);  // 21 body joints (README's feature table)
     absl::StatusOr<Features> f = Encode(*spec, bvh->skeleton, bvh->motion);
     ASSERT_OK(f);
     const Motion back = Decode(*spec, bvh->skeleton, *f, InitialRoot(*spec, bvh->skeleton, bvh->motion),
