@@ -414,6 +414,7 @@ TEST(BvhParse, HugeFrameClaimFailsFastWithoutAllocating) {
     ASSERT_FALSE(clip.ok());
     EXPECT_EQ(clip.status().code(), absl::StatusCode::kInvalidArgument);
     EXPECT_LT(ms, 100.0);
+    EXPECT_GT(largest, 0u);  // the counting operator new is live
     EXPECT_LT(largest, 4096u) << "largest single allocation while parsing " << text.size() << " bytes";
     if (max_frames == INT_MAX) {
       EXPECT_NE(clip.status().message().find("line 20: 'Frames: 999999999' but the file holds 2 frame lines"),
