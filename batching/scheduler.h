@@ -54,14 +54,16 @@ struct ScheduleRequest {
 struct PassStats {
   int batch_size = 0;
   int queue_depth = 0;  // still waiting after admission
-  absl::Duration latency;
+  absl::Duration latency;  // wall time of the DenoiseEngine::Step call
 };
 
 class BatchScheduler {
  public:
   struct Options {
     int max_batch = 16;        // jobs per denoiser forward, >= 1
-    int max_queue = 256;       // waiting (not yet admitted) requests, >= 0
+    // waiting (not yet admitted) requests, >= 0. Requests that fit a free slot are admitted
+    // at the next pass and do not count, so max_queue = 0 means "no backlog beyond max_batch".
+    int max_queue = 256;
     absl::Duration max_wait = absl::Milliseconds(5);  // a lone request's wait for company
     // Called on the scheduler thread after every pass.
     std::function<void(const PassStats&)> on_pass;
@@ -77,7 +79,9 @@ class BatchScheduler {
   // Never blocks. On OK the scheduler owns the request and will call its sink exactly once
   // with a final or an error. Otherwise the request is dropped without any sink callback:
   // RESOURCE_EXHAUSTED when max_queue requests are already waiting, UNAVAILABLE after
-  // Shutdown began, INVALID_ARGUMENT for a request without job or sink.
+  // Shutdown began, INVALID_ARGUMENT for a request without job or sink, with a negative
+  // preview_every, or whose job has no steps left. A deadline already passed is accepted
+  // and answered DEADLINE_EXCEEDED at the next pass.
   absl::Status Submit(ScheduleRequest request);
 
   // Stops accepting. With drain, queued and active requests run to completion; otherwise
