@@ -60,8 +60,10 @@ struct LoadedDataset {
 };
 
 // The longest run of frames [begin, end) whose root moves less than `max_step` cm per
-// frame. Two dataset-1 clips open with 30 frames in which joint_Root slides away and then
-// snaps back (a 120 cm jump in one frame); training on the jump would teach teleports.
+// frame: a guard against capture glitches (a root teleport would teach the model to jump).
+// On the current dataset it trims nothing (the largest root step is under 25 cm); note two
+// short dataset-1 clips carry their travel on joint_Root rather than Hips, which the
+// features handle because they use the Hips' global position.
 std::pair<int, int> LongestContinuousRange(const FeatureSpec& spec, const Skeleton& skeleton,
                                            const Motion& motion, double max_step = 25.0);
 Motion SliceMotion(const Motion& motion, int begin, int end);
