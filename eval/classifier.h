@@ -1,0 +1,73 @@
+// The motion classifier that walkgen-eval measures generated motion with: a small masked
+// 1D-convolution network over normalised motion features (the motion/features.h layout),
+// with a content head and a style head on a shared penultimate embedding. The embedding
+// (kEmbeddingDim numbers, global average pooled over a motion's valid frames) is what the
+// Fréchet distance, diversity and multimodality are computed on.
+//
+// It is trained on random windows of the real training clips and owns its normalisation
+// statistics (computed from those clips), so it depends on no diffusion model. LibTorch
+// stays behind the pimpl.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "motion/dataset.h"
+#include "motion/features.h"
+
+namespace walkgen::eval {
+
+struct ClassifierOptions {
+  int steps = 1500;
+  int batch = 32;
+  int window_min = 60, window_max = 120;  // frames; one length per batch
+  double lr = 1e-3;
+  uint64_t seed = 1;
+  int threads = 1;  // LibTorch intra-op threads while training (0: leave as is)
+};
+
+struct Classification {
+  int content = -1, style = -1;    // argmax of each head
+  std::vector<double> embedding;   // kEmbeddingDim values
+};
+
+class MotionClassifier {
+ public:
+  // Deliberately small: the validation split holds ~120 clips, and the Fréchet distance
+  // fits a covariance of this size to them.
+  static constexpr int kEmbeddingDim = 64;
+  static constexpr int kWidth = 128;
+
+  // Trains on windows of clips[pool[i]], labelled with each clip's content and style.
+  // `progress` (optional) is called every 100 steps and at the end with (step, mean loss).
+  // InvalidArgument for an empty pool, labels out of range or bad options.
+  static absl::StatusOr<std::unique_ptr<MotionClassifier>> Train(
+      const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int num_contents, int num_styles,
+      const ClassifierOptions& options, const std::function<void(int, double)>& progress = nullptr);
+  // NotFound when the file is missing; InvalidArgument when it is not a classifier file.
+  static absl::StatusOr<std::unique_ptr<MotionClassifier>> Load(const std::string& path);
+  ~MotionClassifier();
+
+  absl::Status Save(const std::string& path) const;
+
+  // Classifies motions given as raw (not normalised) features of dimension feature_dim(),
+  // each at least 1 frame, in batches. InvalidArgument on a dimension mismatch.
+  absl::StatusOr<std::vector<Classification>> Classify(const std::vector<const Features*>& motions) const;
+
+  int feature_dim() const;
+  int num_contents() const;
+  int num_styles() const;
+  int trained_steps() const;
+
+  struct Impl;
+
+ private:
+  explicit MotionClassifier(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace walkgen::eval

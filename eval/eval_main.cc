@@ -1,0 +1,115 @@
+// walkgen-eval: measures a model against the real validation clips (see eval/README.md).
+//   walkgen-eval --model models/walkgen.pt --sampler ddpm,ddim --steps 100,20 --n 10 --transfer --out eval.md
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_split.h"
+#include "eval/evaluator.h"
+#include "motion/dataset.h"
+
+ABSL_FLAG(std::string, data, walkgen::kDefaultDataDir, "dataset folder (Bandai-Namco walking clips)");
+ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file to evaluate");
+ABSL_FLAG(std::string, classifier, "runs/classifier.pt", "classifier cache (trained when missing)");
+ABSL_FLAG(bool, retrain, false, "retrain the classifier even if --classifier exists");
+ABSL_FLAG(int, classifier_steps, 1500, "classifier training steps");
+ABSL_FLAG(int, classifier_batch, 32, "classifier training batch");
+ABSL_FLAG(int, n, 10, "samples per (content, style) condition");
+ABSL_FLAG(std::string, sampler, "ddpm", "ddpm or ddim, or a comma list (one report column each)");
+ABSL_FLAG(std::string, steps, "0", "denoising steps per sampler, comma list matching --sampler (0: default)");
+ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale");
+ABSL_FLAG(int, frames, 120, "frames per generated sample (and per real validation window)");
+ABSL_FLAG(uint64_t, seed, 1, "seed for samples, pair picks and the classifier");
+ABSL_FLAG(int, batch, 16, "samples per denoising pass");
+ABSL_FLAG(bool, all_pairs, false, "also generate the conditions that have no validation clips");
+ABSL_FLAG(int, max_conditions, 0, "evaluate only the first N conditions (0: all; for smoke runs)");
+ABSL_FLAG(int, diversity_pairs, 200, "S_d: random pairs for diversity");
+ABSL_FLAG(int, multimodality_pairs, 20, "S_l: random pairs per condition for multimodality");
+ABSL_FLAG(bool, transfer, false, "also evaluate style transfer on validation clips");
+ABSL_FLAG(int, transfer_clips, 20, "validation clips used for style transfer");
+ABSL_FLAG(std::string, strengths, "0.3,0.5,0.7,1.0", "style-transfer strengths");
+ABSL_FLAG(std::string, transfer_sampler, "ddpm", "sampler for style transfer: ddpm or ddim");
+ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(std::string, out, "", "also write the Markdown report to this file");
+
+namespace {
+int Fail(const std::string& msg) {
+  std::fprintf(stderr, "walkgen-eval: %s\n", msg.c_str());
+  return 1;
+}
+
+bool ParseSampler(const std::string& s, walkgen::SamplerKind* out) {
+  if (s == "ddpm") *out = walkgen::SamplerKind::kDdpm;
+  else if (s == "ddim") *out = walkgen::SamplerKind::kDdim;
+  else return false;
+  return true;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "walkgen-eval --model FILE [--sampler ddpm,ddim --steps 100,20] [--n 10] [--transfer] [--out report.md]");
+  absl::ParseCommandLine(argc, argv);
+  walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));
+
+  walkgen::eval::EvalOptions o;
+  o.data_dir = absl::GetFlag(FLAGS_data);
+  o.model_path = absl::GetFlag(FLAGS_model);
+  o.classifier_path = absl::GetFlag(FLAGS_classifier);
+  o.retrain_classifier = absl::GetFlag(FLAGS_retrain);
+  o.classifier.steps = absl::GetFlag(FLAGS_classifier_steps);
+  o.classifier.batch = absl::GetFlag(FLAGS_classifier_batch);
+  o.classifier.seed = absl::GetFlag(FLAGS_seed);
+  o.samples_per_condition = absl::GetFlag(FLAGS_n);
+  o.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+  o.frames = absl::GetFlag(FLAGS_frames);
+  o.seed = absl::GetFlag(FLAGS_seed);
+  o.batch = absl::GetFlag(FLAGS_batch);
+  o.all_pairs = absl::GetFlag(FLAGS_all_pairs);
+  o.max_conditions = absl::GetFlag(FLAGS_max_conditions);
+  o.diversity_pairs = absl::GetFlag(FLAGS_diversity_pairs);
+  o.multimodality_pairs = absl::GetFlag(FLAGS_multimodality_pairs);
+  o.transfer = absl::GetFlag(FLAGS_transfer);
+  o.transfer_clips = absl::GetFlag(FLAGS_transfer_clips);
+
+  const std::vector<std::string> samplers = absl::StrSplit(absl::GetFlag(FLAGS_sampler), ',');
+  const std::vector<std::string> steps = absl::StrSplit(absl::GetFlag(FLAGS_steps), ',');
+  if (steps.size() != 1 && steps.size() != samplers.size())
+    return Fail("--steps: give one value, or one per --sampler entry");
+  o.samplers.clear();
+  for (size_t i = 0; i < samplers.size(); ++i) {
+    walkgen::eval::SamplerSetting s;
+    if (!ParseSampler(samplers[i], &s.sampler)) return Fail("--sampler: '" + samplers[i] + "' is not ddpm or ddim");
+    const std::string& st = steps.size() == 1 ? steps[0] : steps[i];
+    if (!absl::SimpleAtoi(st, &s.steps) || s.steps < 0) return Fail("--steps: '" + st + "' is not a step count");
+    o.samplers.push_back(s);
+  }
+  if (!ParseSampler(absl::GetFlag(FLAGS_transfer_sampler), &o.transfer_sampler))
+    return Fail("--transfer_sampler: must be ddpm or ddim");
+  o.strengths.clear();
+  for (absl::string_view s : absl::StrSplit(absl::GetFlag(FLAGS_strengths), ',')) {
+    float v;
+    if (!absl::SimpleAtof(s, &v)) return Fail("--strengths: '" + std::string(s) + "' is not a number");
+    o.strengths.push_back(v);
+  }
+  o.log = [](const std::string& line) {
+    std::fprintf(stderr, "%s\n", line.c_str());
+    std::fflush(stderr);
+  };
+
+  absl::StatusOr<std::string> report = walkgen::eval::RunEvaluation(o);
+  if (!report.ok()) return Fail(std::string(report.status().message()));
+  std::fputs(report->c_str(), stdout);
+  const std::string out = absl::GetFlag(FLAGS_out);
+  if (!out.empty()) {
+    std::ofstream f(out);
+    f << *report;
+    if (!f) return Fail("--out: cannot write '" + out + "'");
+  }
+  return 0;
+}

@@ -1,0 +1,64 @@
+// walkgen-eval's pipeline: load the real clips, train (or load) the motion classifier,
+// generate N samples per (content, style) condition with a model, measure them and the real
+// validation clips with the same metrics, optionally evaluate style transfer, and render a
+// Markdown report with the targets.
+//
+// Which conditions: by default the ones that have real validation clips (the comparable
+// set: every metric has a real counterpart). Those are dataset-2's 21 cells (walk,
+// walk-turn-left, walk-turn-right x its 7 styles); the dataset-1 cells hold 1-2 clips each
+// and so, by the split rule (round(n / 10)), none in validation. `all_pairs` also generates
+// every other (content, style) pair that has training clips and reports them separately.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "diffusion/motion_model.h"
+#include "eval/classifier.h"
+
+namespace walkgen::eval {
+
+struct SamplerSetting {
+  SamplerKind sampler = SamplerKind::kDdpm;
+  int steps = 0;  // 0: the model's default (T for DDPM)
+};
+
+struct EvalOptions {
+  std::string data_dir;
+  std::string model_path;
+  std::string classifier_path = "runs/classifier.pt";
+  bool retrain_classifier = false;  // also retrained when the file is missing or does not fit the data
+  ClassifierOptions classifier;
+
+  int samples_per_condition = 10;
+  std::vector<SamplerSetting> samplers = {SamplerSetting{}};
+  float guidance = 1.0f;
+  int frames = 120;
+  uint64_t seed = 1;
+  int batch = 16;  // jobs per denoising pass
+  bool all_pairs = false;
+  int max_conditions = 0;  // > 0: only the first few conditions (smoke runs)
+
+  int diversity_pairs = 200;       // S_d
+  int multimodality_pairs = 20;    // S_l per condition
+
+  bool transfer = false;
+  int transfer_clips = 20;
+  std::vector<float> strengths = {0.3f, 0.5f, 0.7f, 1.0f};
+  SamplerKind transfer_sampler = SamplerKind::kDdpm;
+
+  // Progress lines (stderr in the tool); may be empty.
+  std::function<void(const std::string&)> log;
+};
+
+// Runs the whole evaluation and returns the Markdown report. NotFound / InvalidArgument for
+// a missing or empty data folder, a missing or corrupt model file, or bad options.
+absl::StatusOr<std::string> RunEvaluation(const EvalOptions& options);
+
+// "ddpm-100", "ddim-20": the label used in the report.
+std::string SamplerLabel(const SamplerSetting& s, int diffusion_steps);
+
+}  // namespace walkgen::eval

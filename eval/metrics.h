@@ -1,0 +1,81 @@
+// Evaluation metrics for generated motion, in plain C++ (no tensors) so they are cheap to
+// test. Definitions follow the action-to-motion / MDM evaluation protocol where one exists
+// (Fréchet distance, diversity, multimodality); the physical metrics (foot skating, jitter)
+// are measured on forward kinematics so real and generated motion go through the same code.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "motion/features.h"
+#include "motion/skeleton.h"
+
+namespace walkgen::eval {
+
+// A set of feature vectors (rows), all of the same dimension.
+using FeatureRows = std::vector<std::vector<double>>;
+
+// Mean and covariance (unbiased, divided by n - 1) of a set of feature vectors.
+struct Gaussian {
+  std::vector<double> mean;
+  std::vector<double> cov;  // dim x dim, row-major
+  int dim() const { return static_cast<int>(mean.size()); }
+};
+// InvalidArgument with fewer than 2 rows or rows of differing dimension.
+absl::StatusOr<Gaussian> FitGaussian(const FeatureRows& rows);
+
+// ||mu1 - mu2||^2 + tr(S1 + S2 - 2 (S1^1/2 S2 S1^1/2)^1/2), in double precision; the matrix
+// square roots come from symmetric eigendecompositions (negative eigenvalues from rounding
+// are clamped to 0). InvalidArgument when the dimensions differ.
+absl::StatusOr<double> FrechetDistance(const Gaussian& a, const Gaussian& b);
+
+// Eigenvalues and eigenvectors of a symmetric matrix (n x n, row-major) by cyclic Jacobi
+// rotations. `vectors` gets the eigenvectors as columns. Exposed for the tests.
+void SymmetricEigen(const std::vector<double>& matrix, int n, std::vector<double>* values,
+                    std::vector<double>* vectors);
+
+// Diversity: the mean Euclidean distance between `pairs` random pairs of distinct rows
+// (all distinct pairs when there are no more than `pairs` of them). Deterministic in `seed`.
+// Returns 0 with fewer than 2 rows.
+double Diversity(const FeatureRows& rows, int pairs, uint64_t seed);
+
+// Multimodality: for each condition (label) with at least 2 rows, the mean distance of up to
+// `pairs_per_condition` random pairs of distinct rows of that condition; the result is the
+// mean over those conditions. `conditions_used` (optional) gets their number.
+double Multimodality(const FeatureRows& rows, const std::vector<int>& labels, int pairs_per_condition,
+                     uint64_t seed, int* conditions_used = nullptr);
+
+// Foot skating over the contact joints (Foot_L, Toes_L, Foot_R, Toes_R). A joint is in
+// contact on frame f when its height is under the FeatureSpec's threshold (heel_height for
+// Foot_*, toe_height for Toes_*); its sliding speed there is the horizontal distance to
+// frame f + 1 times the frame rate. Accumulates over motions with Add().
+struct FootSkating {
+  double speed_sum = 0;  // cm/s, summed over contact frames
+  int64_t contact_frames = 0;
+  int64_t sliding_frames = 0;  // contact frames faster than the sliding threshold
+  int64_t joint_frames = 0;    // all (joint, frame) pairs looked at
+
+  static constexpr double kSlidingSpeed = 10.0;  // cm/s
+
+  // `positions`: JointPositions(skeleton, motion).
+  void Add(const FeatureSpec& spec, int num_joints, const std::vector<Vec3>& positions, int frames, double fps);
+  double MeanSpeed() const { return contact_frames ? speed_sum / contact_frames : 0.0; }
+  double SlidingShare() const { return contact_frames ? static_cast<double>(sliding_frames) / contact_frames : 0.0; }
+  double ContactShare() const { return joint_frames ? static_cast<double>(contact_frames) / joint_frames : 0.0; }
+};
+
+// Jitter: mean magnitude of the third finite difference of the body joints' global positions,
+// |p[f+3] - 3 p[f+2] + 3 p[f+1] - p[f]| * fps^3 (cm/s^3). Accumulates over motions.
+struct Jitter {
+  double sum = 0;
+  int64_t count = 0;
+  void Add(const FeatureSpec& spec, int num_joints, const std::vector<Vec3>& positions, int frames, double fps);
+  double Mean() const { return count ? sum / count : 0.0; }
+};
+
+// Mean horizontal distance (cm) between the root (Hips) paths of two motions on one
+// skeleton, over their common frames.
+double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b);
+
+}  // namespace walkgen::eval
