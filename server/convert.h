@@ -1,0 +1,82 @@
+// Between walkgen.v1 messages and the model's plain types: request validation and
+// resolution, and decoded motion -> Pose messages. Free of the scheduler and of gRPC
+// server machinery so every rule here is unit-testable against a hand-built ModelInfo.
+//
+// Every error is INVALID_ARGUMENT and its message starts with the request field it is
+// about ("content: unknown content 'jog'; known: walk, ..."), so a client can act on it.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "diffusion/motion_model.h"
+#include "walkgen/v1/walkgen.pb.h"
+
+namespace walkgen {
+
+// Server-side request limits (the model's own limits come from ModelInfo).
+struct RequestLimits {
+  size_t max_bvh_bytes = 4u << 20;  // Transfer input; checked before parsing
+  float max_guidance = 10.0f;
+  int max_batch = 16;               // only reported in the catalog
+  int default_ddim_steps = 20;      // steps = 0 with DDIM (capped at T)
+};
+
+struct PoseOptions {
+  bool include_bvh = false;
+  bool include_joint_positions = false;
+};
+
+struct ResolvedSynthesize {
+  SampleSpec spec;  // steps resolved (never 0)
+  int preview_every = 0;
+  PoseOptions format;
+  bool seed_chosen = false;  // the request left the seed unset and the server picked it
+};
+
+struct ResolvedTransfer {
+  TransferSpec spec;  // content is -1 when the request leaves it to inference
+  int preview_every = 0;
+  PoseOptions format;
+  bool seed_chosen = false;
+};
+
+// 64 bits from std::random_device, for requests without a seed.
+uint64_t RandomSeed();
+
+// A label given as a name from `names` or as its decimal id. `field` prefixes errors.
+absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view value,
+                                 const std::vector<std::string>& names);
+
+absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler);
+v1::Sampler ToProto(SamplerKind sampler);
+
+absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest& request, const ModelInfo& info,
+                                                     const RequestLimits& limits);
+// Parses the BVH (size checked first, then walkgen::ParseBvh with limits) and checks it
+// against the model skeleton and fps.
+absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& request, const ModelInfo& info,
+                                                 const RequestLimits& limits);
+
+// OK when `input` has the model skeleton's joints (names and parents, in order); otherwise
+// an error starting with "bvh: " that names the first mismatch.
+absl::Status CheckSkeleton(const Skeleton& input, const Skeleton& model);
+
+v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps);
+// `content` is the resolved (or inferred) content id.
+v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps);
+
+// One Pose per frame: root (the FeatureSpec root, Hips) global position, every joint's local
+// rotation in skeleton order, the four contact probabilities, and optionally the global
+// joint positions (forward kinematics on the model skeleton).
+void AppendPoses(const GeneratedMotion& motion, const ModelInfo& info, bool include_joint_positions,
+                 google::protobuf::RepeatedPtrField<v1::Pose>* out);
+v1::Preview MakePreview(const GeneratedMotion& motion, const ModelInfo& info, const PoseOptions& format);
+v1::Final MakeFinal(const GeneratedMotion& motion, const ModelInfo& info, const PoseOptions& format);
+
+v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits);
+
+}  // namespace walkgen

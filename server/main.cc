@@ -1,0 +1,118 @@
+// walkgen-server: serves the walkgen.v1.WalkGen gRPC API. Flags only; everything else
+// lives in the walkgen::service library (server/server.h).
+#include <pthread.h>
+#include <signal.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+#include <string>
+#include <thread>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
+#include "server/server.h"
+#include "spdlog/spdlog.h"
+
+ABSL_FLAG(std::string, listen, "0.0.0.0:50051", "gRPC listen address (host:port; port 0 picks one)");
+ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file (the shipped model by default)");
+ABSL_FLAG(int, metrics_port, 9090, "Prometheus /metrics and /healthz HTTP port; -1 disables, 0 picks one");
+ABSL_FLAG(int, max_batch, 16, "requests per denoiser pass");
+ABSL_FLAG(int, max_queue, 256, "requests waiting for a slot before RESOURCE_EXHAUSTED");
+ABSL_FLAG(int, max_wait_ms, 5, "how long a lone request waits for company before its first pass");
+ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain; with --tls_key enables TLS");
+ABSL_FLAG(std::string, tls_key, "", "PEM private key");
+ABSL_FLAG(double, grace_s, 10, "on SIGTERM/SIGINT, seconds in-flight streams get to finish");
+ABSL_FLAG(int64_t, max_bvh_bytes, 4 << 20, "largest Transfer input BVH");
+ABSL_FLAG(std::string, log_level, "info", "trace, debug, info, warn, error, critical or off");
+
+namespace {
+
+absl::Mutex g_mu;
+walkgen::WalkGenServer* g_server ABSL_GUARDED_BY(g_mu) = nullptr;
+std::thread g_shutdown ABSL_GUARDED_BY(g_mu);
+
+// Signals are blocked in every thread and taken here, so shutdown runs as ordinary code.
+void SignalLoop(sigset_t set) {
+  for (;;) {
+    int sig = 0;
+    if (sigwait(&set, &sig) != 0) continue;
+    absl::MutexLock lock(&g_mu);
+    if (g_server == nullptr) {
+      std::fprintf(stderr, "walkgen-server: signal %d while not serving; exiting\n", sig);
+      std::_Exit(0);
+    }
+    if (g_shutdown.joinable()) {
+      spdlog::warn("second signal: exiting without waiting for in-flight calls");
+      std::_Exit(1);
+    }
+    spdlog::info("signal {}: graceful shutdown", sig);
+    walkgen::WalkGenServer* server = g_server;
+    g_shutdown = std::thread([server] { server->Shutdown(); });
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage("walkgen-server: styled walking motion synthesis over gRPC");
+  absl::ParseCommandLine(argc, argv);
+
+  const spdlog::level::level_enum level = spdlog::level::from_str(absl::GetFlag(FLAGS_log_level));
+  if (level == spdlog::level::off && absl::GetFlag(FLAGS_log_level) != "off") {
+    std::fprintf(stderr, "walkgen-server: --log_level: unknown level '%s'\n", absl::GetFlag(FLAGS_log_level).c_str());
+    return 1;
+  }
+  spdlog::set_level(level);
+
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);  // before any thread starts, so all inherit it
+  std::thread(SignalLoop, set).detach();
+
+  walkgen::ServerOptions options;
+  options.listen = absl::GetFlag(FLAGS_listen);
+  options.model_path = absl::GetFlag(FLAGS_model);
+  options.metrics_port = absl::GetFlag(FLAGS_metrics_port);
+  options.batching.max_batch = absl::GetFlag(FLAGS_max_batch);
+  options.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
+  options.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
+  options.threads = absl::GetFlag(FLAGS_threads);
+  options.tls_cert_path = absl::GetFlag(FLAGS_tls_cert);
+  options.tls_key_path = absl::GetFlag(FLAGS_tls_key);
+  options.grace = absl::Seconds(absl::GetFlag(FLAGS_grace_s));
+  if (absl::GetFlag(FLAGS_max_bvh_bytes) <= 0) {
+    std::fprintf(stderr, "walkgen-server: --max_bvh_bytes must be positive\n");
+    return 1;
+  }
+  options.limits.max_bvh_bytes = static_cast<size_t>(absl::GetFlag(FLAGS_max_bvh_bytes));
+
+  absl::StatusOr<std::unique_ptr<walkgen::WalkGenServer>> server = walkgen::WalkGenServer::Start(options);
+  if (!server.ok()) {
+    std::fprintf(stderr, "walkgen-server: cannot start: %s\n", std::string(server.status().message()).c_str());
+    if (server.status().code() == absl::StatusCode::kNotFound)
+      std::fprintf(stderr, "walkgen-server: (model '%s'; pass --model=PATH)\n", options.model_path.c_str());
+    return 1;
+  }
+  {
+    absl::MutexLock lock(&g_mu);
+    g_server = server->get();
+  }
+  (*server)->Wait();
+  std::thread shutdown;
+  {
+    absl::MutexLock lock(&g_mu);
+    g_server = nullptr;
+    shutdown = std::move(g_shutdown);
+  }
+  if (shutdown.joinable()) shutdown.join();
+  server->reset();
+  spdlog::info("walkgen-server stopped");
+  return 0;
+}

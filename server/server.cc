@@ -1,0 +1,195 @@
+#include "server/server.h"
+
+#include <fstream>
+#include <sstream>
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/security/server_credentials.h>
+#include <grpcpp/server_builder.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "motion/status_macros.h"
+#include "server/service.h"
+#include "spdlog/spdlog.h"
+
+namespace walkgen {
+namespace {
+
+constexpr char kServiceName[] = "walkgen.v1.WalkGen";
+
+absl::StatusOr<std::string> ReadFile(const std::string& what, const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat(what, ": cannot read '", path, "'"));
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Reports the warm-up job's outcome to the thread waiting in Start().
+class WarmupSink final : public RequestSink {
+ public:
+  void OnPreview(const DenoiseJob&) override {}
+  void OnFinal(const DenoiseJob&) override { done_.Notify(); }
+  void OnError(const absl::Status& status) override {
+    status_ = status;  // published by Notify
+    done_.Notify();
+  }
+  absl::Status Wait(absl::Duration timeout) {
+    if (!done_.WaitForNotificationWithTimeout(timeout))
+      return absl::DeadlineExceededError("warm-up job did not finish in time");
+    return status_;
+  }
+
+ private:
+  absl::Notification done_;
+  absl::Status status_;
+};
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOptions options) {
+  if (options.tls_cert_path.empty() != options.tls_key_path.empty())
+    return absl::InvalidArgumentError("tls: give both a certificate and a key, or neither");
+  if (options.threads < 0) return absl::InvalidArgumentError("threads: must be >= 0");
+  std::unique_ptr<WalkGenServer> s(new WalkGenServer());
+  const absl::Time t0 = absl::Now();
+  if (options.model) {
+    s->model_ = options.model;
+  } else {
+    absl::StatusOr<std::unique_ptr<MotionModel>> model = MotionModel::Load(options.model_path);
+    if (!model.ok()) return model.status();
+    s->model_ = std::move(model).value();
+  }
+  SetComputeThreads(options.threads);
+  const ModelInfo& info = s->model_->info();
+  spdlog::info("model {} loaded in {:.0f} ms: {} parameters, {} contents, {} styles, T={}", info.version,
+               absl::ToDoubleMilliseconds(absl::Now() - t0), info.parameters, info.contents.size(),
+               info.styles.size(), info.diffusion_steps);
+
+  s->metrics_ = std::make_unique<ServerMetrics>();
+  BatchScheduler::Options batching = options.batching;
+  ServerMetrics* metrics = s->metrics_.get();
+  batching.on_pass = [metrics, user = options.batching.on_pass](const PassStats& p) {
+    metrics->ObservePass(p.batch_size, p.latency);
+    if (user) user(p);
+  };
+  ASSIGN_OR_RETURN(s->scheduler_, BatchScheduler::Create(batching, s->model_.get()));
+  BatchScheduler* scheduler = s->scheduler_.get();
+  metrics->SetGauges([scheduler] { return scheduler->queue_depth(); }, [scheduler] { return scheduler->active(); });
+
+  RequestLimits limits = options.limits;
+  limits.max_batch = options.batching.max_batch;
+  s->service_ = std::make_unique<WalkGenService>(s->model_.get(), scheduler, metrics, limits);
+
+  // Before gRPC, so a taken metrics port fails the start without a half-running server.
+  if (options.metrics_port >= 0) {
+    WalkGenServer* self = s.get();
+    MetricsHttpServer::Handlers handlers;
+    handlers.metrics = [metrics] { return metrics->Render(); };
+    handlers.ready = [self] { return self->serving(); };
+    ASSIGN_OR_RETURN(s->metrics_http_, MetricsHttpServer::Start(options.metrics_host, options.metrics_port, handlers));
+  }
+
+  std::shared_ptr<grpc::ServerCredentials> creds = grpc::InsecureServerCredentials();
+  if (!options.tls_cert_path.empty()) {
+    ASSIGN_OR_RETURN(std::string cert, ReadFile("tls certificate", options.tls_cert_path));
+    ASSIGN_OR_RETURN(std::string key, ReadFile("tls key", options.tls_key_path));
+    grpc::SslServerCredentialsOptions ssl;
+    ssl.pem_key_cert_pairs.push_back({key, cert});
+    creds = grpc::SslServerCredentials(ssl);
+  }
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options.listen, creds, &s->port_);
+  builder.RegisterService(s->service_.get());
+  // A 600-frame final with joint positions and BVH text is a few MB; requests carry at
+  // most a BVH, which the service checks itself so an oversize one gets a clear message.
+  builder.SetMaxSendMessageSize(64 << 20);
+  builder.SetMaxReceiveMessageSize(static_cast<int>(std::min<size_t>(2 * limits.max_bvh_bytes + (1 << 20), 1 << 30)));
+  s->server_ = builder.BuildAndStart();
+  if (!s->server_ || s->port_ == 0)
+    return absl::UnavailableError(absl::StrCat("cannot listen on '", options.listen, "'"));
+  s->options_ = std::move(options);
+  s->SetServing(false);
+
+  const absl::Status warm = s->WarmUp();
+  if (!warm.ok()) {
+    s->Shutdown();
+    return absl::Status(warm.code(), absl::StrCat("warm-up failed: ", warm.message()));
+  }
+  s->SetServing(true);
+  spdlog::info("walkgen-server listening on port {} ({}), metrics on {}, max_batch={} max_queue={} max_wait={}",
+               s->port_, s->options_.tls_cert_path.empty() ? "plaintext" : "TLS", s->metrics_port(),
+               s->options_.batching.max_batch, s->options_.batching.max_queue,
+               absl::FormatDuration(s->options_.batching.max_wait));
+  return s;
+}
+
+absl::Status WalkGenServer::WarmUp() {
+  const ModelInfo& info = model_->info();
+  SampleSpec spec;
+  spec.frames = std::max(16, info.min_frames);
+  spec.sampler = SamplerKind::kDdim;
+  spec.steps = std::min(2, info.diffusion_steps);
+  ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(spec));
+  auto sink = std::make_shared<WarmupSink>();
+  ScheduleRequest request;
+  request.job = std::move(job);
+  request.sink = sink;
+  request.cancelled = std::make_shared<std::atomic<bool>>(false);
+  const absl::Time t0 = absl::Now();
+  RETURN_IF_ERROR(scheduler_->Submit(std::move(request)));
+  RETURN_IF_ERROR(sink->Wait(absl::Minutes(5)));
+  spdlog::info("warm-up job done in {:.0f} ms", absl::ToDoubleMilliseconds(absl::Now() - t0));
+  return absl::OkStatus();
+}
+
+void WalkGenServer::SetServing(bool serving) {
+  serving_.store(serving);
+  grpc::HealthCheckServiceInterface* health = server_ ? server_->GetHealthCheckService() : nullptr;
+  if (!health) return;
+  health->SetServingStatus(serving);  // every service, including ""
+  health->SetServingStatus(kServiceName, serving);
+}
+
+int WalkGenServer::metrics_port() const { return metrics_http_ ? metrics_http_->port() : -1; }
+
+void WalkGenServer::Shutdown() {
+  bool first = false;
+  {
+    absl::MutexLock lock(&shutdown_mu_);
+    first = !shutdown_started_;
+    shutdown_started_ = true;
+  }
+  if (!first) {
+    shutdown_done_.WaitForNotification();
+    return;
+  }
+  const absl::Time t0 = absl::Now();
+  spdlog::info("shutting down: finishing in-flight calls (grace {})", absl::FormatDuration(options_.grace));
+  SetServing(false);
+  if (server_) server_->Shutdown(absl::ToChronoTime(absl::Now() + options_.grace));
+  if (scheduler_) scheduler_->Shutdown(/*drain=*/true);
+  if (metrics_http_) metrics_http_->Stop();
+  spdlog::info("shutdown complete in {:.0f} ms", absl::ToDoubleMilliseconds(absl::Now() - t0));
+  shutdown_done_.Notify();
+}
+
+void WalkGenServer::Wait() {
+  shutdown_done_.WaitForNotification();
+  if (server_) server_->Wait();
+}
+
+WalkGenServer::~WalkGenServer() {
+  Shutdown();
+  // Calls hold the service, the scheduler holds sinks that hold calls: tear down in order.
+  server_.reset();
+  service_.reset();
+  scheduler_.reset();
+}
+
+}  // namespace walkgen

@@ -1,0 +1,85 @@
+// WalkGenServer: the model, the batch scheduler, the gRPC server (WalkGen service, the
+// standard health service, server reflection) and the metrics endpoint, wired together.
+//
+// Start() loads the model (or takes the one given), starts listening, reports NOT_SERVING
+// on the health service while one warm-up job (16 frames, DDIM, 2 steps) runs through the
+// scheduler and the model, then reports SERVING for "" and "walkgen.v1.WalkGen".
+//
+// Shutdown() is graceful: health goes NOT_SERVING, the gRPC server stops accepting calls
+// and lets in-flight streams finish for up to `grace` (then cancels them, which frees their
+// batch slots), the scheduler drains, and the metrics endpoint stops. Idempotent and safe
+// from any thread except a gRPC callback.
+#pragma once
+
+#include <atomic>
+#include <memory>
+#include <string>
+
+#include <grpcpp/server.h>
+
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/synchronization/notification.h"
+#include "absl/time/time.h"
+#include "batching/scheduler.h"
+#include "diffusion/motion_model.h"
+#include "server/convert.h"
+#include "server/metrics.h"
+
+namespace walkgen {
+
+class WalkGenService;
+
+struct ServerOptions {
+  std::string listen = "0.0.0.0:50051";  // host:port; port 0 picks a free one (see port())
+  std::string model_path = "models/walkgen.pt";
+  std::shared_ptr<MotionModel> model;  // if set, used instead of loading model_path
+  BatchScheduler::Options batching;    // on_pass, if set, is called after the metrics hook
+  int threads = 2;                     // LibTorch intra-op threads (process-wide, set once)
+  int metrics_port = -1;               // -1: no metrics endpoint; 0: ephemeral
+  std::string metrics_host = "0.0.0.0";
+  std::string tls_cert_path, tls_key_path;  // both or neither; PEM files
+  absl::Duration grace = absl::Seconds(10);
+  RequestLimits limits;  // max_batch is taken from `batching`
+};
+
+class WalkGenServer {
+ public:
+  // Errors: the model's load error (NotFound / InvalidArgument), InvalidArgument for bad
+  // options, Unavailable when a port cannot be bound, the warm-up's error.
+  static absl::StatusOr<std::unique_ptr<WalkGenServer>> Start(ServerOptions options);
+  ~WalkGenServer();  // Shutdown()
+
+  int port() const { return port_; }
+  int metrics_port() const;  // -1 without an endpoint
+  grpc::Server* grpc_server() { return server_.get(); }
+  BatchScheduler* scheduler() { return scheduler_.get(); }
+  ServerMetrics* metrics() { return metrics_.get(); }
+  const MotionModel& model() const { return *model_; }
+  bool serving() const { return serving_.load(); }
+
+  void Shutdown();
+  // Blocks until Shutdown() has completed (from another thread).
+  void Wait();
+
+ private:
+  WalkGenServer() = default;
+  absl::Status WarmUp();
+  void SetServing(bool serving);
+
+  ServerOptions options_;
+  std::shared_ptr<MotionModel> model_;
+  std::unique_ptr<ServerMetrics> metrics_;
+  std::unique_ptr<BatchScheduler> scheduler_;
+  std::unique_ptr<WalkGenService> service_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<MetricsHttpServer> metrics_http_;
+  int port_ = 0;
+  std::atomic<bool> serving_{false};
+
+  absl::Mutex shutdown_mu_;
+  bool shutdown_started_ ABSL_GUARDED_BY(shutdown_mu_) = false;
+  absl::Notification shutdown_done_;
+};
+
+}  // namespace walkgen
