@@ -22,13 +22,27 @@ constexpr int64_t kFormatVersion = 1;
 constexpr int kDefaultDdimSteps = 20;
 constexpr float kMaxGuidance = 10.0f;
 
-uint64_t Fnv1a(const std::string& bytes) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : bytes) {
-    h ^= c;
+uint64_t Fnv1a(const unsigned char* p, size_t n, uint64_t h = 1469598103934665603ull) {
+  for (size_t i = 0; i < n; ++i) {
+    h ^= p[i];
     h *= 1099511628211ull;
   }
   return h;
+}
+uint64_t Fnv1a(const std::string& bytes) {
+  return Fnv1a(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size());
+}
+
+// LibTorch archives store tensors uncompressed and do not verify the zip CRCs, so flipped
+// bytes in the weights would load silently; the model file carries its own checksum.
+int64_t WeightsChecksum(torch::nn::Module& net) {
+  uint64_t h = 1469598103934665603ull;
+  for (const auto& p : net.named_parameters()) {
+    const torch::Tensor t = p.value().detach().contiguous();
+    h = Fnv1a(reinterpret_cast<const unsigned char*>(p.key().data()), p.key().size(), h);
+    h = Fnv1a(static_cast<const unsigned char*>(t.data_ptr()), t.numel() * t.element_size(), h);
+  }
+  return static_cast<int64_t>(h);
 }
 
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
@@ -97,6 +111,12 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::CreateRandom(const Mod
   try {
     torch::manual_seed(seed);
     impl->net = UNet1D(impl->config);
+    // The network starts its output and FiLM layers at zero (right for training, which
+    // overwrites these weights); a model used untrained, in tests, needs a response that
+    // depends on its inputs and conditions.
+    torch::NoGradGuard ng;
+    for (auto& p : impl->net->named_parameters())
+      if (p.value().abs().sum().item<double>() == 0.0) p.value().normal_(0.0, 0.05);
     impl->net->eval();
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating the network failed: ", e.what()));
@@ -157,6 +177,7 @@ absl::Status MotionModel::Save(const std::string& path) const {
     torch::serialize::OutputArchive weights;
     impl_->net->save(weights);
     ar.write("model", weights);
+    ar.write("weights_checksum", c10::IValue(WeightsChecksum(*impl_->net)));
     ar.save_to(path);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("saving model to ", path, " failed: ", e.what()));
@@ -225,6 +246,8 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
     ar.read("model", weights);
     impl->net->load(weights);
     impl->net->eval();
+    if (!ar.try_read("weights_checksum", v) || !v.isInt() || v.toInt() != WeightsChecksum(*impl->net))
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "' is corrupt: weights checksum mismatch"));
   } catch (const std::exception& e) {
     std::string what = e.what();
     what = what.substr(0, what.find('\n'));
@@ -374,7 +397,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   const int L = PaddedLength(lmax);
   // The batch buffers persist between passes and only grow, so steady-state passes
   // allocate nothing here.
-  if (in_x.size(0) < rows || in_x.size(2) < L) {
+  if (!in_x.defined() || in_x.size(0) < rows || in_x.size(2) < L) {
     const int64_t r = std::max<int64_t>(rows, in_x.defined() ? in_x.size(0) : 0);
     const int64_t l = std::max<int64_t>(L, in_x.defined() ? in_x.size(2) : 0);
     in_x = torch::zeros({r, D, l});

@@ -88,7 +88,9 @@ class MotionModel : public DenoiseEngine {
   // Errors: NotFound (no file), InvalidArgument naming what is wrong for a truncated,
   // corrupt or foreign file.
   static absl::StatusOr<std::unique_ptr<MotionModel>> Load(const std::string& path);
-  // A randomly initialised model with the given skeleton, for tests and for training.
+  // A randomly initialised model with the given skeleton (Bandai-Namco joint names), for
+  // tests and as the trainer's starting point. Every layer is random, so samples depend on
+  // seed, content and style even untrained.
   static absl::StatusOr<std::unique_ptr<MotionModel>> CreateRandom(const ModelConfig& config, const Skeleton& skeleton,
                                                                     const NormStats& stats, uint64_t seed);
   ~MotionModel() override;

@@ -19,7 +19,9 @@ torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::
   auto centered = (xg - mean) * m;
   auto var = centered.pow(2).sum({2, 3}, true) / count;
   auto y = (centered * torch::rsqrt(var + 1e-5)).view({B, C, L});
-  return y * weight.view({1, C, 1}) + bias.view({1, C, 1});
+  // Masked again after the affine part: its bias would otherwise make padded frames
+  // non-zero and leak into the valid frames' convolutions.
+  return (y * weight.view({1, C, 1}) + bias.view({1, C, 1})) * mask;
 }
 
 static int Groups(int channels) {
@@ -45,7 +47,7 @@ ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
 torch::Tensor ResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask) {
   auto h = conv1(torch::silu(norm1(x, mask))) * mask;
   auto ss = film(cond).unsqueeze(-1).chunk(2, 1);
-  h = norm2(h, mask) * (1 + ss[0]) + ss[1];
+  h = (norm2(h, mask) * (1 + ss[0]) + ss[1]) * mask;  // the FiLM shift must not reach padding
   h = conv2(torch::silu(h)) * mask;
   auto s = skip ? skip(x) : x;
   return (s + h) * mask;

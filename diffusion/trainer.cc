@@ -321,6 +321,8 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   }
   if (tty) std::fprintf(stderr, "\n");
   if (log) std::fclose(log);
+  // Also when resuming an already finished run: rewrites the model in the current format.
+  RETURN_IF_ERROR(model_->Save(o_.out_path));
   net_->eval();
   report.fixed_batch_loss_after = FixedLoss(fixed, fixed_t, fixed_noise);
   report.steps_done = step;

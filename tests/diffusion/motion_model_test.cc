@@ -1,0 +1,293 @@
+#include "diffusion/motion_model.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "motion/features.h"
+#include "tests/diffusion/synthetic.h"
+#include "tests/test_util.h"
+
+namespace walkgen {
+namespace {
+
+using ::walkgen::testing::SyntheticSkeleton;
+using ::walkgen::testing::TinyConfig;
+using ::walkgen::testing::UnitStats;
+
+class MotionModelTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const Skeleton sk = SyntheticSkeleton();
+    absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+    ASSERT_OK(spec);
+    absl::StatusOr<std::unique_ptr<MotionModel>> m =
+        MotionModel::CreateRandom(TinyConfig(), sk, UnitStats(spec->Dim()), 3);
+    ASSERT_OK(m);
+    model_ = std::move(*m);
+  }
+
+  static SampleSpec Spec(int frames, uint64_t seed) {
+    SampleSpec s;
+    s.content = 1;
+    s.style = 2;
+    s.frames = frames;
+    s.seed = seed;
+    s.sampler = SamplerKind::kDdim;
+    s.steps = 6;
+    return s;
+  }
+
+  // Runs jobs together, one Step per pass, until all are done.
+  void RunTogether(std::vector<DenoiseJob*> jobs) {
+    while (true) {
+      std::vector<DenoiseJob*> active;
+      for (DenoiseJob* j : jobs)
+        if (!j->done()) active.push_back(j);
+      if (active.empty()) break;
+      ASSERT_OK(model_->Step(absl::MakeSpan(active)));
+    }
+  }
+
+  // Largest root-translation difference (cm) and rotation difference (1 - |q.p|).
+  static double MaxTranslationDiff(const GeneratedMotion& a, const GeneratedMotion& b) {
+    double d = 0;
+    for (size_t i = 0; i < a.motion.translations.size(); ++i)
+      d = std::max(d, (a.motion.translations[i] - b.motion.translations[i]).Norm());
+    return d;
+  }
+  static double MaxRotationDiff(const GeneratedMotion& a, const GeneratedMotion& b) {
+    double d = 0;
+    for (size_t i = 0; i < a.motion.rotations.size(); ++i) {
+      const Quat& p = a.motion.rotations[i];
+      const Quat& q = b.motion.rotations[i];
+      d = std::max(d, 1.0 - std::abs(p.w * q.w + p.x * q.x + p.y * q.y + p.z * q.z));
+    }
+    return d;
+  }
+  static double MaxRootDiff(const GeneratedMotion& a, const GeneratedMotion& b) {
+    return std::max(MaxTranslationDiff(a, b), MaxRotationDiff(a, b));
+  }
+
+  std::unique_ptr<MotionModel> model_;
+};
+
+TEST_F(MotionModelTest, InfoDescribesTheModel) {
+  const ModelInfo& info = model_->info();
+  EXPECT_EQ(info.contents.size(), 6u);
+  EXPECT_EQ(info.styles.size(), 16u);
+  EXPECT_EQ(info.contents[1], "walk-turn-left");
+  EXPECT_EQ(info.diffusion_steps, 100);
+  EXPECT_EQ(info.min_frames, 16);
+  EXPECT_EQ(info.max_frames, 600);
+  EXPECT_GT(info.parameters, 1000);
+}
+
+TEST_F(MotionModelTest, ValidatesEachField) {
+  SampleSpec s = Spec(120, 1);
+  s.content = 6;
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "content");
+  s = Spec(120, 1);
+  s.style = -1;
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "style");
+  s = Spec(15, 1);
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "frames");
+  s = Spec(601, 1);
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "frames");
+  s = Spec(120, 1);
+  s.guidance = std::nanf("");
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "guidance");
+  s = Spec(120, 1);
+  s.steps = 101;
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "steps");
+  s = Spec(120, 1);
+  s.sampler = SamplerKind::kDdpm;
+  s.steps = 50;
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "DDPM");
+}
+
+TEST_F(MotionModelTest, StepCountsFollowTheSampler) {
+  SampleSpec s = Spec(16, 1);
+  s.sampler = SamplerKind::kDdpm;
+  s.steps = 0;
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> ddpm = model_->NewJob(s);
+  ASSERT_OK(ddpm);
+  EXPECT_EQ((*ddpm)->total_steps(), 100);
+  s.sampler = SamplerKind::kDdim;
+  s.steps = 0;
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> ddim = model_->NewJob(s);
+  ASSERT_OK(ddim);
+  EXPECT_EQ((*ddim)->total_steps(), 20);
+  EXPECT_EQ((*ddim)->steps_done(), 0);
+}
+
+TEST_F(MotionModelTest, SameSeedSameMotionDifferentSeedDifferent) {
+  absl::StatusOr<GeneratedMotion> a = model_->Generate(Spec(40, 7));
+  absl::StatusOr<GeneratedMotion> b = model_->Generate(Spec(40, 7));
+  absl::StatusOr<GeneratedMotion> c = model_->Generate(Spec(40, 8));
+  ASSERT_OK(a);
+  ASSERT_OK(b);
+  ASSERT_OK(c);
+  EXPECT_EQ(a->motion.num_frames, 40);
+  EXPECT_EQ(a->contacts.size(), 40u * 4);
+  EXPECT_LT(MaxRootDiff(*a, *b), 1e-9);
+  EXPECT_GT(MaxRootDiff(*a, *c), 1e-3);
+}
+
+TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
+  // Alone: a 37-frame DDIM sample.
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> alone = model_->NewJob(Spec(37, 11));
+  ASSERT_OK(alone);
+  RunTogether({alone->get()});
+  absl::StatusOr<GeneratedMotion> ref = model_->Decode(**alone);
+  ASSERT_OK(ref);
+
+  // The same request among longer and shorter ones, guided ones, and a DDPM job that
+  // is at a different step in every pass.
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  SampleSpec other = Spec(120, 12);
+  other.guidance = 2.5f;
+  SampleSpec ddpm = Spec(16, 13);
+  ddpm.sampler = SamplerKind::kDdpm;
+  ddpm.steps = 0;
+  for (const SampleSpec& s : {Spec(37, 11), other, ddpm, Spec(64, 14)}) {
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
+    ASSERT_OK(j);
+    jobs.push_back(std::move(*j));
+  }
+  // Start the DDPM job a few steps early so the batch mixes timesteps.
+  for (int i = 0; i < 3; ++i) {
+    DenoiseJob* p = jobs[2].get();
+    ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
+  }
+  RunTogether({jobs[0].get(), jobs[1].get(), jobs[2].get(), jobs[3].get()});
+  absl::StatusOr<GeneratedMotion> batched = model_->Decode(*jobs[0]);
+  ASSERT_OK(batched);
+  // Float rounding only (oneDNN picks other kernels for other batch shapes; measured
+  // ~1e-6 cm). A padding leak, such as a norm bias reaching padded frames, measured
+  // 1e-4 cm and 3 degrees here before it was fixed.
+  EXPECT_LT(MaxTranslationDiff(*ref, *batched), 1e-4);
+  EXPECT_LT(MaxRotationDiff(*ref, *batched), 1e-6);
+  absl::StatusOr<GeneratedMotion> other_seed = model_->Generate(Spec(37, 99));
+  ASSERT_OK(other_seed);
+  EXPECT_GT(MaxTranslationDiff(*ref, *other_seed), 100 * MaxTranslationDiff(*ref, *batched));
+}
+
+TEST_F(MotionModelTest, PreviewsAreDecodableMidway) {
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(Spec(30, 5));
+  ASSERT_OK(j);
+  DenoiseJob* p = j->get();
+  ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
+  absl::StatusOr<GeneratedMotion> mid = model_->Decode(*p);
+  ASSERT_OK(mid);
+  EXPECT_EQ(mid->step, 1);
+  EXPECT_EQ(mid->total_steps, 6);
+  EXPECT_EQ(mid->motion.num_frames, 30);
+  for (float c : mid->contacts) {
+    EXPECT_GE(c, 0.f);
+    EXPECT_LE(c, 1.f);
+  }
+}
+
+TEST_F(MotionModelTest, SaveLoadRoundTripAndBadFiles) {
+  const std::string dir = ::testing::TempDir();
+  const std::string path = dir + "/tiny.pt";
+  ASSERT_OK(model_->Save(path));
+  absl::StatusOr<std::unique_ptr<MotionModel>> loaded = MotionModel::Load(path);
+  ASSERT_OK(loaded);
+  EXPECT_EQ((*loaded)->info().skeleton.NumJoints(), 22);
+  EXPECT_NE((*loaded)->info().version.find("walkgen-v1-"), std::string::npos);
+  absl::StatusOr<GeneratedMotion> a = model_->Generate(Spec(24, 3));
+  absl::StatusOr<GeneratedMotion> b = (*loaded)->Generate(Spec(24, 3));
+  ASSERT_OK(a);
+  ASSERT_OK(b);
+  EXPECT_LT(MaxRootDiff(*a, *b), 1e-6);
+
+  EXPECT_STATUS(MotionModel::Load(dir + "/missing.pt"), absl::StatusCode::kNotFound, "missing.pt");
+
+  std::ifstream in(path, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string truncated = dir + "/truncated.pt";
+  std::ofstream(truncated, std::ios::binary).write(bytes.data(), bytes.size() / 2);
+  EXPECT_STATUS(MotionModel::Load(truncated), absl::StatusCode::kInvalidArgument, "truncated");
+
+  const std::string foreign = dir + "/foreign.pt";
+  std::ofstream(foreign, std::ios::binary) << "HIERARCHY\nROOT x\n";
+  EXPECT_STATUS(MotionModel::Load(foreign), absl::StatusCode::kInvalidArgument, "not a walkgen model");
+
+  std::string corrupt = bytes;
+  for (size_t i = corrupt.size() / 3; i < corrupt.size() / 3 + 4096 && i < corrupt.size(); ++i) corrupt[i] ^= 0x5a;
+  const std::string corrupt_path = dir + "/corrupt.pt";
+  std::ofstream(corrupt_path, std::ios::binary).write(corrupt.data(), corrupt.size());
+  EXPECT_STATUS(MotionModel::Load(corrupt_path), absl::StatusCode::kInvalidArgument, "corrupt");
+}
+
+// A motion whose root moves along `dir` (cm/frame in the character frame of the synthetic
+// skeleton, which faces +Z) while turning `yaw_rate` rad/frame.
+Motion Travel(const Skeleton& sk, Vec3 dir, double yaw_rate, int frames) {
+  Motion m;
+  m.Resize(frames, sk.NumJoints());
+  Vec3 p{0, 90, 0};
+  double yaw = 0;
+  for (int f = 0; f < frames; ++f) {
+    for (int j = 0; j < sk.NumJoints(); ++j) m.T(f, j) = sk.joints[j].offset;
+    m.T(f, 1) = p;
+    m.R(f, 1) = YawQuat(yaw);
+    p = p + YawQuat(yaw).Rotate(dir);
+    yaw += yaw_rate;
+  }
+  return m;
+}
+
+TEST_F(MotionModelTest, InfersContentFromTheRootPath) {
+  const Skeleton sk = SyntheticSkeleton();
+  const auto& names = model_->info().contents;
+  EXPECT_EQ(names[model_->InferContent(Travel(sk, {0, 0, 2}, 0, 90))], "walk");
+  EXPECT_EQ(names[model_->InferContent(Travel(sk, {0, 0, -2}, 0, 90))], "walk-back");
+  EXPECT_EQ(names[model_->InferContent(Travel(sk, {2, 0, 0}, 0, 90))], "walk-left");
+  EXPECT_EQ(names[model_->InferContent(Travel(sk, {-2, 0, 0}, 0, 90))], "walk-right");
+  EXPECT_EQ(names[model_->InferContent(Travel(sk, {0, 0, 2}, 0.02, 90))], "walk-turn-left");
+  EXPECT_EQ(names[model_->InferContent(Travel(sk, {0, 0, 2}, -0.02, 90))], "walk-turn-right");
+}
+
+TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
+  const Skeleton sk = SyntheticSkeleton();
+  TransferSpec t;
+  t.input = Travel(sk, {0, 0, 2}, 0, 48);
+  t.style = 3;
+  t.strength = 0.3f;
+  t.seed = 4;
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewTransferJob(t);
+  ASSERT_OK(j);
+  EXPECT_EQ((*j)->total_steps(), 30);  // round(0.3 * 100) DDPM steps
+  DenoiseJob* p = j->get();
+  while (!p->done()) ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
+  absl::StatusOr<GeneratedMotion> out = model_->Decode(*p);
+  ASSERT_OK(out);
+  EXPECT_EQ(out->motion.num_frames, 48);
+  EXPECT_EQ(out->style, 3);
+  EXPECT_EQ(model_->info().contents[out->content], "walk");  // inferred
+
+  t.strength = 0.f;
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "strength");
+  t.strength = 1.5f;
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "strength");
+  t.strength = 0.5f;
+  t.input = Travel(sk, {0, 0, 2}, 0, 8);
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "input");
+  t.input.Resize(40, 5);
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "joints");
+}
+
+TEST(MotionModelCreate, RejectsMismatchedStats) {
+  EXPECT_STATUS(MotionModel::CreateRandom(testing::TinyConfig(), testing::SyntheticSkeleton(), testing::UnitStats(5), 1),
+                absl::StatusCode::kInvalidArgument, "statistics");
+  Skeleton other;
+  other.joints.push_back(Joint{"root", -1, {}, {}, false, {}});
+  EXPECT_STATUS(MotionModel::CreateRandom(testing::TinyConfig(), other, testing::UnitStats(5), 1),
+                absl::StatusCode::kInvalidArgument, "Hips");
+}
+
+}  // namespace
+}  // namespace walkgen

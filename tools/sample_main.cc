@@ -1,0 +1,104 @@
+// walkgen-sample: generates one walk (or restyles a BVH clip) with a model file and writes BVH.
+//   walkgen-sample --content walk-turn-left --style elderly --frames 180 --seed 7 -o out.bvh
+//   walkgen-sample --input clip.bvh --style exhausted --strength 0.6 -o out.bvh
+#include <cstdio>
+#include <string>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/numbers.h"
+#include "diffusion/motion_model.h"
+#include "motion/bvh.h"
+
+ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file");
+ABSL_FLAG(std::string, content, "walk", "content name or id (omit with --input to infer it)");
+ABSL_FLAG(std::string, style, "normal", "style name or id");
+ABSL_FLAG(int, frames, 120, "length in frames (30 fps)");
+ABSL_FLAG(uint64_t, seed, 0, "random seed");
+ABSL_FLAG(std::string, sampler, "ddpm", "ddpm or ddim");
+ABSL_FLAG(int, steps, 0, "denoising steps (0: the sampler's default)");
+ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale");
+ABSL_FLAG(std::string, input, "", "BVH to restyle (style transfer) instead of sampling");
+ABSL_FLAG(double, strength, 0.5, "style-transfer strength in (0, 1]");
+ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(std::string, o, "out.bvh", "output BVH file");
+
+namespace {
+int Fail(const std::string& msg) {
+  std::fprintf(stderr, "walkgen-sample: %s\n", msg.c_str());
+  return 1;
+}
+
+// A name from the list, or a decimal id; -1 if neither.
+int Resolve(const std::vector<std::string>& names, const std::string& s) {
+  for (size_t i = 0; i < names.size(); ++i)
+    if (names[i] == s) return static_cast<int>(i);
+  int id;
+  if (absl::SimpleAtoi(s, &id) && id >= 0 && id < static_cast<int>(names.size())) return id;
+  return -1;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage("walkgen-sample --content C --style S --frames N --seed K -o out.bvh");
+  absl::ParseCommandLine(argc, argv);
+  walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));
+  absl::StatusOr<std::unique_ptr<walkgen::MotionModel>> model = walkgen::MotionModel::Load(absl::GetFlag(FLAGS_model));
+  if (!model.ok()) return Fail(std::string(model.status().message()));
+  const walkgen::ModelInfo& info = (*model)->info();
+  const int style = Resolve(info.styles, absl::GetFlag(FLAGS_style));
+  if (style < 0) return Fail("--style: unknown style '" + absl::GetFlag(FLAGS_style) + "'");
+  const std::string sampler_name = absl::GetFlag(FLAGS_sampler);
+  if (sampler_name != "ddpm" && sampler_name != "ddim") return Fail("--sampler: must be ddpm or ddim");
+  const auto sampler = sampler_name == "ddim" ? walkgen::SamplerKind::kDdim : walkgen::SamplerKind::kDdpm;
+
+  std::unique_ptr<walkgen::DenoiseJob> job;
+  if (!absl::GetFlag(FLAGS_input).empty()) {
+    absl::StatusOr<walkgen::BvhClip> in = walkgen::ReadBvhFile(absl::GetFlag(FLAGS_input));
+    if (!in.ok()) return Fail(std::string(in.status().message()));
+    walkgen::TransferSpec t;
+    t.input = in->motion;
+    t.style = style;
+    t.strength = static_cast<float>(absl::GetFlag(FLAGS_strength));
+    t.seed = absl::GetFlag(FLAGS_seed);
+    t.sampler = sampler;
+    t.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+    if (in->skeleton.NumJoints() != info.skeleton.NumJoints())
+      return Fail("--input: the BVH skeleton is not the model's (" + std::to_string(info.skeleton.NumJoints()) + " joints)");
+    bool content_given = false;
+    for (int i = 1; i < argc; ++i) content_given |= std::string(argv[i]).rfind("--content", 0) == 0;
+    t.content = content_given ? Resolve(info.contents, absl::GetFlag(FLAGS_content)) : -1;
+    if (content_given && t.content < 0) return Fail("--content: unknown content '" + absl::GetFlag(FLAGS_content) + "'");
+    absl::StatusOr<std::unique_ptr<walkgen::DenoiseJob>> j = (*model)->NewTransferJob(t);
+    if (!j.ok()) return Fail(std::string(j.status().message()));
+    job = std::move(*j);
+  } else {
+    walkgen::SampleSpec s;
+    s.content = Resolve(info.contents, absl::GetFlag(FLAGS_content));
+    if (s.content < 0) return Fail("--content: unknown content '" + absl::GetFlag(FLAGS_content) + "'");
+    s.style = style;
+    s.frames = absl::GetFlag(FLAGS_frames);
+    s.seed = absl::GetFlag(FLAGS_seed);
+    s.sampler = sampler;
+    s.steps = absl::GetFlag(FLAGS_steps);
+    s.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+    absl::StatusOr<std::unique_ptr<walkgen::DenoiseJob>> j = (*model)->NewJob(s);
+    if (!j.ok()) return Fail(std::string(j.status().message()));
+    job = std::move(*j);
+  }
+  walkgen::DenoiseJob* p = job.get();
+  while (!p->done()) {
+    absl::Status st = (*model)->Step(absl::MakeSpan(&p, 1));
+    if (!st.ok()) return Fail(std::string(st.message()));
+  }
+  absl::StatusOr<walkgen::GeneratedMotion> out = (*model)->Decode(*p);
+  if (!out.ok()) return Fail(std::string(out.status().message()));
+  walkgen::BvhClip clip{info.skeleton, out->motion};
+  absl::Status st = walkgen::WriteBvhFile(absl::GetFlag(FLAGS_o), clip);
+  if (!st.ok()) return Fail(std::string(st.message()));
+  std::printf("wrote %s: %d frames, content %s, style %s, %d steps\n", absl::GetFlag(FLAGS_o).c_str(),
+              out->motion.num_frames, info.contents[out->content].c_str(), info.styles[out->style].c_str(),
+              out->total_steps);
+  return 0;
+}
