@@ -1,0 +1,526 @@
+// walkgen-bench: a closed-loop load generator for the walkgen service.
+//
+// N client threads each send their walks one after another (a new request as soon as the
+// previous final arrives) over one shared channel, against an existing server (--target)
+// or against in-process servers started here, one per --max_batch_list entry, so batching
+// and no batching are compared in the same run on the same model. Prints one Markdown
+// table row per (max_batch, sampler, clients); with --peak also the denoiser's achieved
+// GFLOP/s against the machine's measured matrix-product peak.
+//
+//   walkgen-bench                                   # in-process, models/walkgen.pt
+//   walkgen-bench --random_model --tiny --clients_list=1,4 --samplers=ddim:5
+//   walkgen-bench --target=host:50051 --metrics=host:9090
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <functional>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "absl/strings/strip.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/synchronization/notification.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "bench/flops.h"
+#include "bench/peak.h"
+#include "bench/scrape.h"
+#include "client/client.h"
+#include "diffusion/motion_model.h"
+#include "motion/features.h"
+#include "motion/status_macros.h"
+#include "server/server.h"
+#include "tests/diffusion/synthetic.h"
+
+ABSL_FLAG(std::string, target, "", "host:port of a running server; empty starts in-process servers");
+ABSL_FLAG(std::string, metrics, "", "with --target: host:port of its metrics endpoint, for the batch-size column");
+ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file for in-process servers and --peak");
+ABSL_FLAG(bool, random_model, false,
+          "use a randomly initialised model of the default architecture (also the fallback when --model is missing)");
+ABSL_FLAG(bool, tiny, false, "with a random model: a tiny U-Net (16 channels, one block per level) for smoke runs");
+ABSL_FLAG(std::string, max_batch_list, "1,16", "in-process: one fresh server per max_batch");
+ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
+ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps>");
+ABSL_FLAG(int, requests_per_client, 0, "walks per client; 0: ceil(max(clients, 16) / clients)");
+ABSL_FLAG(double, seconds, 4.0, "walk length in seconds");
+ABSL_FLAG(int, preview_every, 10, "ask for a preview every k steps (0: none, and no time-to-first-preview column)");
+ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads (in-process servers and --peak)");
+ABSL_FLAG(int, max_wait_ms, 5, "in-process: scheduler max_wait");
+ABSL_FLAG(int, max_queue, 256, "in-process: scheduler max_queue");
+ABSL_FLAG(double, max_seconds_per_config, 120, "after this, a configuration's remaining requests are cancelled (row marked partial)");
+ABSL_FLAG(bool, warmup, true, "one untimed short request per server before its configurations");
+ABSL_FLAG(bool, peak, false, "also measure matmul peak and the denoiser's achieved GFLOP/s");
+ABSL_FLAG(std::string, peak_batches, "1,16", "with --peak: batch sizes at which MotionModel::Step is timed");
+ABSL_FLAG(int, peak_steps, 10, "with --peak: timed Step calls per batch size (after 2 untimed)");
+ABSL_FLAG(uint64_t, seed, 1, "seed of the first walk; walk i uses seed + i");
+
+namespace walkgen {
+namespace {
+
+struct SamplerChoice {
+  v1::Sampler sampler = v1::SAMPLER_DDPM;
+  int steps = 0;  // 0: the model's T (DDPM)
+  std::string name;
+};
+
+absl::StatusOr<std::vector<int>> ParseIntList(const std::string& flag, const std::string& text) {
+  std::vector<int> out;
+  for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
+    int v = 0;
+    if (!absl::SimpleAtoi(part, &v) || v < 1)
+      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": \"", part, "\" is not a positive integer"));
+    out.push_back(v);
+  }
+  if (out.empty()) return absl::InvalidArgumentError(absl::StrCat("--", flag, ": empty list"));
+  return out;
+}
+
+absl::StatusOr<std::vector<SamplerChoice>> ParseSamplers(const std::string& text) {
+  std::vector<SamplerChoice> out;
+  for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
+    SamplerChoice s;
+    std::vector<absl::string_view> kv = absl::StrSplit(part, ':');
+    if (kv[0] == "ddpm" && kv.size() == 1) {
+      s.sampler = v1::SAMPLER_DDPM;
+    } else if (kv[0] == "ddim" && kv.size() <= 2) {
+      s.sampler = v1::SAMPLER_DDIM;
+      s.steps = 20;
+      if (kv.size() == 2 && (!absl::SimpleAtoi(kv[1], &s.steps) || s.steps < 1))
+        return absl::InvalidArgumentError(absl::StrCat("--samplers: bad DDIM step count in \"", part, "\""));
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat("--samplers: \"", part, "\" is not ddpm or ddim:<steps>"));
+    }
+    out.push_back(s);
+  }
+  if (out.empty()) return absl::InvalidArgumentError("--samplers: empty list");
+  return out;
+}
+
+std::string CpuModel() {
+  std::ifstream in("/proc/cpuinfo");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (absl::StartsWith(line, "model name")) {
+      const size_t colon = line.find(':');
+      if (colon != std::string::npos) return std::string(absl::StripAsciiWhitespace(line.substr(colon + 1)));
+    }
+  }
+  return "unknown";
+}
+
+// Nearest-rank percentile of an unsorted sample; NaN when empty.
+double Percentile(std::vector<double> v, double p) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  size_t rank = static_cast<size_t>(std::ceil(p / 100.0 * v.size()));
+  rank = std::clamp<size_t>(rank, 1, v.size());
+  return v[rank - 1];
+}
+
+std::string Fmt(double v, const char* format = "%.3f") {
+  return std::isnan(v) ? std::string("-") : absl::StrFormat(format, v);
+}
+
+// Pass statistics of one configuration, fed by the in-process scheduler's on_pass hook.
+struct PassTally {
+  absl::Mutex mu;
+  int64_t passes ABSL_GUARDED_BY(mu) = 0;
+  int64_t jobs ABSL_GUARDED_BY(mu) = 0;
+  double seconds ABSL_GUARDED_BY(mu) = 0;
+
+  void Add(const PassStats& p) {
+    absl::MutexLock l(&mu);
+    ++passes;
+    jobs += p.batch_size;
+    seconds += absl::ToDoubleSeconds(p.latency);
+  }
+  PassCounters Snapshot() {
+    absl::MutexLock l(&mu);
+    return PassCounters{static_cast<double>(passes), static_cast<double>(jobs), seconds};
+  }
+};
+
+struct Row {
+  int max_batch = 0;
+  int clients = 0;
+  std::string sampler;
+  int requested = 0, completed = 0, cancelled = 0, failed = 0;
+  double wall_s = 0;
+  int64_t frames = 0;
+  std::vector<double> latency_s, first_preview_s;
+  double mean_batch = std::nan(""), mean_pass_ms = std::nan("");
+  std::string first_error;
+  bool partial() const { return completed < requested; }
+};
+
+// Where pass counters come from: the in-process hook, a scrape, or nowhere.
+using CounterSource = std::function<absl::StatusOr<PassCounters>()>;
+
+Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, int clients,
+              const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
+  Row row;
+  row.max_batch = max_batch;
+  row.clients = clients;
+  const int steps = sampler.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps) : sampler.steps;
+  row.sampler = absl::StrCat(sampler.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim", "/", steps);
+  int per_client = absl::GetFlag(FLAGS_requests_per_client);
+  if (per_client <= 0) per_client = (std::max(clients, 16) + clients - 1) / clients;
+  row.requested = per_client * clients;
+
+  const uint64_t seed0 = *next_seed;
+  *next_seed += row.requested;
+  const int preview_every = absl::GetFlag(FLAGS_preview_every);
+  auto make_request = [&](int index) {
+    v1::SynthesizeRequest r;
+    // Cycle through the catalog so the load looks like many different callers.
+    r.set_content(catalog.contents(index % catalog.contents_size()).name());
+    r.set_style(catalog.styles(index % catalog.styles_size()).name());
+    r.set_seed(seed0 + index);
+    r.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
+    r.set_sampler(sampler.sampler);
+    if (sampler.sampler == v1::SAMPLER_DDIM) r.set_steps(sampler.steps);
+    r.set_preview_every(preview_every);
+    return r;
+  };
+
+  absl::StatusOr<PassCounters> before = counters ? counters() : absl::UnavailableError("no counters");
+  CancelToken cancel;
+  absl::Mutex mu;
+  absl::Notification all_done;
+  std::atomic<int> running{clients};
+  const absl::Time start = absl::Now();
+  std::vector<std::thread> threads;
+  for (int c = 0; c < clients; ++c) {
+    threads.emplace_back([&, c] {
+      for (int i = 0; i < per_client; ++i) {
+        const v1::SynthesizeRequest request = make_request(c * per_client + i);
+        absl::Time first_preview = absl::InfinitePast();
+        int frames = 0;
+        StreamCallbacks cb;
+        cb.on_preview = [&](const v1::Preview&) {
+          if (first_preview == absl::InfinitePast()) first_preview = absl::Now();
+        };
+        cb.on_final = [&](const v1::Final& f) { frames = f.poses_size(); };
+        const absl::Time sent = absl::Now();
+        absl::Status s = client.SynthesizeStream(request, cb, &cancel);
+        const absl::Time done = absl::Now();
+        absl::MutexLock l(&mu);
+        if (s.ok()) {
+          ++row.completed;
+          row.frames += frames;
+          row.latency_s.push_back(absl::ToDoubleSeconds(done - sent));
+          if (first_preview != absl::InfinitePast())
+            row.first_preview_s.push_back(absl::ToDoubleSeconds(first_preview - sent));
+        } else if (s.code() == absl::StatusCode::kCancelled && cancel.cancelled()) {
+          ++row.cancelled;
+        } else {
+          ++row.failed;
+          if (row.first_error.empty()) row.first_error = s.ToString();
+        }
+      }
+      if (running.fetch_sub(1) == 1) all_done.Notify();
+    });
+  }
+  // The budget: past it, in-flight calls are cancelled and the clients' later calls fail
+  // at once (a cancelled token stays cancelled).
+  const absl::Duration budget = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config));
+  if (!all_done.WaitForNotificationWithTimeout(budget)) cancel.Cancel();
+  for (auto& t : threads) t.join();
+  row.wall_s = absl::ToDoubleSeconds(absl::Now() - start);
+
+  if (before.ok()) {
+    absl::StatusOr<PassCounters> after = counters();
+    if (after.ok() && after->passes > before->passes) {
+      const double passes = after->passes - before->passes;
+      row.mean_batch = (after->jobs - before->jobs) / passes;
+      row.mean_pass_ms = 1e3 * (after->seconds - before->seconds) / passes;
+    }
+  }
+  return row;
+}
+
+std::string TableHeader() {
+  return "| max_batch | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
+         "first preview p50 s | p95 s | mean batch | pass ms | note |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+}
+
+std::string TableRow(const Row& r) {
+  std::string note;
+  if (r.partial()) note = absl::StrCat("partial: ", r.cancelled, " cancelled at the time budget");
+  if (r.failed > 0) absl::StrAppend(&note, note.empty() ? "" : "; ", r.failed, " failed");
+  return absl::StrCat("| ", r.max_batch, " | ", r.clients, " | ", r.sampler, " | ", r.completed, "/", r.requested, " | ",
+                      Fmt(r.completed / r.wall_s, "%.2f"), " | ", Fmt(r.frames / r.wall_s, "%.0f"), " | ",
+                      Fmt(Percentile(r.latency_s, 50)), " | ", Fmt(Percentile(r.latency_s, 95)), " | ",
+                      Fmt(Percentile(r.latency_s, 99)), " | ", Fmt(Percentile(r.first_preview_s, 50)), " | ",
+                      Fmt(Percentile(r.first_preview_s, 95)), " | ", Fmt(r.mean_batch, "%.2f"), " | ",
+                      Fmt(r.mean_pass_ms, "%.1f"), " | ", note, " |");
+}
+
+absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
+  const std::string path = absl::GetFlag(FLAGS_model);
+  if (!absl::GetFlag(FLAGS_random_model)) {
+    if (std::ifstream(path).good()) {
+      absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::Load(path);
+      if (!m.ok()) return m.status();
+      std::fprintf(stderr, "model: %s (%s)\n", path.c_str(), (*m)->info().version.c_str());
+      return std::shared_ptr<MotionModel>(std::move(m).value());
+    }
+    std::fprintf(stderr, "model: %s not found, falling back to --random_model\n", path.c_str());
+  }
+  ModelConfig config;  // the shipped architecture, so timings are representative
+  if (absl::GetFlag(FLAGS_tiny)) config = testing::TinyConfig();
+  const Skeleton skeleton = testing::SyntheticSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(skeleton);
+  if (!spec.ok()) return spec.status();
+  absl::StatusOr<std::unique_ptr<MotionModel>> m =
+      MotionModel::CreateRandom(config, skeleton, testing::UnitStats(spec->Dim()), /*seed=*/1);
+  if (!m.ok()) return m.status();
+  std::fprintf(stderr, "model: random, base_channels=%d embed_dim=%d blocks_per_level=%d (%lld parameters)\n",
+               config.base_channels, config.embed_dim, config.blocks_per_level,
+               static_cast<long long>((*m)->info().parameters));
+  return std::shared_ptr<MotionModel>(std::move(m).value());
+}
+
+// Times MotionModel::Step for `batch` jobs of `frames` frames: the median of `timed` calls
+// after 2 untimed ones. Each call is one forward plus every job's sampler update.
+absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int timed) {
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  std::vector<DenoiseJob*> ptrs;
+  const ModelInfo& info = model.info();
+  for (int b = 0; b < batch; ++b) {
+    SampleSpec spec;
+    spec.content = b % static_cast<int>(info.contents.size());
+    spec.style = b % static_cast<int>(info.styles.size());
+    spec.seed = 1000 + b;
+    spec.frames = frames;
+    spec.sampler = SamplerKind::kDdim;
+    spec.steps = info.diffusion_steps;  // enough steps for every call below
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> job = model.NewJob(spec);
+    if (!job.ok()) return job.status();
+    ptrs.push_back(job->get());
+    jobs.push_back(std::move(job).value());
+  }
+  if (timed + 2 > info.diffusion_steps)
+    return absl::InvalidArgumentError(
+        absl::StrCat("--peak_steps: ", timed, " + 2 warm-up exceed the model's ", info.diffusion_steps, " steps"));
+  std::vector<double> times;
+  for (int i = 0; i < timed + 2; ++i) {
+    const absl::Time t0 = absl::Now();
+    absl::Status s = model.Step(absl::MakeSpan(ptrs));
+    if (!s.ok()) return s;
+    if (i >= 2) times.push_back(absl::ToDoubleSeconds(absl::Now() - t0));
+  }
+  return Percentile(times, 50);
+}
+
+absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
+  ASSIGN_OR_RETURN(std::vector<int> batches, ParseIntList("peak_batches", absl::GetFlag(FLAGS_peak_batches)));
+  ASSIGN_OR_RETURN(DenoiserFlops flops, CountDenoiserFlops(model.config()));
+  ASSIGN_OR_RETURN(double per_sample_step, FlopsPerSampleStep(model.config(), frames));
+  double peak = 0;
+  std::string out = "### Compute\n\n";
+  for (int n : {1024, 2048}) {
+    ASSIGN_OR_RETURN(MatmulPeak p, MeasureMatmulPeak(n, 5));
+    absl::StrAppendFormat(&out, "- fp32 matmul %dx%d, %d threads, best of 5: %.1f GFLOP/s (%.2f ms)\n", n, n,
+                          p.threads, p.gflops, 1e3 * p.best_s);
+    peak = std::max(peak, p.gflops);
+  }
+  absl::StrAppendFormat(&out,
+                        "- denoiser FLOPs per step: %.3f MFLOP per frame + %.3f MFLOP per sample "
+                        "(%.1f MFLOP for one %d-frame sample)\n",
+                        flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
+  for (int b : batches) {
+    ASSIGN_OR_RETURN(double t, TimeStep(model, b, frames, absl::GetFlag(FLAGS_peak_steps)));
+    const double gflops = b * per_sample_step / t / 1e9;
+    absl::StrAppendFormat(&out,
+                          "- MotionModel::Step, batch %d x %d frames: %.2f ms per step (median of %d), "
+                          "%.1f GFLOP/s achieved = %.0f%% of the measured matmul peak (%.1f GFLOP/s)\n",
+                          b, frames, 1e3 * t, absl::GetFlag(FLAGS_peak_steps), gflops, 100 * gflops / peak, peak);
+  }
+  return out;
+}
+
+int Run() {
+  const std::string target = absl::GetFlag(FLAGS_target);
+  const bool in_process = target.empty();
+  absl::StatusOr<std::vector<int>> clients_list = ParseIntList("clients_list", absl::GetFlag(FLAGS_clients_list));
+  absl::StatusOr<std::vector<int>> batch_list = ParseIntList("max_batch_list", absl::GetFlag(FLAGS_max_batch_list));
+  absl::StatusOr<std::vector<SamplerChoice>> samplers = ParseSamplers(absl::GetFlag(FLAGS_samplers));
+  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status()}) {
+    if (!s.ok()) {
+      std::fprintf(stderr, "walkgen-bench: %s\n", s.ToString().c_str());
+      return 2;
+    }
+  }
+  if (absl::GetFlag(FLAGS_seconds) <= 0 || absl::GetFlag(FLAGS_max_seconds_per_config) <= 0 ||
+      absl::GetFlag(FLAGS_preview_every) < 0 || absl::GetFlag(FLAGS_threads) < 0) {
+    std::fprintf(stderr, "walkgen-bench: --seconds and --max_seconds_per_config must be > 0, "
+                         "--preview_every and --threads >= 0\n");
+    return 2;
+  }
+  const int threads = absl::GetFlag(FLAGS_threads);
+
+  std::printf("## walkgen-bench\n\n- machine: %u hardware threads, %s\n- mode: %s\n- torch threads: %d\n\n",
+              std::thread::hardware_concurrency(), CpuModel().c_str(),
+              in_process ? "in-process server(s) on 127.0.0.1" : absl::StrCat("target ", target).c_str(), threads);
+  std::fflush(stdout);
+
+  std::shared_ptr<MotionModel> model;
+  if (in_process || absl::GetFlag(FLAGS_peak)) {
+    absl::StatusOr<std::shared_ptr<MotionModel>> m = GetModel();
+    if (!m.ok()) {
+      std::fprintf(stderr, "walkgen-bench: %s\n", m.status().ToString().c_str());
+      return 1;
+    }
+    model = *m;
+    SetComputeThreads(threads);
+  }
+  const int frames = static_cast<int>(std::lround(absl::GetFlag(FLAGS_seconds) * (model ? model->info().fps : 30.0)));
+
+  std::string peak_report;
+  if (absl::GetFlag(FLAGS_peak)) {
+    // Before any server runs, so nothing else competes for the cores.
+    absl::StatusOr<std::string> r = PeakReport(*model, frames);
+    if (!r.ok()) {
+      std::fprintf(stderr, "walkgen-bench: --peak: %s\n", r.status().ToString().c_str());
+      return 1;
+    }
+    peak_report = *r;
+    std::printf("%s\n", peak_report.c_str());
+    std::fflush(stdout);
+  }
+
+  std::vector<Row> rows;
+  uint64_t next_seed = absl::GetFlag(FLAGS_seed);
+  auto run_against = [&](const std::string& address, int max_batch_label, const CounterSource& counters) -> int {
+    WalkGenClient::Options co;
+    co.target = address;
+    co.timeout = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config)) + absl::Seconds(60);
+    absl::StatusOr<std::unique_ptr<WalkGenClient>> client = WalkGenClient::Create(co);
+    if (!client.ok()) {
+      std::fprintf(stderr, "walkgen-bench: %s\n", client.status().ToString().c_str());
+      return 1;
+    }
+    absl::StatusOr<v1::Catalog> catalog = (*client)->GetCatalog();
+    if (!catalog.ok()) {
+      std::fprintf(stderr, "walkgen-bench: catalog: %s\n", catalog.status().ToString().c_str());
+      return 1;
+    }
+    if (catalog->contents_size() == 0 || catalog->styles_size() == 0) {
+      std::fprintf(stderr, "walkgen-bench: the server's catalog has no contents or styles\n");
+      return 1;
+    }
+    const int max_batch = max_batch_label > 0 ? max_batch_label : static_cast<int>(catalog->limits().max_batch());
+    if (absl::GetFlag(FLAGS_warmup)) {
+      v1::SynthesizeRequest w;
+      w.set_content(catalog->contents(0).name());
+      w.set_style(catalog->styles(0).name());
+      w.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
+      w.set_sampler(v1::SAMPLER_DDIM);
+      w.set_steps(2);
+      absl::StatusOr<SynthesisResult> r = (*client)->Synthesize(w);
+      if (!r.ok()) {
+        std::fprintf(stderr, "walkgen-bench: warm-up request: %s\n", r.status().ToString().c_str());
+        return 1;
+      }
+    }
+    for (const SamplerChoice& s : *samplers) {
+      for (int c : *clients_list) {
+        std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s%s ...\n", max_batch, c,
+                     s.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim:",
+                     s.sampler == v1::SAMPLER_DDPM ? "" : std::to_string(s.steps).c_str());
+        Row row = RunConfig(**client, *catalog, max_batch, c, s, counters, &next_seed);
+        if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
+        std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
+        rows.push_back(std::move(row));
+      }
+    }
+    return 0;
+  };
+
+  if (in_process) {
+    for (int max_batch : *batch_list) {
+      auto tally = std::make_shared<PassTally>();
+      ServerOptions so;
+      so.listen = "127.0.0.1:0";
+      so.model = model;
+      so.threads = threads;
+      so.batching.max_batch = max_batch;
+      so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
+      so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
+      so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
+      so.grace = absl::Seconds(1);
+      absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
+      if (!server.ok()) {
+        std::fprintf(stderr, "walkgen-bench: server: %s\n", server.status().ToString().c_str());
+        return 1;
+      }
+      const int rc = run_against(absl::StrCat("127.0.0.1:", (*server)->port()), max_batch,
+                                 [tally]() -> absl::StatusOr<PassCounters> { return tally->Snapshot(); });
+      (*server)->Shutdown();
+      if (rc != 0) return rc;
+    }
+  } else {
+    const std::string metrics = absl::GetFlag(FLAGS_metrics);
+    CounterSource counters;
+    if (!metrics.empty()) {
+      counters = [metrics]() -> absl::StatusOr<PassCounters> {
+        ASSIGN_OR_RETURN(std::string text, FetchMetrics(metrics));
+        return ReadPassCounters(text);
+      };
+      if (absl::StatusOr<PassCounters> probe = counters(); !probe.ok())
+        std::fprintf(stderr, "walkgen-bench: %s (the batch column stays empty)\n", probe.status().ToString().c_str());
+    }
+    if (int rc = run_against(target, 0, counters); rc != 0) return rc;
+  }
+
+  std::printf("### Load (%.1f s walks = %d frames, preview every %d steps, max_wait %d ms, budget %.0f s per row)\n\n%s\n",
+              absl::GetFlag(FLAGS_seconds), frames, absl::GetFlag(FLAGS_preview_every), absl::GetFlag(FLAGS_max_wait_ms),
+              absl::GetFlag(FLAGS_max_seconds_per_config), TableHeader().c_str());
+  for (const Row& r : rows) std::printf("%s\n", TableRow(r).c_str());
+
+  // Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
+  if (in_process && batch_list->size() > 1) {
+    const int base = *std::min_element(batch_list->begin(), batch_list->end());
+    std::printf("\n### Throughput vs max_batch=%d\n\n", base);
+    for (const Row& r : rows) {
+      if (r.max_batch == base) continue;
+      for (const Row& b : rows) {
+        if (b.max_batch == base && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 && r.completed > 0) {
+          std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s%s\n", r.max_batch, r.clients, r.sampler.c_str(),
+                      (r.completed / r.wall_s) / (b.completed / b.wall_s),
+                      r.partial() || b.partial() ? " (a partial row is involved)" : "");
+        }
+      }
+    }
+  }
+  if (!peak_report.empty()) std::printf("\n%s", peak_report.c_str());
+  int failed = 0;
+  for (const Row& r : rows) failed += r.failed;
+  return failed > 0 ? 1 : 0;
+}
+
+}  // namespace
+}  // namespace walkgen
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage("walkgen-bench: load generator for the walkgen service (see bench/README.md)");
+  absl::ParseCommandLine(argc, argv);
+  return walkgen::Run();
+}

@@ -1,0 +1,15 @@
+# Bench tests: the analytic FLOP count, metrics scraping, and walkgen-bench end to end.
+if(TARGET walkgen_bench_lib)
+  walkgen_test(NAME bench_flops_test LABEL unit
+    SOURCES flops_test.cc
+    LIBS walkgen::bench_lib walkgen::diffusion)
+
+  walkgen_test(NAME bench_scrape_test LABEL unit
+    SOURCES scrape_test.cc
+    LIBS walkgen::bench_lib walkgen::service absl::strings)
+
+  walkgen_test(NAME bench_cli_test LABEL integration TIMEOUT 600
+    SOURCES bench_cli_test.cc
+    LIBS absl::strings)
+  add_dependencies(bench_cli_test walkgen-bench)
+endif()

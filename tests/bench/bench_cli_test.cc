@@ -1,0 +1,72 @@
+// walkgen-bench end to end on a tiny random model: rows for every configuration, the peak
+// report, the time budget marking rows partial, and flag errors.
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <string>
+
+#include "absl/strings/str_cat.h"
+#include "gtest/gtest.h"
+
+namespace walkgen {
+namespace {
+
+struct Result {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr
+};
+
+Result RunBench(const std::string& args) {
+  const std::string cmd = absl::StrCat(WALKGEN_BINARY_DIR, "/bench/walkgen-bench --model=/nonexistent.pt ", args, " 2>&1");
+  Result r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.output.append(buf, n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
+  Result r = RunBench(
+      "--tiny --threads=1 --max_batch_list=1,4 --clients_list=1,4 --samplers=ddim:3 --requests_per_client=2 "
+      "--seconds=1 --preview_every=1 --peak --peak_batches=1,2 --peak_steps=2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("falling back to --random_model"), std::string::npos) << r.output;
+  for (const char* row : {"| 1 | 1 | ddim/3 | 2/2 |", "| 1 | 4 | ddim/3 | 8/8 |", "| 4 | 1 | ddim/3 | 2/2 |",
+                          "| 4 | 4 | ddim/3 | 8/8 |"})
+    EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
+  EXPECT_NE(r.output.find("max_batch=4, 4 clients, ddim/3:"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("fp32 matmul 1024x1024"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("MotionModel::Step, batch 2 x 30 frames"), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("partial"), std::string::npos) << r.output;
+}
+
+TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
+  // The default-size random model needs seconds per 100-step DDPM walk on this machine;
+  // 12 sequential-ish walks cannot finish in half a second.
+  Result r = RunBench(
+      "--threads=1 --max_batch_list=1 --clients_list=4 --samplers=ddpm --requests_per_client=3 --seconds=4 "
+      "--warmup=false --max_seconds_per_config=0.5");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("| 1 | 4 | ddpm/100 | "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("/12 |"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("cancelled at the time budget"), std::string::npos) << r.output;
+}
+
+TEST(BenchCliTest, BadFlagsExitTwoNamingTheFlag) {
+  Result r = RunBench("--tiny --samplers=euler");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--samplers"), std::string::npos) << r.output;
+  r = RunBench("--tiny --clients_list=4,0");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--clients_list"), std::string::npos) << r.output;
+  r = RunBench("--tiny --samplers=ddim:x");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("DDIM step count"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace walkgen
