@@ -22,13 +22,17 @@ RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DWALKGEN_BUILD_TESTS=OFF
 # pinned to the versions they were built against. libopenblas0-pthread is named explicitly:
 # libtorch reaches it through the libblas.so.3 alternative, and without it the reference
 # BLAS runs matrix products ~25x slower.
+# (~350 libraries: Debian's libtorch links OpenCV, GDAL, ...; one dpkg -S call for all, with
+# each path as ldd prints it and fully resolved, since merged /usr makes only one form known.)
 RUN set -eu; \
-    for lib in $(ldd /build/server/walkgen-server /build/client/walkgen | awk '$2 == "=>" && $3 ~ /^\// {print $3}' | sort -u); do \
-      dpkg -S "$lib" 2>/dev/null || dpkg -S "$(readlink -f "$lib")" 2>/dev/null || true; \
-    done | cut -d: -f1 | sort -u > /tmp/owners; \
-    echo libopenblas0-pthread >> /tmp/owners; \
-    sort -u /tmp/owners | xargs dpkg-query -W -f='${Package}=${Version}\n' > /build/runtime-packages.txt; \
-    cat /build/runtime-packages.txt
+    ldd /build/server/walkgen-server /build/client/walkgen \
+      | awk '$2 == "=>" && $3 ~ /^\// {print $3}' | sort -u > /tmp/libs; \
+    { cat /tmp/libs; xargs -a /tmp/libs readlink -f; } | sort -u > /tmp/paths; \
+    { xargs -a /tmp/paths dpkg -S 2>/dev/null || true; } | cut -d: -f1 | sort -u > /tmp/owners; \
+    grep -qx libtorch1.13 /tmp/owners || { echo "libtorch1.13 not among the owners" >&2; exit 1; }; \
+    { echo libopenblas0-pthread; cat /tmp/owners; } | sort -u \
+      | xargs dpkg-query -W -f='${Package}=${Version}\n' > /build/runtime-packages.txt; \
+    wc -l < /build/runtime-packages.txt
 
 # --- runtime: only the shared libraries, the two binaries and the model ----------------
 FROM debian:bookworm-slim AS runtime
