@@ -18,7 +18,8 @@ namespace walkgen {
 
 namespace {
 constexpr char kFormat[] = "walkgen-model";
-constexpr int64_t kFormatVersion = 1;
+// 2: the network predicts x0 (version 1 files predicted eps and are not loadable).
+constexpr int64_t kFormatVersion = 2;
 constexpr int kDefaultDdimSteps = 20;
 constexpr float kMaxGuidance = 10.0f;
 
@@ -427,15 +428,16 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
       s_acc[r] = k == 0 ? job->style : config.num_styles;
     }
   }
-  auto eps_all = net->forward(x, in_t.narrow(0, 0, rows), in_c.narrow(0, 0, rows), in_s.narrow(0, 0, rows), mask);
+  auto x0_all = net->forward(x, in_t.narrow(0, 0, rows), in_c.narrow(0, 0, rows), in_s.narrow(0, 0, rows), mask);
 
   r = 0;
   for (DenoiseJob* j : jobs) {
     auto* job = static_cast<SampleJob*>(j);
-    auto eps = eps_all[r].narrow(1, 0, job->frames).unsqueeze(0);
+    auto x0 = x0_all[r].narrow(1, 0, job->frames).unsqueeze(0);
     if (job->guidance != 1.0f) {
-      auto eps_u = eps_all[r + 1].narrow(1, 0, job->frames).unsqueeze(0);
-      eps = eps_u + job->guidance * (eps - eps_u);
+      // Guidance in x0 space equals guidance in eps space: the map between them is affine.
+      auto x0_u = x0_all[r + 1].narrow(1, 0, job->frames).unsqueeze(0);
+      x0 = x0_u + job->guidance * (x0 - x0_u);
       r += 2;
     } else {
       r += 1;
@@ -443,9 +445,9 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
     const int t = job->timesteps[job->done_steps];
     const bool last = job->done_steps + 1 == job->total_steps();
     const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
-    // x0 = (x_t - sqrt(1 - ab) eps) / sqrt(ab), clipped: normalised features beyond +-6 std
-    // never occur in the data and only feed instability back into the chain.
-    job->x0_hat = ((job->x - sqrt_1mab[t] * eps) / sqrt_ab[t]).clamp_(-6.0, 6.0);
+    // Clipped: normalised features beyond +-6 std hardly occur in the data and only feed
+    // instability back into the chain.
+    job->x0_hat = x0.clamp(-6.0, 6.0);
     const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
     if (job->sampler == SamplerKind::kDdpm) {
       // Posterior q(x_{t-1} | x_t, x0) of Ho et al. with the clipped x0.

@@ -1,4 +1,4 @@
-// The denoiser eps_theta(x_t, t, c, s): a 1D-convolution U-Net over time with FiLM
+// The denoiser (x0-predicting, so eps_theta(x_t, t, c, s) follows): a 1D-convolution U-Net over time with FiLM
 // conditioning, and the cosine noise schedule. Internal to diffusion/ (includes LibTorch).
 //
 // Why a conv U-Net: it is translation-equivariant in time, so it generalises from 48-160
@@ -41,7 +41,8 @@ struct UNet1DImpl : torch::nn::Module {
   explicit UNet1DImpl(const ModelConfig& config);
   // x: (B, D, L) noisy normalised features; t: (B) int64 step indices in [0, T);
   // content, style: (B) int64, with num_contents / num_styles meaning "null" (dropped);
-  // mask: (B, 1, L) 1 for valid frames. L must be a multiple of 4. Returns eps, (B, D, L).
+  // mask: (B, 1, L) 1 for valid frames. L must be a multiple of 4. Returns the predicted
+  // clean motion x0 (normalised), (B, D, L); the sampler derives eps from it.
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& t, const torch::Tensor& content,
                         const torch::Tensor& style, const torch::Tensor& mask);
 

@@ -99,8 +99,8 @@ torch::Tensor Trainer::RootPath(const torch::Tensor& x, const torch::Tensor& mas
 double Trainer::FixedLoss(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise) {
   torch::NoGradGuard ng;
   auto xt = sqrt_ab_.index({t}).view({-1, 1, 1}) * b.x0 + sqrt_1mab_.index({t}).view({-1, 1, 1}) * noise;
-  auto eps = net_->forward(xt * b.mask, t, b.content, b.style, b.mask);
-  return (((eps - noise) * b.mask).pow(2).sum() / (b.mask.sum() * b.x0.size(1))).item<double>();
+  auto x0p = net_->forward(xt * b.mask, t, b.content, b.style, b.mask);
+  return (((x0p - b.x0) * b.mask).pow(2).sum() / (b.mask.sum() * b.x0.size(1))).item<double>();
 }
 
 void Trainer::SaveCheckpoint(int step) {
@@ -207,12 +207,12 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   if (!o_.loss_log.empty()) {
     log = std::fopen(o_.loss_log.c_str(), step > 0 ? "a" : "w");
     if (!log) return absl::PermissionDeniedError(absl::StrCat("cannot write loss log ", o_.loss_log));
-    if (step == 0) std::fprintf(log, "step,seconds,lr,eps,contact,root,adv_g,disc,fixed_train_eps,fixed_val_eps\n");
+    if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0\n");
   }
   const bool tty = o_.progress && isatty(2);
   const auto t0 = std::chrono::steady_clock::now();
   const int start_step = step;
-  double acc[5] = {0, 0, 0, 0, 0};
+  double acc[6] = {0, 0, 0, 0, 0, 0};
   int acc_n = 0;
   net_->train();
   const int contact_off = D - 4;
@@ -232,21 +232,30 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     auto s_in = torch::where(drop_s, torch::full_like(b.style, cfg.num_styles), b.style);
     auto sa = sqrt_ab_.index({t}).view({-1, 1, 1}), s1 = sqrt_1mab_.index({t}).view({-1, 1, 1});
     auto xt = (sa * b.x0 + s1 * noise) * b.mask;
-    auto eps = net_->forward(xt, t, c_in, s_in, b.mask);
+    // The network predicts the clean motion x0'; eps' follows analytically. Predicting eps
+    // directly made the 134 white-noise channels squeeze through 128-channel layers, a floor
+    // of ~0.23 on the eps error at every step that left samples noisy (measured, run v1).
+    auto x0p = net_->forward(xt, t, c_in, s_in, b.mask) * b.mask;
+    auto eps = (xt - sa * x0p) / s1;
     const auto valid = b.mask.sum().clamp_min(1.0);
-    auto l_eps = ((eps - noise) * b.mask).pow(2).sum() / (valid * D);
-    auto x0p = ((xt - s1 * eps) / sa).clamp(-6.0, 6.0) * b.mask;
-    auto w = ab_.index({t}).view({-1, 1, 1});  // alpha_bar weighting of the x0' terms
+    // The paper's eps-MSE, with min-SNR-5 weighting (Hang et al. 2023) so the nearly
+    // noise-free steps, where eps' = SNR-amplified x0 error, do not dominate.
+    auto snr = (sa * sa) / (s1 * s1);
+    auto l_eps = (snr.clamp_max(5.0) / snr * (eps - noise).pow(2) * b.mask).sum() / (valid * D);
+    // MDM's plain x0 reconstruction: it trains the high-noise steps, which the eps loss all
+    // but ignores (their weight there is SNR -> 0) yet which lay out the whole walk.
+    auto l_x0 = ((x0p - b.x0).pow(2) * b.mask).sum() / (valid * D);
+    auto w = ab_.index({t}).view({-1, 1, 1});  // alpha_bar weighting of the adversarial terms
     auto c_pred = x0p.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
     auto c_true = b.x0.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
-    auto l_contact = (w * (c_pred - c_true).pow(2) * b.mask).sum() / (valid * 4);
-    auto l_root = (w.view({-1, 1, 1}) * (RootPath(x0p, b.mask) - RootPath(b.x0, b.mask)).pow(2)).sum() / (valid * 2);
+    auto l_contact = ((c_pred - c_true).pow(2) * b.mask).sum() / (valid * 4);
+    auto l_root = (RootPath(x0p, b.mask) - RootPath(b.x0, b.mask)).pow(2).sum() / (valid * 2);
     torch::Tensor l_adv = torch::zeros({});
     torch::Tensor l_disc = torch::zeros({});
     if (o_.w_adv > 0) {
       l_adv = (w.view({-1}) * 0.5 * (disc_->forward(x0p, b.mask) - 1).pow(2)).mean();
     }
-    auto loss = o_.w_eps * l_eps + o_.w_contact * l_contact + o_.w_root * l_root + o_.w_adv * l_adv;
+    auto loss = o_.w_eps * l_eps + o_.w_x0 * l_x0 + o_.w_contact * l_contact + o_.w_root * l_root + o_.w_adv * l_adv;
 
     const double warm = std::min(1.0, (step + 1.0) / std::max(1, o_.warmup));
     const double progress = static_cast<double>(step) / std::max(1, o_.steps);
@@ -279,6 +288,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     acc[2] += l_root.item<double>();
     acc[3] += l_adv.item<double>();
     acc[4] += l_disc.item<double>();
+    acc[5] += l_x0.item<double>();
     ++acc_n;
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double rate = (step - start_step) / std::max(secs, 1e-9);
@@ -297,13 +307,13 @@ absl::StatusOr<TrainReport> Trainer::Run() {
       const double fv = val_.empty() ? NAN : FixedLoss(fixed_val, fixed_t, fixed_noise);
       net_->train();
       if (!tty && o_.progress)
-        std::fprintf(stderr, "step %d/%d %.2f steps/s lr %.2e eps %.4f contact %.4f root %.4f adv %.3f D %.3f "
-                     "fixed %.4f val %.4f ETA %dm%02ds\n",
-                     step, o_.steps, rate, lr, acc[0], acc[1], acc[2], acc[3], acc[4], ft, fv,
+        std::fprintf(stderr, "step %d/%d %.2f steps/s lr %.2e eps %.4f x0 %.4f contact %.4f root %.4f adv %.3f D %.3f "
+                     "fixed-x0 train %.4f val %.4f ETA %dm%02ds\n",
+                     step, o_.steps, rate, lr, acc[0], acc[5], acc[1], acc[2], acc[3], acc[4], ft, fv,
                      static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
       if (log) {
-        std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", step, secs, lr, acc[0], acc[1], acc[2],
-                     acc[3], acc[4], ft, fv);
+        std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", step, secs, lr, acc[0], acc[5], acc[1],
+                     acc[2], acc[3], acc[4], ft, fv);
         std::fflush(log);
       }
       report.last_eps = acc[0];

@@ -1,13 +1,15 @@
 // Training the styled-walk diffusion model (the paper's losses) on CPU.
 //
-// Loss = w_eps * ||eps - eps_theta(x_t, t, c, s)||^2
-//      + w_contact * ||contacts(x0') - contacts(x0)||^2
-//      + w_root * ||root_path(x0') - root_path(x0)||^2        (cm -> m)
-//      + w_adv * 1/2 ||D(x0') - 1||^2                          (generator's LSGAN term)
-// with x0' the clean motion implied by the predicted eps, and the discriminator D trained on
-// 1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2. The x0'-based terms are weighted per sample by
-// alpha_bar_t: at high noise x0' is mostly noise amplified by 1/sqrt(alpha_bar), and an
-// unweighted loss there would swamp the eps term.
+// The network predicts the clean motion x0' (MDM's parameterisation); the predicted noise
+// eps_theta = (x_t - sqrt(ab_t) x0') / sqrt(1 - ab_t) follows from it. Loss:
+//      w_eps * min(SNR_t, 5) / SNR_t * ||eps - eps_theta(x_t, t, c, s)||^2   (min-SNR-5)
+//    + w_x0 * ||x0' - x0||^2
+//    + w_contact * ||contacts(x0') - contacts(x0)||^2
+//    + w_root * ||root_path(x0') - root_path(x0)||^2        (cm -> m)
+//    + w_adv * ab_t * 1/2 ||D(x0') - 1||^2                   (generator's LSGAN term)
+// and the discriminator D is trained on ab_t * (1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2).
+// The adversarial terms are weighted by alpha_bar_t: at high noise x0' is necessarily a
+// blurred mean, and asking D to find it unrealistic there is meaningless.
 #pragma once
 
 #include <cstdint>
@@ -33,7 +35,7 @@ struct TrainOptions {
   double grad_clip = 1.0;
   double ema_decay = 0.999;
   double cond_drop = 0.1;  // probability of dropping content, and independently style
-  double w_eps = 1.0, w_contact = 1.0, w_root = 1.0, w_adv = 0.05;
+  double w_eps = 1.0, w_x0 = 1.0, w_contact = 1.0, w_root = 1.0, w_adv = 0.05;
   uint64_t seed = 1;
   int max_clips = 0;  // > 0: use only that many clips (smoke tests)
   int threads = 2;
@@ -46,7 +48,7 @@ struct TrainOptions {
 struct TrainReport {
   int steps_done = 0;
   double seconds = 0;
-  // Loss of the eps term on a fixed batch (fixed windows, noise and steps) before and
+  // x0 reconstruction error on a fixed batch (fixed windows, noise and steps) before and
   // after training: the honest "did it learn" signal, free of minibatch noise.
   double fixed_batch_loss_before = 0, fixed_batch_loss_after = 0;
   double last_eps = 0, last_contact = 0, last_root = 0, last_adv = 0, last_disc = 0;

@@ -23,6 +23,7 @@ ABSL_FLAG(double, grad_clip, 1.0, "gradient norm clip");
 ABSL_FLAG(double, ema, 0.999, "EMA decay of the sampling weights");
 ABSL_FLAG(double, cond_drop, 0.1, "probability of dropping content (and, independently, style)");
 ABSL_FLAG(double, w_eps, 1.0, "weight of the eps MSE (0 turns it off)");
+ABSL_FLAG(double, w_x0, 1.0, "weight of the x0 reconstruction MSE");
 ABSL_FLAG(double, w_contact, 1.0, "weight of the foot-contact loss");
 ABSL_FLAG(double, w_root, 1.0, "weight of the root-position loss");
 ABSL_FLAG(double, w_adv, 0.05, "weight of the LSGAN generator loss (0 disables the discriminator)");
@@ -54,6 +55,7 @@ int main(int argc, char** argv) {
   o.ema_decay = absl::GetFlag(FLAGS_ema);
   o.cond_drop = absl::GetFlag(FLAGS_cond_drop);
   o.w_eps = absl::GetFlag(FLAGS_w_eps);
+  o.w_x0 = absl::GetFlag(FLAGS_w_x0);
   o.w_contact = absl::GetFlag(FLAGS_w_contact);
   o.w_root = absl::GetFlag(FLAGS_w_root);
   o.w_adv = absl::GetFlag(FLAGS_w_adv);
@@ -70,7 +72,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "walkgen-train: %s\n", std::string(r.status().message()).c_str());
     return 1;
   }
-  std::printf("trained %d steps in %.0f s; fixed-batch eps loss %.4f -> %.4f; model written to %s\n", r->steps_done,
+  std::printf("trained %d steps in %.0f s; fixed-batch x0 error %.4f -> %.4f; model written to %s\n", r->steps_done,
               r->seconds, r->fixed_batch_loss_before, r->fixed_batch_loss_after, o.out_path.c_str());
   return 0;
 }
