@@ -6,7 +6,7 @@
 #   local-cluster.sh start [--replicas N] [--model PATH] [--bin BUILD_DIR] [--dir STATEDIR]
 #                          [--base-port P] [--threads T] [--grace-s S] [--timeout S]
 #                          [--nginx PATH] [--server-arg ARG]...
-#   local-cluster.sh stop   --dir STATEDIR
+#   local-cluster.sh stop   --dir STATEDIR [--grace-s S]
 #   local-cluster.sh status --dir STATEDIR
 #
 # start: launches the replicas on 127.0.0.1 (ports from --base-port upwards: nginx on P,
@@ -31,7 +31,7 @@ repo="$(cd "${here}/.." && pwd)"
 die() { echo "local-cluster: $*" >&2; exit 2; }
 log() { echo "local-cluster: $*" >&2; }
 
-usage() { sed -n '2,26p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,25p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 
 # --- helpers ---------------------------------------------------------------------------
 
