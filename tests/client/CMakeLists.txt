@@ -8,9 +8,9 @@ walkgen_test(NAME client_library_test LABEL unit
   SOURCES client_test.cc
   LIBS walkgen::client)
 
-if(TARGET walkgen_server)
+if(TARGET walkgen_service)
   walkgen_test(NAME client_cli_test LABEL integration TIMEOUT 600
     SOURCES cli_test.cc
-    LIBS walkgen::server walkgen::client walkgen::client_preview PkgConfig::CAIRO util)
+    LIBS walkgen::service walkgen::client walkgen::client_preview PkgConfig::CAIRO util)
   add_dependencies(client_cli_test walkgen)
 endif()

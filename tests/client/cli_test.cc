@@ -1,0 +1,493 @@
+// The `walkgen` binary end to end: an in-process WalkGenServer with a small random model,
+// the CLI run as a subprocess against its port (on pipes, and on a pseudo-terminal for the
+// progress bar).
+#include <cairo.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <pty.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "client/client.h"
+#include "client/pose_io.h"
+#include "diffusion/motion_model.h"
+#include "gtest/gtest.h"
+#include "motion/bvh.h"
+#include "motion/status_macros.h"
+#include "server/server.h"
+#include "tests/client/json_check.h"
+#include "tests/client/test_catalog.h"
+#include "tests/test_util.h"
+
+namespace walkgen {
+namespace {
+
+const char kCli[] = WALKGEN_BINARY_DIR "/client/walkgen";
+
+struct CliRun {
+  int exit_code = -1;
+  std::string out, err;  // for pty runs, `out` holds the terminal's combined output
+};
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::vector<char*> Argv(const std::vector<std::string>& args) {
+  std::vector<char*> argv;
+  argv.push_back(const_cast<char*>(kCli));
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  return argv;
+}
+
+int WaitExit(pid_t pid) {
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+// stdout and stderr go to files (not terminals), as in a script or CI.
+CliRun RunCli(const std::vector<std::string>& args, const std::string& scratch) {
+  const std::string out_path = scratch + "/stdout", err_path = scratch + "/stderr";
+  std::vector<char*> argv = Argv(args);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int o = open(out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int e = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(o, 1);
+    dup2(e, 2);
+    execv(kCli, argv.data());
+    _exit(127);
+  }
+  CliRun r;
+  r.exit_code = WaitExit(pid);
+  r.out = ReadFile(out_path);
+  r.err = ReadFile(err_path);
+  return r;
+}
+
+// The CLI's stdin, stdout and stderr on a pseudo-terminal.
+CliRun RunCliOnPty(const std::vector<std::string>& args) {
+  std::vector<char*> argv = Argv(args);
+  int master = -1;
+  const pid_t pid = forkpty(&master, nullptr, nullptr, nullptr);
+  if (pid == 0) {
+    execv(kCli, argv.data());
+    _exit(127);
+  }
+  CliRun r;
+  if (pid < 0) return r;
+  char buf[4096];
+  while (true) {
+    const ssize_t n = read(master, buf, sizeof(buf));
+    if (n > 0) {
+      r.out.append(buf, n);
+    } else if (n < 0 && errno == EINTR) {
+      continue;
+    } else {
+      break;  // EIO once the child has exited and closed the terminal
+    }
+  }
+  close(master);
+  r.exit_code = WaitExit(pid);
+  return r;
+}
+
+std::string Describe(const CliRun& r) { return absl::StrCat("exit ", r.exit_code, "\nstdout:\n", r.out, "\nstderr:\n", r.err); }
+
+int ClosedPort() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr));
+  socklen_t len = sizeof(addr);
+  getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+  close(fd);
+  return ntohs(addr.sin_port);
+}
+
+struct PngSize {
+  bool ok = false;
+  int width = 0, height = 0;
+};
+PngSize ReadPngSize(const std::string& path) {
+  PngSize s;
+  cairo_surface_t* surface = cairo_image_surface_create_from_png(path.c_str());
+  if (cairo_surface_status(surface) == CAIRO_STATUS_SUCCESS) {
+    s.ok = true;
+    s.width = cairo_image_surface_get_width(surface);
+    s.height = cairo_image_surface_get_height(surface);
+  }
+  cairo_surface_destroy(surface);
+  return s;
+}
+
+class CliTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    const v1::Catalog cat = testing::TestCatalog();
+    absl::StatusOr<Skeleton> sk = SkeletonFromCatalog(cat);
+    ASSERT_OK(sk);
+    absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(*sk);
+    ASSERT_OK(spec);
+    NormStats stats;
+    stats.mean.assign(spec->Dim(), 0.0f);
+    stats.std.assign(spec->Dim(), 1.0f);
+    stats.mean[0] = 90;  // root height, so the figures stand on the floor
+    ModelConfig config;
+    config.base_channels = 16;
+    config.blocks_per_level = 1;
+    config.embed_dim = 16;
+    config.diffusion_steps = 10;
+    absl::StatusOr<std::unique_ptr<MotionModel>> model = MotionModel::CreateRandom(config, *sk, stats, 1);
+    ASSERT_OK(model);
+    ServerOptions options;
+    options.listen = "127.0.0.1:0";
+    options.model = std::shared_ptr<MotionModel>(*std::move(model));
+    options.threads = 1;
+    options.metrics_port = -1;
+    options.grace = absl::Seconds(2);
+    absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(options);
+    ASSERT_OK(server);
+    server_ = server->release();
+  }
+  static void TearDownTestSuite() {
+    delete server_;
+    server_ = nullptr;
+  }
+  void SetUp() override {
+    ASSERT_NE(server_, nullptr) << "server did not start";
+    char tmpl[] = "/tmp/walkgen_cli_XXXXXX";
+    dir_ = mkdtemp(tmpl);
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  std::string Server() const { return absl::StrCat("127.0.0.1:", server_->port()); }
+  const std::string& Content() const { return server_->model().info().contents[0]; }
+  const std::string& Style() const { return server_->model().info().styles[1]; }
+  std::string Path(const std::string& name) const { return dir_ + "/" + name; }
+
+  CliRun Cli(std::vector<std::string> args) {
+    args.insert(args.begin(), {"--server", Server()});
+    return RunCli(args, dir_);
+  }
+  std::vector<std::string> Synth(const std::string& out, int frames, int seed) {
+    return {"synth", "--content", Content(), "--style", Style(), "--frames", std::to_string(frames),
+            "--seed", std::to_string(seed), "-o", out};
+  }
+
+  static WalkGenServer* server_;
+  std::string dir_;
+};
+WalkGenServer* CliTest::server_ = nullptr;
+
+TEST_F(CliTest, CatalogPrintsContentsStylesAndLimits) {
+  const CliRun r = Cli({"catalog"});
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.out, "CONTENTS")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "STYLES")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "walk-turn-left")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, Style())) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "12 joints")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "steps     10")) << r.out;
+}
+
+TEST_F(CliTest, HealthReportsServing) {
+  const CliRun r = Cli({"health"});
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.out, "SERVING")) << r.out;
+}
+
+TEST_F(CliTest, SynthWritesABvhWithTheRequestedFrames) {
+  const CliRun r = Cli(Synth(Path("walk.bvh"), 40, 3));
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.out, "wrote " + Path("walk.bvh"))) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "seed 3")) << r.out;
+  absl::StatusOr<BvhClip> clip = ReadBvhFile(Path("walk.bvh"));
+  ASSERT_OK(clip);
+  EXPECT_EQ(clip->motion.num_frames, 40);
+  EXPECT_EQ(clip->skeleton.NumJoints(), 12);
+  EXPECT_NEAR(clip->motion.frame_time, 1.0 / 30, 1e-6);
+  EXPECT_EQ(r.err.find("ETA"), std::string::npos) << "progress on a non-terminal: " << r.err;
+
+  // --seconds at the catalog's 30 fps.
+  const CliRun s = Cli({"synth", "--content", Content(), "--style", Style(), "--seconds", "1.5", "--sampler", "ddim",
+                     "--steps", "4", "--guidance", "2", "-o", Path("s.bvh"), "--quiet"});
+  ASSERT_EQ(s.exit_code, 0) << Describe(s);
+  EXPECT_TRUE(s.out.empty()) << "--quiet printed: " << s.out;
+  clip = ReadBvhFile(Path("s.bvh"));
+  ASSERT_OK(clip);
+  EXPECT_EQ(clip->motion.num_frames, 45);
+}
+
+TEST_F(CliTest, SynthJsonIsValidAndComplete) {
+  const CliRun r = Cli(Synth(Path("walk.json"), 32, 11));
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  testing::JsonValue doc;
+  testing::JsonParser parser;
+  ASSERT_TRUE(parser.Parse(ReadFile(Path("walk.json")), &doc)) << parser.error();
+  EXPECT_EQ(doc["frames"].number, 32);
+  EXPECT_EQ(doc["joints"].number, 12);
+  EXPECT_EQ(doc["header"]["seed"].string, "11");
+  EXPECT_EQ(doc["header"]["style"].string, Style());
+  ASSERT_EQ(doc["skeleton"].array.size(), 12u);
+  ASSERT_EQ(doc["frames_data"].array.size(), 32u);
+  for (const testing::JsonValue& f : doc["frames_data"].array) {
+    ASSERT_EQ(f["positions"].array.size(), 12u);
+    ASSERT_EQ(f["rotations"].array.size(), 12u);
+    ASSERT_EQ(f["foot_contacts"].array.size(), 4u);
+    for (const testing::JsonValue& p : f["positions"].array) {
+      ASSERT_EQ(p.array.size(), 3u);
+      for (const testing::JsonValue& x : p.array) ASSERT_EQ(x.kind, testing::JsonValue::kNumber);
+    }
+  }
+}
+
+TEST_F(CliTest, SynthCsvByFormatFlag) {
+  std::vector<std::string> args = Synth(Path("walk.txt"), 20, 1);
+  args.insert(args.end(), {"--format", "csv"});
+  const CliRun r = Cli(args);
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  std::vector<std::string> lines = absl::StrSplit(ReadFile(Path("walk.txt")), '\n', absl::SkipEmpty());
+  ASSERT_EQ(lines.size(), 1u + 20 * 12);
+  EXPECT_EQ(lines[0], "frame,time,joint,x,y,z");
+  // Unknown extension without --format is a usage error.
+  const CliRun bad = Cli(Synth(Path("walk.txt"), 20, 1));
+  EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
+  EXPECT_TRUE(absl::StrContains(bad.err, "--format")) << bad.err;
+}
+
+double MaxDiff(const BvhClip& a, const BvhClip& b) {
+  const std::vector<Vec3> pa = JointPositions(a.skeleton, a.motion), pb = JointPositions(b.skeleton, b.motion);
+  double worst = 0;
+  for (size_t i = 0; i < std::min(pa.size(), pb.size()); ++i) worst = std::max(worst, (pa[i] - pb[i]).Norm());
+  return worst;
+}
+
+TEST_F(CliTest, CountWritesDistinctVariationsWithConsecutiveSeeds) {
+  std::vector<std::string> args = Synth(Path("v.bvh"), 24, 5);
+  args.insert(args.end(), {"--count", "3", "--sampler", "ddim", "--steps", "5"});
+  const CliRun r = Cli(args);
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  std::vector<BvhClip> clips;
+  for (int i = 0; i < 3; ++i) {
+    const std::string p = Path(absl::StrCat("v_00", i, ".bvh"));
+    absl::StatusOr<BvhClip> c = ReadBvhFile(p);
+    ASSERT_OK(c);
+    EXPECT_EQ(c->motion.num_frames, 24);
+    clips.push_back(*std::move(c));
+    EXPECT_TRUE(absl::StrContains(r.out, absl::StrCat("wrote ", p, ": ")) && absl::StrContains(r.out, absl::StrCat("seed ", 5 + i)))
+        << r.out;
+  }
+  EXPECT_FALSE(std::filesystem::exists(Path("v.bvh")));
+  EXPECT_GT(MaxDiff(clips[0], clips[1]), 1.0);
+  EXPECT_GT(MaxDiff(clips[1], clips[2]), 1.0);
+  EXPECT_GT(MaxDiff(clips[0], clips[2]), 1.0);
+  // The second variation is seed 6: asking for seed 6 alone reproduces it (batch mates
+  // change results only by float rounding).
+  std::vector<std::string> one = Synth(Path("six.bvh"), 24, 6);
+  one.insert(one.end(), {"--sampler", "ddim", "--steps", "5"});
+  ASSERT_EQ(Cli(one).exit_code, 0);
+  absl::StatusOr<BvhClip> six = ReadBvhFile(Path("six.bvh"));
+  ASSERT_OK(six);
+  EXPECT_LT(MaxDiff(*six, clips[1]), 0.1);
+}
+
+TEST_F(CliTest, UnreachableServerExitsThreeWithTheAddress) {
+  const std::string target = absl::StrCat("127.0.0.1:", ClosedPort());
+  const CliRun r = RunCli({"--server", target, "--timeout", "5", "synth", "--content", "walk", "--style", "normal",
+                        "-o", Path("x.bvh")},
+                       dir_);
+  EXPECT_EQ(r.exit_code, 3) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.err, "server unreachable at " + target)) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(Path("x.bvh")));
+  const CliRun h = RunCli({"health", "--server", target}, dir_);
+  EXPECT_EQ(h.exit_code, 3) << Describe(h);
+  EXPECT_TRUE(absl::StrContains(h.err, "server unreachable at " + target)) << h.err;
+}
+
+TEST_F(CliTest, ServerRejectionsPassThroughWithExitTwo) {
+  const CliRun r = Cli({"synth", "--content", Content(), "--style", "grumpy", "--frames", "30", "-o", Path("x.bvh")});
+  EXPECT_EQ(r.exit_code, 2) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.err, "the server rejected the request: ")) << r.err;
+  EXPECT_TRUE(absl::StrContains(r.err, "style")) << r.err;
+  EXPECT_TRUE(absl::StrContains(r.err, "grumpy")) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(Path("x.bvh")));
+
+  const CliRun frames = Cli(Synth(Path("x.bvh"), 100000, 1));
+  EXPECT_EQ(frames.exit_code, 2) << Describe(frames);
+  EXPECT_TRUE(absl::StrContains(frames.err, "frames")) << frames.err;
+}
+
+TEST_F(CliTest, BadCommandLinesExitTwo) {
+  for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
+           {"synth", "--style", "x", "-o", Path("a.bvh")},                                      // no --content
+           {"synth", "--content", "walk", "--style", "x", "--sampler", "euler", "-o", Path("a.bvh")},
+           {"synth", "--content", "walk", "--style", "x", "--frames", "3", "--seconds", "1", "-o", Path("a.bvh")},
+           {"synth", "--content", "walk", "--style", "x", "--frames", "ten", "-o", Path("a.bvh")},
+           {"synth", "--content", "walk", "--style", "x", "--bogus", "-o", Path("a.bvh")},
+           {"frobnicate"},
+           {"preview"},
+       }) {
+    const CliRun r = Cli(args);
+    EXPECT_EQ(r.exit_code, 2) << absl::StrJoin(args, " ") << "\n" << Describe(r);
+    EXPECT_TRUE(absl::StrContains(r.err, "walkgen: error: ")) << r.err;
+  }
+  const CliRun help = Cli({"--help"});
+  EXPECT_EQ(help.exit_code, 0);
+  EXPECT_TRUE(absl::StrContains(help.out, "exit codes:")) << help.out;
+}
+
+TEST_F(CliTest, UnreadableInputsExitOne) {
+  const CliRun missing = Cli({"transfer", "--input", Path("nope.bvh"), "--style", Style(), "-o", Path("t.bvh")});
+  EXPECT_EQ(missing.exit_code, 1) << Describe(missing);
+  EXPECT_TRUE(absl::StrContains(missing.err, "cannot read " + Path("nope.bvh"))) << missing.err;
+  std::ofstream(Path("junk.bvh")) << "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n";
+  const CliRun junk = Cli({"transfer", "--input", Path("junk.bvh"), "--style", Style(), "-o", Path("t.bvh")});
+  EXPECT_EQ(junk.exit_code, 1) << Describe(junk);
+  EXPECT_TRUE(absl::StrContains(junk.err, "junk.bvh")) << junk.err;
+  EXPECT_TRUE(absl::StrContains(junk.err, "line")) << junk.err;
+  const CliRun preview = Cli({"preview", Path("nope.bvh"), "-o", Path("p.png")});
+  EXPECT_EQ(preview.exit_code, 1) << Describe(preview);
+  EXPECT_TRUE(absl::StrContains(preview.err, Path("nope.bvh"))) << preview.err;
+  const CliRun preview_junk = Cli({"preview", Path("junk.bvh"), "-o", Path("p.png")});
+  EXPECT_EQ(preview_junk.exit_code, 1) << Describe(preview_junk);
+}
+
+TEST_F(CliTest, UnwritableOutputExitsOneBeforeAnyRequest) {
+  // Against an unreachable server: the output check must come first.
+  const CliRun r = RunCli({"--server", absl::StrCat("127.0.0.1:", ClosedPort()), "synth", "--content", "walk", "--style",
+                        "normal", "-o", Path("missing/walk.bvh")},
+                       dir_);
+  EXPECT_EQ(r.exit_code, 1) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.err, "cannot write " + Path("missing/walk.bvh"))) << r.err;
+  const CliRun preview = Cli({"synth", "--content", Content(), "--style", Style(), "--frames", "20", "-o",
+                           Path("ok.bvh"), "--preview", Path("missing/p.png")});
+  EXPECT_EQ(preview.exit_code, 1) << Describe(preview);
+  EXPECT_TRUE(absl::StrContains(preview.err, "missing/p.png")) << preview.err;
+  std::filesystem::create_directory(Path("d.bvh"));
+  const CliRun folder = Cli(Synth(Path("d.bvh"), 20, 1));
+  EXPECT_EQ(folder.exit_code, 1) << Describe(folder);
+  EXPECT_TRUE(absl::StrContains(folder.err, "is a folder")) << folder.err;
+}
+
+TEST_F(CliTest, TransferRestylesASynthOutput) {
+  ASSERT_EQ(Cli(Synth(Path("in.bvh"), 36, 2)).exit_code, 0);
+  const CliRun r = Cli({"transfer", "--input", Path("in.bvh"), "--style", server_->model().info().styles[2], "--strength",
+                     "0.6", "--seed", "4", "-o", Path("out.bvh"), "--preview", Path("out.png")});
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  absl::StatusOr<BvhClip> out = ReadBvhFile(Path("out.bvh"));
+  ASSERT_OK(out);
+  EXPECT_EQ(out->motion.num_frames, 36);
+  const PngSize png = ReadPngSize(Path("out.png"));
+  EXPECT_TRUE(png.ok);
+  const CliRun bad = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--strength", "7", "-o",
+                       Path("out2.bvh")});
+  EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
+  EXPECT_TRUE(absl::StrContains(bad.err, "strength")) << bad.err;
+}
+
+TEST_F(CliTest, PreviewPngsHaveTheDocumentedSize) {
+  std::vector<std::string> args = Synth(Path("walk.bvh"), 48, 9);
+  args.insert(args.end(), {"--preview", Path("synth.png")});
+  const CliRun r = Cli(args);
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  PngSize png = ReadPngSize(Path("synth.png"));
+  ASSERT_TRUE(png.ok);
+  EXPECT_EQ(png.width, 1200);
+  EXPECT_EQ(png.height, 400);
+  const CliRun p = Cli({"preview", Path("walk.bvh"), "-o", Path("walk.png"), "--figures", "5"});
+  ASSERT_EQ(p.exit_code, 0) << Describe(p);
+  png = ReadPngSize(Path("walk.png"));
+  ASSERT_TRUE(png.ok);
+  EXPECT_EQ(png.width, 1200);
+  EXPECT_EQ(png.height, 400);
+}
+
+TEST_F(CliTest, ProgressAppearsOnATerminalOnly) {
+  std::vector<std::string> args = Synth(Path("tty.bvh"), 30, 1);
+  args.insert(args.begin(), {"--server", Server()});
+  const CliRun tty = RunCliOnPty(args);
+  ASSERT_EQ(tty.exit_code, 0) << Describe(tty);
+  EXPECT_TRUE(absl::StrContains(tty.out, "10/10 steps")) << tty.out;
+  EXPECT_TRUE(absl::StrContains(tty.out, "ETA")) << tty.out;
+  EXPECT_TRUE(absl::StrContains(tty.out, "elapsed")) << tty.out;
+  EXPECT_TRUE(absl::StrContains(tty.out, "\r")) << tty.out;
+
+  std::vector<std::string> quiet = args;
+  quiet.push_back("--quiet");
+  const CliRun q = RunCliOnPty(quiet);
+  ASSERT_EQ(q.exit_code, 0) << Describe(q);
+  EXPECT_FALSE(absl::StrContains(q.out, "ETA")) << q.out;
+
+  const CliRun pipe = RunCli(args, dir_);
+  ASSERT_EQ(pipe.exit_code, 0) << Describe(pipe);
+  EXPECT_FALSE(absl::StrContains(pipe.err, "ETA")) << pipe.err;
+  EXPECT_FALSE(absl::StrContains(pipe.err, "steps")) << pipe.err;
+  EXPECT_FALSE(absl::StrContains(pipe.out, "\r")) << pipe.out;
+}
+
+
+// The "Use it from a game server" example from docs/usage.md, verbatim except for the
+// target, compiled and run against the test server.
+namespace usage_example {
+std::string g_usage_target;
+
+// One per process, shared by all threads.
+absl::StatusOr<std::unique_ptr<walkgen::WalkGenClient>> ConnectWalkgen() {
+  walkgen::WalkGenClient::Options options;
+  options.target = g_usage_target;
+  options.timeout = absl::Seconds(20);  // per call, retries included
+  return walkgen::WalkGenClient::Create(options);
+}
+
+// A 6-second elderly walk that turns left, as poses on the model's skeleton.
+absl::StatusOr<walkgen::ClientMotion> NpcWalk(walkgen::WalkGenClient& client, uint64_t seed,
+                                              walkgen::CancelToken* cancel) {
+  ASSIGN_OR_RETURN(walkgen::v1::Catalog catalog, client.GetCatalog(cancel));  // cache it
+  ASSIGN_OR_RETURN(walkgen::Skeleton skeleton, walkgen::SkeletonFromCatalog(catalog));
+  walkgen::v1::SynthesizeRequest request;
+  request.set_content("walk-turn-left");
+  request.set_style("elderly");
+  request.set_seconds(6);
+  request.set_seed(seed);
+  request.set_sampler(walkgen::v1::SAMPLER_DDIM);  // 20 steps instead of all T
+  // On error: the server's status, e.g. INVALID_ARGUMENT "style: unknown style 'grumpy'".
+  ASSIGN_OR_RETURN(walkgen::SynthesisResult result, client.Synthesize(request, cancel));
+  return walkgen::MotionFromPoses(skeleton, result.final.poses(), result.header.fps());
+}
+}  // namespace usage_example
+
+TEST_F(CliTest, TheUsageDocExampleWorks) {
+  usage_example::g_usage_target = Server();
+  absl::StatusOr<std::unique_ptr<WalkGenClient>> client = usage_example::ConnectWalkgen();
+  ASSERT_OK(client);
+  // The doc's content and style names exist in a model with the dataset vocabulary.
+  absl::StatusOr<ClientMotion> motion = usage_example::NpcWalk(**client, 42, nullptr);
+  ASSERT_OK(motion);
+  EXPECT_EQ(motion->clip.motion.num_frames, 180);
+  CancelToken cancelled;
+  cancelled.Cancel();
+  EXPECT_STATUS(usage_example::NpcWalk(**client, 42, &cancelled), absl::StatusCode::kCancelled, "cancelled");
+}
+
+}  // namespace
+}  // namespace walkgen
