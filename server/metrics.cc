@@ -188,7 +188,6 @@ MetricsHttpServer::MetricsHttpServer(int listen_fd, int wake_read, int wake_writ
 
 MetricsHttpServer::~MetricsHttpServer() {
   Stop();
-  close(listen_fd_);
   close(wake_read_);
   close(wake_write_);
 }
@@ -198,6 +197,9 @@ void MetricsHttpServer::Stop() {
   const char b = 1;
   (void)!write(wake_write_, &b, 1);
   if (thread_.joinable()) thread_.join();
+  // Closed here, not in the destructor, so clients see a refused connection at once
+  // rather than a connection nobody serves.
+  close(listen_fd_);
 }
 
 void MetricsHttpServer::Loop() {

@@ -98,6 +98,7 @@ class MetricsHttpServer {
   ~MetricsHttpServer();
 
   int port() const { return port_; }
+  // Stops serving and closes the port. Idempotent.
   void Stop();
 
  private:

@@ -1,0 +1,381 @@
+#include "server/convert.h"
+
+#include <cmath>
+#include <limits>
+
+#include "absl/strings/str_replace.h"
+#include "gtest/gtest.h"
+#include "motion/bvh.h"
+#include "motion/dataset.h"
+#include "tests/server/test_model.h"
+#include "tests/test_util.h"
+
+namespace walkgen {
+namespace {
+
+using ::walkgen::testing::BandaiNamcoSkeleton;
+
+constexpr auto kInvalid = absl::StatusCode::kInvalidArgument;
+
+ModelInfo TestInfo(int T = 100) {
+  ModelInfo info;
+  info.contents = ContentNames();
+  info.styles = StyleNames();
+  info.skeleton = BandaiNamcoSkeleton();
+  info.spec = FeatureSpec::ForSkeleton(info.skeleton).value();
+  info.fps = 30;
+  info.min_frames = 16;
+  info.max_frames = 600;
+  info.diffusion_steps = T;
+  info.version = "test-model";
+  return info;
+}
+
+v1::SynthesizeRequest ValidRequest() {
+  v1::SynthesizeRequest r;
+  r.set_content("walk-turn-left");
+  r.set_style("elderly");
+  r.set_frames(120);
+  r.set_seed(42);
+  return r;
+}
+
+// `frames` frames on the skeleton: rest offsets, a slowly turning, advancing root.
+Motion TestMotion(const Skeleton& sk, int frames) {
+  Motion m;
+  m.frame_time = 1.0 / 30.0;
+  m.Resize(frames, sk.NumJoints());
+  for (int f = 0; f < frames; ++f)
+    for (int j = 0; j < sk.NumJoints(); ++j) {
+      m.T(f, j) = sk.joints[j].offset;
+      if (j == 1) {
+        m.T(f, j).z += 3.0 * f;
+        m.R(f, j) = YawQuat(0.01 * f);
+      }
+      if (j == 15) m.R(f, j) = Quat::AxisAngle({0, 0, 1}, 0.3);
+    }
+  return m;
+}
+
+std::string TestBvh(const Skeleton& sk, int frames) { return WriteBvh(BvhClip{sk, TestMotion(sk, frames)}); }
+
+v1::TransferRequest ValidTransfer() {
+  v1::TransferRequest r;
+  r.set_bvh(TestBvh(BandaiNamcoSkeleton(), 40));
+  r.set_style("happy");
+  r.set_strength(0.5f);
+  r.set_seed(7);
+  return r;
+}
+
+TEST(ResolveSynthesize, ResolvesNamesAndDefaults) {
+  const ModelInfo info = TestInfo();
+  absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(ValidRequest(), info, {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->spec.content, 1);
+  EXPECT_EQ(r->spec.style, 2);
+  EXPECT_EQ(r->spec.frames, 120);
+  EXPECT_EQ(r->spec.seed, 42u);
+  EXPECT_FALSE(r->seed_chosen);
+  EXPECT_EQ(r->spec.sampler, SamplerKind::kDdpm);
+  EXPECT_EQ(r->spec.steps, 100);
+  EXPECT_FLOAT_EQ(r->spec.guidance, 1.0f);
+  EXPECT_EQ(r->preview_every, 0);
+}
+
+TEST(ResolveSynthesize, AcceptsDecimalIds) {
+  v1::SynthesizeRequest req = ValidRequest();
+  req.set_content("5");
+  req.set_style("15");
+  absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(req, TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->spec.content, 5);
+  EXPECT_EQ(r->spec.style, 15);
+}
+
+TEST(ResolveSynthesize, LabelErrorsNameTheFieldAndListKnownValues) {
+  const ModelInfo info = TestInfo();
+  v1::SynthesizeRequest req = ValidRequest();
+  req.set_content("jog");
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "content: unknown content 'jog'; known: walk, walk-turn-left");
+  req.set_content("");
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "content: required");
+  req.set_content("6");
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "content: id 6 out of range [0, 6)");
+  req.set_content("99999999999999999999");
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "content: id");
+  req = ValidRequest();
+  req.set_style("sleepy");
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "style: unknown style 'sleepy'; known: normal, active");
+  // A huge client-chosen name is quoted only in part.
+  req.set_style(std::string(5000, 'x'));
+  absl::Status st = ResolveSynthesize(req, info, {}).status();
+  EXPECT_LT(st.message().size(), 600u);
+}
+
+TEST(ResolveSynthesize, Length) {
+  const ModelInfo info = TestInfo();
+  v1::SynthesizeRequest req = ValidRequest();
+  req.set_frames(15);
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "frames: 15 out of range");
+  req.set_frames(601);
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "frames: 601 out of range; the model allows 16 to 600");
+  req.set_frames(600);
+  EXPECT_OK(ResolveSynthesize(req, info, {}));
+  req.set_seconds(4.0f);
+  absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->spec.frames, 120);
+  req.set_seconds(21.0f);
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "seconds: 21 s is 630 frames");
+  req.set_seconds(std::numeric_limits<float>::quiet_NaN());
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "seconds: must be positive and finite");
+  req.set_seconds(-1);
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "seconds: must be positive");
+  req.clear_length();
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "length: set frames or seconds");
+}
+
+TEST(ResolveSynthesize, SamplerAndSteps) {
+  const ModelInfo info = TestInfo(100);
+  v1::SynthesizeRequest req = ValidRequest();
+  req.set_sampler(v1::SAMPLER_DDPM);
+  req.set_steps(50);
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "steps: DDPM runs all 100 steps; got 50");
+  req.set_steps(100);
+  EXPECT_EQ(ResolveSynthesize(req, info, {})->spec.steps, 100);
+  req.set_sampler(v1::SAMPLER_DDIM);
+  req.set_steps(0);
+  EXPECT_EQ(ResolveSynthesize(req, info, {})->spec.steps, 20);
+  EXPECT_EQ(ResolveSynthesize(req, info, {})->spec.sampler, SamplerKind::kDdim);
+  req.set_steps(1);
+  EXPECT_EQ(ResolveSynthesize(req, info, {})->spec.steps, 1);
+  req.set_steps(101);
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "steps: DDIM needs 1 to 100 steps, got 101");
+  // The DDIM default never exceeds T.
+  req.set_steps(0);
+  EXPECT_EQ(ResolveSynthesize(req, TestInfo(10), {})->spec.steps, 10);
+  req.set_sampler(static_cast<v1::Sampler>(7));
+  EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "sampler: unknown sampler 7");
+}
+
+TEST(ResolveSynthesize, Guidance) {
+  const ModelInfo info = TestInfo();
+  v1::SynthesizeRequest req = ValidRequest();
+  for (float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(), -0.5f, 10.5f}) {
+    req.set_guidance(bad);
+    EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "guidance: must be finite in [0, 10]");
+  }
+  for (float good : {0.0f, 2.5f, 10.0f}) {
+    req.set_guidance(good);
+    absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(req, info, {});
+    ASSERT_OK(r);
+    EXPECT_FLOAT_EQ(r->spec.guidance, good);
+  }
+}
+
+TEST(ResolveSynthesize, PicksASeedWhenUnset) {
+  v1::SynthesizeRequest req = ValidRequest();
+  req.clear_seed();
+  absl::StatusOr<ResolvedSynthesize> a = ResolveSynthesize(req, TestInfo(), {});
+  absl::StatusOr<ResolvedSynthesize> b = ResolveSynthesize(req, TestInfo(), {});
+  ASSERT_OK(a);
+  ASSERT_OK(b);
+  EXPECT_TRUE(a->seed_chosen);
+  EXPECT_NE(a->spec.seed, b->spec.seed);  // 2^-64 chance of a false failure
+  req.set_seed(0);                        // zero is a seed like any other
+  EXPECT_EQ(ResolveSynthesize(req, TestInfo(), {})->spec.seed, 0u);
+  EXPECT_FALSE(ResolveSynthesize(req, TestInfo(), {})->seed_chosen);
+}
+
+TEST(ResolveSynthesize, PreviewAndFormat) {
+  v1::SynthesizeRequest req = ValidRequest();
+  req.set_preview_every(5);
+  req.mutable_format()->set_include_bvh(true);
+  absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(req, TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->preview_every, 5);
+  EXPECT_TRUE(r->format.include_bvh);
+  EXPECT_FALSE(r->format.include_joint_positions);
+  req.set_preview_every(4000000000u);
+  EXPECT_STATUS(ResolveSynthesize(req, TestInfo(), {}), kInvalid, "preview_every:");
+}
+
+TEST(ResolveTransfer, ParsesAValidBvh) {
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(ValidTransfer(), TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->spec.input.num_frames, 40);
+  EXPECT_EQ(r->spec.input.num_joints, 22);
+  EXPECT_EQ(r->spec.style, 7);
+  EXPECT_EQ(r->spec.content, -1);  // left to inference
+  EXPECT_FLOAT_EQ(r->spec.strength, 0.5f);
+  EXPECT_EQ(r->spec.seed, 7u);
+  v1::TransferRequest req = ValidTransfer();
+  req.set_content("walk-back");
+  EXPECT_EQ(ResolveTransfer(req, TestInfo(), {})->spec.content, 3);
+}
+
+TEST(ResolveTransfer, BvhErrors) {
+  const ModelInfo info = TestInfo();
+  v1::TransferRequest req = ValidTransfer();
+  req.clear_bvh();
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: required");
+
+  req = ValidTransfer();
+  RequestLimits small;
+  small.max_bvh_bytes = 1000;
+  EXPECT_STATUS(ResolveTransfer(req, info, small), kInvalid,
+                absl::StrCat("bvh: ", req.bvh().size(), " bytes exceeds the limit of 1000 bytes"));
+
+  req.set_bvh("HIERARCHY\nROOT joint_Root\n{\n  OFFSET 0 0 zero\n}\n");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: BVH line 4: expected a finite number");
+
+  // Wrong joint name.
+  Skeleton renamed = BandaiNamcoSkeleton();
+  renamed.joints[5].name = "Skull";
+  req.set_bvh(TestBvh(renamed, 40));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: joint 5 is 'Skull' but the model skeleton has 'Head'");
+
+  // Missing joints.
+  Skeleton fewer = BandaiNamcoSkeleton();
+  fewer.joints.resize(14);
+  req.set_bvh(TestBvh(fewer, 40));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: the skeleton has 14 joints; the model skeleton has 22");
+
+  // Same names, different hierarchy (a BVH lists joints depth-first, so check directly).
+  Skeleton reparented = BandaiNamcoSkeleton();
+  reparented.joints[10].parent = 4;  // Shoulder_R under Neck
+  EXPECT_STATUS(CheckSkeleton(reparented, info.skeleton), kInvalid,
+                "bvh: joint 'Shoulder_R' has parent 'Neck' but the model skeleton has 'Chest'");
+  EXPECT_OK(CheckSkeleton(info.skeleton, info.skeleton));
+
+  req.set_bvh(TestBvh(BandaiNamcoSkeleton(), 10));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: 10 frames; the model needs 16 to 600");
+
+  std::string fast = TestBvh(BandaiNamcoSkeleton(), 40);
+  const size_t at = fast.find("Frame Time:");
+  ASSERT_NE(at, std::string::npos);
+  fast.replace(at, fast.find('\n', at) - at, "Frame Time: 0.008333");
+  req.set_bvh(fast);
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: frame time 0.008333 s (120.0 fps)");
+}
+
+TEST(ResolveTransfer, OtherFields) {
+  const ModelInfo info = TestInfo();
+  for (float bad : {0.0f, -0.1f, 1.5f, std::numeric_limits<float>::quiet_NaN()}) {
+    v1::TransferRequest req = ValidTransfer();
+    req.set_strength(bad);
+    EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "strength: must be in (0, 1]");
+  }
+  v1::TransferRequest req = ValidTransfer();
+  req.set_style("");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "style: required");
+  req = ValidTransfer();
+  req.set_content("jog");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "content: unknown content 'jog'");
+  req = ValidTransfer();
+  req.set_guidance(std::numeric_limits<float>::infinity());
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "guidance:");
+}
+
+TEST(Poses, RootRotationsContactsAndJointPositions) {
+  const ModelInfo info = TestInfo();
+  GeneratedMotion gm;
+  gm.motion = TestMotion(info.skeleton, 20);
+  gm.contacts.resize(20 * 4);
+  for (size_t i = 0; i < gm.contacts.size(); ++i) gm.contacts[i] = (i % 5) * 0.25f;
+  gm.step = 20;
+  gm.total_steps = 20;
+
+  v1::Final plain = MakeFinal(gm, info, {});
+  ASSERT_EQ(plain.poses_size(), 20);
+  EXPECT_EQ(plain.total_steps(), 20u);
+  EXPECT_TRUE(plain.bvh().empty());
+  EXPECT_EQ(plain.poses(0).joint_positions_size(), 0);
+
+  PoseOptions all;
+  all.include_bvh = true;
+  all.include_joint_positions = true;
+  v1::Final f = MakeFinal(gm, info, all);
+  const std::vector<Vec3> positions = JointPositions(info.skeleton, gm.motion);
+  for (int frame = 0; frame < 20; ++frame) {
+    const v1::Pose& p = f.poses(frame);
+    const Vec3& hips = positions[static_cast<size_t>(frame) * 22 + info.spec.root];
+    EXPECT_NEAR(p.root_position().z(), hips.z, 1e-3);
+    EXPECT_NEAR(p.root_position().y(), hips.y, 1e-3);
+    ASSERT_EQ(p.local_rotations_size(), 22);
+    for (int j = 0; j < 22; ++j) {
+      const Quat& q = gm.motion.R(frame, j);
+      EXPECT_NEAR(p.local_rotations(j).w(), q.w, 1e-6);
+      EXPECT_NEAR(p.local_rotations(j).y(), q.y, 1e-6);
+      EXPECT_NEAR(p.local_rotations(j).z(), q.z, 1e-6);
+    }
+    ASSERT_EQ(p.foot_contacts_size(), 4);
+    EXPECT_FLOAT_EQ(p.foot_contacts(3), gm.contacts[frame * 4 + 3]);
+    ASSERT_EQ(p.joint_positions_size(), 22);
+    EXPECT_NEAR(p.joint_positions(17).x(), positions[frame * 22 + 17].x, 1e-3);
+  }
+  // The BVH is on the model skeleton and carries the motion.
+  absl::StatusOr<BvhClip> clip = ParseBvh(f.bvh());
+  ASSERT_OK(clip);
+  EXPECT_OK(CheckSkeleton(clip->skeleton, info.skeleton));
+  EXPECT_EQ(clip->motion.num_frames, 20);
+  EXPECT_NEAR(clip->motion.T(19, 1).z, gm.motion.T(19, 1).z, 1e-4);
+
+  gm.step = 7;
+  v1::Preview pv = MakePreview(gm, info, {});
+  EXPECT_EQ(pv.step(), 7u);
+  EXPECT_EQ(pv.total_steps(), 20u);
+  EXPECT_EQ(pv.poses_size(), 20);
+
+  gm.contacts.clear();  // a motion without contacts gets none rather than garbage
+  EXPECT_EQ(MakeFinal(gm, info, {}).poses(0).foot_contacts_size(), 0);
+}
+
+TEST(Catalog, ListsLabelsSkeletonAndLimits) {
+  RequestLimits limits;
+  limits.max_batch = 8;
+  const v1::Catalog c = MakeCatalog(TestInfo(), limits);
+  ASSERT_EQ(c.contents_size(), 6);
+  EXPECT_EQ(c.contents(1).name(), "walk-turn-left");
+  EXPECT_EQ(c.contents(1).id(), 1u);
+  ASSERT_EQ(c.styles_size(), 16);
+  EXPECT_EQ(c.styles(2).name(), "elderly");
+  ASSERT_EQ(c.skeleton_size(), 22);
+  EXPECT_EQ(c.skeleton(0).parent(), -1);
+  EXPECT_EQ(c.skeleton(5).name(), "Head");
+  EXPECT_EQ(c.skeleton(5).parent(), 4);
+  EXPECT_NEAR(c.skeleton(1).offset().y(), 91.4895, 1e-4);
+  EXPECT_FLOAT_EQ(c.fps(), 30);
+  EXPECT_EQ(c.limits().min_frames(), 16u);
+  EXPECT_EQ(c.limits().max_frames(), 600u);
+  EXPECT_EQ(c.limits().max_steps(), 100u);
+  EXPECT_EQ(c.limits().max_batch(), 8u);
+  EXPECT_EQ(c.limits().max_bvh_bytes(), 4u << 20);
+  EXPECT_FLOAT_EQ(c.limits().max_guidance(), 10);
+  EXPECT_EQ(c.model_version(), "test-model");
+}
+
+TEST(Header, ReportsTheResolvedRequest) {
+  const ModelInfo info = TestInfo();
+  absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(ValidRequest(), info, {});
+  ASSERT_OK(r);
+  const v1::Header h = MakeHeader(info, r->spec, 100);
+  EXPECT_EQ(h.content(), "walk-turn-left");
+  EXPECT_EQ(h.content_id(), 1u);
+  EXPECT_EQ(h.style(), "elderly");
+  EXPECT_EQ(h.seed(), 42u);
+  EXPECT_EQ(h.frames(), 120u);
+  EXPECT_EQ(h.steps(), 100u);
+  EXPECT_EQ(h.sampler(), v1::SAMPLER_DDPM);
+  EXPECT_EQ(h.model_version(), "test-model");
+  absl::StatusOr<ResolvedTransfer> t = ResolveTransfer(ValidTransfer(), info, {});
+  ASSERT_OK(t);
+  const v1::Header th = MakeTransferHeader(info, t->spec, 4, 10);
+  EXPECT_EQ(th.content(), "walk-left");
+  EXPECT_EQ(th.frames(), 40u);
+  EXPECT_FLOAT_EQ(th.strength(), 0.5f);
+}
+
+}  // namespace
+}  // namespace walkgen

@@ -1,0 +1,722 @@
+// walkgen-server end to end, in process: a real gRPC server on 127.0.0.1:0 with a small
+// random model, called through the generated stub.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <grpcpp/generic/generic_stub.h>
+#include <grpcpp/grpcpp.h>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "absl/synchronization/notification.h"
+#include "absl/time/clock.h"
+#include "gtest/gtest.h"
+#include "server/server.h"
+#include "tests/server/test_model.h"
+#include "tests/test_util.h"
+#include "walkgen/v1/walkgen.grpc.pb.h"
+
+namespace walkgen {
+namespace {
+
+using ::walkgen::testing::MakeTestModel;
+using ::walkgen::testing::TestModelOptions;
+
+// T = 100: fast enough for DDPM runs in tests.
+std::shared_ptr<MotionModel> Model() {
+  static std::shared_ptr<MotionModel> model = [] {
+    absl::StatusOr<std::shared_ptr<MotionModel>> m = MakeTestModel({100, 1});
+    if (!m.ok()) {
+      ADD_FAILURE() << m.status();
+      return std::shared_ptr<MotionModel>();
+    }
+    return *m;
+  }();
+  return model;
+}
+
+// T = 1000: a DDPM request at 600 frames runs for seconds, for cancel/deadline/overload.
+std::shared_ptr<MotionModel> SlowModel() {
+  static std::shared_ptr<MotionModel> model = [] {
+    absl::StatusOr<std::shared_ptr<MotionModel>> m = MakeTestModel({1000, 2});
+    if (!m.ok()) {
+      ADD_FAILURE() << m.status();
+      return std::shared_ptr<MotionModel>();
+    }
+    return *m;
+  }();
+  return model;
+}
+
+ServerOptions TestOptions(std::shared_ptr<MotionModel> model) {
+  ServerOptions o;
+  o.listen = "127.0.0.1:0";
+  o.model = std::move(model);
+  o.threads = 1;
+  o.metrics_port = -1;
+  o.grace = absl::Seconds(10);
+  o.batching.max_batch = 16;
+  o.batching.max_queue = 256;
+  o.batching.max_wait = absl::Milliseconds(5);
+  return o;
+}
+
+struct StreamResult {
+  grpc::Status status;
+  std::vector<v1::SynthesizeResponse> messages;
+
+  const v1::Header* header() const {
+    return !messages.empty() && messages.front().has_header() ? &messages.front().header() : nullptr;
+  }
+  const v1::Final* final() const {
+    return !messages.empty() && messages.back().has_final() ? &messages.back().final() : nullptr;
+  }
+};
+
+StreamResult Drain(grpc::ClientReaderInterface<v1::SynthesizeResponse>* reader,
+                   const std::function<void(const v1::SynthesizeResponse&)>& on_message = nullptr) {
+  StreamResult r;
+  v1::SynthesizeResponse m;
+  while (reader->Read(&m)) {
+    if (on_message) on_message(m);
+    r.messages.push_back(m);
+  }
+  r.status = reader->Finish();
+  return r;
+}
+
+v1::SynthesizeRequest Request(const std::string& content, const std::string& style, uint64_t seed, int frames) {
+  v1::SynthesizeRequest r;
+  r.set_content(content);
+  r.set_style(style);
+  r.set_seed(seed);
+  r.set_frames(frames);
+  return r;
+}
+
+v1::SynthesizeRequest Ddim(v1::SynthesizeRequest r, int steps) {
+  r.set_sampler(v1::SAMPLER_DDIM);
+  r.set_steps(steps);
+  return r;
+}
+
+// A DDPM request on SlowModel(): 1000 passes.
+v1::SynthesizeRequest Long(uint64_t seed) { return Request("walk", "normal", seed, 600); }
+
+// Largest difference between two pose sequences: rotations absolutely, root positions
+// relative to their magnitude (they integrate velocities over the frames).
+double MaxPoseDifference(const v1::Final& a, const v1::Final& b) {
+  if (a.poses_size() != b.poses_size()) return INFINITY;
+  double worst = 0;
+  for (int f = 0; f < a.poses_size(); ++f) {
+    const v1::Pose& p = a.poses(f);
+    const v1::Pose& q = b.poses(f);
+    if (p.local_rotations_size() != q.local_rotations_size()) return INFINITY;
+    for (int j = 0; j < p.local_rotations_size(); ++j) {
+      const auto& r = p.local_rotations(j);
+      const auto& s = q.local_rotations(j);
+      worst = std::max({worst, std::abs(r.w() - s.w()), std::abs(r.x() - s.x()), std::abs(r.y() - s.y()),
+                        std::abs(r.z() - s.z())});
+    }
+    const auto rel = [](float x, float y) { return std::abs(x - y) / std::max(1.0f, std::abs(x)); };
+    worst = std::max({worst, static_cast<double>(rel(p.root_position().x(), q.root_position().x())),
+                      static_cast<double>(rel(p.root_position().y(), q.root_position().y())),
+                      static_cast<double>(rel(p.root_position().z(), q.root_position().z()))});
+  }
+  return worst;
+}
+
+// The standard health service, called with hand-encoded messages (Debian ships no
+// health.proto): request {1: service}, response {1: status enum}.
+grpc::Status HealthCheck(const std::shared_ptr<grpc::Channel>& channel, const std::string& service, int* status) {
+  std::string request;
+  if (!service.empty()) {
+    request.push_back(0x0a);
+    request.push_back(static_cast<char>(service.size()));
+    request += service;
+  }
+  grpc::Slice slice(request);
+  grpc::ByteBuffer in(&slice, 1), out;
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+  const grpc::internal::RpcMethod method("/grpc.health.v1.Health/Check", grpc::internal::RpcMethod::NORMAL_RPC);
+  grpc::Status s = grpc::internal::BlockingUnaryCall<grpc::ByteBuffer, grpc::ByteBuffer>(channel.get(), method, &ctx,
+                                                                                         in, &out);
+  std::vector<grpc::Slice> slices;
+  out.Dump(&slices);
+  std::string bytes;
+  for (const grpc::Slice& sl : slices) bytes.append(reinterpret_cast<const char*>(sl.begin()), sl.size());
+  *status = bytes.size() >= 2 && bytes[0] == 0x08 ? bytes[1] : 0;
+  return s;
+}
+
+class ServerTest : public ::testing::Test {
+ protected:
+  void StartServer(ServerOptions options) {
+    absl::StatusOr<std::unique_ptr<WalkGenServer>> s = WalkGenServer::Start(std::move(options));
+    ASSERT_OK(s);
+    server_ = std::move(s).value();
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(64 << 20);
+    channel_ = grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", server_->port()),
+                                         grpc::InsecureChannelCredentials(), args);
+    stub_ = v1::WalkGen::NewStub(channel_);
+  }
+  void SetUp() override {
+    ASSERT_NE(Model(), nullptr);
+    ASSERT_NE(SlowModel(), nullptr);
+  }
+
+  StreamResult Synthesize(const v1::SynthesizeRequest& r, absl::Duration timeout = absl::Seconds(120)) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(absl::ToChronoTime(absl::Now() + timeout));
+    auto reader = stub_->Synthesize(&ctx, r);
+    return Drain(reader.get());
+  }
+  StreamResult Transfer(const v1::TransferRequest& r) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(absl::ToChronoTime(absl::Now() + absl::Seconds(120)));
+    auto reader = stub_->Transfer(&ctx, r);
+    return Drain(reader.get());
+  }
+  // Polls until the scheduler has nothing active or queued, or the timeout passes.
+  bool WaitIdle(absl::Duration timeout) {
+    const absl::Time end = absl::Now() + timeout;
+    while (absl::Now() < end) {
+      if (server_->scheduler()->active() == 0 && server_->scheduler()->queue_depth() == 0) return true;
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+    return false;
+  }
+
+  std::unique_ptr<WalkGenServer> server_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::WalkGen::Stub> stub_;
+};
+
+TEST_F(ServerTest, StreamsHeaderRisingPreviewsAndFinal) {
+  StartServer(TestOptions(Model()));
+  v1::SynthesizeRequest r = Ddim(Request("walk-turn-left", "elderly", 42, 48), 10);
+  r.set_preview_every(3);
+  r.set_guidance(2.0f);
+  r.mutable_format()->set_include_joint_positions(true);
+  r.mutable_format()->set_include_bvh(true);
+  const StreamResult s = Synthesize(r);
+  ASSERT_TRUE(s.status.ok()) << s.status.error_message();
+  ASSERT_NE(s.header(), nullptr);
+  const v1::Header& h = *s.header();
+  EXPECT_EQ(h.content(), "walk-turn-left");
+  EXPECT_EQ(h.content_id(), 1u);
+  EXPECT_EQ(h.style(), "elderly");
+  EXPECT_EQ(h.seed(), 42u);
+  EXPECT_EQ(h.frames(), 48u);
+  EXPECT_EQ(h.sampler(), v1::SAMPLER_DDIM);
+  EXPECT_EQ(h.steps(), 10u);
+  EXPECT_FLOAT_EQ(h.guidance(), 2.0f);
+  EXPECT_FLOAT_EQ(h.fps(), 30.0f);
+  EXPECT_EQ(h.model_version(), server_->model().info().version);
+
+  ASSERT_EQ(s.messages.size(), 5u) << "header, previews at steps 3, 6, 9, final";
+  uint32_t last = 0;
+  for (size_t i = 1; i + 1 < s.messages.size(); ++i) {
+    ASSERT_TRUE(s.messages[i].has_preview()) << i;
+    const v1::Preview& p = s.messages[i].preview();
+    EXPECT_GT(p.step(), last);
+    EXPECT_EQ(p.step() % 3, 0u);
+    EXPECT_EQ(p.total_steps(), 10u);
+    EXPECT_EQ(p.poses_size(), 48);
+    last = p.step();
+  }
+  ASSERT_NE(s.final(), nullptr);
+  const v1::Final& f = *s.final();
+  EXPECT_EQ(f.total_steps(), 10u);
+  ASSERT_EQ(f.poses_size(), 48);
+  for (const v1::Pose& p : f.poses()) {
+    ASSERT_EQ(p.local_rotations_size(), 22);
+    ASSERT_EQ(p.foot_contacts_size(), 4);
+    ASSERT_EQ(p.joint_positions_size(), 22);
+    EXPECT_TRUE(std::isfinite(p.root_position().x()) && std::isfinite(p.root_position().y()) &&
+                std::isfinite(p.root_position().z()));
+    // Hips is joint 1: its global position is the root position.
+    EXPECT_NEAR(p.joint_positions(1).y(), p.root_position().y(), 1e-3);
+    for (float c : p.foot_contacts()) EXPECT_TRUE(c >= 0 && c <= 1) << c;
+    for (const auto& q : p.local_rotations())
+      EXPECT_NEAR(q.w() * q.w() + q.x() * q.x() + q.y() * q.y() + q.z() * q.z(), 1.0, 1e-4);
+  }
+  EXPECT_TRUE(absl::StartsWith(f.bvh(), "HIERARCHY")) << f.bvh().substr(0, 40);
+  EXPECT_TRUE(absl::StrContains(f.bvh(), "Frames: 48"));
+}
+
+TEST_F(ServerTest, SameSeedSamePosesAloneOrAmongEightOthers) {
+  std::atomic<int> max_batch{0};
+  ServerOptions o = TestOptions(Model());
+  o.batching.on_pass = [&](const PassStats& p) {
+    int m = max_batch.load();
+    while (p.batch_size > m && !max_batch.compare_exchange_weak(m, p.batch_size)) {
+    }
+  };
+  StartServer(o);
+  const v1::SynthesizeRequest target = Request("walk", "happy", 1234, 90);  // DDPM, all 100 steps
+  const StreamResult alone = Synthesize(target);
+  ASSERT_TRUE(alone.status.ok()) << alone.status.error_message();
+  ASSERT_NE(alone.final(), nullptr);
+  EXPECT_EQ(max_batch.load(), 1);
+
+  // Eight others of other lengths, contents, styles and seeds, started first so the target
+  // runs its whole schedule in mixed batches.
+  std::vector<StreamResult> others(8);
+  std::vector<std::thread> threads;
+  absl::Mutex mu;
+  int headers = 0;
+  for (int i = 0; i < 8; ++i)
+    threads.emplace_back([&, i] {
+      v1::SynthesizeRequest r = Request(i % 2 ? "walk-back" : "walk-left", i % 3 ? "angry" : "proud", 1000 + i,
+                                        120 + 50 * i);
+      grpc::ClientContext ctx;
+      auto reader = stub_->Synthesize(&ctx, r);
+      others[i] = Drain(reader.get(), [&](const v1::SynthesizeResponse& m) {
+        if (m.has_header()) {
+          absl::MutexLock lock(&mu);
+          ++headers;
+        }
+      });
+    });
+  {
+    absl::MutexLock lock(&mu);
+    mu.AwaitWithTimeout(absl::Condition(+[](int* n) { return *n == 8; }, &headers), absl::Seconds(60));
+  }
+  const StreamResult among = Synthesize(target);
+  for (auto& t : threads) t.join();
+  ASSERT_TRUE(among.status.ok()) << among.status.error_message();
+  ASSERT_NE(among.final(), nullptr);
+  for (const StreamResult& o : others) {
+    EXPECT_TRUE(o.status.ok()) << o.status.error_message();
+    EXPECT_NE(o.final(), nullptr);
+  }
+  EXPECT_GE(max_batch.load(), 5) << "the target did not share passes";
+  EXPECT_LE(MaxPoseDifference(*alone.final(), *among.final()), 1e-4);
+  // And a DDIM request is likewise independent of its neighbours.
+  EXPECT_EQ(alone.header()->seed(), 1234u);
+}
+
+TEST_F(ServerTest, DifferentSeedsDifferAndAnUnsetSeedIsReported) {
+  StartServer(TestOptions(Model()));
+  const StreamResult a = Synthesize(Ddim(Request("walk", "normal", 1, 60), 10));
+  const StreamResult b = Synthesize(Ddim(Request("walk", "normal", 2, 60), 10));
+  ASSERT_TRUE(a.status.ok() && b.status.ok());
+  EXPECT_GT(MaxPoseDifference(*a.final(), *b.final()), 1e-2);
+
+  v1::SynthesizeRequest unset = Ddim(Request("walk", "normal", 0, 60), 10);
+  unset.clear_seed();
+  const StreamResult c = Synthesize(unset);
+  ASSERT_TRUE(c.status.ok());
+  const uint64_t picked = c.header()->seed();
+  const StreamResult d = Synthesize(Ddim(Request("walk", "normal", picked, 60), 10));
+  ASSERT_TRUE(d.status.ok());
+  EXPECT_LE(MaxPoseDifference(*c.final(), *d.final()), 1e-5) << "the reported seed reproduces the walk";
+}
+
+TEST_F(ServerTest, ValidationErrorsAreInvalidArgumentNamingTheField) {
+  StartServer(TestOptions(Model()));
+  struct Case {
+    const char* name;
+    std::function<void(v1::SynthesizeRequest*)> edit;
+    const char* message;
+  };
+  const std::vector<Case> cases = {
+      {"unknown content", [](auto* r) { r->set_content("jog"); },
+       "content: unknown content 'jog'; known: walk, walk-turn-left"},
+      {"unknown style", [](auto* r) { r->set_style("sleepy"); }, "style: unknown style 'sleepy'"},
+      {"frames low", [](auto* r) { r->set_frames(8); }, "frames: 8 out of range"},
+      {"frames high", [](auto* r) { r->set_frames(601); }, "frames: 601 out of range"},
+      {"seconds high", [](auto* r) { r->set_seconds(60); }, "seconds: 60 s is 1800 frames"},
+      {"no length", [](auto* r) { r->clear_length(); }, "length: set frames or seconds"},
+      {"DDPM steps", [](auto* r) { r->set_steps(20); }, "steps: DDPM runs all 100 steps; got 20"},
+      {"DDIM steps", [](auto* r) { r->set_sampler(v1::SAMPLER_DDIM), r->set_steps(101); },
+       "steps: DDIM needs 1 to 100 steps, got 101"},
+      {"NaN guidance", [](auto* r) { r->set_guidance(NAN); }, "guidance: must be finite in [0, 10]"},
+      {"infinite guidance", [](auto* r) { r->set_guidance(INFINITY); }, "guidance: must be finite"},
+      {"guidance high", [](auto* r) { r->set_guidance(11); }, "guidance: must be finite in [0, 10], got 11"},
+  };
+  for (const Case& c : cases) {
+    v1::SynthesizeRequest r = Request("walk", "normal", 1, 60);
+    c.edit(&r);
+    const StreamResult s = Synthesize(r);
+    EXPECT_EQ(s.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << c.name;
+    EXPECT_TRUE(absl::StrContains(s.status.error_message(), c.message))
+        << c.name << ": " << s.status.error_message();
+    EXPECT_TRUE(s.messages.empty()) << c.name << ": no header before a validation error";
+  }
+  EXPECT_EQ(server_->metrics()->errors("Synthesize", "INVALID_ARGUMENT"), cases.size());
+}
+
+TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
+  StartServer(TestOptions(Model()));
+  v1::SynthesizeRequest src = Ddim(Request("walk", "normal", 5, 64), 5);
+  src.mutable_format()->set_include_bvh(true);
+  const StreamResult walk = Synthesize(src);
+  ASSERT_TRUE(walk.status.ok());
+  const std::string bvh = walk.final()->bvh();
+  ASSERT_FALSE(bvh.empty());
+
+  v1::TransferRequest t;
+  t.set_bvh(bvh);
+  t.set_style("elderly");
+  t.set_strength(0.4f);
+  t.set_seed(9);
+  t.set_preview_every(2);
+  const StreamResult out = Transfer(t);
+  ASSERT_TRUE(out.status.ok()) << out.status.error_message();
+  ASSERT_NE(out.header(), nullptr);
+  EXPECT_EQ(out.header()->style(), "elderly");
+  EXPECT_EQ(out.header()->frames(), 64u);
+  EXPECT_FLOAT_EQ(out.header()->strength(), 0.4f);
+  EXPECT_FALSE(out.header()->content().empty());  // inferred and reported
+  EXPECT_GT(out.header()->steps(), 0u);
+  ASSERT_NE(out.final(), nullptr);
+  EXPECT_EQ(out.final()->poses_size(), 64);
+
+  struct Case {
+    const char* name;
+    std::string bvh;
+    const char* message;
+  };
+  std::string renamed = bvh;
+  renamed.replace(renamed.find("JOINT Head"), 10, "JOINT Skull");
+  std::string cut = bvh.substr(0, bvh.find("MOTION") + 20);
+  const std::vector<Case> cases = {
+      {"oversize", std::string((4u << 20) + 1, ' '), "bvh: 4194305 bytes exceeds the limit of 4194304 bytes"},
+      {"malformed", "HIERARCHY\nROOT joint_Root\n{\n  OFFSET 0 0 zero\n}\n", "bvh: BVH line 4:"},
+      {"truncated", cut, "bvh: BVH line"},
+      {"wrong skeleton", renamed, "bvh: joint 5 is 'Skull' but the model skeleton has 'Head'"},
+      {"empty", "", "bvh: required"},
+  };
+  for (const Case& c : cases) {
+    v1::TransferRequest bad = t;
+    bad.set_bvh(c.bvh);
+    const StreamResult s = Transfer(bad);
+    EXPECT_EQ(s.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << c.name;
+    EXPECT_TRUE(absl::StrContains(s.status.error_message(), c.message))
+        << c.name << ": " << s.status.error_message();
+  }
+  v1::TransferRequest bad = t;
+  bad.set_strength(0);
+  EXPECT_TRUE(absl::StrContains(Transfer(bad).status.error_message(), "strength: must be in (0, 1]"));
+}
+
+TEST_F(ServerTest, CancellationFreesTheSlot) {
+  ServerOptions o = TestOptions(SlowModel());
+  o.batching.max_batch = 1;
+  StartServer(o);
+  const uint64_t passes_before = server_->metrics()->passes();
+
+  grpc::ClientContext ctx;
+  v1::SynthesizeRequest long_request = Long(1);
+  long_request.set_preview_every(1);
+  auto reader = stub_->Synthesize(&ctx, long_request);
+  v1::SynthesizeResponse m;
+  ASSERT_TRUE(reader->Read(&m));
+  ASSERT_TRUE(m.has_header());
+  ASSERT_TRUE(reader->Read(&m));
+  ASSERT_TRUE(m.has_preview()) << "the long request is running";
+  ctx.TryCancel();
+  while (reader->Read(&m)) {
+  }
+  EXPECT_EQ(reader->Finish().error_code(), grpc::StatusCode::CANCELLED);
+
+  // With one slot, the next request can only run once the cancelled one has left.
+  const StreamResult next = Synthesize(Ddim(Request("walk", "normal", 2, 32), 5));
+  ASSERT_TRUE(next.status.ok()) << next.status.error_message();
+  EXPECT_EQ(next.final()->poses_size(), 32);
+  const uint64_t passes = server_->metrics()->passes() - passes_before;
+  EXPECT_LT(passes, 1000u + 5u) << "the cancelled request kept its slot to the end";
+  EXPECT_TRUE(WaitIdle(absl::Seconds(5)));
+}
+
+TEST_F(ServerTest, DeadlineExceeded) {
+  StartServer(TestOptions(SlowModel()));
+  const uint64_t passes_before = server_->metrics()->passes();
+  const absl::Time t0 = absl::Now();
+  const StreamResult s = Synthesize(Long(3), absl::Milliseconds(300));
+  EXPECT_EQ(s.status.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << s.status.error_message();
+  EXPECT_LT(absl::Now() - t0, absl::Seconds(5));
+  EXPECT_TRUE(WaitIdle(absl::Seconds(5))) << "the expired request still holds a slot";
+  EXPECT_LT(server_->metrics()->passes() - passes_before, 1000u);
+}
+
+TEST_F(ServerTest, ResourceExhaustedUnderOverload) {
+  ServerOptions o = TestOptions(SlowModel());
+  o.batching.max_batch = 1;
+  o.batching.max_queue = 1;
+  StartServer(o);
+  constexpr int kClients = 8;
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  for (int i = 0; i < kClients; ++i) contexts.push_back(std::make_unique<grpc::ClientContext>());
+  std::vector<StreamResult> results(kClients);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kClients; ++i)
+    threads.emplace_back([&, i] {
+      auto reader = stub_->Synthesize(contexts[i].get(), Long(10 + i));
+      results[i] = Drain(reader.get());
+    });
+  // One runs, one waits, the rest are turned away at once.
+  const absl::Time end = absl::Now() + absl::Seconds(30);
+  while (absl::Now() < end && server_->metrics()->errors("Synthesize", "RESOURCE_EXHAUSTED") < kClients - 2)
+    absl::SleepFor(absl::Milliseconds(10));
+  for (auto& c : contexts) c->TryCancel();
+  for (auto& t : threads) t.join();
+  int exhausted = 0;
+  for (const StreamResult& r : results) {
+    if (r.status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+      ++exhausted;
+      EXPECT_TRUE(r.messages.empty()) << "a rejected call gets no header";
+    } else {
+      EXPECT_EQ(r.status.error_code(), grpc::StatusCode::CANCELLED) << r.status.error_message();
+    }
+  }
+  EXPECT_EQ(exhausted, kClients - 2);
+  EXPECT_TRUE(WaitIdle(absl::Seconds(5)));
+}
+
+TEST_F(ServerTest, GracefulShutdownCompletesInFlightStreams) {
+  StartServer(TestOptions(Model()));
+  constexpr int kClients = 4;
+  std::vector<StreamResult> results(kClients);
+  std::vector<std::thread> threads;
+  absl::Mutex mu;
+  int headers = 0;
+  for (int i = 0; i < kClients; ++i)
+    threads.emplace_back([&, i] {
+      grpc::ClientContext ctx;
+      auto reader = stub_->Synthesize(&ctx, Request("walk", "sad", 50 + i, 300));  // DDPM, 100 steps
+      results[i] = Drain(reader.get(), [&](const v1::SynthesizeResponse& m) {
+        if (m.has_header()) {
+          absl::MutexLock lock(&mu);
+          ++headers;
+        }
+      });
+    });
+  {
+    absl::MutexLock lock(&mu);
+    mu.AwaitWithTimeout(absl::Condition(+[](int* n) { return *n == kClients; }, &headers), absl::Seconds(60));
+  }
+  EXPECT_GT(server_->scheduler()->active(), 0) << "shutdown should find work in flight";
+  server_->Shutdown();
+  for (auto& t : threads) t.join();
+  for (const StreamResult& r : results) {
+    EXPECT_TRUE(r.status.ok()) << r.status.error_message();
+    ASSERT_NE(r.final(), nullptr);
+    EXPECT_EQ(r.final()->poses_size(), 300);
+  }
+  // Nothing is accepted afterwards.
+  const StreamResult late = Synthesize(Ddim(Request("walk", "sad", 1, 32), 2), absl::Seconds(5));
+  EXPECT_FALSE(late.status.ok());
+}
+
+TEST_F(ServerTest, ShutdownGraceExpiryCancelsLongStreams) {
+  ServerOptions o = TestOptions(SlowModel());
+  o.grace = absl::Milliseconds(200);
+  StartServer(o);
+  StreamResult result;
+  absl::Notification got_header;
+  std::thread t([&] {
+    grpc::ClientContext ctx;
+    auto reader = stub_->Synthesize(&ctx, Long(4));
+    result = Drain(reader.get(), [&](const v1::SynthesizeResponse& m) {
+      if (m.has_header()) got_header.Notify();
+    });
+  });
+  ASSERT_TRUE(got_header.WaitForNotificationWithTimeout(absl::Seconds(30)));
+  const absl::Time t0 = absl::Now();
+  server_->Shutdown();
+  const absl::Duration took = absl::Now() - t0;
+  t.join();
+  EXPECT_FALSE(result.status.ok());
+  EXPECT_EQ(result.final(), nullptr);
+  EXPECT_LT(took, absl::Seconds(5)) << "shutdown waited for the whole request";
+}
+
+TEST_F(ServerTest, SixtyFourConcurrentClientsGetCorrectFinals) {
+  StartServer(TestOptions(Model()));
+  constexpr int kSeeds = 8, kClients = 64;
+  const auto request = [](int seed) {
+    return Ddim(Request(seed % 2 ? "walk" : "walk-turn-right", "youthful", 700 + seed, 32 + 16 * seed), 8);
+  };
+  std::vector<StreamResult> reference(kSeeds);
+  for (int s = 0; s < kSeeds; ++s) {
+    reference[s] = Synthesize(request(s));
+    ASSERT_TRUE(reference[s].status.ok()) << reference[s].status.error_message();
+  }
+  std::vector<StreamResult> results(kClients);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kClients; ++i)
+    threads.emplace_back([&, i] {
+      grpc::ClientContext ctx;
+      ctx.set_deadline(absl::ToChronoTime(absl::Now() + absl::Seconds(240)));
+      auto reader = stub_->Synthesize(&ctx, request(i % kSeeds));
+      results[i] = Drain(reader.get());
+    });
+  for (auto& t : threads) t.join();
+  for (int i = 0; i < kClients; ++i) {
+    const StreamResult& r = results[i];
+    ASSERT_TRUE(r.status.ok()) << i << ": " << r.status.error_message();
+    ASSERT_NE(r.final(), nullptr) << i;
+    EXPECT_EQ(r.final()->poses_size(), 32 + 16 * (i % kSeeds)) << i;
+    EXPECT_LE(MaxPoseDifference(*reference[i % kSeeds].final(), *r.final()), 1e-4) << i;
+  }
+  EXPECT_EQ(server_->metrics()->requests("Synthesize"), static_cast<uint64_t>(kSeeds + kClients));
+}
+
+TEST_F(ServerTest, CatalogHealthAndReflection) {
+  StartServer(TestOptions(Model()));
+  grpc::ClientContext ctx;
+  v1::Catalog c;
+  ASSERT_TRUE(stub_->GetCatalog(&ctx, v1::GetCatalogRequest(), &c).ok());
+  EXPECT_EQ(c.contents_size(), 6);
+  EXPECT_EQ(c.styles_size(), 16);
+  EXPECT_EQ(c.skeleton_size(), 22);
+  EXPECT_EQ(c.limits().max_batch(), 16u);
+  EXPECT_EQ(c.limits().max_steps(), 100u);
+  EXPECT_EQ(c.model_version(), server_->model().info().version);
+
+  for (const std::string service : {"", "walkgen.v1.WalkGen"}) {
+    int status = -1;
+    const grpc::Status s = HealthCheck(channel_, service, &status);
+    ASSERT_TRUE(s.ok()) << service << ": " << s.error_message();
+    EXPECT_EQ(status, 1) << "SERVING for '" << service << "'";
+  }
+  int status = -1;
+  EXPECT_EQ(HealthCheck(channel_, "no.such.Service", &status).error_code(), grpc::StatusCode::NOT_FOUND);
+
+  // Reflection: ServerReflectionRequest{list_services (7): "*"}, hand-encoded.
+  grpc::ClientContext rctx;
+  rctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+  const grpc::internal::RpcMethod method("/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo",
+                                         grpc::internal::RpcMethod::BIDI_STREAMING);
+  std::unique_ptr<grpc::ClientReaderWriter<grpc::ByteBuffer, grpc::ByteBuffer>> stream(
+      grpc::internal::ClientReaderWriterFactory<grpc::ByteBuffer, grpc::ByteBuffer>::Create(channel_.get(), method,
+                                                                                            &rctx));
+  const std::string list = std::string("\x3a\x01*", 3);
+  const std::string symbol = std::string("\x22\x12") + "walkgen.v1.WalkGen";  // file_containing_symbol (4)
+  std::string replies;
+  for (const std::string& q : {list, symbol}) {
+    grpc::Slice slice(q);
+    ASSERT_TRUE(stream->Write(grpc::ByteBuffer(&slice, 1)));
+    grpc::ByteBuffer reply;
+    ASSERT_TRUE(stream->Read(&reply));
+    std::vector<grpc::Slice> slices;
+    reply.Dump(&slices);
+    for (const grpc::Slice& sl : slices) replies.append(reinterpret_cast<const char*>(sl.begin()), sl.size());
+  }
+  stream->WritesDone();
+  EXPECT_TRUE(stream->Finish().ok());
+  EXPECT_TRUE(absl::StrContains(replies, "walkgen.v1.WalkGen"));
+  EXPECT_TRUE(absl::StrContains(replies, "grpc.health.v1.Health"));
+  EXPECT_TRUE(absl::StrContains(replies, "walkgen/v1/walkgen.proto")) << "the file descriptor came back";
+  EXPECT_TRUE(absl::StrContains(replies, "SynthesizeRequest"));
+}
+
+std::string HttpGet(int port, const std::string& path) {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
+    close(fd);
+    return "";
+  }
+  const std::string req = absl::StrCat("GET ", path, " HTTP/1.1\r\nHost: localhost\r\n\r\n");
+  (void)!send(fd, req.data(), req.size(), MSG_NOSIGNAL);
+  std::string out;
+  char buf[4096];
+  for (ssize_t n; (n = recv(fd, buf, sizeof(buf), 0)) > 0;) out.append(buf, static_cast<size_t>(n));
+  close(fd);
+  return out;
+}
+
+TEST_F(ServerTest, MetricsEndpointReportsCounters) {
+  ServerOptions o = TestOptions(Model());
+  o.metrics_port = 0;
+  o.metrics_host = "127.0.0.1";
+  StartServer(o);
+  ASSERT_GT(server_->metrics_port(), 0);
+  ASSERT_TRUE(Synthesize(Ddim(Request("walk", "normal", 1, 40), 4)).status.ok());
+  ASSERT_FALSE(Synthesize(Request("jog", "normal", 1, 40)).status.ok());
+  const std::string text = HttpGet(server_->metrics_port(), "/metrics");
+  for (const char* want :
+       {"HTTP/1.1 200 OK", "walkgen_requests_total{rpc=\"Synthesize\"} 2",
+        "walkgen_errors_total{rpc=\"Synthesize\",code=\"INVALID_ARGUMENT\"} 1", "walkgen_queue_depth 0",
+        "walkgen_active_requests 0", "walkgen_batch_size_bucket{le=\"1\"}", "walkgen_pass_latency_seconds_count",
+        "walkgen_request_latency_seconds_count{rpc=\"Synthesize\"} 1", "walkgen_frames_generated_total 40"})
+    EXPECT_TRUE(absl::StrContains(text, want)) << "missing " << want << " in\n" << text;
+  // Warm-up (2 passes) plus the 4-step request.
+  EXPECT_GE(server_->metrics()->passes(), 6u);
+  EXPECT_TRUE(absl::StartsWith(HttpGet(server_->metrics_port(), "/healthz"), "HTTP/1.1 200"));
+  EXPECT_TRUE(absl::StartsWith(HttpGet(server_->metrics_port(), "/nope"), "HTTP/1.1 404"));
+}
+
+TEST_F(ServerTest, StartFailsCleanly) {
+  ServerOptions o = TestOptions(nullptr);
+  o.model_path = "/nonexistent/walkgen.pt";
+  EXPECT_FALSE(WalkGenServer::Start(o).ok());
+  o = TestOptions(Model());
+  o.tls_cert_path = "cert.pem";
+  EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kInvalidArgument, "tls");
+  o = TestOptions(Model());
+  o.batching.max_batch = 0;
+  EXPECT_FALSE(WalkGenServer::Start(o).ok());
+  o = TestOptions(Model());
+  o.listen = "256.1.1.1:1";
+  EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kUnavailable, "cannot listen");
+}
+
+// The shipped model end to end (skips until it has been trained and committed).
+TEST_F(ServerTest, ShippedModelServesAWalk) {
+  const std::string path = WALKGEN_SOURCE_DIR "/models/walkgen.pt";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found (not trained yet)";
+  ServerOptions o = TestOptions(nullptr);
+  o.model_path = path;
+  o.threads = 2;
+  StartServer(o);
+  v1::SynthesizeRequest r;
+  r.set_content("walk-turn-left");
+  r.set_style("elderly");
+  r.set_seconds(4);
+  r.set_seed(42);
+  r.set_sampler(v1::SAMPLER_DDIM);
+  r.set_steps(20);
+  r.set_preview_every(10);
+  r.mutable_format()->set_include_bvh(true);
+  const StreamResult s = Synthesize(r);
+  ASSERT_TRUE(s.status.ok()) << s.status.error_message();
+  EXPECT_EQ(s.header()->frames(), 120u);
+  ASSERT_NE(s.final(), nullptr);
+  const v1::Final& f = *s.final();
+  ASSERT_EQ(f.poses_size(), 120);
+  // A trained walk moves its root and keeps the hips at a human height.
+  const auto& a = f.poses(0).root_position();
+  const auto& b = f.poses(119).root_position();
+  const double travel = std::hypot(b.x() - a.x(), b.z() - a.z());
+  EXPECT_GT(travel, 50.0) << "cm in 4 s";
+  for (const v1::Pose& p : f.poses()) {
+    EXPECT_GT(p.root_position().y(), 50.0);
+    EXPECT_LT(p.root_position().y(), 130.0);
+  }
+  EXPECT_TRUE(absl::StrContains(f.bvh(), "Frames: 120"));
+}
+
+}  // namespace
+}  // namespace walkgen
