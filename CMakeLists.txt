@@ -20,8 +20,6 @@ find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 
-# LibTorch's CMake config adds its flags globally through TORCH_CXX_FLAGS; they are only
-# needed by targets that link it, which get them through the imported target.
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
 # Components land one folder at a time; each folder is one library target (plus thin tools).
