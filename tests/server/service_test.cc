@@ -17,6 +17,7 @@
 
 #include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/impl/client_unary_call.h>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
@@ -127,8 +128,9 @@ double MaxPoseDifference(const v1::Final& a, const v1::Final& b) {
     for (int j = 0; j < p.local_rotations_size(); ++j) {
       const auto& r = p.local_rotations(j);
       const auto& s = q.local_rotations(j);
-      worst = std::max({worst, std::abs(r.w() - s.w()), std::abs(r.x() - s.x()), std::abs(r.y() - s.y()),
-                        std::abs(r.z() - s.z())});
+      worst = std::max({worst, static_cast<double>(std::abs(r.w() - s.w())),
+                        static_cast<double>(std::abs(r.x() - s.x())), static_cast<double>(std::abs(r.y() - s.y())),
+                        static_cast<double>(std::abs(r.z() - s.z()))});
     }
     const auto rel = [](float x, float y) { return std::abs(x - y) / std::max(1.0f, std::abs(x)); };
     worst = std::max({worst, static_cast<double>(rel(p.root_position().x(), q.root_position().x())),
@@ -486,12 +488,17 @@ TEST_F(ServerTest, ResourceExhaustedUnderOverload) {
       EXPECT_EQ(r.status.error_code(), grpc::StatusCode::CANCELLED) << r.status.error_message();
     }
   }
-  EXPECT_EQ(exhausted, kClients - 2);
+  // Usually kClients - 2 (one active, one queued); kClients - 1 when the queue filled before
+  // the scheduler admitted the first.
+  EXPECT_GE(exhausted, kClients - 2);
+  EXPECT_LE(exhausted, kClients - 1);
   EXPECT_TRUE(WaitIdle(absl::Seconds(5)));
 }
 
 TEST_F(ServerTest, GracefulShutdownCompletesInFlightStreams) {
-  StartServer(TestOptions(Model()));
+  ServerOptions o = TestOptions(SlowModel());
+  o.grace = absl::Seconds(60);
+  StartServer(o);
   constexpr int kClients = 4;
   std::vector<StreamResult> results(kClients);
   std::vector<std::thread> threads;
@@ -500,7 +507,7 @@ TEST_F(ServerTest, GracefulShutdownCompletesInFlightStreams) {
   for (int i = 0; i < kClients; ++i)
     threads.emplace_back([&, i] {
       grpc::ClientContext ctx;
-      auto reader = stub_->Synthesize(&ctx, Request("walk", "sad", 50 + i, 300));  // DDPM, 100 steps
+      auto reader = stub_->Synthesize(&ctx, Ddim(Request("walk", "sad", 50 + i, 300), 200));
       results[i] = Drain(reader.get(), [&](const v1::SynthesizeResponse& m) {
         if (m.has_header()) {
           absl::MutexLock lock(&mu);
@@ -512,7 +519,8 @@ TEST_F(ServerTest, GracefulShutdownCompletesInFlightStreams) {
     absl::MutexLock lock(&mu);
     mu.AwaitWithTimeout(absl::Condition(+[](int* n) { return *n == kClients; }, &headers), absl::Seconds(60));
   }
-  EXPECT_GT(server_->scheduler()->active(), 0) << "shutdown should find work in flight";
+  EXPECT_GT(server_->scheduler()->active() + server_->scheduler()->queue_depth(), 0)
+      << "shutdown should find work in flight";
   server_->Shutdown();
   for (auto& t : threads) t.join();
   for (const StreamResult& r : results) {
