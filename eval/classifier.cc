@@ -159,7 +159,7 @@ absl::StatusOr<std::unique_ptr<MotionClassifier>> MotionClassifier::Train(
       opt.step();
       loss_sum += loss.item<double>();
       ++loss_count;
-      if (progress && (step % 100 == 0 || step == o.steps)) {
+      if (progress && (step % std::max(1, o.log_every) == 0 || step == o.steps)) {
         progress(step, loss_sum / loss_count);
         loss_sum = 0;
         loss_count = 0;

@@ -27,7 +27,7 @@ struct ClassifierOptions {
   int window_min = 60, window_max = 120;  // frames; one length per batch
   double lr = 1e-3;
   uint64_t seed = 1;
-  int threads = 1;  // LibTorch intra-op threads while training (0: leave as is)
+  int log_every = 100;  // steps per progress call
 };
 
 struct Classification {
@@ -43,7 +43,8 @@ class MotionClassifier {
   static constexpr int kWidth = 128;
 
   // Trains on windows of clips[pool[i]], labelled with each clip's content and style.
-  // `progress` (optional) is called every 100 steps and at the end with (step, mean loss).
+  // `progress` (optional) is called every log_every steps and at the end with (step, mean
+  // loss since the previous call).
   // InvalidArgument for an empty pool, labels out of range or bad options.
   static absl::StatusOr<std::unique_ptr<MotionClassifier>> Train(
       const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int num_contents, int num_styles,

@@ -33,7 +33,8 @@ ABSL_FLAG(int, multimodality_pairs, 20, "S_l: random pairs per condition for mul
 ABSL_FLAG(bool, transfer, false, "also evaluate style transfer on validation clips");
 ABSL_FLAG(int, transfer_clips, 20, "validation clips used for style transfer");
 ABSL_FLAG(std::string, strengths, "0.3,0.5,0.7,1.0", "style-transfer strengths");
-ABSL_FLAG(std::string, transfer_sampler, "ddpm", "sampler for style transfer: ddpm or ddim");
+ABSL_FLAG(std::string, transfer_sampler, "ddim",
+          "sampler for style transfer: ddim (round(20 x strength) steps) or ddpm (round(100 x strength))");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(std::string, out, "", "also write the Markdown report to this file");
 

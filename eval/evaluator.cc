@@ -498,6 +498,10 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
     for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Pct(m.content_acc), " |");
     absl::StrAppend(&md, "\n| Multimodality |");
     for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Num(m.multimodality), " |");
+    absl::StrAppend(&md, "\n| Foot skating: contact frames > 10 cm/s |");
+    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Pct(m.skate_share), " |");
+    absl::StrAppend(&md, "\n| Jitter (cm/s^3) |");
+    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", absl::StrFormat("%.0f", m.jitter), " |");
     absl::StrAppend(&md, "\n");
   }
 

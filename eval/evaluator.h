@@ -48,7 +48,9 @@ struct EvalOptions {
   bool transfer = false;
   int transfer_clips = 20;
   std::vector<float> strengths = {0.3f, 0.5f, 0.7f, 1.0f};
-  SamplerKind transfer_sampler = SamplerKind::kDdpm;
+  // DDIM by default: a transfer then runs round(20 x strength) steps instead of
+  // round(100 x strength), which keeps 20 clips x 6 styles x 4 strengths affordable on CPU.
+  SamplerKind transfer_sampler = SamplerKind::kDdim;
 
   // Progress lines (stderr in the tool); may be empty.
   std::function<void(const std::string&)> log;

@@ -1,0 +1,11 @@
+# Evaluation suites: the metrics on synthetic data, the classifier on a tiny synthetic
+# problem, and the pipeline's / tool's error paths (no dataset needed).
+walkgen_test(NAME eval_test LABEL unit
+  SOURCES
+    classifier_test.cc
+    evaluator_test.cc
+    metrics_test.cc
+  LIBS walkgen::eval walkgen::diffusion walkgen::motion absl::strings)
+if(TARGET walkgen-eval)
+  add_dependencies(eval_test walkgen-eval)
+endif()

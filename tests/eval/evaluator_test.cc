@@ -1,0 +1,111 @@
+// The evaluation pipeline's and walkgen-eval's error paths; none needs the dataset.
+#include "eval/evaluator.h"
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "gtest/gtest.h"
+#include "tests/diffusion/synthetic.h"
+#include "tests/test_util.h"
+
+namespace walkgen::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+class EvaluatorErrorsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("walkgen_eval_test_" + std::to_string(::getpid()));
+    fs::create_directories(dir_ / "empty");
+    const Skeleton sk = walkgen::testing::SyntheticSkeleton();
+    absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+    ASSERT_OK(spec);
+    auto model = MotionModel::CreateRandom(walkgen::testing::TinyConfig(), sk, walkgen::testing::UnitStats(spec->Dim()), 1);
+    ASSERT_OK(model);
+    model_path_ = (dir_ / "model.pt").string();
+    ASSERT_OK((*model)->Save(model_path_));
+    options_.model_path = model_path_;
+    options_.data_dir = (dir_ / "empty").string();
+    options_.classifier_path = (dir_ / "classifier.pt").string();
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path dir_;
+  std::string model_path_;
+  EvalOptions options_;
+};
+
+TEST_F(EvaluatorErrorsTest, MissingModel) {
+  options_.model_path = (dir_ / "nope.pt").string();
+  EXPECT_STATUS(RunEvaluation(options_), absl::StatusCode::kNotFound, "cannot be opened");
+}
+
+TEST_F(EvaluatorErrorsTest, CorruptModel) {
+  const std::string bad = (dir_ / "bad.pt").string();
+  {
+    std::ifstream in(model_path_, std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::ofstream out(bad, std::ios::binary);
+    out << bytes.substr(0, bytes.size() / 2);  // truncated
+  }
+  options_.model_path = bad;
+  EXPECT_STATUS(RunEvaluation(options_), absl::StatusCode::kInvalidArgument, "truncated, corrupt");
+}
+
+TEST_F(EvaluatorErrorsTest, MissingAndEmptyDataFolder) {
+  EXPECT_STATUS(RunEvaluation(options_), absl::StatusCode::kNotFound, "holds no");
+  options_.data_dir = (dir_ / "missing").string();
+  EXPECT_STATUS(RunEvaluation(options_), absl::StatusCode::kNotFound, "does not exist");
+}
+
+TEST_F(EvaluatorErrorsTest, BadOptions) {
+  EvalOptions o = options_;
+  o.samples_per_condition = 0;
+  EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "n:");
+  o = options_;
+  o.frames = 5;
+  EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "frames: 5");
+  o = options_;
+  o.samplers = {SamplerSetting{SamplerKind::kDdpm, 7}};
+  EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "DDPM runs all");
+  o = options_;
+  o.strengths = {0.0f};
+  EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "strengths");
+}
+
+TEST(SamplerLabelTest, Labels) {
+  EXPECT_EQ(SamplerLabel({SamplerKind::kDdpm, 0}, 100), "ddpm-100");
+  EXPECT_EQ(SamplerLabel({SamplerKind::kDdim, 0}, 100), "ddim-20");
+  EXPECT_EQ(SamplerLabel({SamplerKind::kDdim, 5}, 100), "ddim-5");
+}
+
+// Runs the tool and returns its exit status, with stdout + stderr in *output.
+int RunTool(const std::string& args, std::string* output) {
+  const std::string cmd = std::string(WALKGEN_BINARY_DIR) + "/eval/walkgen-eval " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return -1;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) output->append(buf, n);
+  const int st = pclose(p);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+TEST(EvalToolTest, ClearMessagesAndExitCodeOne) {
+  if (!fs::exists(std::string(WALKGEN_BINARY_DIR) + "/eval/walkgen-eval")) GTEST_SKIP() << "walkgen-eval not built";
+  std::string out;
+  EXPECT_EQ(RunTool("--model /nonexistent/model.pt", &out), 1);
+  EXPECT_NE(out.find("walkgen-eval: model file '/nonexistent/model.pt' cannot be opened"), std::string::npos) << out;
+  out.clear();
+  EXPECT_EQ(RunTool("--sampler euler", &out), 1);
+  EXPECT_NE(out.find("--sampler: 'euler' is not ddpm or ddim"), std::string::npos) << out;
+  out.clear();
+  EXPECT_EQ(RunTool("--sampler ddpm,ddim --steps 100,20,5", &out), 1);
+  EXPECT_NE(out.find("--steps"), std::string::npos) << out;
+}
+
+}  // namespace
+}  // namespace walkgen::eval

@@ -1,0 +1,228 @@
+#include "eval/metrics.h"
+
+#include <cmath>
+#include <random>
+
+#include "gtest/gtest.h"
+#include "tests/motion/synthetic.h"
+#include "tests/test_util.h"
+
+namespace walkgen::eval {
+namespace {
+
+using ::walkgen::testing::BandaiLikeSkeleton;
+using ::walkgen::testing::RestMotion;
+
+Gaussian Diagonal(std::vector<double> mean, std::vector<double> var) {
+  Gaussian g;
+  const size_t n = mean.size();
+  g.mean = std::move(mean);
+  g.cov.assign(n * n, 0.0);
+  for (size_t i = 0; i < n; ++i) g.cov[i * n + i] = var[i];
+  return g;
+}
+
+// Conjugates the covariance by a rotation in the (0, 1) plane and rotates the mean.
+Gaussian Rotated(const Gaussian& g, double angle) {
+  const int n = g.dim();
+  std::vector<double> r(n * n, 0.0);
+  for (int i = 0; i < n; ++i) r[i * n + i] = 1.0;
+  r[0] = std::cos(angle);
+  r[1] = -std::sin(angle);
+  r[n] = std::sin(angle);
+  r[n + 1] = std::cos(angle);
+  Gaussian out = g;
+  for (int i = 0; i < n; ++i) {
+    out.mean[i] = 0;
+    for (int k = 0; k < n; ++k) out.mean[i] += r[i * n + k] * g.mean[k];
+  }
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
+      double s = 0;
+      for (int a = 0; a < n; ++a)
+        for (int b = 0; b < n; ++b) s += r[i * n + a] * g.cov[a * n + b] * r[j * n + b];
+      out.cov[i * n + j] = s;
+    }
+  return out;
+}
+
+TEST(SymmetricEigenTest, ReconstructsTheMatrix) {
+  const int n = 4;
+  std::vector<double> m = {4, 1, 0.5, 0, 1, 3, 0.2, 0.1, 0.5, 0.2, 2, 0.3, 0, 0.1, 0.3, 1};
+  std::vector<double> w, v;
+  SymmetricEigen(m, n, &w, &v);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
+      double s = 0;
+      for (int k = 0; k < n; ++k) s += v[i * n + k] * w[k] * v[j * n + k];
+      EXPECT_NEAR(s, m[i * n + j], 1e-10);
+    }
+  double trace = 0;
+  for (double x : w) trace += x;
+  EXPECT_NEAR(trace, 10.0, 1e-10);
+}
+
+TEST(FrechetTest, IdenticalGaussiansAreZero) {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> nd;
+  FeatureRows rows(200, std::vector<double>(16));
+  for (auto& r : rows)
+    for (size_t k = 0; k < r.size(); ++k) r[k] = nd(rng) * (1.0 + k) + (k % 3 == 0 ? r[0] : 0.0);
+  absl::StatusOr<Gaussian> g = FitGaussian(rows);
+  ASSERT_OK(g);
+  absl::StatusOr<double> fd = FrechetDistance(*g, *g);
+  ASSERT_OK(fd);
+  EXPECT_NEAR(*fd, 0.0, 1e-6);
+}
+
+TEST(FrechetTest, ShiftedMeanGivesSquaredShift) {
+  const Gaussian a = Rotated(Diagonal({0, 0, 0}, {1.0, 2.0, 0.5}), 0.4);
+  Gaussian b = a;
+  b.mean = {3.0, -4.0, 1.0};  // |shift|^2 = 26
+  absl::StatusOr<double> fd = FrechetDistance(a, b);
+  ASSERT_OK(fd);
+  EXPECT_NEAR(*fd, 26.0, 1e-8);
+}
+
+TEST(FrechetTest, DifferentCovariancesMatchTheClosedForm) {
+  // Commuting covariances: FD = sum (sqrt(a_i) - sqrt(b_i))^2, whatever common rotation.
+  const Gaussian a = Diagonal({0, 0, 0}, {1.0, 4.0, 9.0});
+  const Gaussian b = Diagonal({0, 0, 0}, {4.0, 1.0, 9.0});
+  const double expected = 1.0 + 1.0 + 0.0;
+  absl::StatusOr<double> fd = FrechetDistance(a, b);
+  ASSERT_OK(fd);
+  EXPECT_NEAR(*fd, expected, 1e-8);
+  absl::StatusOr<double> fd_rot = FrechetDistance(Rotated(a, 0.7), Rotated(b, 0.7));
+  ASSERT_OK(fd_rot);
+  EXPECT_NEAR(*fd_rot, expected, 1e-8);
+  // Symmetric in its arguments even when the covariances do not commute.
+  absl::StatusOr<double> ab = FrechetDistance(a, Rotated(b, 0.3));
+  absl::StatusOr<double> ba = FrechetDistance(Rotated(b, 0.3), a);
+  ASSERT_OK(ab);
+  ASSERT_OK(ba);
+  EXPECT_NEAR(*ab, *ba, 1e-8);
+  EXPECT_GT(*ab, 0.0);
+}
+
+TEST(FrechetTest, BadInput) {
+  EXPECT_STATUS(FitGaussian({{1.0, 2.0}}), absl::StatusCode::kInvalidArgument, "at least 2");
+  EXPECT_STATUS(FitGaussian({{1.0, 2.0}, {1.0}}), absl::StatusCode::kInvalidArgument, "differ in size");
+  EXPECT_STATUS(FrechetDistance(Diagonal({0}, {1}), Diagonal({0, 0}, {1, 1})), absl::StatusCode::kInvalidArgument,
+                "dimension");
+}
+
+TEST(FitGaussianTest, UnbiasedCovariance) {
+  absl::StatusOr<Gaussian> g = FitGaussian({{0.0}, {2.0}});
+  ASSERT_OK(g);
+  EXPECT_DOUBLE_EQ(g->mean[0], 1.0);
+  EXPECT_DOUBLE_EQ(g->cov[0], 2.0);  // ((-1)^2 + 1^2) / (2 - 1)
+}
+
+TEST(DiversityTest, AllPairsWhenFew) {
+  const FeatureRows rows = {{0.0}, {1.0}, {3.0}};
+  EXPECT_DOUBLE_EQ(Diversity(rows, 200, 1), 2.0);  // (1 + 3 + 2) / 3
+  EXPECT_DOUBLE_EQ(Diversity({{5.0}}, 200, 1), 0.0);
+}
+
+TEST(DiversityTest, RandomPairsEstimateTheMeanDistance) {
+  // Points on a circle of radius 1: the mean chord between two distinct random points is
+  // 4 / pi.
+  FeatureRows rows;
+  for (int i = 0; i < 1000; ++i) rows.push_back({std::cos(i * 0.1), std::sin(i * 0.1)});
+  const double d = Diversity(rows, 20000, 7);
+  EXPECT_NEAR(d, 4.0 / M_PI, 0.03);
+  EXPECT_DOUBLE_EQ(d, Diversity(rows, 20000, 7));  // deterministic in the seed
+}
+
+TEST(MultimodalityTest, MeanOverConditionsWithTwoOrMore) {
+  const FeatureRows rows = {{0.0}, {2.0}, {0.0}, {10.0}, {100.0}};
+  const std::vector<int> labels = {1, 1, 2, 2, 3};
+  int used = 0;
+  EXPECT_DOUBLE_EQ(Multimodality(rows, labels, 20, 1, &used), 6.0);  // (2 + 10) / 2
+  EXPECT_EQ(used, 2);
+  // Within-condition spread only: the large gap between conditions does not count.
+  EXPECT_GT(Diversity(rows, 200, 1), 6.0);
+}
+
+TEST(FootSkatingTest, PlantedFootDoesNotSkate) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const Motion m = RestMotion(sk, 31);  // heels at 10 cm, toes at 5 cm: all in contact
+  FootSkating s;
+  s.Add(*spec, sk.NumJoints(), JointPositions(sk, m), m.num_frames, 30.0);
+  EXPECT_EQ(s.contact_frames, 4 * 30);
+  EXPECT_DOUBLE_EQ(s.ContactShare(), 1.0);
+  EXPECT_NEAR(s.MeanSpeed(), 0.0, 1e-9);
+  EXPECT_DOUBLE_EQ(s.SlidingShare(), 0.0);
+}
+
+TEST(FootSkatingTest, SlidingFootSkates) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const int hips = sk.Find("Hips");
+  Motion fast = RestMotion(sk, 31), slow = RestMotion(sk, 31), lifted = RestMotion(sk, 31);
+  for (int f = 0; f < 31; ++f) {
+    fast.T(f, hips) = Vec3{0.6 * f, 90, 0.8 * f};  // 1 cm/frame = 30 cm/s, feet still low
+    slow.T(f, hips) = Vec3{0, 90, 0.2 * f};        // 6 cm/s: under the 10 cm/s threshold
+    lifted.T(f, hips) = Vec3{0, 150, 1.0 * f};     // feet in the air: no contact at all
+  }
+  FootSkating a, b, c;
+  a.Add(*spec, sk.NumJoints(), JointPositions(sk, fast), 31, 30.0);
+  b.Add(*spec, sk.NumJoints(), JointPositions(sk, slow), 31, 30.0);
+  c.Add(*spec, sk.NumJoints(), JointPositions(sk, lifted), 31, 30.0);
+  EXPECT_NEAR(a.MeanSpeed(), 30.0, 1e-9);
+  EXPECT_DOUBLE_EQ(a.SlidingShare(), 1.0);
+  EXPECT_NEAR(b.MeanSpeed(), 6.0, 1e-9);
+  EXPECT_DOUBLE_EQ(b.SlidingShare(), 0.0);
+  EXPECT_EQ(c.contact_frames, 0);
+  EXPECT_DOUBLE_EQ(c.MeanSpeed(), 0.0);
+}
+
+TEST(FootSkatingTest, HeelAndToeUseTheirOwnThresholds) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  Motion m = RestMotion(sk, 11);
+  // Raise the body 4 cm: heels at 14 cm (< 15, contact), toes at 9 cm (> 7, no contact).
+  for (int f = 0; f < 11; ++f) m.T(f, sk.Find("Hips")) = Vec3{0, 94, 0};
+  FootSkating s;
+  s.Add(*spec, sk.NumJoints(), JointPositions(sk, m), 11, 30.0);
+  EXPECT_EQ(s.contact_frames, 2 * 10);
+}
+
+TEST(JitterTest, ZeroForConstantVelocityLargeForCubic) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const int hips = sk.Find("Hips");
+  Motion linear = RestMotion(sk, 40), cubic = RestMotion(sk, 40);
+  for (int f = 0; f < 40; ++f) {
+    linear.T(f, hips) = Vec3{0.5 * f, 90, 3.0 * f};
+    cubic.T(f, hips) = Vec3{0, 90, 0.001 * f * f * f};  // third difference 0.006 cm per frame^3
+  }
+  Jitter a, b;
+  a.Add(*spec, sk.NumJoints(), JointPositions(sk, linear), 40, 30.0);
+  b.Add(*spec, sk.NumJoints(), JointPositions(sk, cubic), 40, 30.0);
+  EXPECT_EQ(a.count, 37 * static_cast<int64_t>(spec->body.size()));
+  EXPECT_NEAR(a.Mean(), 0.0, 1e-6);
+  EXPECT_NEAR(b.Mean(), 0.006 * 27000.0, 1e-4);
+}
+
+TEST(RootTrajectoryTest, MeanHorizontalOffset) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const int hips = sk.Find("Hips");
+  Motion a = RestMotion(sk, 10), b = RestMotion(sk, 12);
+  for (int f = 0; f < 12; ++f) {
+    if (f < 10) a.T(f, hips) = Vec3{f * 1.0, 90, 0};
+    b.T(f, hips) = Vec3{f * 1.0 + 3.0, 80, 4.0};  // height differences do not count
+  }
+  EXPECT_NEAR(RootTrajectoryDeviation(*spec, sk, a, b), 5.0, 1e-9);
+  EXPECT_NEAR(RootTrajectoryDeviation(*spec, sk, a, a), 0.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace walkgen::eval
