@@ -9,3 +9,8 @@ walkgen_test(NAME eval_test LABEL unit
 if(TARGET walkgen-eval)
   add_dependencies(eval_test walkgen-eval)
 endif()
+
+# The pipeline end to end on the real clips (skips without them); about 10-30 s.
+walkgen_test(NAME eval_data_test LABEL integration
+  SOURCES evaluator_data_test.cc
+  LIBS walkgen::eval walkgen::diffusion walkgen::motion)

@@ -1,0 +1,79 @@
+// The whole pipeline on the real clips with a random tiny model and a barely trained
+// classifier: checks the report's structure and determinism, not model quality.
+#include <filesystem>
+#include <string>
+
+#include "eval/evaluator.h"
+#include "gtest/gtest.h"
+#include "motion/bvh.h"
+#include "motion/dataset.h"
+#include "tests/diffusion/synthetic.h"
+#include "tests/test_util.h"
+
+namespace walkgen::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
+  SKIP_WITHOUT_DATA();
+  const std::string data = walkgen::testing::DataDir();
+  absl::StatusOr<std::vector<ClipInfo>> index = IndexDataset(data);
+  ASSERT_OK(index);
+  absl::StatusOr<BvhClip> first = ReadBvhFile(index->front().path);
+  ASSERT_OK(first);
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(first->skeleton);
+  ASSERT_OK(spec);
+  auto model = MotionModel::CreateRandom(walkgen::testing::TinyConfig(), first->skeleton,
+                                         walkgen::testing::UnitStats(spec->Dim()), 3);
+  ASSERT_OK(model);
+  const fs::path dir = fs::temp_directory_path() / ("walkgen_eval_data_test_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string model_path = (dir / "model.pt").string();
+  ASSERT_OK((*model)->Save(model_path));
+
+  EvalOptions o;
+  o.data_dir = data;
+  o.model_path = model_path;
+  o.classifier_path = (dir / "classifier.pt").string();
+  o.classifier.steps = 5;
+  o.classifier.batch = 8;
+  o.samples_per_condition = 2;
+  o.samplers = {SamplerSetting{SamplerKind::kDdim, 2}, SamplerSetting{SamplerKind::kDdim, 1}};
+  o.frames = 32;
+  o.max_conditions = 2;
+  o.transfer = true;
+  o.transfer_clips = 1;
+  o.strengths = {0.3f};
+  absl::StatusOr<std::string> report = RunEvaluation(o);
+  ASSERT_OK(report);
+  for (const char* needle :
+       {"| Style accuracy | ", "| Content accuracy | ", "| Fréchet distance", "| Diversity | ", "| Multimodality | ",
+        "| Foot skating: contact frames > 10 cm/s | ", "| Jitter (cm/s^3) | ", "Generated ddim-2", "Generated ddim-1",
+        "conditions evaluated (2): walk/normal, walk/active", "## Style transfer (1 validation clips",
+        "| input (none) | "})
+    EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
+  EXPECT_TRUE(fs::exists(o.classifier_path));
+
+  // Same options, cached classifier: the same report apart from the timing lines.
+  absl::StatusOr<std::string> again = RunEvaluation(o);
+  ASSERT_OK(again);
+  auto strip = [](const std::string& s) {
+    std::string out;
+    size_t pos = 0;
+    while (pos < s.size()) {
+      size_t end = s.find('\n', pos);
+      if (end == std::string::npos) end = s.size();
+      const std::string line = s.substr(pos, end - pos);
+      if (line.find(" samples in ") == std::string::npos && line.find("evaluation time") == std::string::npos)
+        out += line + "\n";
+      pos = end + 1;
+    }
+    return out;
+  };
+  EXPECT_EQ(strip(*report), strip(*again));
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace walkgen::eval
