@@ -165,9 +165,17 @@ class LocalClusterTest : public ::testing::Test {
   }
 
   void TearDown() override {
-    if (!started_) return;
-    std::string out;
-    EXPECT_EQ(Shell(absl::StrCat(kScript, " stop --dir ", (dir_ / "cluster").string()), &out), 0) << out;
+    if (started_) {
+      std::string out;
+      EXPECT_EQ(Shell(absl::StrCat(kScript, " stop --dir ", (dir_ / "cluster").string()), &out), 0) << out;
+    }
+    // Logs stay for a failed test (the failure messages name the folder via the script).
+    if (!dir_.empty() && !HasFailure()) {
+      std::error_code ec;
+      fs::remove_all(dir_, ec);
+    } else if (!dir_.empty()) {
+      std::fprintf(stderr, "cluster logs kept in %s\n", dir_.c_str());
+    }
   }
 
   // Starts the cluster; ASSERT-style failures end the test.
