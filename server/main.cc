@@ -1,7 +1,10 @@
 // walkgen-server: serves the walkgen.v1.WalkGen gRPC API. Flags only; everything else
 // lives in the walkgen::service library (server/server.h).
-#include <pthread.h>
+#include <fcntl.h>
 #include <signal.h>
+#include <unistd.h>
+
+#include <cerrno>
 
 #include <cstdio>
 #include <cstdlib>
@@ -36,11 +39,22 @@ absl::Mutex g_mu;
 walkgen::WalkGenServer* g_server ABSL_GUARDED_BY(g_mu) = nullptr;
 std::thread g_shutdown ABSL_GUARDED_BY(g_mu);
 
-// Signals are blocked in every thread and taken here, so shutdown runs as ordinary code.
-void SignalLoop(sigset_t set) {
+int g_signal_pipe[2] = {-1, -1};
+
+// Libraries start threads before main (OpenBLAS, for one), so blocking signals cannot
+// steer them to one thread; a handler that only writes to a pipe works on any thread.
+extern "C" void OnSignal(int sig) {
+  const unsigned char b = static_cast<unsigned char>(sig);
+  (void)!write(g_signal_pipe[1], &b, 1);
+}
+
+void SignalLoop() {
   for (;;) {
-    int sig = 0;
-    if (sigwait(&set, &sig) != 0) continue;
+    unsigned char b = 0;
+    const ssize_t n = read(g_signal_pipe[0], &b, 1);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return;
+    const int sig = b;
     absl::MutexLock lock(&g_mu);
     if (g_server == nullptr) {
       std::fprintf(stderr, "walkgen-server: signal %d while not serving; exiting\n", sig);
@@ -69,12 +83,17 @@ int main(int argc, char** argv) {
   }
   spdlog::set_level(level);
 
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &set, nullptr);  // before any thread starts, so all inherit it
-  std::thread(SignalLoop, set).detach();
+  if (pipe2(g_signal_pipe, O_CLOEXEC) != 0) {
+    std::perror("walkgen-server: pipe");
+    return 1;
+  }
+  struct sigaction sa {};
+  sa.sa_handler = OnSignal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = SA_RESTART;
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  std::thread(SignalLoop).detach();
 
   walkgen::ServerOptions options;
   options.listen = absl::GetFlag(FLAGS_listen);
@@ -101,6 +120,13 @@ int main(int argc, char** argv) {
     return 1;
   }
   {
+    // Start-up may have replaced our handlers (LibTorch installs its own for some
+    // signals); take them back now that the server is up.
+    struct sigaction current {};
+    sigaction(SIGTERM, nullptr, &current);
+    if (current.sa_handler != OnSignal) spdlog::debug("SIGTERM handler was replaced during start-up; restoring");
+    sigaction(SIGINT, &sa, nullptr);
+    sigaction(SIGTERM, &sa, nullptr);
     absl::MutexLock lock(&g_mu);
     g_server = server->get();
   }

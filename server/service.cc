@@ -114,7 +114,8 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     {
       absl::MutexLock lock(&mu_);
       pending_.clear();
-      if (absl::Now() >= setup_.deadline)
+      // The client's own deadline timer usually fires (and cancels) a moment before ours.
+      if (absl::Now() + absl::Milliseconds(250) >= setup_.deadline)
         finish_ = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline exceeded");
       else
         finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client");
