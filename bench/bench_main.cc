@@ -10,6 +10,8 @@
 //   walkgen-bench                                   # in-process, models/walkgen.pt
 //   walkgen-bench --random_model --tiny --clients_list=1,4 --samplers=ddim:5
 //   walkgen-bench --target=host:50051 --metrics=host:9090
+#include <sys/resource.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -20,6 +22,8 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "spdlog/spdlog.h"
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
@@ -67,6 +71,7 @@ ABSL_FLAG(bool, warmup, true, "one untimed short request per server before its c
 ABSL_FLAG(bool, peak, false, "also measure matmul peak and the denoiser's achieved GFLOP/s");
 ABSL_FLAG(std::string, peak_batches, "1,16", "with --peak: batch sizes at which MotionModel::Step is timed");
 ABSL_FLAG(int, peak_steps, 10, "with --peak: timed Step calls per batch size (after 2 untimed)");
+ABSL_FLAG(bool, server_logs, false, "in-process: keep the servers' per-request info logs (default: warnings only)");
 ABSL_FLAG(uint64_t, seed, 1, "seed of the first walk; walk i uses seed + i");
 
 namespace walkgen {
@@ -123,6 +128,21 @@ std::string CpuModel() {
   return "unknown";
 }
 
+// The 1-minute load average, or -1 when /proc/loadavg cannot be read.
+double LoadAverage() {
+  std::ifstream in("/proc/loadavg");
+  double v = -1;
+  in >> v;
+  return v;
+}
+
+// User + system CPU seconds this process has used.
+double CpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
 // Nearest-rank percentile of an unsorted sample; NaN when empty.
 double Percentile(std::vector<double> v, double p) {
   if (v.empty()) return std::nan("");
@@ -176,7 +196,7 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
   Row row;
   row.max_batch = max_batch;
   row.clients = clients;
-  const int steps = sampler.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps) : sampler.steps;
+  const int steps = sampler.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps()) : sampler.steps;
   row.sampler = absl::StrCat(sampler.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim", "/", steps);
   int per_client = absl::GetFlag(FLAGS_requests_per_client);
   if (per_client <= 0) per_client = (std::max(clients, 16) + clients - 1) / clients;
@@ -198,7 +218,8 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
     return r;
   };
 
-  absl::StatusOr<PassCounters> before = counters ? counters() : absl::UnavailableError("no counters");
+  absl::StatusOr<PassCounters> before = absl::UnavailableError("no counters");
+  if (counters) before = counters();
   CancelToken cancel;
   absl::Mutex mu;
   absl::Notification all_done;
@@ -376,8 +397,11 @@ int Run() {
   }
   const int threads = absl::GetFlag(FLAGS_threads);
 
-  std::printf("## walkgen-bench\n\n- machine: %u hardware threads, %s\n- mode: %s\n- torch threads: %d\n\n",
-              std::thread::hardware_concurrency(), CpuModel().c_str(),
+  const double load_before = LoadAverage();
+  const absl::Time run_start = absl::Now();
+  std::printf("## walkgen-bench\n\n- machine: %u hardware threads, %s, load average %.2f at start\n- mode: %s\n"
+              "- torch threads: %d\n\n",
+              std::thread::hardware_concurrency(), CpuModel().c_str(), load_before,
               in_process ? "in-process server(s) on 127.0.0.1" : absl::StrCat("target ", target).c_str(), threads);
   std::fflush(stdout);
 
@@ -511,6 +535,12 @@ int Run() {
     }
   }
   if (!peak_report.empty()) std::printf("\n%s", peak_report.c_str());
+  // Whether the machine was ours: a process that got much less than its cores' worth of
+  // CPU while it had work for them shared the machine, and its numbers are low.
+  const double wall = absl::ToDoubleSeconds(absl::Now() - run_start);
+  std::printf("\n### Machine share\n\n- this process: %.1f CPU s over %.1f s wall (%.2f cores of %u); "
+              "load average %.2f at start, %.2f at end\n",
+              CpuSeconds(), wall, CpuSeconds() / wall, std::thread::hardware_concurrency(), load_before, LoadAverage());
   int failed = 0;
   for (const Row& r : rows) failed += r.failed;
   return failed > 0 ? 1 : 0;
@@ -522,5 +552,7 @@ int Run() {
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage("walkgen-bench: load generator for the walkgen service (see bench/README.md)");
   absl::ParseCommandLine(argc, argv);
+  // The in-process servers log every request at info; that would bury the table.
+  if (!absl::GetFlag(FLAGS_server_logs)) spdlog::set_level(spdlog::level::warn);
   return walkgen::Run();
 }
