@@ -7,7 +7,7 @@
 #   scripts/run.sh --demo-only  build, serve, demo, stop the server and exit
 #
 # Environment: BUILD_DIR (default build), JOBS (default 2), PORT (50051), METRICS_PORT (9090),
-# MODEL (models/walkgen.pt).
+# MODEL (models/walkgen.pt), DEMO_TIMEOUT (seconds for the demo request, default 900).
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -21,7 +21,7 @@ DEMO_ONLY=0
 for arg in "$@"; do
   case "$arg" in
     --demo-only) DEMO_ONLY=1 ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) echo "run.sh: unknown argument '$arg' (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -88,7 +88,10 @@ log "server is healthy"
 OUT="$ROOT/demo.bvh"
 if [ -x "$CLI_BIN" ]; then
   log "demo: walkgen synth --content walk-turn-left --style elderly --seconds 4 --seed 42 -o demo.bvh"
-  "$CLI_BIN" --server "localhost:$PORT" synth --content walk-turn-left --style elderly --seconds 4 --seed 42 -o "$OUT"
+  # DDPM runs all T steps; on a busy 2-core machine that can take minutes, hence the long
+  # deadline (the CLI's default is 120 s).
+  "$CLI_BIN" --server "localhost:$PORT" --timeout "${DEMO_TIMEOUT:-900}" \
+    synth --content walk-turn-left --style elderly --seconds 4 --seed 42 -o "$OUT"
   log "demo walk written to $OUT"
 elif command -v grpcurl >/dev/null 2>&1; then
   OUT="$ROOT/demo.json"
