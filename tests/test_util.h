@@ -2,6 +2,11 @@
 // data-folder lookup that lets data-dependent tests skip with a clear message.
 #pragma once
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <filesystem>
 #include <string>
 
@@ -24,6 +29,20 @@ inline std::string DataDir() {
   std::error_code ec;
   if (!std::filesystem::is_directory(std::filesystem::path(dir) / "dataset-2", ec)) return "";
   return dir;
+}
+
+// A loopback port that nothing listens on (bound once, then closed), for "server
+// unreachable" cases.
+inline int ClosedPort() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr));
+  socklen_t len = sizeof(addr);
+  getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+  close(fd);
+  return ntohs(addr.sin_port);
 }
 
 }  // namespace walkgen::testing

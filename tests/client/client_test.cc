@@ -263,17 +263,7 @@ TEST_F(ClientTest, DeadlineCoversTheWholeCall) {
   EXPECT_LT(took, absl::Seconds(3));
 }
 
-int ClosedPort() {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr));
-  socklen_t len = sizeof(addr);
-  getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
-  close(fd);
-  return ntohs(addr.sin_port);
-}
+using ::walkgen::testing::ClosedPort;
 
 TEST(ClientUnreachable, ConnectionFailuresNameTheTarget) {
   WalkGenClient::Options o;
