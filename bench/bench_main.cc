@@ -354,6 +354,12 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   ASSIGN_OR_RETURN(std::vector<int> batches, ParseIntList("peak_batches", absl::GetFlag(FLAGS_peak_batches)));
   ASSIGN_OR_RETURN(DenoiserFlops flops, CountDenoiserFlops(model.config()));
   ASSIGN_OR_RETURN(double per_sample_step, FlopsPerSampleStep(model.config(), frames));
+  // The denoiser first: the peak measurement changes the BLAS thread count while it runs.
+  std::vector<double> step_s;
+  for (int b : batches) {
+    ASSIGN_OR_RETURN(double t, TimeStep(model, b, frames, absl::GetFlag(FLAGS_peak_steps)));
+    step_s.push_back(t);
+  }
   double peak = 0;
   std::string out = "### Compute\n\n";
   for (int n : {1024, 2048}) {
@@ -366,8 +372,9 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         "- denoiser FLOPs per step: %.3f MFLOP per frame + %.3f MFLOP per sample "
                         "(%.1f MFLOP for one %d-frame sample)\n",
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
-  for (int b : batches) {
-    ASSIGN_OR_RETURN(double t, TimeStep(model, b, frames, absl::GetFlag(FLAGS_peak_steps)));
+  for (size_t i = 0; i < batches.size(); ++i) {
+    const int b = batches[i];
+    const double t = step_s[i];
     const double gflops = b * per_sample_step / t / 1e9;
     absl::StrAppendFormat(&out,
                           "- MotionModel::Step, batch %d x %d frames: %.2f ms per step (median of %d), "
@@ -416,19 +423,6 @@ int Run() {
     SetComputeThreads(threads);
   }
   const int frames = static_cast<int>(std::lround(absl::GetFlag(FLAGS_seconds) * (model ? model->info().fps : 30.0)));
-
-  std::string peak_report;
-  if (absl::GetFlag(FLAGS_peak)) {
-    // Before any server runs, so nothing else competes for the cores.
-    absl::StatusOr<std::string> r = PeakReport(*model, frames);
-    if (!r.ok()) {
-      std::fprintf(stderr, "walkgen-bench: --peak: %s\n", r.status().ToString().c_str());
-      return 1;
-    }
-    peak_report = *r;
-    std::printf("%s\n", peak_report.c_str());
-    std::fflush(stdout);
-  }
 
   std::vector<Row> rows;
   uint64_t next_seed = absl::GetFlag(FLAGS_seed);
@@ -534,7 +528,16 @@ int Run() {
       }
     }
   }
-  if (!peak_report.empty()) std::printf("\n%s", peak_report.c_str());
+  if (absl::GetFlag(FLAGS_peak)) {
+    // After the in-process servers have stopped, so nothing else competes for the cores, and
+    // so that the peak measurement's BLAS threads cannot disturb the load rows.
+    absl::StatusOr<std::string> r = PeakReport(*model, frames);
+    if (!r.ok()) {
+      std::fprintf(stderr, "walkgen-bench: --peak: %s\n", r.status().ToString().c_str());
+      return 1;
+    }
+    std::printf("\n%s", r->c_str());
+  }
   // Whether the machine was ours: a process that got much less than its cores' worth of
   // CPU while it had work for them shared the machine, and its numbers are low.
   const double wall = absl::ToDoubleSeconds(absl::Now() - run_start);

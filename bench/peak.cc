@@ -12,6 +12,7 @@
 #pragma GCC diagnostic pop
 
 #include "absl/strings/str_cat.h"
+#include "diffusion/motion_model.h"
 
 namespace walkgen {
 
@@ -19,6 +20,10 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
   if (n < 1) return absl::InvalidArgumentError(absl::StrCat("n: must be >= 1, got ", n));
   if (repeats < 1) return absl::InvalidArgumentError(absl::StrCat("repeats: must be >= 1, got ", repeats));
   at::InferenceMode guard;
+  // The peak is the machine's: BLAS on every intra-op thread, not the single thread the
+  // denoiser gives it (SetComputeThreads), restored afterwards.
+  const int blas_before = BlasThreads();
+  if (blas_before > 0) SetBlasThreads(at::get_num_threads());
   at::Tensor a = at::randn({n, n}, at::kFloat);
   at::Tensor b = at::randn({n, n}, at::kFloat);
   at::Tensor c = at::empty({n, n}, at::kFloat);
@@ -30,6 +35,7 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
     const auto t1 = std::chrono::steady_clock::now();
     best = std::min(best, std::chrono::duration<double>(t1 - t0).count());
   }
+  if (blas_before > 0) SetBlasThreads(blas_before);
   MatmulPeak p;
   p.n = n;
   p.threads = at::get_num_threads();

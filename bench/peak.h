@@ -15,7 +15,8 @@ struct MatmulPeak {
 };
 
 // Times `repeats` products of two n x n float tensors (after one untimed warm-up) on the
-// current LibTorch thread count (set it first with SetComputeThreads). InvalidArgument for
+// current LibTorch thread count (set it first with SetComputeThreads), with the BLAS library
+// on that many threads for the duration. InvalidArgument for
 // n < 1 or repeats < 1.
 absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats);
 

@@ -1,5 +1,7 @@
 #include "diffusion/motion_model.h"
 
+#include <dlfcn.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -87,12 +89,34 @@ MotionModel::~MotionModel() = default;
 const ModelInfo& MotionModel::info() const { return impl_->info; }
 const ModelConfig& MotionModel::config() const { return impl_->config; }
 
+namespace {
+// Looked up at run time: which BLAS LibTorch ends up with is the system's choice
+// (update-alternatives), and only OpenBLAS has these entry points.
+template <typename Fn>
+Fn BlasEntry(const char* name) {
+  return reinterpret_cast<Fn>(dlsym(RTLD_DEFAULT, name));
+}
+}  // namespace
+
+int BlasThreads() {
+  static const auto get = BlasEntry<int (*)()>("openblas_get_num_threads");
+  return get != nullptr ? get() : -1;
+}
+
+bool SetBlasThreads(int threads) {
+  static const auto set = BlasEntry<void (*)(int)>("openblas_set_num_threads");
+  if (set == nullptr || threads < 1) return false;
+  set(threads);
+  return true;
+}
+
 void SetComputeThreads(int threads) {
   static std::once_flag once;
   std::call_once(once, [threads] {
     if (threads > 0) at::set_num_threads(threads);
     // Inter-op parallelism is unused (one forward at a time) and may only be set once.
     at::set_num_interop_threads(1);
+    SetBlasThreads(1);
   });
 }
 

@@ -80,8 +80,18 @@ struct GeneratedMotion {
 };
 
 // Sets LibTorch's intra-op thread count (0 keeps the default) once per process; later
-// calls do nothing (inter-op threads may only be set once).
+// calls do nothing (inter-op threads may only be set once). It also makes the BLAS library
+// single-threaded: LibTorch already spreads a convolution's per-sample matrix products over
+// its own OpenMP pool, and a second, spinning BLAS pool on the same cores oversubscribes them
+// (measured on 2 cores: 16-job denoiser passes 92 -> 48 ms, 1-job passes 41 -> 11 ms in
+// serving; bench/README.md).
 void SetComputeThreads(int threads);
+
+// The BLAS library's own thread count, where the library lets itself be asked (OpenBLAS);
+// -1 elsewhere. SetBlasThreads returns false where it cannot be set. For measurements that
+// want BLAS on every core (the bench's matrix-product peak); the denoiser wants 1.
+int BlasThreads();
+bool SetBlasThreads(int threads);
 
 class MotionModel : public DenoiseEngine {
  public:

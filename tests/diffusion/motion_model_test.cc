@@ -289,5 +289,19 @@ TEST(MotionModelCreate, RejectsMismatchedStats) {
                 absl::StatusCode::kInvalidArgument, "Hips");
 }
 
+// SetComputeThreads must leave BLAS single-threaded where the BLAS can be told (OpenBLAS,
+// as installed by scripts/install-deps.sh): a second thread pool oversubscribes the cores.
+TEST(ComputeThreads, BlasIsSingleThreadedAfterSetup) {
+  SetComputeThreads(2);
+  const int blas = BlasThreads();
+  if (blas < 0) GTEST_SKIP() << "the BLAS library does not report its thread count (not OpenBLAS)";
+  EXPECT_EQ(blas, 1);
+  EXPECT_FALSE(SetBlasThreads(0));
+  ASSERT_TRUE(SetBlasThreads(2));
+  EXPECT_EQ(BlasThreads(), 2);
+  ASSERT_TRUE(SetBlasThreads(1));
+  EXPECT_EQ(BlasThreads(), 1);
+}
+
 }  // namespace
 }  // namespace walkgen
