@@ -18,8 +18,11 @@ struct MotionModel::Impl {
   NoiseSchedule schedule{2};
   std::vector<double> sqrt_ab, sqrt_1mab;
   torch::Tensor mean, std;  // (1, D, 1)
-  // Batch buffers reused across passes (scheduler thread only).
+  // Batch buffers reused across passes (scheduler thread only): the network inputs, then
+  // per job the unguided row's index, the clean prediction, the ancestral noise and the
+  // sampler coefficients (A, B, S, G, 1 - G).
   torch::Tensor in_x, in_mask, in_t, in_c, in_s;
+  torch::Tensor uncond_row, x0_buf, noise_buf, coef;
 
   // Derives the schedule, tensors and info fields after config/stats/net are set.
   void Finish(const std::string& version);

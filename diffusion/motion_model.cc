@@ -80,7 +80,6 @@ class SampleJob : public DenoiseJob {
   at::Generator gen;
   torch::Tensor x;       // (1, D, frames): x_t, then x_0 when done
   torch::Tensor x0_hat;  // (1, D, frames): latest clean prediction
-  torch::Tensor noise;   // (1, D, frames): reused buffer for ancestral noise
   RootStart start;
 };
 
@@ -323,7 +322,6 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
     const int D = impl_->config.feature_dim;
     job->x = torch::randn({1, D, s.frames}, job->gen);
     job->x0_hat = torch::zeros_like(job->x);
-    job->noise = torch::empty_like(job->x);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating a sample failed: ", e.what()));
   }
@@ -392,7 +390,6 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
     auto eps = torch::randn({1, D, job->frames}, job->gen);
     job->x = impl_->sqrt_ab[start] * x0 + impl_->sqrt_1mab[start] * eps;
     job->x0_hat = x0.clone();
-    job->noise = torch::empty_like(job->x);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating a transfer failed: ", e.what()));
   }
@@ -410,27 +407,40 @@ absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
   }
 }
 
+namespace {
+// (Re)allocates `t` to `shape` when it is undefined or smaller in any dimension. The batch
+// buffers only grow, so steady-state passes allocate nothing outside the network itself.
+void Reserve(torch::Tensor& t, std::vector<int64_t> shape, torch::Dtype dtype = torch::kFloat32) {
+  if (t.defined()) {
+    bool fits = true;
+    for (size_t d = 0; d < shape.size(); ++d) fits = fits && t.size(d) >= shape[d];
+    if (fits) return;
+    for (size_t d = 0; d < shape.size(); ++d) shape[d] = std::max(shape[d], t.size(d));
+  }
+  t = torch::zeros(shape, torch::TensorOptions().dtype(dtype));
+}
+}  // namespace
+
 absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   const int D = config.feature_dim;
-  int rows = 0, lmax = 0;
+  const int n = static_cast<int>(jobs.size());
+  int rows = n, lmax = 0;
   for (DenoiseJob* j : jobs) {
     auto* job = static_cast<SampleJob*>(j);
     if (job->done()) return absl::InternalError("Step called with a finished job");
-    rows += job->guidance != 1.0f ? 2 : 1;
+    if (job->guidance != 1.0f) ++rows;
     lmax = std::max(lmax, job->frames);
   }
   const int L = PaddedLength(lmax);
-  // The batch buffers persist between passes and only grow, so steady-state passes
-  // allocate nothing here.
-  if (!in_x.defined() || in_x.size(0) < rows || in_x.size(2) < L) {
-    const int64_t r = std::max<int64_t>(rows, in_x.defined() ? in_x.size(0) : 0);
-    const int64_t l = std::max<int64_t>(L, in_x.defined() ? in_x.size(2) : 0);
-    in_x = torch::zeros({r, D, l});
-    in_mask = torch::zeros({r, 1, l});
-    in_t = torch::zeros({r}, torch::kInt64);
-    in_c = torch::zeros({r}, torch::kInt64);
-    in_s = torch::zeros({r}, torch::kInt64);
-  }
+  Reserve(in_x, {rows, D, L});
+  Reserve(in_mask, {rows, 1, L});
+  Reserve(in_t, {rows}, torch::kInt64);
+  Reserve(in_c, {rows}, torch::kInt64);
+  Reserve(in_s, {rows}, torch::kInt64);
+  Reserve(uncond_row, {n}, torch::kInt64);
+  Reserve(x0_buf, {n, D, L});
+  Reserve(noise_buf, {n, D, L});
+  Reserve(coef, {5, n, 1, 1});
   auto x = in_x.narrow(0, 0, rows).narrow(2, 0, L);
   auto mask = in_mask.narrow(0, 0, rows).narrow(2, 0, L);
   x.zero_();
@@ -438,59 +448,75 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   auto t_acc = in_t.accessor<int64_t, 1>();
   auto c_acc = in_c.accessor<int64_t, 1>();
   auto s_acc = in_s.accessor<int64_t, 1>();
-  int r = 0;
-  for (DenoiseJob* j : jobs) {
-    auto* job = static_cast<SampleJob*>(j);
-    const int t = job->timesteps[job->done_steps];
-    const int copies = job->guidance != 1.0f ? 2 : 1;
-    for (int k = 0; k < copies; ++k, ++r) {
-      x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
-      mask[r].narrow(1, 0, job->frames).fill_(1.0f);
-      t_acc[r] = t;
-      // The second copy is the unconditional branch of classifier-free guidance.
-      c_acc[r] = k == 0 ? job->content : config.num_contents;
-      s_acc[r] = k == 0 ? job->style : config.num_styles;
-    }
-  }
-  auto x0_all = net->forward(x, in_t.narrow(0, 0, rows), in_c.narrow(0, 0, rows), in_s.narrow(0, 0, rows), mask);
-
-  r = 0;
-  for (DenoiseJob* j : jobs) {
-    auto* job = static_cast<SampleJob*>(j);
-    auto x0 = x0_all[r].narrow(1, 0, job->frames).unsqueeze(0);
-    if (job->guidance != 1.0f) {
-      // Guidance in x0 space equals guidance in eps space: the map between them is affine.
-      auto x0_u = x0_all[r + 1].narrow(1, 0, job->frames).unsqueeze(0);
-      x0 = x0_u + job->guidance * (x0 - x0_u);
-      r += 2;
-    } else {
-      r += 1;
-    }
+  auto u_acc = uncond_row.accessor<int64_t, 1>();
+  auto k_acc = coef.accessor<float, 4>();
+  // Rows 0..n-1 are the jobs' conditional inputs, in job order; rows n.. the unconditional
+  // copies of the guided jobs. Every job's sampler update is then x' = A x0 + B x + S z with
+  // its own (A, B, S) and guidance G, applied to the whole batch at once.
+  int extra = n;
+  for (int i = 0; i < n; ++i) {
+    auto* job = static_cast<SampleJob*>(jobs[i]);
     const int t = job->timesteps[job->done_steps];
     const bool last = job->done_steps + 1 == job->total_steps();
     const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
-    // Clipped: normalised features beyond +-6 std hardly occur in the data and only feed
-    // instability back into the chain.
-    job->x0_hat = x0.clamp(-6.0, 6.0);
+    const bool guided = job->guidance != 1.0f;
+    for (int r : {i, guided ? extra : -1}) {
+      if (r < 0) continue;
+      x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
+      mask[r].narrow(1, 0, job->frames).fill_(1.0f);
+      t_acc[r] = t;
+      // The extra row is the unconditional branch of classifier-free guidance.
+      c_acc[r] = r == i ? job->content : config.num_contents;
+      s_acc[r] = r == i ? job->style : config.num_styles;
+    }
+    u_acc[i] = guided ? extra++ : i;
+    const double ab = schedule.alpha_bar[t];
     const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
+    double a, b, sigma = 0;
     if (job->sampler == SamplerKind::kDdpm) {
       // Posterior q(x_{t-1} | x_t, x0) of Ho et al. with the clipped x0.
-      const double ab = schedule.alpha_bar[t], beta = schedule.beta[t];
-      const double c0 = std::sqrt(ab_prev) * beta / (1 - ab);
-      const double ct = std::sqrt(1 - beta) * (1 - ab_prev) / (1 - ab);
-      job->x = c0 * job->x0_hat + ct * job->x;
-      if (!last) {
-        const double var = beta * (1 - ab_prev) / (1 - ab);
-        job->noise.normal_(0.0, 1.0, job->gen);
-        job->x.add_(job->noise, std::sqrt(var));
-      }
+      const double beta = schedule.beta[t];
+      a = std::sqrt(ab_prev) * beta / (1 - ab);
+      b = std::sqrt(1 - beta) * (1 - ab_prev) / (1 - ab);
+      if (!last) sigma = std::sqrt(beta * (1 - ab_prev) / (1 - ab));
     } else {
-      // DDIM, eta = 0: re-derive eps from the clipped x0 so both stay consistent.
-      auto eps_c = (job->x - sqrt_ab[t] * job->x0_hat) / sqrt_1mab[t];
-      job->x = std::sqrt(ab_prev) * job->x0_hat + std::sqrt(1 - ab_prev) * eps_c;
+      // DDIM, eta = 0, with eps re-derived from the clipped x0 so both stay consistent:
+      // x' = sqrt(ab') x0 + sqrt(1 - ab') (x - sqrt(ab) x0) / sqrt(1 - ab).
+      b = std::sqrt(1 - ab_prev) / sqrt_1mab[t];
+      a = std::sqrt(ab_prev) - b * sqrt_ab[t];
     }
-    if (last) job->x0_hat = job->x;
+    k_acc[0][i][0][0] = static_cast<float>(a);
+    k_acc[1][i][0][0] = static_cast<float>(b);
+    k_acc[2][i][0][0] = static_cast<float>(sigma);
+    k_acc[3][i][0][0] = job->guidance;
+    k_acc[4][i][0][0] = 1.0f - job->guidance;
+    // Each job's noise comes from its own generator, so it never depends on batch mates.
+    if (sigma > 0) noise_buf[i].narrow(1, 0, job->frames).normal_(0.0, 1.0, job->gen);
+  }
+  auto out = net->forward(x, in_t.narrow(0, 0, rows), in_c.narrow(0, 0, rows), in_s.narrow(0, 0, rows), mask);
+
+  auto cond = out.narrow(0, 0, n);
+  auto x0 = x0_buf.narrow(0, 0, n).narrow(2, 0, L);
+  auto noise = noise_buf.narrow(0, 0, n).narrow(2, 0, L);
+  auto A = coef[0].narrow(0, 0, n), B = coef[1].narrow(0, 0, n), S = coef[2].narrow(0, 0, n), G = coef[3].narrow(0, 0, n);
+  auto one_minus_G = coef[4].narrow(0, 0, n);
+  // Guidance in x0 space equals guidance in eps space (the map between them is affine):
+  // x0 = (1 - G) u + G c, where u is the unconditional prediction (the job's own conditional
+  // one when unguided, which makes the mix the identity).
+  torch::index_select_out(x0, out, 0, uncond_row.narrow(0, 0, n));
+  x0.mul_(one_minus_G).addcmul_(cond, G);
+  // Clipped: normalised features beyond +-6 std hardly occur in the data and only feed
+  // instability back into the chain.
+  x0.clamp_(-6.0, 6.0);
+  // x' = A x0 + B x + S z, written into the input buffer's conditional rows.
+  auto xn = x.narrow(0, 0, n);
+  xn.mul_(B).addcmul_(x0, A).addcmul_(noise, S);
+  for (int i = 0; i < n; ++i) {
+    auto* job = static_cast<SampleJob*>(jobs[i]);
+    job->x[0].copy_(xn[i].narrow(1, 0, job->frames));
     ++job->done_steps;
+    // Once done, the "prediction" a preview or final decodes is the sample itself.
+    job->x0_hat[0].copy_((job->done() ? xn : x0)[i].narrow(1, 0, job->frames));
   }
   return absl::OkStatus();
 }

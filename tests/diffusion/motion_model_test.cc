@@ -172,6 +172,17 @@ TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   absl::StatusOr<GeneratedMotion> other_seed = model_->Generate(Spec(37, 99));
   ASSERT_OK(other_seed);
   EXPECT_GT(MaxTranslationDiff(*ref, *other_seed), 100 * MaxTranslationDiff(*ref, *batched));
+
+  // The guided job (two network rows, the batch-wide guidance mix) and the DDPM job (its
+  // own ancestral noise) are also what they would be alone.
+  for (const auto& [index, spec] : {std::pair<int, SampleSpec>{1, other}, std::pair<int, SampleSpec>{2, ddpm}}) {
+    absl::StatusOr<GeneratedMotion> solo = model_->Generate(spec);
+    ASSERT_OK(solo);
+    absl::StatusOr<GeneratedMotion> mate = model_->Decode(*jobs[index]);
+    ASSERT_OK(mate);
+    EXPECT_LT(MaxTranslationDiff(*solo, *mate), 1e-4) << "job " << index;
+    EXPECT_LT(MaxRotationDiff(*solo, *mate), 1e-6) << "job " << index;
+  }
 }
 
 TEST_F(MotionModelTest, PreviewsAreDecodableMidway) {
