@@ -468,15 +468,19 @@ TEST_F(ServerTest, ResourceExhaustedUnderOverload) {
   for (int i = 0; i < kClients; ++i) contexts.push_back(std::make_unique<grpc::ClientContext>());
   std::vector<StreamResult> results(kClients);
   std::vector<std::thread> threads;
+  std::atomic<int> turned_away{0};
   for (int i = 0; i < kClients; ++i)
     threads.emplace_back([&, i] {
       auto reader = stub_->Synthesize(contexts[i].get(), Long(10 + i));
       results[i] = Drain(reader.get());
+      if (results[i].status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) ++turned_away;
     });
-  // One runs, one waits, the rest are turned away at once.
+  // One runs, one waits, the rest are turned away at once. Wait for the clients to have
+  // heard it (the server's error counter runs ahead of the status reaching them, and a
+  // cancel in between turns RESOURCE_EXHAUSTED into CANCELLED).
   const absl::Time end = absl::Now() + absl::Seconds(30);
-  while (absl::Now() < end && server_->metrics()->errors("Synthesize", "RESOURCE_EXHAUSTED") < kClients - 2)
-    absl::SleepFor(absl::Milliseconds(10));
+  while (absl::Now() < end && turned_away.load() < kClients - 2) absl::SleepFor(absl::Milliseconds(10));
+  EXPECT_GE(server_->metrics()->errors("Synthesize", "RESOURCE_EXHAUSTED"), kClients - 2);
   for (auto& c : contexts) c->TryCancel();
   for (auto& t : threads) t.join();
   int exhausted = 0;
