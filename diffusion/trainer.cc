@@ -57,6 +57,7 @@ class Trainer {
   double FixedLoss(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise);
   void SaveCheckpoint(int step);
   absl::StatusOr<int> LoadCheckpoint();
+  absl::Status InitFrom(const std::string& path);
 
   TrainOptions o_;
   LoadedDataset ds_;
@@ -145,6 +146,35 @@ absl::StatusOr<int> Trainer::LoadCheckpoint() {
   }
 }
 
+absl::Status Trainer::InitFrom(const std::string& path) {
+  ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> init, MotionModel::Load(path));
+  const ModelConfig& a = init->config();
+  const ModelConfig& b = model_->config();
+  if (a.feature_dim != b.feature_dim || a.num_contents != b.num_contents || a.num_styles != b.num_styles ||
+      a.base_channels != b.base_channels || a.blocks_per_level != b.blocks_per_level || a.embed_dim != b.embed_dim ||
+      a.diffusion_steps != b.diffusion_steps)
+    return absl::InvalidArgumentError(absl::StrCat("--init: ", path, " has another architecture than the one asked for"));
+  const NormStats& s = init->impl()->stats;
+  const NormStats& d = model_->impl()->stats;
+  for (size_t i = 0; i < s.mean.size(); ++i) {
+    if (std::abs(s.mean[i] - d.mean[i]) > 1e-3 * std::max(1.0f, d.std[i]) ||
+        std::abs(s.std[i] - d.std[i]) > 1e-3 * std::max(1.0f, d.std[i]))
+      return absl::InvalidArgumentError(
+          absl::StrCat("--init: ", path, " was trained on other data (feature ", i, "'s normalisation differs)"));
+  }
+  torch::NoGradGuard ng;
+  auto src = init->impl()->net->parameters();
+  auto dst = net_->parameters();
+  auto ema = model_->impl()->net->parameters();
+  if (src.size() != dst.size()) return absl::InternalError("--init: parameter lists differ");
+  for (size_t i = 0; i < src.size(); ++i) {
+    dst[i].copy_(src[i]);
+    ema[i].copy_(src[i]);
+  }
+  std::fprintf(stderr, "initialised from %s (%s)\n", path.c_str(), init->info().version.c_str());
+  return absl::OkStatus();
+}
+
 absl::StatusOr<TrainReport> Trainer::Run() {
   SetComputeThreads(o_.threads);
   std::vector<const Features*> train_feats;
@@ -179,6 +209,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     auto dst = impl->net->parameters();
     for (size_t i = 0; i < src.size(); ++i) dst[i].copy_(src[i]);
   }
+  if (!o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.init_path));
   disc_ = Discriminator(D);
   opt_ = std::make_unique<torch::optim::Adam>(net_->parameters(), torch::optim::AdamOptions(o_.lr));
   dopt_ = std::make_unique<torch::optim::Adam>(disc_->parameters(),
@@ -351,6 +382,8 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (o.window_min < 16 || o.window_max < o.window_min || o.window_max > 600)
     return absl::InvalidArgumentError("window: need 16 <= window_min <= window_max <= 600");
   if (!(o.lr > 0)) return absl::InvalidArgumentError("lr: must be > 0");
+  if (o.resume && !o.init_path.empty())
+    return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
   if (o.w_eps < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0)
     return absl::InvalidArgumentError("loss weights must be >= 0");
   ASSIGN_OR_RETURN(std::vector<ClipInfo> all, IndexDataset(o.data_dir));

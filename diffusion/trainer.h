@@ -27,6 +27,10 @@ struct TrainOptions {
   std::string checkpoint_path; // full training state for --resume ("" = out_path + ".ckpt")
   std::string loss_log;        // CSV of losses per log interval ("" = none)
   bool resume = false;
+  // A model file to start from (fine-tuning): its weights become the network and the EMA
+  // copy; optimizer and discriminator start fresh. Needs the same architecture, and
+  // normalisation statistics that match the data's (the weights were learned for them).
+  std::string init_path;
   int steps = 10000;
   int batch = 32;
   int window_min = 48, window_max = 160;  // frames per training window (one length per batch)

@@ -13,6 +13,7 @@ ABSL_FLAG(std::string, out, "models/walkgen.pt", "output model file (EMA weights
 ABSL_FLAG(std::string, checkpoint, "", "training-state file for --resume (default: <out>.ckpt)");
 ABSL_FLAG(std::string, loss_log, "", "CSV file for the loss curve");
 ABSL_FLAG(bool, resume, false, "continue from --checkpoint");
+ABSL_FLAG(std::string, init, "", "fine-tune: start from this model file's weights (same architecture and data)");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
 ABSL_FLAG(int, window_min, 48, "shortest training window (frames)");
@@ -45,6 +46,7 @@ int main(int argc, char** argv) {
   o.checkpoint_path = absl::GetFlag(FLAGS_checkpoint);
   o.loss_log = absl::GetFlag(FLAGS_loss_log);
   o.resume = absl::GetFlag(FLAGS_resume);
+  o.init_path = absl::GetFlag(FLAGS_init);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.window_min = absl::GetFlag(FLAGS_window_min);

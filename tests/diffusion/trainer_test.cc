@@ -16,6 +16,10 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.window_min = 8;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "window");
   o.window_min = 48;
+  o.resume = true;
+  o.init_path = ::testing::TempDir() + "/some.pt";
+  EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "init");
+  o.resume = false;
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
 }
@@ -58,6 +62,24 @@ TEST(TrainerTest, SmokeRunLowersTheLoss) {
   absl::StatusOr<TrainReport> more = Train(o);
   ASSERT_OK(more);
   EXPECT_EQ(more->steps_done, 35);
+
+  // Fine-tuning starts where the given model is, not from scratch.
+  TrainOptions tune = o;
+  tune.resume = false;
+  tune.init_path = o.out_path;
+  tune.out_path = ::testing::TempDir() + "/tuned.pt";
+  tune.loss_log = "";
+  tune.steps = 5;
+  absl::StatusOr<TrainReport> tuned = Train(tune);
+  ASSERT_OK(tuned);
+  EXPECT_LT(tuned->fixed_batch_loss_before, r->fixed_batch_loss_before)
+      << r->fixed_batch_loss_before << " (random) vs " << tuned->fixed_batch_loss_before << " (initialised)";
+  // Another architecture cannot take these weights.
+  tune.model.base_channels = 48;
+  EXPECT_STATUS(Train(tune), absl::StatusCode::kInvalidArgument, "architecture");
+  tune.model.base_channels = 32;
+  tune.init_path = ::testing::TempDir() + "/missing.pt";
+  EXPECT_STATUS(Train(tune), absl::StatusCode::kNotFound, "missing.pt");
 }
 
 }  // namespace
