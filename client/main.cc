@@ -82,6 +82,7 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
   --steps N               denoising steps (ddim only; 0 = sampler default)
   --guidance G            classifier-free guidance scale in [0, 10] (default 1)
   --count N               N variations with seeds seed..seed+N-1, written to OUT_000.ext ...
+  --raw-feet              no foot locking: the network's poses as sampled (for your own foot IK)
   -o, --output FILE       .bvh, .json (poses and joint positions) or .csv (joint positions)
   --format bvh|json|csv   override the format the extension implies
   --preview FILE.png      also render a preview filmstrip (1200x400 PNG)
@@ -93,7 +94,7 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
   --style NAME|ID         target style
   --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.5)
   --content NAME|ID       content; default infers it from the input's root path
-  --seed N  --sampler ddpm|ddim  --guidance G
+  --seed N  --sampler ddpm|ddim  --guidance G  --raw-feet
   -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
 
@@ -122,6 +123,11 @@ const std::set<std::string>& GlobalFlags() {
   static const auto* s = new std::set<std::string>{"tls", "quiet", "help"};
   return *s;
 }
+// Options without a value that only some commands take (listed in CommandOptions too).
+const std::set<std::string>& CommandFlags() {
+  static const auto* s = new std::set<std::string>{"raw-feet"};
+  return *s;
+}
 const std::set<std::string>& GlobalValues() {
   static const auto* s = new std::set<std::string>{"server", "timeout", "tls-roots"};
   return *s;
@@ -133,9 +139,10 @@ const std::map<std::string, std::set<std::string>>& CommandOptions() {
       {"help", {}},
       {"synth",
        {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "count", "output", "format",
-        "preview"}},
+        "preview", "raw-feet"}},
       {"transfer",
-       {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview"}},
+       {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview",
+        "raw-feet"}},
       {"preview", {"output", "figures"}},
   };
   return *m;
@@ -155,8 +162,8 @@ std::string ParseArgs(int argc, char** argv, Args* args) {
         name = name.substr(0, eq);
         inline_value = true;
       }
-      const bool flag = GlobalFlags().count(name) > 0;
-      bool known = flag || GlobalValues().count(name) > 0;
+      const bool flag = GlobalFlags().count(name) > 0 || CommandFlags().count(name) > 0;
+      bool known = GlobalFlags().count(name) > 0 || GlobalValues().count(name) > 0;
       if (!known) {
         auto it = CommandOptions().find(args->command);
         known = it != CommandOptions().end() && it->second.count(name) > 0;
@@ -575,6 +582,7 @@ int RunSynth(Context& ctx) {
   base.set_steps(opt.Number<uint32_t>("steps", 0, 1000000, 0));
   // Range checks on guidance (and strength below) are the server's, so its limits apply.
   if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  base.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   // With --count and no --seed the base is random but printed, so any variation can be
   // regenerated alone.
   const bool has_seed = a.Has("seed") || count > 1;
@@ -615,6 +623,7 @@ int RunTransfer(Context& ctx) {
   if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
   r.set_sampler(ParseSampler(opt));
   if (a.Has("guidance")) r.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  r.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   const WalkGenClient::Options copts = ClientOptions(opt);
   std::vector<Job> jobs;
   OutputFormat format = OutputFormat::kBvh;

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "diffusion/motion_model.h"
@@ -18,11 +19,12 @@ struct MotionModel::Impl {
   NoiseSchedule schedule{2};
   std::vector<double> sqrt_ab, sqrt_1mab;
   torch::Tensor mean, std;  // (1, D, 1)
-  // Batch buffers reused across passes (scheduler thread only): the network inputs, then
-  // per job the unguided row's index, the clean prediction, the ancestral noise and the
-  // sampler coefficients (A, B, S, G, 1 - G).
+  // Flat batch buffers reused across passes (scheduler thread only), viewed per pass as the
+  // network inputs, the clean predictions, the ancestral noise (and one job's draw of it) and
+  // the per-job sampler coefficients (A, B, S); plus (job, unconditional row) of guided jobs.
   torch::Tensor in_x, in_mask, in_t, in_c, in_s;
-  torch::Tensor uncond_row, x0_buf, noise_buf, coef;
+  torch::Tensor x0_buf, noise_buf, job_noise, coef_buf;
+  std::vector<std::pair<int, int>> guided_rows;
 
   // Derives the schedule, tensors and info fields after config/stats/net are set.
   void Finish(const std::string& version);

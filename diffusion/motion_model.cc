@@ -14,6 +14,7 @@
 #include "absl/strings/str_split.h"
 #include "diffusion/model_impl.h"
 #include "motion/bvh.h"
+#include "motion/foot_lock.h"
 #include "motion/status_macros.h"
 
 namespace walkgen {
@@ -408,16 +409,16 @@ absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
 }
 
 namespace {
-// (Re)allocates `t` to `shape` when it is undefined or smaller in any dimension. The batch
-// buffers only grow, so steady-state passes allocate nothing outside the network itself.
-void Reserve(torch::Tensor& t, std::vector<int64_t> shape, torch::Dtype dtype = torch::kFloat32) {
-  if (t.defined()) {
-    bool fits = true;
-    for (size_t d = 0; d < shape.size(); ++d) fits = fits && t.size(d) >= shape[d];
-    if (fits) return;
-    for (size_t d = 0; d < shape.size(); ++d) shape[d] = std::max(shape[d], t.size(d));
-  }
-  t = torch::zeros(shape, torch::TensorOptions().dtype(dtype));
+// A contiguous tensor of `shape` at the front of the flat buffer `buf`, which grows (and
+// only grows) to fit, so steady-state passes allocate nothing outside the network itself.
+// Contiguous views matter beyond speed: strided `_out` and in-place kernels are where
+// results could start to depend on the shape a batch mate left the buffers in.
+torch::Tensor Scratch(torch::Tensor& buf, torch::IntArrayRef shape, torch::Dtype dtype = torch::kFloat32) {
+  int64_t n = 1;
+  for (int64_t d : shape) n *= d;
+  if (!buf.defined() || buf.numel() < n) buf = torch::zeros({std::max<int64_t>(n, buf.defined() ? 2 * buf.numel() : n)},
+                                                             torch::TensorOptions().dtype(dtype));
+  return buf.narrow(0, 0, n).view(shape);
 }
 }  // namespace
 
@@ -432,35 +433,33 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
     lmax = std::max(lmax, job->frames);
   }
   const int L = PaddedLength(lmax);
-  Reserve(in_x, {rows, D, L});
-  Reserve(in_mask, {rows, 1, L});
-  Reserve(in_t, {rows}, torch::kInt64);
-  Reserve(in_c, {rows}, torch::kInt64);
-  Reserve(in_s, {rows}, torch::kInt64);
-  Reserve(uncond_row, {n}, torch::kInt64);
-  Reserve(x0_buf, {n, D, L});
-  Reserve(noise_buf, {n, D, L});
-  Reserve(coef, {5, n, 1, 1});
-  auto x = in_x.narrow(0, 0, rows).narrow(2, 0, L);
-  auto mask = in_mask.narrow(0, 0, rows).narrow(2, 0, L);
+  auto x = Scratch(in_x, {rows, D, L});
+  auto mask = Scratch(in_mask, {rows, 1, L});
+  auto ts = Scratch(in_t, {rows}, torch::kInt64);
+  auto cs = Scratch(in_c, {rows}, torch::kInt64);
+  auto ss = Scratch(in_s, {rows}, torch::kInt64);
+  auto x0 = Scratch(x0_buf, {n, D, L});
+  auto noise = Scratch(noise_buf, {n, D, L});
+  auto coef = Scratch(coef_buf, {3, n, 1, 1});
   x.zero_();
   mask.zero_();
-  auto t_acc = in_t.accessor<int64_t, 1>();
-  auto c_acc = in_c.accessor<int64_t, 1>();
-  auto s_acc = in_s.accessor<int64_t, 1>();
-  auto u_acc = uncond_row.accessor<int64_t, 1>();
+  noise.zero_();
+  auto t_acc = ts.accessor<int64_t, 1>();
+  auto c_acc = cs.accessor<int64_t, 1>();
+  auto s_acc = ss.accessor<int64_t, 1>();
   auto k_acc = coef.accessor<float, 4>();
   // Rows 0..n-1 are the jobs' conditional inputs, in job order; rows n.. the unconditional
   // copies of the guided jobs. Every job's sampler update is then x' = A x0 + B x + S z with
-  // its own (A, B, S) and guidance G, applied to the whole batch at once.
-  int extra = n;
+  // its own (A, B, S), applied to the whole batch at once.
+  std::vector<std::pair<int, int>>& guided = guided_rows;
+  guided.clear();
   for (int i = 0; i < n; ++i) {
     auto* job = static_cast<SampleJob*>(jobs[i]);
     const int t = job->timesteps[job->done_steps];
     const bool last = job->done_steps + 1 == job->total_steps();
     const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
-    const bool guided = job->guidance != 1.0f;
-    for (int r : {i, guided ? extra : -1}) {
+    if (job->guidance != 1.0f) guided.emplace_back(i, n + static_cast<int>(guided.size()));
+    for (int r : {i, job->guidance != 1.0f ? guided.back().second : -1}) {
       if (r < 0) continue;
       x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
       mask[r].narrow(1, 0, job->frames).fill_(1.0f);
@@ -469,7 +468,6 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
       c_acc[r] = r == i ? job->content : config.num_contents;
       s_acc[r] = r == i ? job->style : config.num_styles;
     }
-    u_acc[i] = guided ? extra++ : i;
     const double ab = schedule.alpha_bar[t];
     const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
     double a, b, sigma = 0;
@@ -488,29 +486,29 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
     k_acc[0][i][0][0] = static_cast<float>(a);
     k_acc[1][i][0][0] = static_cast<float>(b);
     k_acc[2][i][0][0] = static_cast<float>(sigma);
-    k_acc[3][i][0][0] = job->guidance;
-    k_acc[4][i][0][0] = 1.0f - job->guidance;
-    // Each job's noise comes from its own generator, so it never depends on batch mates.
-    if (sigma > 0) noise_buf[i].narrow(1, 0, job->frames).normal_(0.0, 1.0, job->gen);
+    // Each job's noise comes from its own generator, drawn into a contiguous tensor of its
+    // own shape, so it never depends on batch mates.
+    if (sigma > 0) {
+      auto z = Scratch(job_noise, {D, job->frames});
+      z.normal_(0.0, 1.0, job->gen);
+      noise[i].narrow(1, 0, job->frames).copy_(z);
+    }
   }
-  auto out = net->forward(x, in_t.narrow(0, 0, rows), in_c.narrow(0, 0, rows), in_s.narrow(0, 0, rows), mask);
+  auto out = net->forward(x, ts, cs, ss, mask);
 
-  auto cond = out.narrow(0, 0, n);
-  auto x0 = x0_buf.narrow(0, 0, n).narrow(2, 0, L);
-  auto noise = noise_buf.narrow(0, 0, n).narrow(2, 0, L);
-  auto A = coef[0].narrow(0, 0, n), B = coef[1].narrow(0, 0, n), S = coef[2].narrow(0, 0, n), G = coef[3].narrow(0, 0, n);
-  auto one_minus_G = coef[4].narrow(0, 0, n);
+  x0.copy_(out.narrow(0, 0, n));
   // Guidance in x0 space equals guidance in eps space (the map between them is affine):
-  // x0 = (1 - G) u + G c, where u is the unconditional prediction (the job's own conditional
-  // one when unguided, which makes the mix the identity).
-  torch::index_select_out(x0, out, 0, uncond_row.narrow(0, 0, n));
-  x0.mul_(one_minus_G).addcmul_(cond, G);
+  // x0 = u + G (c - u), u being the unconditional prediction.
+  for (const auto& [i, r] : guided) {
+    const float g = static_cast<SampleJob*>(jobs[i])->guidance;
+    x0[i].mul_(g).add_(out[r], 1.0f - g);
+  }
   // Clipped: normalised features beyond +-6 std hardly occur in the data and only feed
   // instability back into the chain.
   x0.clamp_(-6.0, 6.0);
   // x' = A x0 + B x + S z, written into the input buffer's conditional rows.
   auto xn = x.narrow(0, 0, n);
-  xn.mul_(B).addcmul_(x0, A).addcmul_(noise, S);
+  xn.mul_(coef[1]).addcmul_(x0, coef[0]).addcmul_(noise, coef[2]);
   for (int i = 0; i < n; ++i) {
     auto* job = static_cast<SampleJob*>(jobs[i]);
     job->x[0].copy_(xn[i].narrow(1, 0, job->frames));
@@ -521,7 +519,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j) const {
+absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const DecodeOptions& options) const {
   const auto& job = static_cast<const SampleJob&>(j);
   GeneratedMotion out;
   try {
@@ -539,6 +537,8 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j) const {
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("decoding failed: ", e.what()));
   }
+  if (options.lock_feet)
+    RETURN_IF_ERROR(LockFeet(impl_->info.spec, impl_->info.skeleton, out.contacts, options.foot_lock, &out.motion));
   out.content = job.content;
   out.style = job.style;
   out.step = job.done_steps;

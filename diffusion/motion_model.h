@@ -18,6 +18,7 @@
 #include "absl/status/statusor.h"
 #include "batching/denoise_engine.h"
 #include "motion/features.h"
+#include "motion/foot_lock.h"
 #include "motion/skeleton.h"
 
 namespace walkgen {
@@ -118,8 +119,15 @@ class MotionModel : public DenoiseEngine {
   // job's own sampler update with its own generator.
   absl::Status Step(absl::Span<DenoiseJob* const> jobs) override;
 
-  // The job's current prediction of the clean motion (x̂0), or the final sample once done.
-  absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job) const;
+  // The job's current prediction of the clean motion (x̂0), or the final sample once done,
+  // decoded to poses; by default with the feet locked where the model predicts contacts
+  // (motion/foot_lock.h).
+  struct DecodeOptions {
+    bool lock_feet = true;  // false: the network's poses as sampled, sliding feet included
+    FootLockOptions foot_lock;
+  };
+  absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job, const DecodeOptions& options) const;
+  absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job) const { return Decode(job, DecodeOptions{}); }
 
   // Convenience for tools: runs one job to completion on the calling thread.
   absl::StatusOr<GeneratedMotion> Generate(const SampleSpec& spec);

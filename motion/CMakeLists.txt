@@ -4,6 +4,7 @@ add_library(walkgen_motion
   bvh.cc
   dataset.cc
   features.cc
+  foot_lock.cc
   geometry.cc
   skeleton.cc
 )

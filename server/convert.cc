@@ -68,6 +68,7 @@ PoseOptions ToOptions(const v1::PoseFormat& f) {
   PoseOptions o;
   o.include_bvh = f.include_bvh();
   o.include_joint_positions = f.include_joint_positions();
+  o.raw_feet = f.raw_feet();
   return o;
 }
 

@@ -28,6 +28,7 @@ struct RequestLimits {
 struct PoseOptions {
   bool include_bvh = false;
   bool include_joint_positions = false;
+  bool raw_feet = false;  // decode without foot locking
 };
 
 struct ResolvedSynthesize {

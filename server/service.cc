@@ -26,6 +26,12 @@ absl::Time DeadlineOf(const grpc::CallbackServerContext* context) {
 
 const char* SamplerName(SamplerKind s) { return s == SamplerKind::kDdim ? "DDIM" : "DDPM"; }
 
+MotionModel::DecodeOptions DecodeFor(const PoseOptions& format) {
+  MotionModel::DecodeOptions o;
+  o.lock_feet = !format.raw_feet;
+  return o;
+}
+
 std::string CodeName(grpc::StatusCode code) {
   return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));
 }
@@ -67,7 +73,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
   // --- called by the sink on the scheduler thread ---
   void OnJobPreview(const DenoiseJob& job) {
     if (!Wanted()) return;
-    absl::StatusOr<GeneratedMotion> motion = setup_.model->Decode(job);
+    absl::StatusOr<GeneratedMotion> motion = setup_.model->Decode(job, DecodeFor(format_));
     if (!motion.ok()) return FailInternal(motion.status());
     v1::SynthesizeResponse response;
     *response.mutable_preview() = MakePreview(*motion, setup_.model->info(), format_);
@@ -76,7 +82,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
 
   void OnJobFinal(const DenoiseJob& job) {
     if (!Wanted()) return;
-    absl::StatusOr<GeneratedMotion> motion = setup_.model->Decode(job);
+    absl::StatusOr<GeneratedMotion> motion = setup_.model->Decode(job, DecodeFor(format_));
     if (!motion.ok()) return FailInternal(motion.status());
     v1::SynthesizeResponse response;
     *response.mutable_final() = MakeFinal(*motion, setup_.model->info(), format_);

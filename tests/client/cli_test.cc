@@ -142,6 +142,8 @@ class CliTest : public ::testing::Test {
     stats.mean.assign(spec->Dim(), 0.0f);
     stats.std.assign(spec->Dim(), 1.0f);
     stats.mean[0] = 90;  // root height, so the figures stand on the floor
+    // Contacts around the planted threshold, so foot locking has steps to lock.
+    for (int c = 0; c < 4; ++c) stats.mean[spec->ContactOffset() + c] = 0.55f;
     ModelConfig config;
     config.base_channels = 16;
     config.blocks_per_level = 1;
@@ -226,6 +228,27 @@ TEST_F(CliTest, SynthWritesABvhWithTheRequestedFrames) {
   clip = ReadBvhFile(Path("s.bvh"));
   ASSERT_OK(clip);
   EXPECT_EQ(clip->motion.num_frames, 45);
+
+  // --raw-feet: the same walk without foot locking, so the legs differ and the root does not.
+  std::vector<std::string> raw = Synth(Path("raw.bvh"), 40, 3);
+  raw.push_back("--raw-feet");
+  const CliRun rr = Cli(raw);
+  ASSERT_EQ(rr.exit_code, 0) << Describe(rr);
+  absl::StatusOr<BvhClip> locked = ReadBvhFile(Path("walk.bvh"));
+  absl::StatusOr<BvhClip> unlocked = ReadBvhFile(Path("raw.bvh"));
+  ASSERT_OK(locked);
+  ASSERT_OK(unlocked);
+  double root = 0, legs = 0;
+  for (int f = 0; f < 40; ++f) {
+    root = std::max(root, (locked->motion.T(f, 1) - unlocked->motion.T(f, 1)).Norm());
+    for (int j = 0; j < locked->skeleton.NumJoints(); ++j) {
+      const Quat& a = locked->motion.R(f, j);
+      const Quat& b = unlocked->motion.R(f, j);
+      legs = std::max(legs, 1.0 - std::abs(a.w * b.w + a.x * b.x + a.y * b.y + a.z * b.z));
+    }
+  }
+  EXPECT_LT(root, 1e-3) << "cm: the same request, so the same root path";
+  EXPECT_GT(legs, 1e-6) << "foot locking changed no joint rotation";
 }
 
 TEST_F(CliTest, SynthJsonIsValidAndComplete) {
@@ -334,6 +357,8 @@ TEST_F(CliTest, BadCommandLinesExitTwo) {
            {"synth", "--content", "walk", "--style", "x", "--frames", "3", "--seconds", "1", "-o", Path("a.bvh")},
            {"synth", "--content", "walk", "--style", "x", "--frames", "ten", "-o", Path("a.bvh")},
            {"synth", "--content", "walk", "--style", "x", "--bogus", "-o", Path("a.bvh")},
+           {"synth", "--content", "walk", "--style", "x", "--raw-feet=yes", "-o", Path("a.bvh")},  // a flag
+           {"catalog", "--raw-feet"},  // only synth and transfer decode poses
            {"frobnicate"},
            {"preview"},
        }) {

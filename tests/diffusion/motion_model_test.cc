@@ -185,6 +185,39 @@ TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   }
 }
 
+// The batch buffers persist and only grow, so a request that follows a longer one runs in
+// wider (strided) buffers; its result must not change.
+TEST_F(MotionModelTest, ResultDoesNotDependOnEarlierRequests) {
+  for (SamplerKind sampler : {SamplerKind::kDdim, SamplerKind::kDdpm}) {
+    SampleSpec spec = Spec(40, 3);
+    spec.sampler = sampler;
+    spec.steps = sampler == SamplerKind::kDdim ? 6 : 0;
+    MotionModel::DecodeOptions raw;
+    raw.lock_feet = false;
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> first = model_->NewJob(spec);
+    ASSERT_OK(first);
+    RunTogether({first->get()});
+    SampleSpec longer = Spec(90, 4);
+    longer.guidance = 2.0f;
+    ASSERT_OK(model_->Generate(longer));
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> again = model_->NewJob(spec);
+    ASSERT_OK(again);
+    RunTogether({again->get()});
+    absl::StatusOr<GeneratedMotion> a = model_->Decode(**first, raw);
+    absl::StatusOr<GeneratedMotion> b = model_->Decode(**again, raw);
+    ASSERT_OK(a);
+    ASSERT_OK(b);
+    EXPECT_LT(MaxTranslationDiff(*a, *b), 1e-4) << (sampler == SamplerKind::kDdim ? "DDIM" : "DDPM");
+    EXPECT_LT(MaxRotationDiff(*a, *b), 1e-6) << (sampler == SamplerKind::kDdim ? "DDIM" : "DDPM");
+    // Foot locking bends the legs and leaves the root alone.
+    absl::StatusOr<GeneratedMotion> locked = model_->Decode(**again);
+    ASSERT_OK(locked);
+    const int hips = model_->info().spec.root;
+    for (int f = 0; f < locked->motion.num_frames; ++f)
+      ASSERT_LT((locked->motion.T(f, hips) - b->motion.T(f, hips)).Norm(), 1e-9) << "frame " << f;
+  }
+}
+
 TEST_F(MotionModelTest, PreviewsAreDecodableMidway) {
   absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(Spec(30, 5));
   ASSERT_OK(j);

@@ -6,6 +6,7 @@ walkgen_test(NAME motion_test LABEL unit
     data_tool_test.cc
     dataset_test.cc
     features_test.cc
+    foot_lock_test.cc
     geometry_test.cc
   LIBS walkgen::motion absl::strings)
 # The tool tests run the built binary; build it whenever the suite is built.

@@ -728,6 +728,44 @@ TEST_F(ServerTest, ShippedModelServesAWalk) {
     EXPECT_LT(p.root_position().y(), 130.0);
   }
   EXPECT_TRUE(absl::StrContains(f.bvh(), "Frames: 120"));
+
+  // Foot locking (the default) against raw_feet, same walk: the root path is the same, and
+  // a planted heel or toe (by the predicted contacts) stops sliding.
+  r.mutable_format()->set_include_bvh(false);
+  r.mutable_format()->set_include_joint_positions(true);
+  r.set_preview_every(0);
+  const StreamResult locked = Synthesize(r);
+  r.mutable_format()->set_raw_feet(true);
+  const StreamResult raw = Synthesize(r);
+  ASSERT_TRUE(locked.status.ok() && raw.status.ok()) << locked.status.error_message() << raw.status.error_message();
+  std::vector<int> feet;  // Foot_L, Toes_L, Foot_R, Toes_R: the contact channels' order
+  for (const char* name : {"Foot_L", "Toes_L", "Foot_R", "Toes_R"}) {
+    feet.push_back(server_->model().info().skeleton.Find(name));
+    ASSERT_GE(feet.back(), 0) << name;
+  }
+  auto sliding = [&](const v1::Final& fin) {
+    double sum = 0;
+    int n = 0;
+    for (int i = 1; i < fin.poses_size(); ++i) {
+      for (int c = 0; c < 4; ++c) {
+        if (fin.poses(i).foot_contacts(c) <= 0.5f || fin.poses(i - 1).foot_contacts(c) <= 0.5f) continue;
+        const v1::Vec3& p = fin.poses(i).joint_positions(feet[c]);
+        const v1::Vec3& q = fin.poses(i - 1).joint_positions(feet[c]);
+        sum += std::hypot(p.x() - q.x(), p.z() - q.z());
+        ++n;
+      }
+    }
+    return n > 0 ? sum / n : -1.0;
+  };
+  const double slide_raw = sliding(*raw.final()), slide_locked = sliding(*locked.final());
+  ASSERT_GT(slide_raw, 0.0) << "the walk has planted frames";
+  EXPECT_LT(slide_locked, 0.25 * slide_raw) << "cm/frame while planted: locked " << slide_locked << ", raw " << slide_raw;
+  for (int i = 0; i < 120; i += 17) {
+    const auto& lp = locked.final()->poses(i).root_position();
+    const auto& rp = raw.final()->poses(i).root_position();
+    EXPECT_NEAR(lp.x(), rp.x(), 1e-3);
+    EXPECT_NEAR(lp.z(), rp.z(), 1e-3);
+  }
 }
 
 }  // namespace

@@ -1,0 +1,199 @@
+#include "motion/foot_lock.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+
+namespace walkgen {
+namespace {
+
+constexpr double kTiny = 1e-9;
+
+Vec3 Unit(const Vec3& v) {
+  const double n = v.Norm();
+  return n > kTiny ? v * (1.0 / n) : Vec3{};
+}
+
+// The smallest rotation taking direction `from` to direction `to`.
+Quat RotationBetween(const Vec3& from, const Vec3& to) {
+  const Vec3 a = Unit(from), b = Unit(to);
+  const Vec3 axis = a.Cross(b);
+  const double s = axis.Norm();
+  if (s < kTiny) return Quat{};  // parallel (or a zero vector); antiparallel cannot occur for small corrections
+  return Quat::AxisAngle(axis * (1.0 / s), std::atan2(s, a.Dot(b)));
+}
+
+// The rotation taking the orthonormal frame (u0, n0, u0 x n0) to (u1, n1, u1 x n1).
+Quat FrameRotation(const Vec3& u0, const Vec3& n0, const Vec3& u1, const Vec3& n1) {
+  const std::array<Vec3, 3> f0{u0, n0, u0.Cross(n0)}, f1{u1, n1, u1.Cross(n1)};
+  auto get = [](const Vec3& v, int i) { return i == 0 ? v.x : i == 1 ? v.y : v.z; };
+  Mat3 m{};
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) m[i][j] += get(f1[k], i) * get(f0[k], j);
+  return FromMatrix(m).Normalized();
+}
+
+// A unit vector perpendicular to unit `u`: the part of `hint` across u, else of `fallback`.
+Vec3 Perpendicular(const Vec3& u, const Vec3& hint, const Vec3& fallback) {
+  for (const Vec3& v : {hint, fallback, Vec3{1, 0, 0}, Vec3{0, 0, 1}}) {
+    const Vec3 p = v - u * v.Dot(u);
+    if (p.Norm() > 1e-6 * std::max(1.0, v.Norm())) return Unit(p);
+  }
+  return Vec3{0, 1, 0};  // unreachable: two of the axes are never both parallel to u
+}
+
+double Smooth(double x) { return x * x * (3 - 2 * x); }
+
+// Per frame, how strongly one contact channel pins its joint (0..1) and where to.
+struct Pin {
+  std::vector<double> weight;
+  std::vector<Vec3> target;
+};
+
+Pin PinsFor(int channel, int joint, int num_joints, const std::vector<Vec3>& positions,
+            absl::Span<const float> contacts, int frames, const FootLockOptions& o) {
+  Pin pin{std::vector<double>(frames, 0.0), std::vector<Vec3>(frames)};
+  for (int f = 0; f < frames;) {
+    if (contacts[static_cast<size_t>(f) * 4 + channel] <= o.threshold) {
+      ++f;
+      continue;
+    }
+    int end = f;
+    while (end < frames && contacts[static_cast<size_t>(end) * 4 + channel] > o.threshold) ++end;
+    if (end - f >= o.min_contact_frames) {
+      Vec3 mean;
+      for (int g = f; g < end; ++g) mean = mean + positions[static_cast<size_t>(g) * num_joints + joint];
+      mean = mean * (1.0 / (end - f));
+      const int k = o.blend_frames;
+      for (int g = std::max(0, f - k); g < std::min(frames, end + k); ++g) {
+        const int outside = g < f ? f - g : g >= end ? g - end + 1 : 0;
+        const double w = Smooth(1.0 - static_cast<double>(outside) / (k + 1));
+        if (w > pin.weight[g]) {
+          pin.weight[g] = w;
+          pin.target[g] = mean;
+        }
+      }
+    }
+    f = end;
+  }
+  return pin;
+}
+
+}  // namespace
+
+void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const Vec3& target, Quat* hip_global,
+                    Quat* knee_global) {
+  const Vec3& a = pose.positions[hip];
+  const Vec3& b = pose.positions[knee];
+  const Vec3& c = pose.positions[ankle];
+  const double thigh = (b - a).Norm(), shin = (c - b).Norm();
+  *hip_global = pose.rotations[hip];
+  *knee_global = pose.rotations[knee];
+  if (thigh < kTiny || shin < kTiny) return;
+
+  // Where the knee and ankle must go: the ankle on the hip-target line at a reachable
+  // distance, the knee off that line towards where it points now (the bend plane).
+  const Vec3 to_target = target - a;
+  const Vec3 dir = to_target.Norm() > kTiny ? Unit(to_target) : Unit(c - a);
+  const double reach = std::clamp(to_target.Norm(), std::abs(thigh - shin) + 1e-6, thigh + shin - 1e-6);
+  const Vec3 leg = Unit(c - a);
+  // The knee's current bend direction, across the hip-ankle line; a straight leg bends the
+  // way the thigh's own frame calls forward.
+  const Vec3 forward = pose.rotations[hip].Rotate(Vec3{0, 0, 1});
+  const Vec3 bend = Perpendicular(leg, b - a, forward);
+  const Vec3 bend_new = Perpendicular(dir, bend, forward);
+  const double along = (thigh * thigh - shin * shin + reach * reach) / (2 * reach);
+  const double out = std::sqrt(std::max(0.0, thigh * thigh - along * along));
+  const Vec3 knee_new = a + dir * along + bend_new * out;
+  const Vec3 ankle_new = a + dir * reach;
+
+  // The hip carries the bend plane along (plane normals bend x leg map onto each other), so
+  // the knee only has to rotate about that plane's normal.
+  const Vec3 normal = Unit(bend.Cross(leg));
+  const Vec3 normal_new = Unit(bend_new.Cross(dir));
+  const Vec3 thigh_dir = Unit(b - a), thigh_dir_new = Unit(knee_new - a);
+  const Quat r_hip = FrameRotation(thigh_dir, normal, thigh_dir_new, normal_new);
+  const Vec3 shin_now = r_hip.Rotate(c - b);
+  const Quat r_knee = RotationBetween(shin_now, ankle_new - knee_new);
+  *hip_global = (r_hip * pose.rotations[hip]).Normalized();
+  *knee_global = (r_knee * r_hip * pose.rotations[knee]).Normalized();
+}
+
+absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::Span<const float> contacts,
+                      const FootLockOptions& options, Motion* motion) {
+  if (!std::isfinite(options.threshold) || options.threshold <= 0 || options.threshold >= 1)
+    return absl::InvalidArgumentError(absl::StrCat("foot lock threshold: must be in (0, 1), got ", options.threshold));
+  if (options.min_contact_frames < 1 || options.blend_frames < 0 || options.blend_frames > 60)
+    return absl::InvalidArgumentError("foot lock: min_contact_frames must be >= 1 and blend_frames in [0, 60]");
+  const int frames = motion->num_frames, n = skeleton.NumJoints();
+  if (motion->num_joints != n)
+    return absl::InvalidArgumentError(absl::StrCat("foot lock: motion has ", motion->num_joints,
+                                                   " joints, the skeleton ", n));
+  if (contacts.size() != static_cast<size_t>(frames) * 4)
+    return absl::InvalidArgumentError(
+        absl::StrCat("foot lock: ", contacts.size(), " contact values for ", frames, " frames (need 4 per frame)"));
+
+  struct Leg {
+    int hip, knee, heel, toe;
+  };
+  std::array<Leg, 2> legs{};
+  for (int side = 0; side < 2; ++side) {
+    Leg& leg = legs[side];
+    leg.heel = spec.contact_joints[2 * side];
+    leg.toe = spec.contact_joints[2 * side + 1];
+    const bool ok = leg.heel >= 0 && leg.heel < n && leg.toe >= 0 && leg.toe < n &&
+                    skeleton.joints[leg.toe].parent == leg.heel && (leg.knee = skeleton.joints[leg.heel].parent) >= 0 &&
+                    (leg.hip = skeleton.joints[leg.knee].parent) >= 0 && leg.hip != spec.root &&
+                    skeleton.IsAncestor(spec.root, leg.hip);
+    if (!ok)
+      return absl::InvalidArgumentError(
+          absl::StrCat("foot lock: the skeleton has no hip -> knee -> foot -> toe chain below the root for the ",
+                       side == 0 ? "left" : "right", " leg"));
+  }
+
+  const std::vector<Vec3> positions = JointPositions(skeleton, *motion);
+  std::array<Pin, 4> pins;
+  for (int c = 0; c < 4; ++c)
+    pins[c] = PinsFor(c, spec.contact_joints[c], n, positions, contacts, frames, options);
+
+  GlobalPose pose;
+  for (int f = 0; f < frames; ++f) {
+    bool any = false;
+    for (const Pin& p : pins) any = any || p.weight[f] > 0;
+    if (!any) continue;
+    // The legs are separate chains below the root, so one FK of the unchanged frame serves both.
+    ForwardKinematics(skeleton, *motion, f, &pose);
+    for (int side = 0; side < 2; ++side) {
+      const Leg& leg = legs[side];
+      const double wh = pins[2 * side].weight[f], wt = pins[2 * side + 1].weight[f];
+      if (wh <= 0 && wt <= 0) continue;
+      const Vec3& heel = pose.positions[leg.heel];
+      const Vec3& toe = pose.positions[leg.toe];
+      // A planted heel holds the ankle; a planted toe alone (heel-off) drags it along.
+      const Vec3 ankle_target = heel + (pins[2 * side].target[f] - heel) * wh +
+                                (pins[2 * side + 1].target[f] - toe) * (wt * (1 - wh));
+      Quat hip_g, knee_g;
+      SolveTwoBoneIk(pose, leg.hip, leg.knee, leg.heel, ankle_target, &hip_g, &knee_g);
+      Quat foot_g = pose.rotations[leg.heel];
+      if (wt > 0) {
+        const Vec3 ankle = pose.positions[leg.hip] + hip_g.Rotate(motion->T(f, leg.knee)) +
+                           knee_g.Rotate(motion->T(f, leg.heel));
+        const Vec3 toe_vec = foot_g.Rotate(motion->T(f, leg.toe));
+        const Vec3 toe_now = ankle + toe_vec;
+        const Vec3 toe_want = toe_now + (pins[2 * side + 1].target[f] - toe_now) * wt;
+        foot_g = (RotationBetween(toe_vec, toe_want - ankle) * foot_g).Normalized();
+      }
+      const Quat& parent_g = pose.rotations[skeleton.joints[leg.hip].parent];
+      motion->R(f, leg.hip) = (parent_g.Conjugate() * hip_g).Normalized();
+      motion->R(f, leg.knee) = (hip_g.Conjugate() * knee_g).Normalized();
+      motion->R(f, leg.heel) = (knee_g.Conjugate() * foot_g).Normalized();
+    }
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace walkgen

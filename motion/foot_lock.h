@@ -1,0 +1,46 @@
+// Foot locking: the clean-up pass animation pipelines run on generated or retargeted walks.
+//
+// A diffusion sample's feet drift a few centimetres while planted (the network predicts
+// per-frame rotations and root velocity independently, and small errors integrate into
+// sliding). The model also predicts foot contacts, so the pass pins each planted joint where
+// the contact says it is planted and bends the leg to reach it:
+//   - a contact of a heel (Foot_*) or toe (Toes_*) channel above `threshold` for at least
+//     `min_contact_frames` frames pins that joint at its mean position over the contact;
+//   - the ankle goes to the pinned heel, or moves with the pinned toe while only the toe is
+//     down (heel-off), and analytic two-bone IK on UpperLeg/LowerLeg reaches it with the
+//     knee kept in its own bend plane;
+//   - the foot keeps its global orientation, then turns about the ankle to reach a pinned toe;
+//   - pins blend in and out over `blend_frames` frames on either side, so nothing pops.
+// Root motion and the upper body are untouched. Plain C++, no tensors.
+#pragma once
+
+#include "absl/status/status.h"
+#include "absl/types/span.h"
+#include "motion/features.h"
+#include "motion/skeleton.h"
+
+namespace walkgen {
+
+struct FootLockOptions {
+  double threshold = 0.5;      // contact value above which a joint is planted
+  int min_contact_frames = 2;  // shorter contacts are noise, not steps
+  // Ramp length before and after each contact. Longer ramps drag the swinging foot towards
+  // the next pin: on the shipped model (DDIM 20, 210 samples) 4 frames moved the Fréchet
+  // distance from 338 (raw) to 454, 2 frames to 328.
+  int blend_frames = 2;
+};
+
+// Checks the options, that `contacts` holds frames x 4 values (left heel, left toe, right
+// heel, right toe) for `motion`, and that the skeleton has the leg chains (toe -> foot ->
+// knee -> hip, all below the root). InvalidArgument naming what is wrong otherwise.
+absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::Span<const float> contacts,
+                      const FootLockOptions& options, Motion* motion);
+
+// Two-bone IK: new global rotations for `hip` and `knee` (a chain hip -> knee -> ankle)
+// that bring the ankle to `target`, or as close as the leg's length allows. The knee stays a
+// hinge: it bends in the plane it already bends in, carried along by the hip. `pose` is the
+// frame's global pose before the change.
+void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const Vec3& target, Quat* hip_global,
+                    Quat* knee_global);
+
+}  // namespace walkgen

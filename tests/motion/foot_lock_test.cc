@@ -1,0 +1,142 @@
+#include "motion/foot_lock.h"
+
+#include <cmath>
+#include <vector>
+
+#include "motion/features.h"
+#include "tests/motion/synthetic.h"
+#include "tests/test_util.h"
+
+namespace walkgen {
+namespace {
+
+using ::walkgen::testing::BandaiLikeSkeleton;
+using ::walkgen::testing::Rad;
+using ::walkgen::testing::RestMotion;
+
+class FootLockTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk_);
+    ASSERT_OK(spec);
+    spec_ = *spec;
+  }
+
+  // Standing with bent knees while the hips glide forward 0.5 cm a frame: both feet skate
+  // at 15 cm/s, the failure foot locking exists to remove.
+  Motion Skating(int frames) const {
+    Motion m = RestMotion(sk_, frames);
+    const int hips = sk_.Find("Hips");
+    for (int f = 0; f < frames; ++f) {
+      m.T(f, hips) = Vec3{0, 85, 0.5 * f};
+      for (const char* side : {"_L", "_R"}) {
+        m.R(f, sk_.Find(std::string("UpperLeg") + side)) = Quat::AxisAngle({1, 0, 0}, Rad(-20));
+        m.R(f, sk_.Find(std::string("LowerLeg") + side)) = Quat::AxisAngle({1, 0, 0}, Rad(40));
+        m.R(f, sk_.Find(std::string("Foot") + side)) = Quat::AxisAngle({1, 0, 0}, Rad(-20));
+      }
+    }
+    return m;
+  }
+
+  Vec3 Position(const Motion& m, int f, int joint) const {
+    GlobalPose pose;
+    ForwardKinematics(sk_, m, f, &pose);
+    return pose.positions[joint];
+  }
+
+  // Largest frame-to-frame movement (cm) of `joint` over frames [from, to).
+  double MaxStep(const Motion& m, int joint, int from, int to) const {
+    double d = 0;
+    for (int f = from + 1; f < to; ++f) d = std::max(d, (Position(m, f, joint) - Position(m, f - 1, joint)).Norm());
+    return d;
+  }
+
+  const Skeleton sk_ = BandaiLikeSkeleton();
+  FeatureSpec spec_;
+};
+
+TEST_F(FootLockTest, PlantedFeetStayPutWhileTheHipsMove) {
+  const int frames = 30;
+  Motion m = Skating(frames);
+  const std::vector<float> contacts(frames * 4, 1.0f);
+  for (int c = 0; c < 4; ++c) ASSERT_GT(MaxStep(m, spec_.contact_joints[c], 0, frames), 0.49);
+  const Vec3 hips_before = Position(m, frames - 1, spec_.root);
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, FootLockOptions{}, &m));
+  for (int c = 0; c < 4; ++c) EXPECT_LT(MaxStep(m, spec_.contact_joints[c], 0, frames), 0.01) << "contact " << c;
+  // The root path is the model's, untouched.
+  EXPECT_LT((Position(m, frames - 1, spec_.root) - hips_before).Norm(), 1e-9);
+}
+
+TEST_F(FootLockTest, ShortOrAbsentContactsChangeNothing) {
+  const int frames = 20;
+  const Motion before = Skating(frames);
+  Motion m = before;
+  std::vector<float> contacts(frames * 4, 0.2f);  // under the threshold everywhere
+  contacts[5 * 4 + 0] = 0.9f;                     // a one-frame blip: noise, not a step
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, FootLockOptions{}, &m));
+  for (size_t i = 0; i < m.rotations.size(); ++i) {
+    EXPECT_EQ(m.rotations[i].w, before.rotations[i].w);
+    EXPECT_EQ(m.rotations[i].x, before.rotations[i].x);
+  }
+}
+
+TEST_F(FootLockTest, BlendsInAndOutAroundAContact) {
+  const int frames = 40;
+  const Motion before = Skating(frames);
+  Motion m = before;
+  std::vector<float> contacts(frames * 4, 0.0f);
+  for (int f = 15; f < 25; ++f) contacts[f * 4 + 0] = 1.0f;  // left heel planted 15..24
+  FootLockOptions o;
+  o.blend_frames = 4;
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, o, &m));
+  const int heel = spec_.contact_joints[0];
+  EXPECT_LT(MaxStep(m, heel, 15, 25), 0.01);
+  // Outside contact +- blend the pose is the original one.
+  for (int f : {0, 10, 29, 39})
+    EXPECT_LT((Position(m, f, heel) - Position(before, f, heel)).Norm(), 1e-9) << "frame " << f;
+  // No pop: the pin sits ~4.75 cm ahead of where the skating heel is when the ramp starts;
+  // a pop would cover that in one frame, the ramp spreads it (measured max 1.4 cm/frame).
+  EXPECT_LT(MaxStep(m, heel, 10, 30), 2.0);
+  // The right leg had no contact and is untouched.
+  EXPECT_LT(MaxStep(m, spec_.contact_joints[2], 0, frames) - MaxStep(before, spec_.contact_joints[2], 0, frames), 1e-9);
+}
+
+TEST_F(FootLockTest, TwoBoneIkReachesReachableTargetsAndStretchesTowardOthers) {
+  const Motion m = Skating(1);
+  GlobalPose pose;
+  ForwardKinematics(sk_, m, 0, &pose);
+  const int hip = sk_.Find("UpperLeg_L"), knee = sk_.Find("LowerLeg_L"), ankle = sk_.Find("Foot_L");
+  auto ankle_after = [&](const Vec3& target) {
+    Quat hg, kg;
+    SolveTwoBoneIk(pose, hip, knee, ankle, target, &hg, &kg);
+    // The bones keep their lengths because only rotations change.
+    return pose.positions[hip] + hg.Rotate(m.T(0, knee)) + kg.Rotate(m.T(0, ankle));
+  };
+  const Vec3 reachable = pose.positions[ankle] + Vec3{3, 4, -5};
+  EXPECT_LT((ankle_after(reachable) - reachable).Norm(), 1e-6);
+  // 200 cm below the hip is out of an 80 cm leg's reach: straight down, fully extended.
+  const Vec3 far = pose.positions[hip] + Vec3{0, -200, 0};
+  const Vec3 got = ankle_after(far);
+  EXPECT_NEAR((got - pose.positions[hip]).Norm(), 80.0, 1e-3);
+  EXPECT_LT(std::abs(got.x - pose.positions[hip].x) + std::abs(got.z - pose.positions[hip].z), 1e-3);
+}
+
+TEST_F(FootLockTest, RejectsBadInput) {
+  Motion m = Skating(10);
+  const std::vector<float> contacts(10 * 4, 1.0f);
+  EXPECT_STATUS(LockFeet(spec_, sk_, absl::MakeConstSpan(contacts).subspan(1), FootLockOptions{}, &m),
+                absl::StatusCode::kInvalidArgument, "contact values");
+  FootLockOptions bad;
+  bad.threshold = 1.5;
+  EXPECT_STATUS(LockFeet(spec_, sk_, contacts, bad, &m), absl::StatusCode::kInvalidArgument, "threshold");
+  bad = FootLockOptions{};
+  bad.blend_frames = -1;
+  EXPECT_STATUS(LockFeet(spec_, sk_, contacts, bad, &m), absl::StatusCode::kInvalidArgument, "blend_frames");
+  // A skeleton whose toes hang off the hips has no leg chain to bend.
+  Skeleton odd = sk_;
+  odd.joints[spec_.contact_joints[1]].parent = spec_.root;
+  EXPECT_STATUS(LockFeet(spec_, odd, contacts, FootLockOptions{}, &m), absl::StatusCode::kInvalidArgument, "left leg");
+}
+
+}  // namespace
+}  // namespace walkgen
