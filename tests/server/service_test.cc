@@ -1,10 +1,5 @@
 // walkgen-server end to end, in process: a real gRPC server on 127.0.0.1:0 with a small
 // random model, called through the generated stub.
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -25,6 +20,7 @@
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
 #include "server/server.h"
+#include "tests/server/http_exchange.h"
 #include "tests/server/test_model.h"
 #include "tests/test_util.h"
 #include "walkgen/v1/walkgen.grpc.pb.h"
@@ -640,25 +636,6 @@ TEST_F(ServerTest, CatalogHealthAndReflection) {
   EXPECT_TRUE(absl::StrContains(replies, "SynthesizeRequest"));
 }
 
-std::string HttpGet(int port, const std::string& path) {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
-    close(fd);
-    return "";
-  }
-  const std::string req = absl::StrCat("GET ", path, " HTTP/1.1\r\nHost: localhost\r\n\r\n");
-  (void)!send(fd, req.data(), req.size(), MSG_NOSIGNAL);
-  std::string out;
-  char buf[4096];
-  for (ssize_t n; (n = recv(fd, buf, sizeof(buf), 0)) > 0;) out.append(buf, static_cast<size_t>(n));
-  close(fd);
-  return out;
-}
-
 TEST_F(ServerTest, MetricsEndpointReportsCounters) {
   ServerOptions o = TestOptions(Model());
   o.metrics_port = 0;
@@ -667,7 +644,7 @@ TEST_F(ServerTest, MetricsEndpointReportsCounters) {
   ASSERT_GT(server_->metrics_port(), 0);
   ASSERT_TRUE(Synthesize(Ddim(Request("walk", "normal", 1, 40), 4)).status.ok());
   ASSERT_FALSE(Synthesize(Request("jog", "normal", 1, 40)).status.ok());
-  const std::string text = HttpGet(server_->metrics_port(), "/metrics");
+  const std::string text = testing::HttpGet(server_->metrics_port(), "/metrics");
   for (const char* want :
        {"HTTP/1.1 200 OK", "walkgen_requests_total{rpc=\"Synthesize\"} 2",
         "walkgen_errors_total{rpc=\"Synthesize\",code=\"INVALID_ARGUMENT\"} 1", "walkgen_queue_depth 0",
@@ -676,8 +653,8 @@ TEST_F(ServerTest, MetricsEndpointReportsCounters) {
     EXPECT_TRUE(absl::StrContains(text, want)) << "missing " << want << " in\n" << text;
   // Warm-up (2 passes) plus the 4-step request.
   EXPECT_GE(server_->metrics()->passes(), 6u);
-  EXPECT_TRUE(absl::StartsWith(HttpGet(server_->metrics_port(), "/healthz"), "HTTP/1.1 200"));
-  EXPECT_TRUE(absl::StartsWith(HttpGet(server_->metrics_port(), "/nope"), "HTTP/1.1 404"));
+  EXPECT_TRUE(absl::StartsWith(testing::HttpGet(server_->metrics_port(), "/healthz"), "HTTP/1.1 200"));
+  EXPECT_TRUE(absl::StartsWith(testing::HttpGet(server_->metrics_port(), "/nope"), "HTTP/1.1 404"));
 }
 
 TEST_F(ServerTest, StartFailsCleanly) {
