@@ -92,9 +92,10 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
 
   --input FILE.bvh        motion on the model skeleton (e.g. a synth output or a dataset clip)
   --style NAME|ID         target style
-  --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.5)
+  --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.7)
+  --guidance G            classifier-free guidance in [0, 10] (default: the server's, 3 for transfer)
   --content NAME|ID       content; default infers it from the input's root path
-  --seed N  --sampler ddpm|ddim  --guidance G  --raw-feet
+  --seed N  --sampler ddpm|ddim  --raw-feet
   -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
 
@@ -618,7 +619,8 @@ int RunTransfer(Context& ctx) {
   opt.Require("style");
   v1::TransferRequest r;
   r.set_style(a.Get("style"));
-  r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, 0.5f));
+  // 0.7: where the shipped model starts to show the new style (models/MODEL_CARD.md).
+  r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, 0.7f));
   if (a.Has("content")) r.set_content(a.Get("content"));
   if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
   r.set_sampler(ParseSampler(opt));

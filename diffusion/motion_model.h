@@ -65,10 +65,13 @@ struct TransferSpec {
   Motion input;
   int style = 0;
   int content = -1;     // -1: inferred from the input's root trajectory
-  float strength = 0.5f;  // (0, 1]: noise the input to step round(strength * T), then denoise
+  float strength = 0.7f;  // (0, 1]: noise the input to step round(strength * T), then denoise
   uint64_t seed = 0;
   SamplerKind sampler = SamplerKind::kDdpm;
-  float guidance = 1.0f;
+  // 3, not 1: with guidance 1 the shipped model keeps the input's style at every strength
+  // below 1 (target style recognised in 0-2.5% of transfers at 0.3-0.7); with 3 it takes the
+  // target style from about 0.7 (69%, 42 cm of root-path change; models/MODEL_CARD.md).
+  float guidance = 3.0f;
 };
 
 // A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:

@@ -542,7 +542,7 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
           t.strength = o.strengths[si];
           t.seed = (o.seed << 32) ^ (static_cast<uint64_t>(k) << 12) ^ (static_cast<uint64_t>(st) << 4) ^ si;
           t.sampler = o.transfer_sampler;
-          t.guidance = o.guidance;
+          t.guidance = o.transfer_guidance;
           ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model->NewTransferJob(t));
           jobs.push_back(std::move(job));
           meta.push_back({k, st, static_cast<int>(si)});
@@ -581,7 +581,8 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
       c.content += cls[i].content == src.content;
     }
     absl::StrAppend(&md, "\n## Style transfer (", clips.size(), " validation clips x every other validation style, ",
-                    o.transfer_sampler == SamplerKind::kDdpm ? "DDPM" : "DDIM", ")\n\n");
+                    o.transfer_sampler == SamplerKind::kDdpm ? "DDPM" : "DDIM",
+                    absl::StrFormat(", guidance %.2f)\n\n", o.transfer_guidance));
     absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Target style recognised | "
                          "Source style still recognised | Content recognised |\n|---|---|---|---|---|---|\n");
     auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };

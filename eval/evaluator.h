@@ -53,6 +53,7 @@ struct EvalOptions {
   // DDIM by default: a transfer then runs round(20 x strength) steps instead of
   // round(100 x strength), which keeps 20 clips x 6 styles x 4 strengths affordable on CPU.
   SamplerKind transfer_sampler = SamplerKind::kDdim;
+  float transfer_guidance = TransferSpec{}.guidance;  // the served default
 
   // Progress lines (stderr in the tool); may be empty.
   std::function<void(const std::string&)> log;

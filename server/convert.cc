@@ -18,8 +18,12 @@ absl::Status FieldError(absl::string_view field, absl::string_view what) {
   return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
 }
 
-absl::StatusOr<float> ResolveGuidance(bool has, float value, const RequestLimits& limits) {
-  if (!has) return 1.0f;
+// Unset guidance takes the model library's defaults (see TransferSpec for why they differ).
+constexpr float kSynthesizeDefaultGuidance = SampleSpec{}.guidance;
+const float kTransferDefaultGuidance = TransferSpec{}.guidance;
+
+absl::StatusOr<float> ResolveGuidance(bool has, float value, const RequestLimits& limits, float unset) {
+  if (!has) return unset;
   if (!std::isfinite(value) || value < 0.0f || value > limits.max_guidance)
     return FieldError("guidance", absl::StrCat("must be finite in [0, ", limits.max_guidance, "], got ", value));
   return value;
@@ -135,7 +139,7 @@ absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest
   ASSIGN_OR_RETURN(s.frames, ResolveFrames(r, info));
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
   ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info, limits));
-  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits));
+  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits, kSynthesizeDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
   out.seed_chosen = !r.has_seed();
@@ -186,7 +190,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
     return FieldError("strength", absl::StrCat("must be in (0, 1], got ", r.strength()));
   s.strength = r.strength();
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
-  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits));
+  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits, kTransferDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
 

@@ -18,9 +18,9 @@ ABSL_FLAG(int, frames, 120, "length in frames (30 fps)");
 ABSL_FLAG(uint64_t, seed, 0, "random seed");
 ABSL_FLAG(std::string, sampler, "ddpm", "ddpm or ddim");
 ABSL_FLAG(int, steps, 0, "denoising steps (0: the sampler's default)");
-ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale");
+ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale (with --input, 3 unless given)");
 ABSL_FLAG(std::string, input, "", "BVH to restyle (style transfer) instead of sampling");
-ABSL_FLAG(double, strength, 0.5, "style-transfer strength in (0, 1]");
+ABSL_FLAG(double, strength, walkgen::TransferSpec{}.strength, "style-transfer strength in (0, 1]");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(std::string, o, "out.bvh", "output BVH file");
 
@@ -53,6 +53,12 @@ int main(int argc, char** argv) {
   if (sampler_name != "ddpm" && sampler_name != "ddim") return Fail("--sampler: must be ddpm or ddim");
   const auto sampler = sampler_name == "ddim" ? walkgen::SamplerKind::kDdim : walkgen::SamplerKind::kDdpm;
 
+  // Whether a flag was on the command line, where its default alone cannot tell.
+  auto given = [&](const std::string& flag) {
+    for (int i = 1; i < argc; ++i)
+      if (std::string(argv[i]) == flag || std::string(argv[i]).rfind(flag + "=", 0) == 0) return true;
+    return false;
+  };
   std::unique_ptr<walkgen::DenoiseJob> job;
   if (!absl::GetFlag(FLAGS_input).empty()) {
     absl::StatusOr<walkgen::BvhClip> in = walkgen::ReadBvhFile(absl::GetFlag(FLAGS_input));
@@ -63,11 +69,10 @@ int main(int argc, char** argv) {
     t.strength = static_cast<float>(absl::GetFlag(FLAGS_strength));
     t.seed = absl::GetFlag(FLAGS_seed);
     t.sampler = sampler;
-    t.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+    if (given("--guidance")) t.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
     if (in->skeleton.NumJoints() != info.skeleton.NumJoints())
       return Fail("--input: the BVH skeleton is not the model's (" + std::to_string(info.skeleton.NumJoints()) + " joints)");
-    bool content_given = false;
-    for (int i = 1; i < argc; ++i) content_given |= std::string(argv[i]).rfind("--content", 0) == 0;
+    const bool content_given = given("--content");
     t.content = content_given ? Resolve(info.contents, absl::GetFlag(FLAGS_content)) : -1;
     if (content_given && t.content < 0) return Fail("--content: unknown content '" + absl::GetFlag(FLAGS_content) + "'");
     absl::StatusOr<std::unique_ptr<walkgen::DenoiseJob>> j = (*model)->NewTransferJob(t);

@@ -276,6 +276,17 @@ TEST(ResolveTransfer, OtherFields) {
   req = ValidTransfer();
   req.set_guidance(std::numeric_limits<float>::infinity());
   EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "guidance:");
+
+  // Unset guidance is 3 for a transfer (1 for a synthesis); an explicit value is kept.
+  req = ValidTransfer();
+  req.clear_guidance();
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FLOAT_EQ(r->spec.guidance, 3.0f);
+  req.set_guidance(1.0f);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FLOAT_EQ(r->spec.guidance, 1.0f);
 }
 
 TEST(Poses, RootRotationsContactsAndJointPositions) {
