@@ -93,6 +93,11 @@ absl::StatusOr<std::unique_ptr<WalkGenClient>> WalkGenClient::Create(Options opt
   grpc::ChannelArguments args;
   // A 600-frame final with joint positions and BVH text is ~2 MB; leave ample headroom.
   args.SetMaxReceiveMessageSize(64 << 20);
+  // Every address the target resolves to gets calls in turn: behind a headless Kubernetes
+  // Service (DNS lists every replica) or an "ipv4:a:p,b:p" target one client spreads its
+  // walks over all replicas, where gRPC's default (pick_first) would pin them to one. A
+  // single address behaves as before.
+  args.SetLoadBalancingPolicyName("round_robin");
   // Retries are ours (counted and reported); gRPC's own transparent retries stay on, they
   // only replay calls that never reached the server.
   std::shared_ptr<grpc::Channel> channel = grpc::CreateCustomChannel(options.target, creds, args);

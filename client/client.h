@@ -86,7 +86,9 @@ struct StreamCallbacks {
 class WalkGenClient {
  public:
   struct Options {
-    std::string target = "localhost:50051";  // host:port, or any gRPC target URI
+    // host:port, or any gRPC target URI; calls go round-robin over every address it resolves
+    // to (e.g. dns:///walkgen-headless:50051, or ipv4:10.0.0.1:50051,10.0.0.2:50051).
+    std::string target = "localhost:50051";
     bool tls = false;
     // PEM root certificates for TLS; empty uses the system's roots.
     std::string tls_root_certs_path;

@@ -307,6 +307,27 @@ TEST_F(ClientTest, HealthFollowsTheServingStatus) {
   EXPECT_OK(client->CheckHealth());
 }
 
+// One client, two servers behind one target: calls are spread over both (round_robin), as
+// over the replicas of a headless Kubernetes Service.
+TEST_F(ClientTest, SpreadsCallsOverEveryAddressOfTheTarget) {
+  FakeWalkGen second;
+  int port2 = 0;
+  grpc::ServerBuilder b;
+  b.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port2);
+  b.RegisterService(&second);
+  std::unique_ptr<grpc::Server> server2 = b.BuildAndStart();
+  ASSERT_NE(server2, nullptr);
+  WalkGenClient::Options o;
+  o.target = absl::StrCat("ipv4:127.0.0.1:", port_, ",127.0.0.1:", port2);
+  absl::StatusOr<std::unique_ptr<WalkGenClient>> c = WalkGenClient::Create(o);
+  ASSERT_OK(c);
+  for (int i = 0; i < 12; ++i) ASSERT_OK((*c)->Synthesize(Request()));
+  EXPECT_GE(fake_.calls.load(), 3) << "first server";
+  EXPECT_GE(second.calls.load(), 3) << "second server";
+  EXPECT_EQ(fake_.calls.load() + second.calls.load(), 12);
+  server2->Shutdown(absl::ToChronoTime(absl::Now() + absl::Seconds(1)));
+}
+
 TEST_F(ClientTest, OneClientServesManyThreads) {
   auto client = Client();
   std::vector<std::thread> threads;
