@@ -74,9 +74,9 @@ int main(int argc, char** argv) {
   o.samples_per_condition = absl::GetFlag(FLAGS_n);
   o.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
   o.frames = absl::GetFlag(FLAGS_frames);
-  o.lock_feet = absl::GetFlag(FLAGS_lock_feet);
-  o.foot_lock.threshold = absl::GetFlag(FLAGS_lock_threshold);
-  o.foot_lock.blend_frames = absl::GetFlag(FLAGS_lock_blend);
+  o.decode.lock_feet = absl::GetFlag(FLAGS_lock_feet);
+  o.decode.foot_lock.threshold = absl::GetFlag(FLAGS_lock_threshold);
+  o.decode.foot_lock.blend_frames = absl::GetFlag(FLAGS_lock_blend);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.all_pairs = absl::GetFlag(FLAGS_all_pairs);

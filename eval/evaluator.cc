@@ -234,9 +234,6 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
   ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::Load(o.model_path));
   const ModelInfo& info = model->info();
   const double fps = info.fps;
-  MotionModel::DecodeOptions decode;
-  decode.lock_feet = o.lock_feet;
-  decode.foot_lock = o.foot_lock;
   if (o.frames < info.min_frames || o.frames > info.max_frames)
     return absl::InvalidArgumentError(
         absl::StrCat("frames: ", o.frames, " out of the model's range [", info.min_frames, ", ", info.max_frames, "]"));
@@ -374,7 +371,7 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
     const auto tg = Clock::now();
     Progress progress(o, "  " + label);
     RETURN_IF_ERROR(RunJobs(
-        model.get(), std::move(jobs), o.batch, decode,
+        model.get(), std::move(jobs), o.batch, o.decode,
         [&](size_t i, const GeneratedMotion& g) -> absl::Status {
           // Re-encode the decoded poses, so generated motion reaches the classifier exactly
           // as real motion does (contacts from the poses, not the model's contact channel).
@@ -416,13 +413,14 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
   std::vector<std::string> cond_names;
   for (const Condition& c : conditions) cond_names.push_back(absl::StrCat(ContentNames()[c.content], "/", StyleNames()[c.style]));
   absl::StrAppend(&md, "- conditions evaluated (", conditions.size(), "): ", absl::StrJoin(cond_names, ", "), "\n");
+  const std::string locking =
+      o.decode.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames)", o.decode.foot_lock.threshold,
+                                           o.decode.foot_lock.blend_frames)
+                         : "off (raw feet)";
   absl::StrAppend(&md, absl::StrFormat("- %d samples per condition, %d frames, guidance %.2f, foot locking %s, seed %d; "
                                        "S_d = %d, S_l = %d\n",
-                                       o.samples_per_condition, o.frames, o.guidance, o.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames)", o.foot_lock.threshold,
-                                                                    o.foot_lock.blend_frames)
-                                                  : std::string("off (raw feet)"),
-                                       o.seed, o.diversity_pairs,
-                                       o.multimodality_pairs));
+                                       o.samples_per_condition, o.frames, o.guidance, locking, o.seed,
+                                       o.diversity_pairs, o.multimodality_pairs));
   for (size_t g = 0; g < gens.size(); ++g)
     absl::StrAppend(&md, absl::StrFormat("- %s: %d samples in %.0f s (%.2f samples/s)\n", labels[g], gens[g].size(),
                                          gen_seconds[g], gens[g].size() / std::max(gen_seconds[g], 1e-9)));
@@ -561,7 +559,7 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
     std::vector<double> deviation(jobs.size());
     Progress progress(o, "  transfer");
     RETURN_IF_ERROR(RunJobs(
-        model.get(), std::move(jobs), o.batch, decode,
+        model.get(), std::move(jobs), o.batch, o.decode,
         [&](size_t i, const GeneratedMotion& g) -> absl::Status {
           ASSIGN_OR_RETURN(out_features[i], Encode(spec, skeleton, g.motion));
           deviation[i] = RootTrajectoryDeviation(spec, skeleton, real_val.motions[meta[i].clip], g.motion);

@@ -39,8 +39,7 @@ struct EvalOptions {
   int frames = 120;
   uint64_t seed = 1;
   int batch = 16;  // jobs per denoising pass
-  bool lock_feet = true;  // decode as the server does by default (motion/foot_lock.h)
-  FootLockOptions foot_lock;
+  MotionModel::DecodeOptions decode;  // as the server decodes by default (foot locking on)
   bool all_pairs = false;
   int max_conditions = 0;  // > 0: only the first few conditions (smoke runs)
 
