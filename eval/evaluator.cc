@@ -206,6 +206,8 @@ absl::Status CheckOptions(const EvalOptions& o) {
   if (o.transfer && o.transfer_clips < 1) return absl::InvalidArgumentError("transfer_clips: must be at least 1");
   for (float s : o.strengths)
     if (!(s > 0 && s <= 1)) return absl::InvalidArgumentError(absl::StrCat("strengths: ", s, " is not in (0, 1]"));
+  // Before minutes of data loading and sampling, not at the first decode.
+  if (o.decode.lock_feet) return ValidateFootLockOptions(o.decode.foot_lock);
   return absl::OkStatus();
 }
 

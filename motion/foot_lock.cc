@@ -123,12 +123,17 @@ void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const 
   *knee_global = (r_knee * r_hip * pose.rotations[knee]).Normalized();
 }
 
-absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::Span<const float> contacts,
-                      const FootLockOptions& options, Motion* motion) {
+absl::Status ValidateFootLockOptions(const FootLockOptions& options) {
   if (!std::isfinite(options.threshold) || options.threshold <= 0 || options.threshold >= 1)
     return absl::InvalidArgumentError(absl::StrCat("foot lock threshold: must be in (0, 1), got ", options.threshold));
   if (options.min_contact_frames < 1 || options.blend_frames < 0 || options.blend_frames > 60)
     return absl::InvalidArgumentError("foot lock: min_contact_frames must be >= 1 and blend_frames in [0, 60]");
+  return absl::OkStatus();
+}
+
+absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::Span<const float> contacts,
+                      const FootLockOptions& options, Motion* motion) {
+  if (absl::Status s = ValidateFootLockOptions(options); !s.ok()) return s;
   const int frames = motion->num_frames, n = skeleton.NumJoints();
   if (motion->num_joints != n)
     return absl::InvalidArgumentError(absl::StrCat("foot lock: motion has ", motion->num_joints,

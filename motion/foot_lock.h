@@ -30,6 +30,9 @@ struct FootLockOptions {
   int blend_frames = 2;
 };
 
+// InvalidArgument naming the option that is out of range.
+absl::Status ValidateFootLockOptions(const FootLockOptions& options);
+
 // Checks the options, that `contacts` holds frames x 4 values (left heel, left toe, right
 // heel, right toe) for `motion`, and that the skeleton has the leg chains (toe -> foot ->
 // knee -> hip, all below the root). InvalidArgument naming what is wrong otherwise.

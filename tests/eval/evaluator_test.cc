@@ -6,6 +6,7 @@
 #include <fstream>
 #include <string>
 
+#include "absl/strings/match.h"
 #include "gtest/gtest.h"
 #include "tests/diffusion/synthetic.h"
 #include "tests/test_util.h"
@@ -74,6 +75,12 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
   o = options_;
   o.strengths = {0.0f};
   EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "strengths");
+  o = options_;
+  o.decode.foot_lock.threshold = 1.5;
+  EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "foot lock threshold");
+  o.decode.lock_feet = false;  // not decoding with it: the options do not matter (the run
+                               // then fails later, on the empty data folder)
+  EXPECT_FALSE(absl::StrContains(RunEvaluation(o).status().message(), "foot lock"));
 }
 
 TEST(SamplerLabelTest, Labels) {
