@@ -2,11 +2,7 @@
 // behind nginx (configured from the same deploy/nginx.conf.template as the compose file) on
 // loopback, and the walkgen client talks to nginx. Each test starts its own cluster with a
 // small random model (no dataset needed) and stops it again.
-#include <arpa/inet.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <sys/socket.h>
-#include <sys/time.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -37,6 +33,7 @@
 #include "gtest/gtest.h"
 #include "motion/features.h"
 #include "motion/status_macros.h"
+#include "tests/http_exchange.h"
 #include "tests/motion/synthetic.h"
 #include "tests/test_util.h"
 
@@ -102,28 +99,9 @@ std::vector<int> ParseIntList(const std::string& csv) {
 
 // GET http://127.0.0.1:port/path (HTTP/1.0, whole body).
 absl::StatusOr<std::string> HttpGet(int port, const std::string& path) {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  if (fd < 0) return absl::InternalError("socket() failed");
-  timeval tv{5, 0};
-  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
-    close(fd);
-    return absl::UnavailableError(absl::StrCat("cannot connect to 127.0.0.1:", port));
-  }
-  const std::string request = absl::StrCat("GET ", path, " HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n");
-  if (write(fd, request.data(), request.size()) != static_cast<ssize_t>(request.size())) {
-    close(fd);
-    return absl::InternalError("short write");
-  }
-  std::string response;
-  char buf[4096];
-  ssize_t n;
-  while ((n = read(fd, buf, sizeof(buf))) > 0) response.append(buf, static_cast<size_t>(n));
-  close(fd);
+  const std::string response =
+      testing::HttpExchange(port, absl::StrCat("GET ", path, " HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n"));
+  if (response == "connect failed") return absl::UnavailableError(absl::StrCat("cannot connect to 127.0.0.1:", port));
   const size_t body = response.find("\r\n\r\n");
   if (response.rfind("HTTP/1.", 0) != 0 || body == std::string::npos)
     return absl::InternalError(absl::StrCat("not an HTTP response from port ", port, ": ", response.substr(0, 80)));

@@ -7,7 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
 #include "server/status_util.h"
-#include "tests/server/http_exchange.h"
+#include "tests/http_exchange.h"
 #include "tests/test_util.h"
 
 namespace walkgen {

@@ -20,7 +20,7 @@
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
 #include "server/server.h"
-#include "tests/server/http_exchange.h"
+#include "tests/http_exchange.h"
 #include "tests/server/test_model.h"
 #include "tests/test_util.h"
 #include "walkgen/v1/walkgen.grpc.pb.h"

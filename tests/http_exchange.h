@@ -1,10 +1,11 @@
-// A raw HTTP exchange with the metrics endpoint, for the server suites: no HTTP client
-// library, so malformed and oversized requests can be sent as they are.
+// A raw HTTP exchange with a metrics endpoint, for the server and deployment suites: no
+// HTTP client library, so malformed and oversized requests can be sent as they are.
 #pragma once
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <unistd.h>
 
 #include <string>
@@ -12,9 +13,13 @@
 namespace walkgen::testing {
 
 // Sends `request` to 127.0.0.1:port as it is and returns everything the server answers
-// until it closes the connection ("connect failed" when nothing listens).
+// until it closes the connection, or 5 s pass without data ("connect failed" when nothing
+// listens).
 inline std::string HttpExchange(int port, const std::string& request) {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  if (fd < 0) return "connect failed";
+  timeval timeout{5, 0};  // a server that never answers must not hang the suite
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof(timeout));
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<uint16_t>(port));
