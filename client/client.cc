@@ -109,6 +109,21 @@ WalkGenClient::WalkGenClient(Options options, std::shared_ptr<grpc::Channel> cha
 
 WalkGenClient::~WalkGenClient() = default;
 
+namespace {
+
+// The refusals worth another attempt. UNAVAILABLE: no connection, or a server refusing
+// calls while it shuts down. CANCELLED that this client did not ask for (Call() checks its
+// token first): gRPC's C++ server cancels, instead of serving or refusing, a call that
+// reaches it in the instant between its Shutdown() and the peer seeing the GOAWAY
+// (grpc/grpc#41785). Behind a proxy that reuses upstream connections (nginx keepalive)
+// that is any call routed to a replica as it starts draining; the next attempt goes to
+// another replica or meets a closed port, and every walkgen call is safe to repeat.
+bool RetryableRefusal(grpc::StatusCode code) {
+  return code == grpc::StatusCode::UNAVAILABLE || code == grpc::StatusCode::CANCELLED;
+}
+
+}  // namespace
+
 absl::Status WalkGenClient::ToAbsl(const grpc::Status& status, bool received) const {
   const auto code = static_cast<absl::StatusCode>(status.error_code());
   const std::string& msg = status.error_message();
@@ -118,6 +133,10 @@ absl::Status WalkGenClient::ToAbsl(const grpc::Status& status, bool received) co
     if (channel_->GetState(false) == GRPC_CHANNEL_READY)
       return absl::UnavailableError(absl::StrCat("server at ", options_.target, " is unavailable: ", msg));
     return absl::UnavailableError(absl::StrCat("server unreachable at ", options_.target, ": ", msg));
+  }
+  if (code == absl::StatusCode::kCancelled && !received) {
+    return absl::CancelledError(absl::StrCat("server at ", options_.target,
+                                             " cancelled the call before answering (it was shutting down): ", msg));
   }
   if (code == absl::StatusCode::kDeadlineExceeded) {
     // Ours or the server's (it enforces the deadline we sent): the same deadline either way.
@@ -142,12 +161,11 @@ absl::Status WalkGenClient::Call(absl::string_view what, const Attempt& attempt,
     if (cancel != nullptr) cancel->Detach(&context);
     if (status.ok()) return absl::OkStatus();
     if (cancel != nullptr && cancel->cancelled()) return CancelledError();
-    const bool retry = status.error_code() == grpc::StatusCode::UNAVAILABLE && !received &&
-                       n < options_.max_attempts;
+    const bool retry = RetryableRefusal(status.error_code()) && !received && n < options_.max_attempts;
     if (!retry) {
       absl::Status st = ToAbsl(status, received);
-      if (n > 1 && st.code() == absl::StatusCode::kUnavailable)
-        st = absl::UnavailableError(absl::StrCat(st.message(), " (", what, ": ", n, " attempts)"));
+      if (n > 1 && RetryableRefusal(status.error_code()))
+        st = absl::Status(st.code(), absl::StrCat(st.message(), " (", what, ": ", n, " attempts)"));
       return st;
     }
     const absl::Duration sleep = std::min(backoff * jitter(rng), deadline - absl::Now());

@@ -14,10 +14,12 @@
 //   made from many threads at once (the channel multiplexes them).
 // - Every call has a deadline of Options::timeout from the moment it is made, covering all
 //   its attempts and backoff sleeps.
-// - UNAVAILABLE (no connection, or a server shutting down) is retried up to max_attempts
-//   with exponential backoff (initial_backoff, doubling, +-20% jitter). A stream is retried
-//   only while nothing was received on it, so callbacks never see a message twice. Nothing
-//   else is retried: RESOURCE_EXHAUSTED (queue full) is the caller's decision.
+// - UNAVAILABLE (no connection, or a server shutting down), and a CANCELLED this client did
+//   not ask for (what a gRPC server answers to a call that arrives as it starts shutting
+//   down), are retried up to max_attempts with exponential backoff (initial_backoff,
+//   doubling, +-20% jitter). A stream is retried only while nothing was received on it, so
+//   callbacks never see a message twice. Nothing else is retried: RESOURCE_EXHAUSTED
+//   (queue full) is the caller's decision.
 // - Errors are absl::Status with the server's code and message. Connection failures read
 //   "server unreachable at <target>: <gRPC detail>"; a client-side deadline reads
 //   "no complete answer from <target> within <timeout> ...".

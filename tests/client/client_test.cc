@@ -26,6 +26,7 @@ enum class Script {
   kOk,                     // header, 2 previews, final
   kUnavailableThenOk,      // UNAVAILABLE for the first `fail_first` calls
   kAlwaysUnavailable,
+  kCancelledThenOk,        // CANCELLED, as a shutting-down gRPC server does, for the first `fail_first`
   kHeaderThenUnavailable,  // a message, then UNAVAILABLE: must not be retried
   kResourceExhausted,
   kInvalidStyle,
@@ -64,6 +65,8 @@ class FakeWalkGen final : public v1::WalkGen::Service {
     const Script s = script.load();
     if (s == Script::kAlwaysUnavailable || (s == Script::kUnavailableThenOk && n <= fail_first.load()))
       return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
+    if (s == Script::kCancelledThenOk && n <= fail_first.load())
+      return grpc::Status(grpc::StatusCode::CANCELLED, "Server Shutdown");
     if (s == Script::kResourceExhausted)
       return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "queue full (256 waiting); retry later");
     if (s == Script::kInvalidStyle)
@@ -180,6 +183,21 @@ TEST_F(ClientTest, GivesUpAfterMaxAttemptsWithTheServersMessage) {
   EXPECT_STATUS(client->Synthesize(Request()), absl::StatusCode::kUnavailable,
                 "is unavailable: server is shutting down (Synthesize: 3 attempts)");
   EXPECT_EQ(fake_.calls.load(), 3);
+}
+
+TEST_F(ClientTest, RetriesACancelThatTheServerMadeBeforeAnswering) {
+  fake_.script = Script::kCancelledThenOk;
+  fake_.fail_first = 1;
+  auto client = Client();
+  ASSERT_OK(client->Synthesize(Request()));
+  EXPECT_EQ(fake_.calls.load(), 2);
+
+  fake_.calls = 0;
+  fake_.fail_first = 100;
+  auto two_tries = Client(absl::Seconds(10), 2);
+  EXPECT_STATUS(two_tries->Synthesize(Request()), absl::StatusCode::kCancelled,
+                "cancelled the call before answering (it was shutting down): Server Shutdown (Synthesize: 2 attempts)");
+  EXPECT_EQ(fake_.calls.load(), 2);
 }
 
 TEST_F(ClientTest, DoesNotRetryAStreamThatAlreadyDeliveredMessages) {
