@@ -238,12 +238,12 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   if (!o_.loss_log.empty()) {
     log = std::fopen(o_.loss_log.c_str(), step > 0 ? "a" : "w");
     if (!log) return absl::PermissionDeniedError(absl::StrCat("cannot write loss log ", o_.loss_log));
-    if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0\n");
+    if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0,vel\n");
   }
   const bool tty = o_.progress && isatty(2);
   const auto t0 = std::chrono::steady_clock::now();
   const int start_step = step;
-  double acc[6] = {0, 0, 0, 0, 0, 0};
+  double acc[7] = {0, 0, 0, 0, 0, 0, 0};
   int acc_n = 0;
   net_->train();
   const int contact_off = D - 4;
@@ -276,6 +276,17 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     // MDM's plain x0 reconstruction: it trains the high-noise steps, which the eps loss all
     // but ignores (their weight there is SNR -> 0) yet which lay out the whole walk.
     auto l_x0 = ((x0p - b.x0).pow(2) * b.mask).sum() / (valid * D);
+    // Frame-to-frame differences of x0' against the data's: the per-frame losses above let
+    // each frame's error be independent of its neighbours', which shows as jitter (samples
+    // had 1.7x the real clips' jerk). Only pairs of frames that are both inside the window.
+    torch::Tensor l_vel = torch::zeros({});
+    if (o_.w_vel > 0) {
+      const int64_t n = x0p.size(2);
+      auto pair = b.mask.narrow(2, 1, n - 1) * b.mask.narrow(2, 0, n - 1);
+      auto dp = x0p.narrow(2, 1, n - 1) - x0p.narrow(2, 0, n - 1);
+      auto dt = b.x0.narrow(2, 1, n - 1) - b.x0.narrow(2, 0, n - 1);
+      l_vel = ((dp - dt).pow(2) * pair).sum() / (pair.sum().clamp_min(1.0) * D);
+    }
     auto w = ab_.index({t}).view({-1, 1, 1});  // alpha_bar weighting of the adversarial terms
     auto c_pred = x0p.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
     auto c_true = b.x0.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
@@ -286,7 +297,8 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     if (o_.w_adv > 0) {
       l_adv = (w.view({-1}) * 0.5 * (disc_->forward(x0p, b.mask) - 1).pow(2)).mean();
     }
-    auto loss = o_.w_eps * l_eps + o_.w_x0 * l_x0 + o_.w_contact * l_contact + o_.w_root * l_root + o_.w_adv * l_adv;
+    auto loss = o_.w_eps * l_eps + o_.w_x0 * l_x0 + o_.w_contact * l_contact + o_.w_root * l_root + o_.w_adv * l_adv +
+                o_.w_vel * l_vel;
 
     const double warm = std::min(1.0, (step + 1.0) / std::max(1, o_.warmup));
     const double progress = static_cast<double>(step) / std::max(1, o_.steps);
@@ -320,6 +332,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     acc[3] += l_adv.item<double>();
     acc[4] += l_disc.item<double>();
     acc[5] += l_x0.item<double>();
+    acc[6] += l_vel.item<double>();
     ++acc_n;
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double rate = (step - start_step) / std::max(secs, 1e-9);
@@ -343,8 +356,8 @@ absl::StatusOr<TrainReport> Trainer::Run() {
                      step, o_.steps, rate, lr, acc[0], acc[5], acc[1], acc[2], acc[3], acc[4], ft, fv,
                      static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
       if (log) {
-        std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", step, secs, lr, acc[0], acc[5], acc[1],
-                     acc[2], acc[3], acc[4], ft, fv);
+        std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", step, secs, lr, acc[0], acc[5],
+                     acc[1], acc[2], acc[3], acc[4], ft, fv, acc[6]);
         std::fflush(log);
       }
       report.last_eps = acc[0];
@@ -384,7 +397,7 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (!(o.lr > 0)) return absl::InvalidArgumentError("lr: must be > 0");
   if (o.resume && !o.init_path.empty())
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
-  if (o.w_eps < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0)
+  if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)
     return absl::InvalidArgumentError("loss weights must be >= 0");
   ASSIGN_OR_RETURN(std::vector<ClipInfo> all, IndexDataset(o.data_dir));
   std::vector<ClipInfo> chosen;

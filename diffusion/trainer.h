@@ -7,6 +7,7 @@
 //    + w_contact * ||contacts(x0') - contacts(x0)||^2
 //    + w_root * ||root_path(x0') - root_path(x0)||^2        (cm -> m)
 //    + w_adv * ab_t * 1/2 ||D(x0') - 1||^2                   (generator's LSGAN term)
+//    + w_vel * ||diff_t(x0') - diff_t(x0)||^2                (frame-to-frame changes)
 // and the discriminator D is trained on ab_t * (1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2).
 // The adversarial terms are weighted by alpha_bar_t: at high noise x0' is necessarily a
 // blurred mean, and asking D to find it unrealistic there is meaningless.
@@ -39,7 +40,7 @@ struct TrainOptions {
   double grad_clip = 1.0;
   double ema_decay = 0.999;
   double cond_drop = 0.1;  // probability of dropping content, and independently style
-  double w_eps = 1.0, w_x0 = 1.0, w_contact = 1.0, w_root = 1.0, w_adv = 0.05;
+  double w_eps = 1.0, w_x0 = 1.0, w_contact = 1.0, w_root = 1.0, w_adv = 0.05, w_vel = 0.0;
   uint64_t seed = 1;
   int max_clips = 0;  // > 0: use only that many clips (smoke tests)
   int threads = 2;

@@ -186,9 +186,11 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   } else {
     s.content = -1;
   }
-  if (!std::isfinite(r.strength()) || r.strength() <= 0.0f || r.strength() > 1.0f)
-    return FieldError("strength", absl::StrCat("must be in (0, 1], got ", r.strength()));
-  s.strength = r.strength();
+  if (r.has_strength()) {
+    if (!std::isfinite(r.strength()) || r.strength() <= 0.0f || r.strength() > 1.0f)
+      return FieldError("strength", absl::StrCat("must be in (0, 1], got ", r.strength()));
+    s.strength = r.strength();
+  }  // else TransferSpec's default
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits, kTransferDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));

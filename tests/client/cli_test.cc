@@ -418,6 +418,12 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
                        Path("out2.bvh")});
   EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
   EXPECT_TRUE(absl::StrContains(bad.err, "strength")) << bad.err;
+  // Without --strength the server's default applies, and the header reports it.
+  const CliRun dflt = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "-o", Path("out.json")});
+  ASSERT_EQ(dflt.exit_code, 0) << Describe(dflt);
+  std::ifstream json(Path("out.json"));
+  const std::string text((std::istreambuf_iterator<char>(json)), std::istreambuf_iterator<char>());
+  EXPECT_TRUE(absl::StrContains(text, "\"strength\": 0.7")) << text.substr(0, 400);
 }
 
 TEST_F(CliTest, PreviewPngsHaveTheDocumentedSize) {

@@ -213,6 +213,12 @@ TEST(ResolveTransfer, ParsesAValidBvh) {
   v1::TransferRequest req = ValidTransfer();
   req.set_content("walk-back");
   EXPECT_EQ(ResolveTransfer(req, TestInfo(), {})->spec.content, 3);
+  // Unset strength: the served default, where the shipped model shows the new style.
+  req.clear_strength();
+  r = ResolveTransfer(req, TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_FLOAT_EQ(r->spec.strength, 0.7f);
+  EXPECT_FLOAT_EQ(r->spec.strength, TransferSpec{}.strength);
 }
 
 TEST(ResolveTransfer, BvhErrors) {
