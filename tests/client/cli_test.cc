@@ -467,7 +467,7 @@ TEST_F(CliTest, ProgressAppearsOnATerminalOnly) {
 }
 
 
-// The "Use it from a game server" example from docs/usage.md, verbatim except for the
+// The "Use it from a game server" example from README.md, verbatim except for the
 // target, compiled and run against the test server.
 namespace usage_example {
 std::string g_usage_target;
