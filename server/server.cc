@@ -8,6 +8,7 @@
 #include <grpcpp/security/server_credentials.h>
 #include <grpcpp/server_builder.h>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "motion/status_macros.h"
@@ -96,6 +97,12 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   if (!options.tls_cert_path.empty()) {
     ASSIGN_OR_RETURN(std::string cert, ReadFile("tls certificate", options.tls_cert_path));
     ASSIGN_OR_RETURN(std::string key, ReadFile("tls key", options.tls_key_path));
+    // gRPC only reports a bad pair as a failure to listen; catch the swapped or wrong files
+    // here, where the message can say which one.
+    if (!absl::StrContains(cert, "-----BEGIN CERTIFICATE-----"))
+      return absl::InvalidArgumentError(absl::StrCat("tls certificate: ", options.tls_cert_path, " has no PEM certificate"));
+    if (!absl::StrContains(key, "PRIVATE KEY-----"))
+      return absl::InvalidArgumentError(absl::StrCat("tls key: ", options.tls_key_path, " has no PEM private key"));
     grpc::SslServerCredentialsOptions ssl;
     ssl.pem_key_cert_pairs.push_back({key, cert});
     creds = grpc::SslServerCredentials(ssl);
@@ -111,8 +118,13 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   builder.SetMaxSendMessageSize(64 << 20);
   builder.SetMaxReceiveMessageSize(static_cast<int>(std::min<size_t>(2 * limits.max_bvh_bytes + (1 << 20), 1 << 30)));
   s->server_ = builder.BuildAndStart();
-  if (!s->server_ || s->port_ == 0)
+  if (!s->server_ || s->port_ == 0) {
+    if (!options.tls_cert_path.empty())
+      return absl::UnavailableError(absl::StrCat("cannot listen on '", options.listen, "' with TLS: is the address ",
+                                                 "free, and does the key ", options.tls_key_path,
+                                                 " belong to the certificate ", options.tls_cert_path, "?"));
     return absl::UnavailableError(absl::StrCat("cannot listen on '", options.listen, "'"));
+  }
   s->options_ = std::move(options);
   s->SetServing(false);
 

@@ -130,34 +130,42 @@ PngSize ReadPngSize(const std::string& path) {
   return s;
 }
 
+// A small random model on the catalog's skeleton (fast enough for a CLI run per test).
+absl::StatusOr<std::shared_ptr<MotionModel>> CliTestModel() {
+  const v1::Catalog cat = testing::TestCatalog();
+  ASSIGN_OR_RETURN(Skeleton sk, SkeletonFromCatalog(cat));
+  ASSIGN_OR_RETURN(FeatureSpec spec, FeatureSpec::ForSkeleton(sk));
+  NormStats stats;
+  stats.mean.assign(spec.Dim(), 0.0f);
+  stats.std.assign(spec.Dim(), 1.0f);
+  stats.mean[0] = 90;  // root height, so the figures stand on the floor
+  // Contacts around the planted threshold, so foot locking has steps to lock.
+  for (int c = 0; c < 4; ++c) stats.mean[spec.ContactOffset() + c] = 0.55f;
+  ModelConfig config;
+  config.base_channels = 16;
+  config.blocks_per_level = 1;
+  config.embed_dim = 16;
+  config.diffusion_steps = 10;
+  ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::CreateRandom(config, sk, stats, 1));
+  return std::shared_ptr<MotionModel>(std::move(model));
+}
+
+ServerOptions CliServerOptions(std::shared_ptr<MotionModel> model) {
+  ServerOptions options;
+  options.listen = "127.0.0.1:0";
+  options.model = std::move(model);
+  options.threads = 1;
+  options.metrics_port = -1;
+  options.grace = absl::Seconds(2);
+  return options;
+}
+
 class CliTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    const v1::Catalog cat = testing::TestCatalog();
-    absl::StatusOr<Skeleton> sk = SkeletonFromCatalog(cat);
-    ASSERT_OK(sk);
-    absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(*sk);
-    ASSERT_OK(spec);
-    NormStats stats;
-    stats.mean.assign(spec->Dim(), 0.0f);
-    stats.std.assign(spec->Dim(), 1.0f);
-    stats.mean[0] = 90;  // root height, so the figures stand on the floor
-    // Contacts around the planted threshold, so foot locking has steps to lock.
-    for (int c = 0; c < 4; ++c) stats.mean[spec->ContactOffset() + c] = 0.55f;
-    ModelConfig config;
-    config.base_channels = 16;
-    config.blocks_per_level = 1;
-    config.embed_dim = 16;
-    config.diffusion_steps = 10;
-    absl::StatusOr<std::unique_ptr<MotionModel>> model = MotionModel::CreateRandom(config, *sk, stats, 1);
+    absl::StatusOr<std::shared_ptr<MotionModel>> model = CliTestModel();
     ASSERT_OK(model);
-    ServerOptions options;
-    options.listen = "127.0.0.1:0";
-    options.model = std::shared_ptr<MotionModel>(*std::move(model));
-    options.threads = 1;
-    options.metrics_port = -1;
-    options.grace = absl::Seconds(2);
-    absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(options);
+    absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(CliServerOptions(*model));
     ASSERT_OK(server);
     server_ = server->release();
   }
@@ -466,6 +474,52 @@ TEST_F(CliTest, ProgressAppearsOnATerminalOnly) {
   EXPECT_FALSE(absl::StrContains(pipe.out, "\r")) << pipe.out;
 }
 
+// A server started with --tls_cert/--tls_key answers the CLI over TLS when the CLI trusts
+// its certificate (tests/client/testdata: self-signed for localhost and 127.0.0.1), and
+// refuses plaintext and untrusted clients with a clear "unreachable" exit.
+TEST_F(CliTest, TlsServerAnswersClientsThatTrustItsCertificate) {
+  const std::string data = WALKGEN_SOURCE_DIR "/tests/client/testdata/";
+  absl::StatusOr<std::shared_ptr<MotionModel>> model = CliTestModel();
+  ASSERT_OK(model);
+  ServerOptions options = CliServerOptions(*model);
+  options.tls_cert_path = data + "tls-test.crt";
+  options.tls_key_path = data + "tls-test.key";
+  absl::StatusOr<std::unique_ptr<WalkGenServer>> tls = WalkGenServer::Start(options);
+  ASSERT_OK(tls);
+  const std::string target = absl::StrCat("127.0.0.1:", (*tls)->port());
+
+  const CliRun catalog = RunCli({"--server", target, "--tls-roots", options.tls_cert_path, "catalog"}, dir_);
+  ASSERT_EQ(catalog.exit_code, 0) << Describe(catalog);
+  EXPECT_TRUE(absl::StrContains(catalog.out, Content())) << catalog.out;
+  const CliRun synth = RunCli({"--server", target, "--tls-roots", options.tls_cert_path, "synth", "--content",
+                               Content(), "--style", Style(), "--frames", "24", "--seed", "3", "-o", Path("tls.bvh")},
+                              dir_);
+  ASSERT_EQ(synth.exit_code, 0) << Describe(synth);
+  absl::StatusOr<BvhClip> clip = ReadBvhFile(Path("tls.bvh"));
+  ASSERT_OK(clip);
+  EXPECT_EQ(clip->motion.num_frames, 24);
+
+  const CliRun plain = RunCli({"--server", target, "--timeout", "3", "catalog"}, dir_);
+  EXPECT_EQ(plain.exit_code, 3) << Describe(plain);
+  EXPECT_TRUE(absl::StrContains(plain.err, target)) << plain.err;
+  // Another self-signed certificate (the system roots here) does not vouch for this one.
+  const CliRun untrusted = RunCli({"--server", target, "--timeout", "3", "--tls", "catalog"}, dir_);
+  EXPECT_EQ(untrusted.exit_code, 3) << Describe(untrusted);
+  const CliRun no_roots = RunCli({"--server", target, "--tls-roots", Path("none.pem"), "catalog"}, dir_);
+  EXPECT_NE(no_roots.exit_code, 0) << Describe(no_roots);
+  EXPECT_TRUE(absl::StrContains(no_roots.err, "none.pem")) << no_roots.err;
+
+  // A broken key, or the files swapped, fail the start with a message that names them.
+  const std::string cert = options.tls_cert_path, key = options.tls_key_path;
+  options.tls_key_path = Path("other.key");
+  std::ofstream(options.tls_key_path) << "-----BEGIN PRIVATE KEY-----\nAAAA\n-----END PRIVATE KEY-----\n";
+  EXPECT_STATUS(WalkGenServer::Start(options), absl::StatusCode::kUnavailable,
+                absl::StrCat("with TLS: is the address free, and does the key ", Path("other.key")));
+  options.tls_cert_path = key;
+  options.tls_key_path = cert;
+  EXPECT_STATUS(WalkGenServer::Start(options), absl::StatusCode::kInvalidArgument,
+                absl::StrCat("tls certificate: ", key, " has no PEM certificate"));
+}
 
 // The "Use it from a game server" example from README.md, verbatim except for the
 // target, compiled and run against the test server.
