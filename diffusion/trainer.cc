@@ -365,6 +365,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
       report.last_root = acc[2];
       report.last_adv = acc[3];
       report.last_disc = acc[4];
+      report.last_vel = acc[6];
       for (double& a : acc) a = 0;
       acc_n = 0;
     }

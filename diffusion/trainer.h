@@ -56,7 +56,7 @@ struct TrainReport {
   // x0 reconstruction error on a fixed batch (fixed windows, noise and steps) before and
   // after training: the honest "did it learn" signal, free of minibatch noise.
   double fixed_batch_loss_before = 0, fixed_batch_loss_after = 0;
-  double last_eps = 0, last_contact = 0, last_root = 0, last_adv = 0, last_disc = 0;
+  double last_eps = 0, last_contact = 0, last_root = 0, last_adv = 0, last_disc = 0, last_vel = 0;
 };
 
 absl::StatusOr<TrainReport> Train(const TrainOptions& options);

@@ -20,6 +20,9 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.init_path = ::testing::TempDir() + "/some.pt";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "init");
   o.resume = false;
+  o.w_vel = -1;
+  EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "loss weights");
+  o.w_vel = 0;
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
 }
@@ -45,6 +48,7 @@ TEST(TrainerTest, SmokeRunLowersTheLoss) {
   o.model.base_channels = 32;
   o.model.embed_dim = 32;
   o.model.blocks_per_level = 1;
+  o.w_vel = 1;
   absl::StatusOr<TrainReport> r = Train(o);
   ASSERT_OK(r);
   EXPECT_EQ(r->steps_done, 30);
@@ -53,6 +57,7 @@ TEST(TrainerTest, SmokeRunLowersTheLoss) {
   EXPECT_GT(r->last_contact, 0.0);
   EXPECT_GT(r->last_root, 0.0);
   EXPECT_GT(r->last_disc, 0.0);
+  EXPECT_GT(r->last_vel, 0.0);
   absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::Load(o.out_path);
   ASSERT_OK(m);
 
