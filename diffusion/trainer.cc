@@ -277,8 +277,9 @@ absl::StatusOr<TrainReport> Trainer::Run() {
     // but ignores (their weight there is SNR -> 0) yet which lay out the whole walk.
     auto l_x0 = ((x0p - b.x0).pow(2) * b.mask).sum() / (valid * D);
     // Frame-to-frame differences of x0' against the data's: the per-frame losses above let
-    // each frame's error be independent of its neighbours', which shows as jitter (samples
-    // had 1.7x the real clips' jerk). Only pairs of frames that are both inside the window.
+    // each frame's error be independent of its neighbours'. Tried against the samples' jitter
+    // (1.7x the real clips' jerk): at weight 1 it left the jitter unchanged (models/EVAL.md),
+    // so it is off by default. Only pairs of frames that are both inside the window count.
     torch::Tensor l_vel = torch::zeros({});
     if (o_.w_vel > 0) {
       const int64_t n = x0p.size(2);

@@ -28,7 +28,7 @@ ABSL_FLAG(double, w_x0, 1.0, "weight of the x0 reconstruction MSE");
 ABSL_FLAG(double, w_contact, 1.0, "weight of the foot-contact loss");
 ABSL_FLAG(double, w_root, 1.0, "weight of the root-position loss");
 ABSL_FLAG(double, w_adv, 0.05, "weight of the LSGAN generator loss (0 disables the discriminator)");
-ABSL_FLAG(double, w_vel, 0.0, "weight of the frame-to-frame difference MSE on x0' (against jitter)");
+ABSL_FLAG(double, w_vel, 0.0, "weight of the frame-to-frame difference MSE on x0' (0: off; see models/EVAL.md)");
 ABSL_FLAG(uint64_t, seed, 1, "random seed (the run is deterministic given it)");
 ABSL_FLAG(int, max_clips, 0, "use only this many clips (0 = all)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
