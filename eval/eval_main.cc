@@ -38,6 +38,7 @@ ABSL_FLAG(int, transfer_clips, 20, "validation clips used for style transfer");
 ABSL_FLAG(std::string, strengths, "0.3,0.5,0.7,1.0", "style-transfer strengths");
 ABSL_FLAG(std::string, transfer_sampler, "ddim",
           "sampler for style transfer: ddim (round(20 x strength) steps) or ddpm (round(100 x strength))");
+ABSL_FLAG(int, transfer_seeds, 2, "seeds per style transfer (2+: the report gives the spread between them)");
 ABSL_FLAG(double, transfer_guidance, walkgen::TransferSpec{}.guidance,
           "guidance for style transfer (default: the service's default for Transfer)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
@@ -84,6 +85,7 @@ int main(int argc, char** argv) {
   o.diversity_pairs = absl::GetFlag(FLAGS_diversity_pairs);
   o.multimodality_pairs = absl::GetFlag(FLAGS_multimodality_pairs);
   o.transfer = absl::GetFlag(FLAGS_transfer);
+  o.transfer_seeds = absl::GetFlag(FLAGS_transfer_seeds);
   o.transfer_clips = absl::GetFlag(FLAGS_transfer_clips);
   o.transfer_guidance = static_cast<float>(absl::GetFlag(FLAGS_transfer_guidance));
 

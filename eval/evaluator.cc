@@ -204,6 +204,8 @@ absl::Status CheckOptions(const EvalOptions& o) {
   if (o.diversity_pairs < 1 || o.multimodality_pairs < 1)
     return absl::InvalidArgumentError("diversity_pairs and multimodality_pairs must be positive");
   if (o.transfer && o.transfer_clips < 1) return absl::InvalidArgumentError("transfer_clips: must be at least 1");
+  if (o.transfer && (o.transfer_seeds < 1 || o.transfer_seeds > 16))
+    return absl::InvalidArgumentError("transfer_seeds: must be in [1, 16]");
   for (float s : o.strengths)
     if (!(s > 0 && s <= 1)) return absl::InvalidArgumentError(absl::StrCat("strengths: ", s, " is not in (0, 1]"));
   // Before minutes of data loading and sampling, not at the first decode.
@@ -535,17 +537,20 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
       for (int st : val_styles) {
         if (st == real_val.labels[k].style) continue;
         for (size_t si = 0; si < o.strengths.size(); ++si) {
-          TransferSpec t;
-          t.input = input;
-          t.style = model_style[st];
-          t.content = model_content[real_val.labels[k].content];
-          t.strength = o.strengths[si];
-          t.seed = (o.seed << 32) ^ (static_cast<uint64_t>(k) << 12) ^ (static_cast<uint64_t>(st) << 4) ^ si;
-          t.sampler = o.transfer_sampler;
-          t.guidance = o.transfer_guidance;
-          ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model->NewTransferJob(t));
-          jobs.push_back(std::move(job));
-          meta.push_back({k, st, static_cast<int>(si)});
+          for (int rep = 0; rep < o.transfer_seeds; ++rep) {
+            TransferSpec t;
+            t.input = input;
+            t.style = model_style[st];
+            t.content = model_content[real_val.labels[k].content];
+            t.strength = o.strengths[si];
+            t.seed = (o.seed << 32) ^ (static_cast<uint64_t>(rep) << 24) ^ (static_cast<uint64_t>(k) << 12) ^
+                     (static_cast<uint64_t>(st) << 4) ^ si;
+            t.sampler = o.transfer_sampler;
+            t.guidance = o.transfer_guidance;
+            ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model->NewTransferJob(t));
+            jobs.push_back(std::move(job));
+            meta.push_back({k, st, static_cast<int>(si)});
+          }
         }
         // The untouched input, scored against the same target: the chance-level reference.
         Cell& c = cells.back();
@@ -555,8 +560,8 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
         c.content += real_val.classes[k].content == real_val.labels[k].content;
       }
     }
-    log(absl::StrFormat("style transfer: %d jobs (%d clips x other validation styles x %d strengths)", jobs.size(),
-                        clips.size(), o.strengths.size()));
+    log(absl::StrFormat("style transfer: %d jobs (%d clips x other validation styles x %d strengths x %d seeds)",
+                        jobs.size(), clips.size(), o.strengths.size(), o.transfer_seeds));
     std::vector<Features> out_features(jobs.size());
     std::vector<double> deviation(jobs.size());
     Progress progress(o, "  transfer");
@@ -580,11 +585,34 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
       c.source += cls[i].style == src.style;
       c.content += cls[i].content == src.content;
     }
-    absl::StrAppend(&md, "\n## Style transfer (", clips.size(), " validation clips x every other validation style, ",
+    // Seed spread per strength: the mean classifier-embedding distance between the seeds of
+    // one (clip, target) transfer, i.e. Multimodality with that pair as the condition.
+    std::vector<double> spread(o.strengths.size(), 0.0);
+    if (o.transfer_seeds > 1) {
+      for (size_t si = 0; si < o.strengths.size(); ++si) {
+        FeatureRows rows;
+        std::vector<int> group;
+        for (size_t i = 0; i < cls.size(); ++i) {
+          if (meta[i].strength != static_cast<int>(si)) continue;
+          rows.push_back(cls[i].embedding);
+          group.push_back(meta[i].clip * 1000 + meta[i].target);
+        }
+        spread[si] = Multimodality(rows, group, o.multimodality_pairs, o.seed + 7);
+      }
+    }
+    absl::StrAppend(&md, "\n## Style transfer (", clips.size(), " validation clips x every other validation style x ",
+                    o.transfer_seeds, o.transfer_seeds == 1 ? " seed, " : " seeds, ",
                     o.transfer_sampler == SamplerKind::kDdpm ? "DDPM" : "DDIM",
                     absl::StrFormat(", guidance %.2f)\n\n", o.transfer_guidance));
+    if (o.transfer_seeds > 1)
+      absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o.transfer_seeds,
+                      " seeds of one (clip, target style) transfer. A deterministic transfer method gives one "
+                      "answer per input and style, a spread of 0; for scale, the spread between real clips of "
+                      "one condition (Multimodality above) is ",
+                      Num(real.multimodality), ".\n\n");
     absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Target style recognised | "
-                         "Source style still recognised | Content recognised |\n|---|---|---|---|---|---|\n");
+                         "Source style still recognised | Content recognised | Seed spread |\n"
+                         "|---|---|---|---|---|---|---|\n");
     auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
     for (size_t si = 0; si <= o.strengths.size(); ++si) {
       const Cell& c = cells[si];
@@ -592,7 +620,7 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
       absl::StrAppend(&md, "| ", name, " | ", c.count, " | ",
                       si < o.strengths.size() && c.count ? absl::StrFormat("%.1f", c.deviation / c.count) : "0",
                       " | ", pct(c.target, c.count), " | ", pct(c.source, c.count), " | ", pct(c.content, c.count),
-                      " |\n");
+                      " | ", si < o.strengths.size() && o.transfer_seeds > 1 ? Num(spread[si]) : "-", " |\n");
     }
   }
   absl::StrAppend(&md, absl::StrFormat("\nTotal evaluation time: %.0f s.\n", Seconds(t0)));

@@ -1,5 +1,6 @@
 // The whole pipeline on the real clips with a random tiny model and a barely trained
 // classifier: checks the report's structure and determinism, not model quality.
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 
@@ -51,8 +52,17 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
        {"| Style accuracy | ", "| Content accuracy | ", "| Fréchet distance", "| Diversity | ", "| Multimodality | ",
         "| Foot skating: contact frames > 10 cm/s | ", "| Jitter (cm/s^3) | ", "Generated ddim-2", "Generated ddim-1",
         "conditions evaluated (2): walk/normal, walk/active", "## Style transfer (1 validation clips",
-        "| input (none) | "})
+        "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | "})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
+  {
+    // Two seeds of the same transfer differ: the strength row's last cell is a positive spread.
+    const size_t row = report->find("| 0.30 | ");
+    ASSERT_NE(row, std::string::npos) << *report;
+    const std::string line = report->substr(row, report->find('\n', row) - row);
+    const size_t last = line.rfind(" | ", line.size() - 3);
+    const double spread = std::atof(line.substr(last + 3).c_str());
+    EXPECT_GT(spread, 0.0) << line;
+  }
   EXPECT_TRUE(fs::exists(o.classifier_path));
 
   // Same options, cached classifier: the same report apart from the timing lines.

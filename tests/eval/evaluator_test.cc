@@ -76,6 +76,10 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
   o.strengths = {0.0f};
   EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "strengths");
   o = options_;
+  o.transfer = true;
+  o.transfer_seeds = 0;
+  EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "transfer_seeds");
+  o = options_;
   o.decode.foot_lock.threshold = 1.5;
   EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "foot lock threshold");
   o.decode.lock_feet = false;  // not decoding with it: the options do not matter (the run
