@@ -66,7 +66,8 @@ exit codes:
   1    a local file could not be read or written (missing, unparseable, no permission)
   2    invalid arguments: a bad command line, or the server rejected the request
        (the server's message is shown, e.g. an unknown style)
-  3    server unreachable or unavailable, or no answer within --timeout
+  3    server unreachable or unavailable (also: it cancelled the call while shutting
+       down, after retries), or no answer within --timeout
   4    server busy (its queue is full; retry later)
   5    any other server error
   130  interrupted (Ctrl-C); the server drops the request
@@ -236,6 +237,9 @@ class Options {
 // ---------------------------------------------------------------------------------------
 // Errors and exits
 
+std::atomic<bool> g_interrupted{false};
+extern "C" void OnSigint(int) { g_interrupted.store(true); }
+
 int ExitCodeFor(const absl::Status& st) {
   switch (st.code()) {
     case absl::StatusCode::kInvalidArgument:
@@ -249,7 +253,8 @@ int ExitCodeFor(const absl::Status& st) {
     case absl::StatusCode::kResourceExhausted:
       return kExitBusy;
     case absl::StatusCode::kCancelled:
-      return kExitInterrupted;
+      // Ours only after Ctrl-C; otherwise the server cancelled (it was shutting down).
+      return g_interrupted.load() ? kExitInterrupted : kExitUnreachable;
     default:
       return kExitServer;
   }
@@ -273,8 +278,6 @@ int FailServer(const absl::Status& st) {
   return Fail(code, st.message());
 }
 
-std::atomic<bool> g_interrupted{false};
-extern "C" void OnSigint(int) { g_interrupted.store(true); }
 
 // Forwards Ctrl-C to a cancel token (a signal handler may not take the token's mutex).
 class InterruptWatcher {

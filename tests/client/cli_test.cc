@@ -10,11 +10,15 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <grpcpp/server_builder.h>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
@@ -63,8 +67,10 @@ int WaitExit(pid_t pid) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
-// stdout and stderr go to files (not terminals), as in a script or CI.
-CliRun RunCli(const std::vector<std::string>& args, const std::string& scratch) {
+// stdout and stderr go to files (not terminals), as in a script or CI. `while_running`, if
+// given, gets the CLI's pid before the wait (to signal it).
+CliRun RunCli(const std::vector<std::string>& args, const std::string& scratch,
+              const std::function<void(pid_t)>& while_running = nullptr) {
   const std::string out_path = scratch + "/stdout", err_path = scratch + "/stderr";
   std::vector<char*> argv = Argv(args);
   const pid_t pid = fork();
@@ -77,6 +83,7 @@ CliRun RunCli(const std::vector<std::string>& args, const std::string& scratch) 
     _exit(127);
   }
   CliRun r;
+  if (while_running && pid > 0) while_running(pid);
   r.exit_code = WaitExit(pid);
   r.out = ReadFile(out_path);
   r.err = ReadFile(err_path);
@@ -519,6 +526,57 @@ TEST_F(CliTest, TlsServerAnswersClientsThatTrustItsCertificate) {
   options.tls_key_path = cert;
   EXPECT_STATUS(WalkGenServer::Start(options), absl::StatusCode::kInvalidArgument,
                 absl::StrCat("tls certificate: ", key, " has no PEM certificate"));
+}
+
+// A server that cancels every catalog call, as gRPC's does to calls that arrive while it
+// shuts down, and holds every Synthesize until the client gives up on it.
+class CancellingWalkGen final : public v1::WalkGen::Service {
+ public:
+  std::atomic<int> calls{0};
+  std::atomic<bool> answer_catalog{false};
+  grpc::Status GetCatalog(grpc::ServerContext*, const v1::GetCatalogRequest*, v1::Catalog* out) override {
+    ++calls;
+    if (!answer_catalog.load()) return grpc::Status(grpc::StatusCode::CANCELLED, "Server Shutdown");
+    *out = testing::TestCatalog();
+    return grpc::Status::OK;
+  }
+  grpc::Status Synthesize(grpc::ServerContext* ctx, const v1::SynthesizeRequest*,
+                          grpc::ServerWriter<v1::SynthesizeResponse>*) override {
+    ++calls;
+    while (!ctx->IsCancelled()) absl::SleepFor(absl::Milliseconds(5));
+    return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client");
+  }
+};
+
+// Not Ctrl-C, so not "interrupted" (130): retried, then exit 3 with the server's side of it.
+TEST_F(CliTest, AServerSideCancelIsRetriedThenReportedAsUnavailable) {
+  CancellingWalkGen fake;
+  int port = 0;
+  grpc::ServerBuilder b;
+  b.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
+  b.RegisterService(&fake);
+  std::unique_ptr<grpc::Server> server = b.BuildAndStart();
+  ASSERT_NE(server, nullptr);
+  const CliRun r = RunCli({"--server", absl::StrCat("127.0.0.1:", port), "catalog"}, dir_);
+  EXPECT_EQ(r.exit_code, 3) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.err, "cancelled the call before answering (it was shutting down)")) << r.err;
+  EXPECT_FALSE(absl::StrContains(r.err, "interrupted")) << r.err;
+  EXPECT_EQ(fake.calls.load(), 4);  // WalkGenClient's default max_attempts
+
+  // Ctrl-C while a walk is being made: 130, "interrupted", and no retry.
+  fake.calls = 0;
+  fake.answer_catalog = true;
+  const CliRun ctrl_c = RunCli({"--server", absl::StrCat("127.0.0.1:", port), "synth", "--content", Content(),
+                                "--style", Style(), "--frames", "30", "-o", Path("never.bvh")},
+                               dir_, [&](pid_t pid) {
+                                 for (int i = 0; i < 1000 && fake.calls.load() < 2; ++i)
+                                   absl::SleepFor(absl::Milliseconds(5));
+                                 kill(pid, SIGINT);
+                               });
+  EXPECT_EQ(ctrl_c.exit_code, 130) << Describe(ctrl_c);
+  EXPECT_TRUE(absl::StrContains(ctrl_c.err, "interrupted")) << ctrl_c.err;
+  EXPECT_EQ(fake.calls.load(), 2);  // the catalog, then one Synthesize
+  server->Shutdown(absl::ToChronoTime(absl::Now() + absl::Seconds(1)));
 }
 
 // The "Use it from a game server" example from README.md, verbatim except for the
