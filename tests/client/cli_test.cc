@@ -18,8 +18,6 @@
 #include <string>
 #include <vector>
 
-#include <grpcpp/server_builder.h>
-
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -33,6 +31,7 @@
 #include "server/server.h"
 #include "tests/client/json_check.h"
 #include "tests/client/test_catalog.h"
+#include "tests/grpc_test_server.h"
 #include "tests/test_util.h"
 
 namespace walkgen {
@@ -552,10 +551,7 @@ class CancellingWalkGen final : public v1::WalkGen::Service {
 TEST_F(CliTest, AServerSideCancelIsRetriedThenReportedAsUnavailable) {
   CancellingWalkGen fake;
   int port = 0;
-  grpc::ServerBuilder b;
-  b.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
-  b.RegisterService(&fake);
-  std::unique_ptr<grpc::Server> server = b.BuildAndStart();
+  std::unique_ptr<grpc::Server> server = testing::StartFakeServer(&fake, &port);
   ASSERT_NE(server, nullptr);
   const CliRun r = RunCli({"--server", absl::StrCat("127.0.0.1:", port), "catalog"}, dir_);
   EXPECT_EQ(r.exit_code, 3) << Describe(r);

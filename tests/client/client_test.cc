@@ -16,6 +16,7 @@
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
 #include "tests/client/test_catalog.h"
+#include "tests/grpc_test_server.h"
 #include "tests/test_util.h"
 
 namespace walkgen {
@@ -102,10 +103,7 @@ class ClientTest : public ::testing::Test {
  protected:
   void SetUp() override {
     grpc::EnableDefaultHealthCheckService(true);
-    grpc::ServerBuilder b;
-    b.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port_);
-    b.RegisterService(&fake_);
-    server_ = b.BuildAndStart();
+    server_ = testing::StartFakeServer(&fake_, &port_);
     ASSERT_NE(server_, nullptr);
     ASSERT_GT(port_, 0);
   }
@@ -330,10 +328,7 @@ TEST_F(ClientTest, HealthFollowsTheServingStatus) {
 TEST_F(ClientTest, SpreadsCallsOverEveryAddressOfTheTarget) {
   FakeWalkGen second;
   int port2 = 0;
-  grpc::ServerBuilder b;
-  b.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port2);
-  b.RegisterService(&second);
-  std::unique_ptr<grpc::Server> server2 = b.BuildAndStart();
+  std::unique_ptr<grpc::Server> server2 = testing::StartFakeServer(&second, &port2);
   ASSERT_NE(server2, nullptr);
   WalkGenClient::Options o;
   o.target = absl::StrCat("ipv4:127.0.0.1:", port_, ",127.0.0.1:", port2);
