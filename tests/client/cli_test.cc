@@ -31,7 +31,9 @@
 #include "server/server.h"
 #include "tests/client/json_check.h"
 #include "tests/client/test_catalog.h"
+#include "tests/diffusion/synthetic.h"
 #include "tests/grpc_test_server.h"
+#include "tests/server/test_model.h"
 #include "tests/test_util.h"
 
 namespace walkgen {
@@ -141,27 +143,18 @@ absl::StatusOr<std::shared_ptr<MotionModel>> CliTestModel() {
   const v1::Catalog cat = testing::TestCatalog();
   ASSIGN_OR_RETURN(Skeleton sk, SkeletonFromCatalog(cat));
   ASSIGN_OR_RETURN(FeatureSpec spec, FeatureSpec::ForSkeleton(sk));
-  NormStats stats;
-  stats.mean.assign(spec.Dim(), 0.0f);
-  stats.std.assign(spec.Dim(), 1.0f);
+  NormStats stats = testing::UnitStats(spec.Dim());
   stats.mean[0] = 90;  // root height, so the figures stand on the floor
   // Contacts around the planted threshold, so foot locking has steps to lock.
   for (int c = 0; c < 4; ++c) stats.mean[spec.ContactOffset() + c] = 0.55f;
-  ModelConfig config;
-  config.base_channels = 16;
-  config.blocks_per_level = 1;
-  config.embed_dim = 16;
+  ModelConfig config = testing::TinyConfig();
   config.diffusion_steps = 10;
   ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::CreateRandom(config, sk, stats, 1));
   return std::shared_ptr<MotionModel>(std::move(model));
 }
 
 ServerOptions CliServerOptions(std::shared_ptr<MotionModel> model) {
-  ServerOptions options;
-  options.listen = "127.0.0.1:0";
-  options.model = std::move(model);
-  options.threads = 1;
-  options.metrics_port = -1;
+  ServerOptions options = testing::InProcessServerOptions(std::move(model));
   options.grace = absl::Seconds(2);
   return options;
 }

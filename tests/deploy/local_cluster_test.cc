@@ -33,6 +33,7 @@
 #include "gtest/gtest.h"
 #include "motion/features.h"
 #include "motion/status_macros.h"
+#include "tests/diffusion/synthetic.h"
 #include "tests/http_exchange.h"
 #include "tests/motion/synthetic.h"
 #include "tests/test_util.h"
@@ -65,13 +66,8 @@ bool NginxInstalled() {
 absl::Status WriteRandomModel(const std::string& path) {
   const Skeleton skeleton = testing::BandaiLikeSkeleton();
   ASSIGN_OR_RETURN(FeatureSpec spec, FeatureSpec::ForSkeleton(skeleton));
-  NormStats stats;
-  stats.mean.assign(spec.Dim(), 0.0f);
-  stats.std.assign(spec.Dim(), 1.0f);
-  ModelConfig config;
-  config.base_channels = 16;
-  config.blocks_per_level = 1;
-  config.embed_dim = 16;
+  const NormStats stats = testing::UnitStats(spec.Dim());
+  ModelConfig config = testing::TinyConfig();
   config.diffusion_steps = 8;
   ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::CreateRandom(config, skeleton, stats, 7));
   return model->Save(path);

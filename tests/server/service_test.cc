@@ -58,11 +58,7 @@ std::shared_ptr<MotionModel> SlowModel() {
 }
 
 ServerOptions TestOptions(std::shared_ptr<MotionModel> model) {
-  ServerOptions o;
-  o.listen = "127.0.0.1:0";
-  o.model = std::move(model);
-  o.threads = 1;
-  o.metrics_port = -1;
+  ServerOptions o = testing::InProcessServerOptions(std::move(model));
   o.grace = absl::Seconds(10);
   o.batching.max_batch = 16;
   o.batching.max_queue = 256;

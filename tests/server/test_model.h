@@ -1,6 +1,6 @@
 // The Bandai-Namco skeleton (joint names, parents, offsets and channels as in the dataset
-// files) and a small randomly initialised MotionModel on it, for tests that need a real
-// model and server without the trained weights or the dataset.
+// files), a small randomly initialised MotionModel on it, and in-process server options, for
+// tests that need a real model and server without the trained weights or the dataset.
 #pragma once
 
 #include <memory>
@@ -10,6 +10,8 @@
 #include "diffusion/motion_model.h"
 #include "motion/features.h"
 #include "motion/skeleton.h"
+#include "server/server.h"
+#include "tests/diffusion/synthetic.h"
 
 namespace walkgen::testing {
 
@@ -71,19 +73,26 @@ inline absl::StatusOr<std::shared_ptr<MotionModel>> MakeTestModel(const TestMode
   const Skeleton sk = BandaiNamcoSkeleton();
   absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
   if (!spec.ok()) return spec.status();
-  NormStats stats;
-  stats.mean.assign(spec->Dim(), 0.0f);
-  stats.std.assign(spec->Dim(), 1.0f);
+  NormStats stats = UnitStats(spec->Dim());
   stats.mean[0] = 90.0f;
-  ModelConfig config;
+  ModelConfig config = TinyConfig();
   config.feature_dim = spec->Dim();
-  config.base_channels = 16;
   config.embed_dim = 32;
-  config.blocks_per_level = 1;
   config.diffusion_steps = o.diffusion_steps;
   absl::StatusOr<std::unique_ptr<MotionModel>> model = MotionModel::CreateRandom(config, sk, stats, o.seed);
   if (!model.ok()) return model.status();
   return std::shared_ptr<MotionModel>(std::move(model).value());
+}
+
+// A server for in-process tests: an ephemeral 127.0.0.1 port, one compute thread, no
+// metrics endpoint; tests set the rest.
+inline ServerOptions InProcessServerOptions(std::shared_ptr<MotionModel> model) {
+  ServerOptions o;
+  o.listen = "127.0.0.1:0";
+  o.model = std::move(model);
+  o.threads = 1;
+  o.metrics_port = -1;
+  return o;
 }
 
 }  // namespace walkgen::testing
