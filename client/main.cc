@@ -623,7 +623,8 @@ int RunTransfer(Context& ctx) {
   v1::TransferRequest r;
   r.set_style(a.Get("style"));
   // Unset: the server's default (0.7, where the shipped model starts to show the new style).
-  if (a.Has("strength")) r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, 0.7f));
+  constexpr float kServerDefaultStrength = 0.7f;
+  if (a.Has("strength")) r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, kServerDefaultStrength));
   if (a.Has("content")) r.set_content(a.Get("content"));
   if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
   r.set_sampler(ParseSampler(opt));
@@ -649,7 +650,7 @@ int RunTransfer(Context& ctx) {
   absl::StatusOr<v1::Catalog> catalog = ctx.client->GetCatalog();
   if (!catalog.ok()) return FailServer(catalog.status());
   const int estimated = std::max(1, static_cast<int>(std::lround(catalog->limits().max_steps() *
-                                                                 std::clamp(r.has_strength() ? r.strength() : 0.7f, 0.0f, 1.0f))));
+                                                                 std::clamp(r.has_strength() ? r.strength() : kServerDefaultStrength, 0.0f, 1.0f))));
   const bool show = !ctx.quiet && isatty(2);
   r.set_preview_every(PreviewEvery(show, estimated));
   WalkGenClient* client = ctx.client.get();
