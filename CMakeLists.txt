@@ -23,7 +23,7 @@ pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
 # Components land one folder at a time; each folder is one library target (plus thin tools).
-foreach(component motion batching diffusion eval proto server client tools bench)
+foreach(component base motion batching diffusion eval proto server client tools bench)
   if(EXISTS ${CMAKE_SOURCE_DIR}/${component}/CMakeLists.txt)
     add_subdirectory(${component})
   endif()

@@ -47,7 +47,7 @@
 #include "client/client.h"
 #include "diffusion/motion_model.h"
 #include "motion/features.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 #include "server/server.h"
 #include "tests/diffusion/synthetic.h"
 

@@ -15,7 +15,7 @@
 #include "diffusion/model_impl.h"
 #include "motion/bvh.h"
 #include "motion/foot_lock.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 
 namespace walkgen {
 

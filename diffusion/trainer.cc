@@ -12,7 +12,7 @@
 #include "absl/strings/str_format.h"
 #include "diffusion/model_impl.h"
 #include "motion/dataset.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 
 namespace walkgen {
 namespace {

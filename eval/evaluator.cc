@@ -13,7 +13,7 @@
 #include "absl/strings/str_join.h"
 #include "eval/metrics.h"
 #include "motion/dataset.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 
 namespace walkgen::eval {
 

@@ -10,4 +10,4 @@ add_library(walkgen_motion
 )
 add_library(walkgen::motion ALIAS walkgen_motion)
 target_include_directories(walkgen_motion PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(walkgen_motion PUBLIC absl::status absl::statusor absl::strings absl::str_format absl::span)
+target_link_libraries(walkgen_motion PUBLIC walkgen::base absl::status absl::statusor absl::strings absl::str_format absl::span)

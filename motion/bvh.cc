@@ -8,8 +8,10 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_format.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
+#include "base/text.h"
 
 namespace walkgen {
 namespace {
@@ -80,31 +82,57 @@ absl::Status ErrorAt(int line, absl::string_view what) {
   return absl::InvalidArgumentError(absl::StrCat("BVH line ", line, ": ", what));
 }
 
-bool ParseDouble(absl::string_view s, double* out) {
-  if (s.empty() || s.size() > 64) return false;
-  char buf[65];
+enum class NumberError { kNone, kSyntax, kTooLong, kOutOfRange };
+
+// strtod over the whole token. Underflow (1e-320) is not an error: the value is as close to
+// zero as a double gets. Overflow (1e400) and tokens past 512 bytes are.
+NumberError ParseDouble(absl::string_view s, double* out) {
+  if (s.empty()) return NumberError::kSyntax;
+  if (s.size() > 512) return NumberError::kTooLong;
+  char buf[513];
   s.copy(buf, s.size());
   buf[s.size()] = '\0';
   char* end = nullptr;
   errno = 0;
   const double v = std::strtod(buf, &end);
-  if (end != buf + s.size() || errno == ERANGE) return false;
+  if (end != buf + s.size()) return NumberError::kSyntax;
+  // ERANGE: overflow (1e400, HUGE_VAL) or underflow (1e-320, nearly 0); "inf" and "nan" parse
+  // without it and are simply not numbers a pose can hold.
+  if (errno == ERANGE && std::abs(v) >= 1.0) return NumberError::kOutOfRange;
+  if (!std::isfinite(v)) return NumberError::kSyntax;
   *out = v;
-  return true;
+  return NumberError::kNone;
 }
 
-absl::Status ExpectNumber(Lexer* lx, double* out, absl::string_view what) {
+// Why `token` is not a usable number, for a message; `limit` bounds its magnitude.
+std::string NumberProblem(absl::string_view token, NumberError e, double limit) {
+  switch (e) {
+    case NumberError::kTooLong: return absl::StrCat("is a number of ", token.size(), " characters (at most 512)");
+    case NumberError::kOutOfRange:
+      return absl::StrCat(Quote(token), " is out of range (the limit is +-", absl::StrFormat("%g", limit), ")");
+    default: return absl::StrCat("is not a finite number: ", Quote(token));
+  }
+}
+
+// Parses a finite number no larger than `limit` in magnitude.
+NumberError ParseBounded(absl::string_view s, double limit, double* out) {
+  const NumberError e = ParseDouble(s, out);
+  if (e != NumberError::kNone) return e;
+  return std::abs(*out) <= limit ? NumberError::kNone : NumberError::kOutOfRange;
+}
+
+absl::Status ExpectNumber(Lexer* lx, double* out, absl::string_view what, double limit) {
   Token t;
   if (!lx->Next(&t)) return ErrorAt(lx->line(), absl::StrCat("file ends while reading ", what));
-  if (!ParseDouble(t.text, out) || !std::isfinite(*out))
-    return ErrorAt(t.line, absl::StrCat("expected a finite number for ", what, ", got '", t.text, "'"));
+  const NumberError e = ParseBounded(t.text, limit, out);
+  if (e != NumberError::kNone) return ErrorAt(t.line, absl::StrCat(what, " ", NumberProblem(t.text, e, limit)));
   return absl::OkStatus();
 }
 
 absl::Status ExpectWord(Lexer* lx, absl::string_view word) {
   Token t;
   if (!lx->Next(&t)) return ErrorAt(lx->line(), absl::StrCat("file ends where '", word, "' was expected"));
-  if (t.text != word) return ErrorAt(t.line, absl::StrCat("expected '", word, "', got '", t.text, "'"));
+  if (t.text != word) return ErrorAt(t.line, absl::StrCat("expected '", word, "', got ", Quote(t.text)));
   return absl::OkStatus();
 }
 
@@ -115,7 +143,7 @@ absl::StatusOr<Channel> ParseChannel(const Token& t) {
       {"Yrotation", Channel::kYrotation}, {"Zrotation", Channel::kZrotation}};
   for (const auto& [name, ch] : kNames)
     if (t.text == name) return ch;
-  return ErrorAt(t.line, absl::StrCat("unknown channel name '", t.text, "'"));
+  return ErrorAt(t.line, absl::StrCat("unknown channel name ", Quote(t.text)));
 }
 
 const char* ChannelName(Channel c) {
@@ -139,19 +167,19 @@ absl::Status ParseJointBody(Lexer* lx, int open_line, Skeleton* sk, int self, in
   Token t;
   while (true) {
     if (!lx->Next(&t))
-      return ErrorAt(lx->line(), absl::StrCat("file ends inside joint '", sk->joints[self].name,
-                                             "' (unbalanced braces: '{' opened on line ", open_line, ")"));
+      return ErrorAt(lx->line(), absl::StrCat("file ends inside joint ", Quote(sk->joints[self].name),
+                                             " (unbalanced braces: '{' opened on line ", open_line, ")"));
     if (t.text == "}") break;
     if (t.text == "OFFSET") {
       Vec3& o = sk->joints[self].offset;
-      RETURN_IF_ERROR(ExpectNumber(lx, &o.x, "OFFSET x"));
-      RETURN_IF_ERROR(ExpectNumber(lx, &o.y, "OFFSET y"));
-      RETURN_IF_ERROR(ExpectNumber(lx, &o.z, "OFFSET z"));
+      RETURN_IF_ERROR(ExpectNumber(lx, &o.x, "OFFSET x", limits.max_abs_value));
+      RETURN_IF_ERROR(ExpectNumber(lx, &o.y, "OFFSET y", limits.max_abs_value));
+      RETURN_IF_ERROR(ExpectNumber(lx, &o.z, "OFFSET z", limits.max_abs_value));
       saw_offset = true;
     } else if (t.text == "CHANNELS") {
       if (saw_channels) return ErrorAt(t.line, "second CHANNELS line in one joint");
       double n;
-      RETURN_IF_ERROR(ExpectNumber(lx, &n, "the channel count"));
+      RETURN_IF_ERROR(ExpectNumber(lx, &n, "the channel count", 1e15));
       if (n != std::floor(n) || n < 0 || n > 6)
         return ErrorAt(t.line, absl::StrCat("channel count must be 0 to 6, got ", n));
       for (int i = 0; i < static_cast<int>(n); ++i) {
@@ -159,7 +187,7 @@ absl::Status ParseJointBody(Lexer* lx, int open_line, Skeleton* sk, int self, in
         if (!lx->Next(&c)) return ErrorAt(lx->line(), "file ends inside CHANNELS");
         ASSIGN_OR_RETURN(Channel ch, ParseChannel(c));
         for (Channel prev : sk->joints[self].channels)
-          if (prev == ch) return ErrorAt(c.line, absl::StrCat("channel '", c.text, "' listed twice"));
+          if (prev == ch) return ErrorAt(c.line, absl::StrCat("channel ", Quote(c.text), " listed twice"));
         sk->joints[self].channels.push_back(ch);
       }
       saw_channels = true;
@@ -169,7 +197,7 @@ absl::Status ParseJointBody(Lexer* lx, int open_line, Skeleton* sk, int self, in
       if (sk->NumJoints() >= limits.max_joints)
         return ErrorAt(t.line, absl::StrCat("more than ", limits.max_joints, " joints"));
       if (sk->Find(name.text) >= 0)
-        return ErrorAt(name.line, absl::StrCat("duplicate joint name '", name.text, "'"));
+        return ErrorAt(name.line, absl::StrCat("duplicate joint name ", Quote(name.text)));
       Joint j;
       j.name = std::string(name.text);
       j.parent = self;
@@ -181,24 +209,24 @@ absl::Status ParseJointBody(Lexer* lx, int open_line, Skeleton* sk, int self, in
       RETURN_IF_ERROR(ExpectWord(lx, "{"));
       RETURN_IF_ERROR(ExpectWord(lx, "OFFSET"));
       Vec3& e = sk->joints[self].end_site;
-      RETURN_IF_ERROR(ExpectNumber(lx, &e.x, "End Site x"));
-      RETURN_IF_ERROR(ExpectNumber(lx, &e.y, "End Site y"));
-      RETURN_IF_ERROR(ExpectNumber(lx, &e.z, "End Site z"));
+      RETURN_IF_ERROR(ExpectNumber(lx, &e.x, "End Site x", limits.max_abs_value));
+      RETURN_IF_ERROR(ExpectNumber(lx, &e.y, "End Site y", limits.max_abs_value));
+      RETURN_IF_ERROR(ExpectNumber(lx, &e.z, "End Site z", limits.max_abs_value));
       if (!lx->Next(&t) || t.text != "}")
         return ErrorAt(lx->line(), absl::StrCat("End Site opened on line ", line, " is not closed with '}'"));
       if (sk->joints[self].has_end_site) return ErrorAt(line, "second End Site in one joint");
       sk->joints[self].has_end_site = true;
     } else if (t.text == "MOTION") {
-      return ErrorAt(t.line, absl::StrCat("'MOTION' inside joint '", sk->joints[self].name,
-                                          "' (unbalanced braces: the joint that starts on line ",
+      return ErrorAt(t.line, absl::StrCat("'MOTION' inside joint ", Quote(sk->joints[self].name),
+                                          " (unbalanced braces: the joint that starts on line ",
                                           open_line, " is not closed)"));
     } else if (t.text == "{") {
       return ErrorAt(t.line, "unexpected '{' (unbalanced braces)");
     } else {
-      return ErrorAt(t.line, absl::StrCat("unexpected '", t.text, "' in joint '", sk->joints[self].name, "'"));
+      return ErrorAt(t.line, absl::StrCat("unexpected ", Quote(t.text), " in joint ", Quote(sk->joints[self].name)));
     }
   }
-  if (!saw_offset) return ErrorAt(t.line, absl::StrCat("joint '", sk->joints[self].name, "' has no OFFSET"));
+  if (!saw_offset) return ErrorAt(t.line, absl::StrCat("joint ", Quote(sk->joints[self].name), " has no OFFSET"));
   return absl::OkStatus();
 }
 
@@ -228,12 +256,14 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
   if (text.size() > limits.max_bytes)
     return absl::InvalidArgumentError(
         absl::StrCat("BVH is ", text.size(), " bytes; the limit is ", limits.max_bytes));
+  // Editors on Windows write a UTF-8 byte order mark; it is no part of the first keyword.
+  if (absl::StartsWith(text, "\xEF\xBB\xBF")) text.remove_prefix(3);
   Lexer lx(text);
   BvhClip clip;
   Skeleton& sk = clip.skeleton;
   Token t;
   if (!lx.Next(&t)) return ErrorAt(1, "empty file (expected 'HIERARCHY')");
-  if (t.text != "HIERARCHY") return ErrorAt(t.line, absl::StrCat("expected 'HIERARCHY', got '", t.text, "'"));
+  if (t.text != "HIERARCHY") return ErrorAt(t.line, absl::StrCat("expected 'HIERARCHY', got ", Quote(t.text)));
   if (!lx.Next(&t) || t.text != "ROOT") return ErrorAt(lx.line(), "expected 'ROOT' after HIERARCHY");
   Token name;
   if (!lx.Next(&name)) return ErrorAt(lx.line(), "file ends after ROOT");
@@ -245,10 +275,10 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
   if (!lx.Next(&t)) return ErrorAt(lx.line(), "file ends before MOTION (truncated file)");
   if (t.text == "}") return ErrorAt(t.line, "unexpected '}' (unbalanced braces)");
   if (t.text == "ROOT") return ErrorAt(t.line, "more than one ROOT is not supported");
-  if (t.text != "MOTION") return ErrorAt(t.line, absl::StrCat("expected 'MOTION', got '", t.text, "'"));
+  if (t.text != "MOTION") return ErrorAt(t.line, absl::StrCat("expected 'MOTION', got ", Quote(t.text)));
   RETURN_IF_ERROR(ExpectWord(&lx, "Frames:"));
   double frames_claim;
-  RETURN_IF_ERROR(ExpectNumber(&lx, &frames_claim, "Frames"));
+  RETURN_IF_ERROR(ExpectNumber(&lx, &frames_claim, "Frames", 1e15));
   const int frames_line = lx.line();
   if (frames_claim < 0 || frames_claim != std::floor(frames_claim))
     return ErrorAt(frames_line, absl::StrCat("Frames must be a non-negative integer, got ", frames_claim));
@@ -257,7 +287,7 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
   RETURN_IF_ERROR(ExpectWord(&lx, "Frame"));
   RETURN_IF_ERROR(ExpectWord(&lx, "Time:"));
   double frame_time;
-  RETURN_IF_ERROR(ExpectNumber(&lx, &frame_time, "Frame Time"));
+  RETURN_IF_ERROR(ExpectNumber(&lx, &frame_time, "Frame Time", 1e15));
   if (!(frame_time > 0) || frame_time > 10)
     return ErrorAt(lx.line(), absl::StrCat("Frame Time must be in (0, 10] seconds, got ", frame_time));
   lx.FinishLine();
@@ -267,6 +297,9 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
   // Memory grows with the lines actually read, never with the header's frame count.
   std::vector<double> values;
   std::vector<double> row(nch);
+  std::vector<std::pair<int, Channel>> channel_of;  // value index -> joint, channel, for messages
+  for (int j = 0; j < sk.NumJoints(); ++j)
+    for (Channel c : sk.joints[j].channels) channel_of.emplace_back(j, c);
   int frames = 0;
   absl::string_view line;
   int line_no = 0;
@@ -280,8 +313,12 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
       if (n >= nch)
         return ErrorAt(line_no, absl::StrCat("frame ", frames, " has more than the ", nch, " values the hierarchy declares"));
       double v;
-      if (!ParseDouble(f.text, &v) || !std::isfinite(v))
-        return ErrorAt(line_no, absl::StrCat("value ", n + 1, " of frame ", frames, " is not a finite number: '", f.text, "'"));
+      if (const NumberError e = ParseBounded(f.text, limits.max_abs_value, &v); e != NumberError::kNone) {
+        const auto [joint, channel] = channel_of[n];
+        return ErrorAt(line_no, absl::StrCat("frame ", frames, ", value ", n + 1, " (", Quote(sk.joints[joint].name),
+                                             " ", ChannelName(channel), ") ",
+                                             NumberProblem(f.text, e, limits.max_abs_value)));
+      }
       row[n++] = v;
     }
     if (!any) continue;  // blank lines (e.g. a trailing newline) are harmless

@@ -7,7 +7,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 
 namespace walkgen {
 namespace fs = std::filesystem;

@@ -57,13 +57,16 @@ struct Pin {
 Pin PinsFor(int channel, int joint, int num_joints, const std::vector<Vec3>& positions,
             absl::Span<const float> contacts, int frames, const FootLockOptions& o) {
   Pin pin{std::vector<double>(frames, 0.0), std::vector<Vec3>(frames)};
+  // Written as "> threshold" both times so that a NaN (neither <= nor >) counts as not
+  // planted; with "<=" in the first test a NaN once left `f` where it was, for ever.
+  auto planted = [&](int f) { return contacts[static_cast<size_t>(f) * 4 + channel] > o.threshold; };
   for (int f = 0; f < frames;) {
-    if (contacts[static_cast<size_t>(f) * 4 + channel] <= o.threshold) {
+    if (!planted(f)) {
       ++f;
       continue;
     }
     int end = f;
-    while (end < frames && contacts[static_cast<size_t>(end) * 4 + channel] > o.threshold) ++end;
+    while (end < frames && planted(end)) ++end;
     if (end - f >= o.min_contact_frames) {
       Vec3 mean;
       for (int g = f; g < end; ++g) mean = mean + positions[static_cast<size_t>(g) * num_joints + joint];
@@ -160,7 +163,15 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
                        side == 0 ? "left" : "right", " leg"));
   }
 
+  for (size_t i = 0; i < contacts.size(); ++i)
+    if (!std::isfinite(contacts[i]))
+      return absl::InvalidArgumentError(absl::StrCat("foot lock: contact ", i % 4, " of frame ", i / 4,
+                                                     " is not a finite number"));
   const std::vector<Vec3> positions = JointPositions(skeleton, *motion);
+  for (size_t i = 0; i < positions.size(); ++i)
+    if (!std::isfinite(positions[i].x) || !std::isfinite(positions[i].y) || !std::isfinite(positions[i].z))
+      return absl::InvalidArgumentError(absl::StrCat("foot lock: joint ", i % n, " of frame ", i / n,
+                                                     " has a non-finite position"));
   std::array<Pin, 4> pins;
   for (int c = 0; c < 4; ++c)
     pins[c] = PinsFor(c, spec.contact_joints[c], n, positions, contacts, frames, options);

@@ -9,7 +9,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "motion/bvh.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 
 namespace walkgen {
 namespace {

@@ -11,7 +11,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 #include "server/service.h"
 #include "spdlog/spdlog.h"
 

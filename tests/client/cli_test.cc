@@ -27,7 +27,7 @@
 #include "diffusion/motion_model.h"
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 #include "server/server.h"
 #include "tests/client/json_check.h"
 #include "tests/client/test_catalog.h"

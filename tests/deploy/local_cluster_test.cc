@@ -32,7 +32,7 @@
 #include "diffusion/motion_model.h"
 #include "gtest/gtest.h"
 #include "motion/features.h"
-#include "motion/status_macros.h"
+#include "base/status_macros.h"
 #include "tests/diffusion/synthetic.h"
 #include "tests/http_exchange.h"
 #include "tests/motion/synthetic.h"

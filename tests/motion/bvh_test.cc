@@ -368,7 +368,7 @@ TEST(BvhParse, MalformedInputNamesLineAndReason) {
       {"NaN value", ReplaceLine(20, "1 90 0 0 0 0 NaN 20 30"), 20, "not a finite number: 'NaN'"},
       {"inf value", ReplaceLine(20, "1 90 0 0 0 0 10 inf 30"), 20, "not a finite number: 'inf'"},
       {"-inf value", ReplaceLine(19, "-inf 90 0 0 0 0 10 20 30"), 19, "not a finite number: '-inf'"},
-      {"overflowing value", ReplaceLine(19, "0 1e999 0 0 0 0 10 20 30"), 19, "not a finite number: '1e999'"},
+      {"overflowing value", ReplaceLine(19, "0 1e999 0 0 0 0 10 20 30"), 19, "'1e999' is out of range"},
       {"truncated in the hierarchy", FirstLines(8), 8, "file ends inside joint 'Chest'"},
       {"truncated in the hierarchy, no final newline", FirstLines(9, false), 9, "file ends inside joint 'Chest'"},
       {"truncated in an End Site", FirstLines(11), 11, "file ends"},
@@ -572,6 +572,68 @@ TEST(BvhWrite, RoundTripRealClips) {
     ASSERT_OK(clip);
     ExpectRoundTrip(*clip);
   }
+}
+
+// Issue 10: numbers a double holds but a float does not (1e308) once became infinite
+// features; every value is bounded and the message names frame, joint and channel.
+TEST(BvhParse, ValuesOutOfRangeNameFrameJointAndChannel) {
+  for (const char* big : {"1e308", "-1e100", "1e200", "3e8"}) {
+    SCOPED_TRACE(big);
+    absl::StatusOr<BvhClip> clip = ParseBvh(ReplaceLine(20, absl::StrCat("1 90 0 0 0 0 10 ", big, " 30").c_str()));
+    ASSERT_FALSE(clip.ok());
+    EXPECT_EQ(clip.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(clip.status().message(),
+              absl::StrCat("BVH line 20: frame 1, value 8 ('Chest' Xrotation) '", big,
+                           "' is out of range (the limit is +-1e+08)"));
+  }
+  absl::StatusOr<BvhClip> offset = ParseBvh(ReplaceLine(8, "    OFFSET 0 1e308 0"));
+  ASSERT_FALSE(offset.ok());
+  EXPECT_NE(offset.status().message().find("line 8: OFFSET y '1e308' is out of range"), std::string::npos)
+      << offset.status();
+  // The bound is an option: a caller with other units may widen it.
+  BvhLimits wide;
+  wide.max_abs_value = 1e30;
+  ASSERT_OK(ParseBvh(ReplaceLine(20, "1 90 0 0 0 0 10 1e20 30"), wide));
+}
+
+TEST(BvhParse, TinyAndLongNumbersAreNumbers) {
+  // 1e-320 underflows to a denormal (strtod says ERANGE): it is as good as zero.
+  absl::StatusOr<BvhClip> tiny = ParseBvh(ReplaceLine(20, "1e-320 90 0 0 0 0 10 20 30"));
+  ASSERT_OK(tiny);
+  EXPECT_NEAR(tiny->motion.T(1, 0).x, 0.0, 1e-300);
+  // Exporters that print every digit write long numbers.
+  const std::string digits = "1." + std::string(300, '5');
+  absl::StatusOr<BvhClip> longer = ParseBvh(ReplaceLine(20, ("1 90 0 0 0 0 " + digits + " 20 30").c_str()));
+  ASSERT_OK(longer);
+  const std::string huge = "1." + std::string(600, '0');
+  absl::StatusOr<BvhClip> too_long = ParseBvh(ReplaceLine(20, ("1 90 0 0 0 0 " + huge + " 20 30").c_str()));
+  ASSERT_FALSE(too_long.ok());
+  EXPECT_NE(too_long.status().message().find("is a number of 602 characters (at most 512)"), std::string::npos)
+      << too_long.status();
+}
+
+TEST(BvhParse, SkipsAUtf8ByteOrderMark) {
+  absl::StatusOr<BvhClip> clip = ParseBvh(std::string("\xEF\xBB\xBF") + kSmall);
+  ASSERT_OK(clip);
+  EXPECT_EQ(clip->motion.num_frames, 2);
+  // Anywhere else the three bytes are visible in the message, not an invisible difference.
+  absl::StatusOr<BvhClip> twice = ParseBvh(std::string("\xEF\xBB\xBF\xEF\xBB\xBF") + kSmall);
+  ASSERT_FALSE(twice.ok());
+  EXPECT_NE(twice.status().message().find(R"(got '\xef\xbb\xbfHIERARCHY')"), std::string::npos) << twice.status();
+}
+
+TEST(BvhParse, Latin1NamesParseAndControlBytesAreEscapedInMessages) {
+  absl::StatusOr<BvhClip> latin1 = ParseBvh(ReplaceLine(6, "  JOINT Ch\xe9st"));
+  ASSERT_OK(latin1);
+  EXPECT_EQ(latin1->skeleton.joints[1].name, "Ch\xe9st");
+  // A keyword made of terminal escapes comes back as printable text.
+  absl::StatusOr<BvhClip> esc = ParseBvh(InsertAfter(8, "    \x1b[2J\x1b]0;pwned\x07"));
+  ASSERT_FALSE(esc.ok());
+  const std::string msg(esc.status().message());
+  EXPECT_EQ(msg.find('\x1b'), std::string::npos) << msg;
+  EXPECT_EQ(msg.find('\x07'), std::string::npos) << msg;
+  EXPECT_NE(msg.find(R"(unexpected '\x1b[2J\x1b]0;pwned\x07' in joint 'Chest')"), std::string::npos) << msg;
+  for (char c : msg) EXPECT_TRUE(c >= 0x20 && c < 0x7f) << "byte " << static_cast<int>(c) << " in " << msg;
 }
 
 }  // namespace

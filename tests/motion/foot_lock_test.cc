@@ -3,6 +3,8 @@
 #include <cmath>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
+
 #include "motion/features.h"
 #include "tests/motion/synthetic.h"
 #include "tests/test_util.h"
@@ -136,6 +138,25 @@ TEST_F(FootLockTest, RejectsBadInput) {
   Skeleton odd = sk_;
   odd.joints[spec_.contact_joints[1]].parent = spec_.root;
   EXPECT_STATUS(LockFeet(spec_, odd, contacts, FootLockOptions{}, &m), absl::StatusCode::kInvalidArgument, "left leg");
+}
+
+// The replica-stalling input of issue 10: a NaN contact once spun PinsFor for ever.
+TEST_F(FootLockTest, NonFiniteContactsOrPosesAreRefusedAtOnce) {
+  const int frames = 20;
+  for (float bad : {std::nanf(""), INFINITY, -INFINITY}) {
+    for (int where : {0, 7, frames * 4 - 1}) {
+      Motion m = Skating(frames);
+      std::vector<float> contacts(frames * 4, 1.0f);
+      contacts[where] = bad;
+      EXPECT_STATUS(LockFeet(spec_, sk_, contacts, FootLockOptions{}, &m), absl::StatusCode::kInvalidArgument,
+                    absl::StrCat("contact ", where % 4, " of frame ", where / 4, " is not a finite number"));
+    }
+  }
+  Motion m = Skating(frames);
+  m.T(5, spec_.root).x = std::nan("");
+  const std::vector<float> contacts(frames * 4, 1.0f);
+  EXPECT_STATUS(LockFeet(spec_, sk_, contacts, FootLockOptions{}, &m), absl::StatusCode::kInvalidArgument,
+                "of frame 5 has a non-finite position");
 }
 
 }  // namespace

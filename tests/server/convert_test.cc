@@ -234,7 +234,7 @@ TEST(ResolveTransfer, BvhErrors) {
                 absl::StrCat("bvh: ", req.bvh().size(), " bytes exceeds the limit of 1000 bytes"));
 
   req.set_bvh("HIERARCHY\nROOT joint_Root\n{\n  OFFSET 0 0 zero\n}\n");
-  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: BVH line 4: expected a finite number");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: BVH line 4: OFFSET z is not a finite number: 'zero'");
 
   // Wrong joint name.
   Skeleton renamed = BandaiNamcoSkeleton();
