@@ -1,289 +1,343 @@
 #include "server/metrics.h"
 
 #include <arpa/inet.h>
-#include <fcntl.h>
+#include <microhttpd.h>
 #include <netinet/in.h>
-#include <poll.h>
 #include <sys/socket.h>
-#include <sys/time.h>
-#include <unistd.h>
 
 #include <cerrno>
+#include <cmath>
 #include <cstring>
+#include <exception>
+#include <map>
+#include <utility>
+#include <vector>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_format.h"
+#include "absl/synchronization/mutex.h"
+#include "prometheus/counter.h"
+#include "prometheus/family.h"
+#include "prometheus/gauge.h"
+#include "prometheus/histogram.h"
+#include "prometheus/registry.h"
+#include "prometheus/text_serializer.h"
 
 namespace walkgen {
 namespace {
 
-std::string FormatDouble(double v) { return absl::StrFormat("%.9g", v); }
+using prometheus::Counter;
+using prometheus::Family;
+using prometheus::Gauge;
+using prometheus::Histogram;
+using prometheus::Labels;
 
-void Family(absl::string_view name, absl::string_view type, absl::string_view help, std::string* out) {
-  absl::StrAppend(out, "# HELP ", name, " ", help, "\n# TYPE ", name, " ", type, "\n");
+const Histogram::BucketBoundaries& BatchSizeBounds() {
+  static const Histogram::BucketBoundaries* const b = new Histogram::BucketBoundaries{1, 2, 4, 8, 16, 32, 64, 128};
+  return *b;
 }
 
-// Label values come from our own code (rpc and code names) but escape anyway.
-std::string Escape(absl::string_view v) {
-  std::string s;
-  for (char c : v) {
-    if (c == '\\' || c == '"') s.push_back('\\');
-    if (c == '\n') {
-      s += "\\n";
-      continue;
-    }
-    s.push_back(c);
-  }
-  return s;
+const Histogram::BucketBoundaries& LatencyBounds() {
+  static const Histogram::BucketBoundaries* const b = new Histogram::BucketBoundaries{
+      0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60};
+  return *b;
 }
 
-std::vector<double> LatencyBounds() {
-  return {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60};
+Labels RpcLabel(absl::string_view rpc) { return {{"rpc", std::string(rpc)}}; }
+
+// The value of the series with `labels`, 0 when it does not exist (without creating it).
+uint64_t CounterValue(Family<Counter>& family, const Labels& labels) {
+  if (!family.Has(labels)) return 0;
+  return static_cast<uint64_t>(family.Add(labels).Value());
 }
 
 }  // namespace
 
-Histogram::Histogram(std::vector<double> bounds) : bounds_(std::move(bounds)), counts_(bounds_.size() + 1, 0) {}
+struct ServerMetrics::Impl {
+  prometheus::Registry registry;
 
-void Histogram::Observe(double value) {
-  size_t i = 0;
-  while (i < bounds_.size() && value > bounds_[i]) ++i;
-  absl::MutexLock lock(&mu_);
-  ++counts_[i];
-  sum_ += value;
-  ++count_;
-}
+  Family<Counter>& requests = prometheus::BuildCounter()
+                                  .Name("walkgen_requests_total")
+                                  .Help("Calls received, by RPC.")
+                                  .Register(registry);
+  Family<Counter>& errors = prometheus::BuildCounter()
+                                .Name("walkgen_errors_total")
+                                .Help("Calls that ended with a non-OK gRPC status, by RPC and code.")
+                                .Register(registry);
+  Family<Counter>& previews_dropped =
+      prometheus::BuildCounter()
+          .Name("walkgen_previews_dropped_total")
+          .Help("Previews not sent because the client had not read the previous one, by RPC.")
+          .Register(registry);
+  Family<Counter>& unread_cancels =
+      prometheus::BuildCounter()
+          .Name("walkgen_unread_cancels_total")
+          .Help("Calls cancelled because the client did not read for too long, by RPC.")
+          .Register(registry);
+  Counter& passes = prometheus::BuildCounter()
+                        .Name("walkgen_passes_total")
+                        .Help("Denoiser passes run.")
+                        .Register(registry)
+                        .Add({});
+  Counter& watchdog_trips = prometheus::BuildCounter()
+                                .Name("walkgen_watchdog_trips_total")
+                                .Help("Times the scheduler watchdog fired.")
+                                .Register(registry)
+                                .Add({});
+  Counter& frames = prometheus::BuildCounter()
+                        .Name("walkgen_frames_generated_total")
+                        .Help("Frames in final motions sent.")
+                        .Register(registry)
+                        .Add({});
 
-uint64_t Histogram::count() const {
-  absl::MutexLock lock(&mu_);
-  return count_;
-}
+  Gauge& queue_depth = prometheus::BuildGauge()
+                           .Name("walkgen_queue_depth")
+                           .Help("Requests waiting for a batch slot.")
+                           .Register(registry)
+                           .Add({});
+  Gauge& active = prometheus::BuildGauge()
+                      .Name("walkgen_active_requests")
+                      .Help("Requests in the batch being denoised.")
+                      .Register(registry)
+                      .Add({});
+  Gauge& busy_seconds = prometheus::BuildGauge()
+                            .Name("walkgen_scheduler_busy_seconds")
+                            .Help("How long the current pass or decode has been running; 0 when idle.")
+                            .Register(registry)
+                            .Add({});
+  Gauge& stalled = prometheus::BuildGauge()
+                       .Name("walkgen_scheduler_stalled")
+                       .Help("1 while the scheduler is judged stalled, else 0.")
+                       .Register(registry)
+                       .Add({});
 
-void Histogram::Render(absl::string_view name, absl::string_view labels, std::string* out) const {
-  absl::MutexLock lock(&mu_);
-  const std::string sep = labels.empty() ? "" : ",";
-  uint64_t cumulative = 0;
-  for (size_t i = 0; i <= bounds_.size(); ++i) {
-    cumulative += counts_[i];
-    const std::string le = i < bounds_.size() ? FormatDouble(bounds_[i]) : "+Inf";
-    absl::StrAppend(out, name, "_bucket{", labels, sep, "le=\"", le, "\"} ", cumulative, "\n");
-  }
-  const std::string braces = labels.empty() ? "" : absl::StrCat("{", labels, "}");
-  absl::StrAppend(out, name, "_sum", braces, " ", FormatDouble(sum_), "\n");
-  absl::StrAppend(out, name, "_count", braces, " ", count_, "\n");
-}
+  Histogram& batch_size = prometheus::BuildHistogram()
+                              .Name("walkgen_batch_size")
+                              .Help("Jobs per denoiser pass.")
+                              .Register(registry)
+                              .Add({}, BatchSizeBounds());
+  Histogram& pass_latency = prometheus::BuildHistogram()
+                                .Name("walkgen_pass_latency_seconds")
+                                .Help("Wall time of one denoiser pass.")
+                                .Register(registry)
+                                .Add({}, LatencyBounds());
+  Family<Histogram>& request_latency = prometheus::BuildHistogram()
+                                           .Name("walkgen_request_latency_seconds")
+                                           .Help("Call start to final message, OK calls, by RPC.")
+                                           .Register(registry);
 
-ServerMetrics::ServerMetrics()
-    : batch_size_({1, 2, 4, 8, 16, 32, 64, 128}), pass_latency_(LatencyBounds()) {}
+  // Family::Add builds a histogram before looking the labels up; remember the series.
+  absl::Mutex latency_mu;
+  std::map<std::string, Histogram*, std::less<>> latency_by_rpc ABSL_GUARDED_BY(latency_mu);
 
-void ServerMetrics::CountRequest(absl::string_view rpc) {
-  absl::MutexLock lock(&mu_);
-  ++requests_[std::string(rpc)];
-}
+  // Held across Render so that the gauges set from the callbacks are the ones serialized.
+  mutable absl::Mutex mu;
+  std::function<int()> queue_depth_fn ABSL_GUARDED_BY(mu);
+  std::function<int()> active_fn ABSL_GUARDED_BY(mu);
+  std::function<double()> busy_seconds_fn ABSL_GUARDED_BY(mu);
+  std::function<bool()> stalled_fn ABSL_GUARDED_BY(mu);
+};
+
+ServerMetrics::ServerMetrics() : impl_(std::make_unique<Impl>()) {}
+ServerMetrics::~ServerMetrics() = default;
+
+void ServerMetrics::CountRequest(absl::string_view rpc) { impl_->requests.Add(RpcLabel(rpc)).Increment(); }
 
 void ServerMetrics::CountError(absl::string_view rpc, absl::string_view code) {
-  absl::MutexLock lock(&mu_);
-  ++errors_[{std::string(rpc), std::string(code)}];
+  impl_->errors.Add({{"rpc", std::string(rpc)}, {"code", std::string(code)}}).Increment();
 }
+
+void ServerMetrics::CountPreviewDropped(absl::string_view rpc) {
+  impl_->previews_dropped.Add(RpcLabel(rpc)).Increment();
+}
+
+void ServerMetrics::CountUnreadCancel(absl::string_view rpc) { impl_->unread_cancels.Add(RpcLabel(rpc)).Increment(); }
+
+void ServerMetrics::CountWatchdogTrip() { impl_->watchdog_trips.Increment(); }
 
 void ServerMetrics::ObserveRequestLatency(absl::string_view rpc, absl::Duration latency) {
   Histogram* h;
   {
-    absl::MutexLock lock(&mu_);
-    auto& slot = request_latency_[std::string(rpc)];
-    if (!slot) slot = std::make_unique<Histogram>(LatencyBounds());
-    h = slot.get();  // never erased, so the pointer outlives the lock
+    absl::MutexLock lock(&impl_->latency_mu);
+    auto it = impl_->latency_by_rpc.find(rpc);
+    if (it == impl_->latency_by_rpc.end()) {
+      // Series are never removed, so the pointer stays valid.
+      it = impl_->latency_by_rpc.emplace(std::string(rpc), &impl_->request_latency.Add(RpcLabel(rpc), LatencyBounds()))
+               .first;
+    }
+    h = it->second;
   }
   h->Observe(absl::ToDoubleSeconds(latency));
 }
 
 void ServerMetrics::ObservePass(int batch_size, absl::Duration latency) {
-  passes_.fetch_add(1, std::memory_order_relaxed);
-  batch_size_.Observe(batch_size);
-  pass_latency_.Observe(absl::ToDoubleSeconds(latency));
+  impl_->passes.Increment();
+  impl_->batch_size.Observe(batch_size);
+  impl_->pass_latency.Observe(absl::ToDoubleSeconds(latency));
 }
 
-void ServerMetrics::CountFramesGenerated(int frames) { frames_.fetch_add(frames, std::memory_order_relaxed); }
+void ServerMetrics::CountFramesGenerated(int frames) {
+  if (frames > 0) impl_->frames.Increment(frames);  // a counter never goes down
+}
 
 void ServerMetrics::SetGauges(std::function<int()> queue_depth, std::function<int()> active) {
-  absl::MutexLock lock(&mu_);
-  queue_depth_ = std::move(queue_depth);
-  active_ = std::move(active);
+  absl::MutexLock lock(&impl_->mu);
+  impl_->queue_depth_fn = std::move(queue_depth);
+  impl_->active_fn = std::move(active);
 }
 
-uint64_t ServerMetrics::requests(absl::string_view rpc) const {
-  absl::MutexLock lock(&mu_);
-  auto it = requests_.find(std::string(rpc));
-  return it == requests_.end() ? 0 : it->second;
+void ServerMetrics::SetSchedulerHealth(std::function<double()> busy_seconds, std::function<bool()> stalled) {
+  absl::MutexLock lock(&impl_->mu);
+  impl_->busy_seconds_fn = std::move(busy_seconds);
+  impl_->stalled_fn = std::move(stalled);
 }
+
+uint64_t ServerMetrics::requests(absl::string_view rpc) const { return CounterValue(impl_->requests, RpcLabel(rpc)); }
 
 uint64_t ServerMetrics::errors(absl::string_view rpc, absl::string_view code) const {
-  absl::MutexLock lock(&mu_);
-  auto it = errors_.find({std::string(rpc), std::string(code)});
-  return it == errors_.end() ? 0 : it->second;
+  return CounterValue(impl_->errors, {{"rpc", std::string(rpc)}, {"code", std::string(code)}});
 }
 
-uint64_t ServerMetrics::passes() const { return passes_.load(); }
+uint64_t ServerMetrics::previews_dropped(absl::string_view rpc) const {
+  return CounterValue(impl_->previews_dropped, RpcLabel(rpc));
+}
+
+uint64_t ServerMetrics::unread_cancels(absl::string_view rpc) const {
+  return CounterValue(impl_->unread_cancels, RpcLabel(rpc));
+}
+
+uint64_t ServerMetrics::passes() const { return static_cast<uint64_t>(impl_->passes.Value()); }
+
+uint64_t ServerMetrics::watchdog_trips() const { return static_cast<uint64_t>(impl_->watchdog_trips.Value()); }
 
 std::string ServerMetrics::Render() const {
-  std::string out;
-  absl::MutexLock lock(&mu_);
-  Family("walkgen_requests_total", "counter", "Calls received, by RPC.", &out);
-  for (const auto& [rpc, n] : requests_) absl::StrAppend(&out, "walkgen_requests_total{rpc=\"", Escape(rpc), "\"} ", n, "\n");
-  Family("walkgen_errors_total", "counter", "Calls that ended with a non-OK gRPC status, by RPC and code.", &out);
-  for (const auto& [key, n] : errors_)
-    absl::StrAppend(&out, "walkgen_errors_total{rpc=\"", Escape(key.first), "\",code=\"", Escape(key.second), "\"} ", n,
-                    "\n");
-  Family("walkgen_queue_depth", "gauge", "Requests waiting for a batch slot.", &out);
-  absl::StrAppend(&out, "walkgen_queue_depth ", queue_depth_ ? queue_depth_() : 0, "\n");
-  Family("walkgen_active_requests", "gauge", "Requests in the batch being denoised.", &out);
-  absl::StrAppend(&out, "walkgen_active_requests ", active_ ? active_() : 0, "\n");
-  Family("walkgen_passes_total", "counter", "Denoiser passes run.", &out);
-  absl::StrAppend(&out, "walkgen_passes_total ", passes_.load(), "\n");
-  Family("walkgen_frames_generated_total", "counter", "Frames in final motions sent.", &out);
-  absl::StrAppend(&out, "walkgen_frames_generated_total ", frames_.load(), "\n");
-  Family("walkgen_batch_size", "histogram", "Jobs per denoiser pass.", &out);
-  batch_size_.Render("walkgen_batch_size", "", &out);
-  Family("walkgen_pass_latency_seconds", "histogram", "Wall time of one denoiser pass.", &out);
-  pass_latency_.Render("walkgen_pass_latency_seconds", "", &out);
-  Family("walkgen_request_latency_seconds", "histogram", "Call start to final message, OK calls, by RPC.", &out);
-  for (const auto& [rpc, h] : request_latency_)
-    h->Render("walkgen_request_latency_seconds", absl::StrCat("rpc=\"", Escape(rpc), "\""), &out);
-  return out;
+  absl::MutexLock lock(&impl_->mu);
+  impl_->queue_depth.Set(impl_->queue_depth_fn ? impl_->queue_depth_fn() : 0);
+  impl_->active.Set(impl_->active_fn ? impl_->active_fn() : 0);
+  const double busy = impl_->busy_seconds_fn ? impl_->busy_seconds_fn() : 0;
+  impl_->busy_seconds.Set(std::isfinite(busy) && busy > 0 ? busy : 0);
+  impl_->stalled.Set(impl_->stalled_fn && impl_->stalled_fn() ? 1 : 0);
+  return prometheus::TextSerializer().Serialize(impl_->registry.Collect());
 }
 
 // ---------------------------------------------------------------------------------------
 
+struct MetricsHttpServer::Impl {
+  explicit Impl(Handlers h) : handlers(std::move(h)) {}
+
+  const Handlers handlers;
+  int port = 0;
+  absl::Mutex mu;
+  MHD_Daemon* daemon ABSL_GUARDED_BY(mu) = nullptr;
+};
+
+namespace {
+
+constexpr char kMetricsType[] = "text/plain; version=0.0.4; charset=utf-8";
+constexpr char kTextType[] = "text/plain; charset=utf-8";
+
+MHD_Result Respond(MHD_Connection* connection, unsigned int code, const char* type, const std::string& body,
+                   bool allow_get = false) {
+  MHD_Response* response =
+      MHD_create_response_from_buffer(body.size(), const_cast<char*>(body.data()), MHD_RESPMEM_MUST_COPY);
+  if (response == nullptr) return MHD_NO;  // out of memory: MHD closes the connection
+  MHD_add_response_header(response, MHD_HTTP_HEADER_CONTENT_TYPE, type);
+  // One request per connection: scrapers reconnect, and nothing lingers between scrapes.
+  MHD_add_response_header(response, MHD_HTTP_HEADER_CONNECTION, "close");
+  if (allow_get) MHD_add_response_header(response, MHD_HTTP_HEADER_ALLOW, "GET");
+  const MHD_Result result = MHD_queue_response(connection, code, response);
+  MHD_destroy_response(response);
+  return result;
+}
+
+// Called by MHD once the request headers are in (and again per body chunk, which never
+// happens: every request is answered on the first call, and MHD discards any body and
+// closes the connection).
+MHD_Result Answer(void* cls, MHD_Connection* connection, const char* url, const char* method, const char* version,
+                  const char* upload_data, size_t* upload_data_size, void** request_state) {
+  const MetricsHttpServer::Handlers& handlers = *static_cast<const MetricsHttpServer::Handlers*>(cls);
+  const std::string path = url == nullptr ? "" : url;  // MHD has already cut the query string
+  if (path != "/metrics" && path != "/healthz") return Respond(connection, MHD_HTTP_NOT_FOUND, kTextType,
+                                                              "not found; try GET /metrics or GET /healthz\n");
+  if (method == nullptr || std::strcmp(method, MHD_HTTP_METHOD_GET) != 0)
+    return Respond(connection, MHD_HTTP_METHOD_NOT_ALLOWED, kTextType, "method not allowed; use GET\n",
+                   /*allow_get=*/true);
+  // The handlers are ours, but an exception must not unwind through MHD's C frames.
+  try {
+    if (path == "/metrics")
+      return Respond(connection, MHD_HTTP_OK, kMetricsType, handlers.metrics ? handlers.metrics() : std::string());
+    const absl::Status health = handlers.health ? handlers.health() : absl::OkStatus();
+    if (health.ok()) return Respond(connection, MHD_HTTP_OK, kTextType, "ok\n");
+    const std::string why =
+        health.message().empty() ? absl::StatusCodeToString(health.code()) : std::string(health.message());
+    return Respond(connection, MHD_HTTP_SERVICE_UNAVAILABLE, kTextType, absl::StrCat(why, "\n"));
+  } catch (const std::exception& e) {
+    return Respond(connection, MHD_HTTP_INTERNAL_SERVER_ERROR, kTextType, absl::StrCat("internal error: ", e.what(), "\n"));
+  } catch (...) {
+    return Respond(connection, MHD_HTTP_INTERNAL_SERVER_ERROR, kTextType, "internal error\n");
+  }
+}
+
+}  // namespace
+
 absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Start(const std::string& host, int port,
-                                                                             Handlers handlers) {
+                                                                             Handlers handlers,
+                                                                             const MetricsHttpOptions& options) {
   if (port < 0 || port > 65535) return absl::InvalidArgumentError(absl::StrCat("metrics port: ", port, " out of range"));
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<uint16_t>(port));
   if (inet_pton(AF_INET, host.c_str(), &addr.sin_addr) != 1)
     return absl::InvalidArgumentError(absl::StrCat("metrics host: '", host, "' is not an IPv4 address"));
-  const int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  if (fd < 0) return absl::InternalError(absl::StrCat("metrics: socket: ", std::strerror(errno)));
-  const int one = 1;
-  setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
-  if (bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0 || listen(fd, 16) != 0) {
+  if (options.max_connections < 1)
+    return absl::InvalidArgumentError(
+        absl::StrCat("metrics max_connections: ", options.max_connections, " (must be at least 1)"));
+  if (options.connection_timeout <= absl::ZeroDuration())
+    return absl::InvalidArgumentError(
+        absl::StrCat("metrics connection_timeout: ", absl::FormatDuration(options.connection_timeout),
+                     " (must be positive)"));
+  const double timeout_s = std::ceil(absl::ToDoubleSeconds(options.connection_timeout));
+  const unsigned int timeout = timeout_s > 86400 ? 86400u : static_cast<unsigned int>(timeout_s);
+
+  auto impl = std::make_unique<Impl>(std::move(handlers));
+  errno = 0;
+  MHD_Daemon* daemon = MHD_start_daemon(
+      // One internal thread with an event loop (epoll on Linux) for every connection.
+      MHD_USE_AUTO | MHD_USE_INTERNAL_POLLING_THREAD, static_cast<uint16_t>(port),
+      /*apc=*/nullptr, /*apc_cls=*/nullptr, &Answer, const_cast<Handlers*>(&impl->handlers),
+      MHD_OPTION_SOCK_ADDR, reinterpret_cast<const sockaddr*>(&addr),
+      MHD_OPTION_CONNECTION_TIMEOUT, timeout,
+      MHD_OPTION_CONNECTION_LIMIT, static_cast<unsigned int>(options.max_connections),
+      // Requests are one line and a few headers; a client sending more gets 431.
+      MHD_OPTION_CONNECTION_MEMORY_LIMIT, static_cast<size_t>(16 * 1024),
+      MHD_OPTION_END);
+  if (daemon == nullptr) {
     const int err = errno;
-    close(fd);
-    return absl::UnavailableError(absl::StrCat("metrics: cannot listen on ", host, ":", port, ": ", std::strerror(err)));
+    return absl::UnavailableError(absl::StrCat("metrics: cannot listen on ", host, ":", port,
+                                               err != 0 ? absl::StrCat(": ", std::strerror(err)) : std::string()));
   }
-  socklen_t len = sizeof(addr);
-  getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
-  int pipe_fds[2];
-  if (pipe2(pipe_fds, O_CLOEXEC) != 0) {
-    close(fd);
-    return absl::InternalError(absl::StrCat("metrics: pipe: ", std::strerror(errno)));
+  const MHD_DaemonInfo* info = MHD_get_daemon_info(daemon, MHD_DAEMON_INFO_BIND_PORT);
+  impl->port = info != nullptr && info->port != 0 ? info->port : port;
+  {
+    absl::MutexLock lock(&impl->mu);
+    impl->daemon = daemon;
   }
-  return std::unique_ptr<MetricsHttpServer>(
-      new MetricsHttpServer(fd, pipe_fds[0], pipe_fds[1], ntohs(addr.sin_port), std::move(handlers)));
+  return std::unique_ptr<MetricsHttpServer>(new MetricsHttpServer(std::move(impl)));
 }
 
-MetricsHttpServer::MetricsHttpServer(int listen_fd, int wake_read, int wake_write, int port, Handlers handlers)
-    : listen_fd_(listen_fd), wake_read_(wake_read), wake_write_(wake_write), port_(port),
-      handlers_(std::move(handlers)), thread_([this] { Loop(); }) {}
+MetricsHttpServer::MetricsHttpServer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
-MetricsHttpServer::~MetricsHttpServer() {
-  Stop();
-  close(wake_read_);
-  close(wake_write_);
-}
+MetricsHttpServer::~MetricsHttpServer() { Stop(); }
+
+int MetricsHttpServer::port() const { return impl_->port; }
 
 void MetricsHttpServer::Stop() {
-  if (stopped_.exchange(true)) return;
-  const char b = 1;
-  (void)!write(wake_write_, &b, 1);
-  if (thread_.joinable()) thread_.join();
-  // Closed here, not in the destructor, so clients see a refused connection at once
-  // rather than a connection nobody serves.
-  close(listen_fd_);
-}
-
-void MetricsHttpServer::Loop() {
-  while (!stopped_.load()) {
-    pollfd fds[2] = {{listen_fd_, POLLIN, 0}, {wake_read_, POLLIN, 0}};
-    if (poll(fds, 2, -1) < 0) {
-      if (errno == EINTR) continue;
-      return;
-    }
-    if (fds[1].revents != 0) return;
-    if (fds[0].revents & POLLIN) {
-      const int conn = accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
-      if (conn < 0) continue;
-      HandleConnection(conn);
-      close(conn);
-    }
-  }
-}
-
-void MetricsHttpServer::HandleConnection(int fd) {
-  constexpr size_t kMaxRequest = 8192;
-  timeval tv{2, 0};
-  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-  setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof(tv));
-  std::string request;
-  char buf[1024];
-  bool complete = false;
-  while (request.size() <= kMaxRequest) {
-    const ssize_t n = recv(fd, buf, sizeof(buf), 0);
-    if (n <= 0) break;
-    request.append(buf, static_cast<size_t>(n));
-    if (request.find("\r\n\r\n") != std::string::npos || request.find("\n\n") != std::string::npos) {
-      complete = true;
-      break;
-    }
-  }
-
-  int code = 200;
-  std::string body;
-  std::string type = "text/plain; charset=utf-8";
-  const size_t line_end = request.find_first_of("\r\n");
-  const std::string line = request.substr(0, line_end);
-  const size_t sp1 = line.find(' ');
-  const size_t sp2 = sp1 == std::string::npos ? std::string::npos : line.find(' ', sp1 + 1);
-  if (!complete || sp2 == std::string::npos || line.compare(sp2 + 1, 5, "HTTP/") != 0) {
-    code = 400;
-    body = "bad request\n";
-  } else {
-    const std::string method = line.substr(0, sp1);
-    std::string path = line.substr(sp1 + 1, sp2 - sp1 - 1);
-    path = path.substr(0, path.find('?'));
-    if (method != "GET" || (path != "/metrics" && path != "/healthz")) {
-      code = 404;
-      body = "not found; try GET /metrics\n";
-    } else if (path == "/metrics") {
-      type = "text/plain; version=0.0.4; charset=utf-8";
-      body = handlers_.metrics ? handlers_.metrics() : "";
-    } else if (!handlers_.ready || handlers_.ready()) {
-      body = "ok\n";
-    } else {
-      code = 503;
-      body = "not serving\n";
-    }
-  }
-  const char* reason = code == 200 ? "OK" : code == 400 ? "Bad Request" : code == 404 ? "Not Found" : "Service Unavailable";
-  std::string response = absl::StrCat("HTTP/1.1 ", code, " ", reason, "\r\nContent-Type: ", type,
-                                      "\r\nContent-Length: ", body.size(), "\r\nConnection: close\r\n\r\n", body);
-  size_t sent = 0;
-  while (sent < response.size()) {
-    const ssize_t n = send(fd, response.data() + sent, response.size() - sent, MSG_NOSIGNAL);
-    if (n <= 0) break;
-    sent += static_cast<size_t>(n);
-  }
-  // Closing with unread input makes the kernel send a reset, which can destroy the
-  // response before the client reads it (an oversized request): half-close, then
-  // discard a bounded amount of what the client still sends.
-  shutdown(fd, SHUT_WR);
-  timeval drain{0, 200000};
-  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &drain, sizeof(drain));
-  for (size_t discarded = 0; discarded < (1u << 20);) {
-    const ssize_t n = recv(fd, buf, sizeof(buf), 0);
-    if (n <= 0) break;
-    discarded += static_cast<size_t>(n);
-  }
+  // Held while stopping, so a concurrent Stop returns only once the daemon is gone.
+  absl::MutexLock lock(&impl_->mu);
+  if (impl_->daemon == nullptr) return;
+  // Joins the polling thread and closes the listening socket and every connection.
+  MHD_stop_daemon(impl_->daemon);
+  impl_->daemon = nullptr;
 }
 
 }  // namespace walkgen
