@@ -11,5 +11,5 @@ target_link_libraries(walkgen_bench_lib
 add_executable(walkgen-bench bench_main.cc peak.cc)
 target_link_libraries(walkgen-bench PRIVATE
   walkgen::bench_lib walkgen::service walkgen::client walkgen::diffusion ${TORCH_LIBRARIES}
-  absl::flags absl::flags_parse absl::flags_usage absl::str_format absl::strings absl::synchronization absl::time spdlog::spdlog)
+  absl::flags absl::flags_parse absl::flags_usage absl::flags_config absl::str_format absl::strings absl::synchronization absl::time spdlog::spdlog)
 target_compile_options(walkgen-bench PRIVATE -Wno-unused-parameter)

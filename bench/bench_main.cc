@@ -26,6 +26,7 @@
 #include "spdlog/spdlog.h"
 
 #include "absl/flags/flag.h"
+#include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/status/status.h"
@@ -553,7 +554,7 @@ int Run() {
 }  // namespace walkgen
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage("walkgen-bench: load generator for the walkgen service (see bench/README.md)");
+  walkgen::InitFlagsUsage("walkgen-bench: load generator for the walkgen service (see bench/README.md)");
   absl::ParseCommandLine(argc, argv);
   // The in-process servers log every request at info; that would bury the table.
   if (!absl::GetFlag(FLAGS_server_logs)) spdlog::set_level(spdlog::level::warn);

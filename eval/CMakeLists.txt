@@ -13,4 +13,4 @@ target_link_libraries(walkgen_eval
 target_compile_options(walkgen_eval PRIVATE -Wno-unused-parameter)
 
 add_executable(walkgen-eval eval_main.cc)
-target_link_libraries(walkgen-eval PRIVATE walkgen::eval absl::flags absl::flags_parse absl::strings)
+target_link_libraries(walkgen-eval PRIVATE walkgen::eval absl::flags absl::flags_parse absl::flags_usage absl::flags_config absl::strings)

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "absl/flags/flag.h"
+#include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/numbers.h"
@@ -59,7 +60,7 @@ bool ParseSampler(const std::string& s, walkgen::SamplerKind* out) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
+  walkgen::InitFlagsUsage(
       "walkgen-eval --model FILE [--sampler ddpm,ddim --steps 100,20] [--n 10] [--transfer] [--out report.md]");
   absl::ParseCommandLine(argc, argv);
   walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));

@@ -5,6 +5,7 @@
 #include <string>
 
 #include "absl/flags/flag.h"
+#include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/numbers.h"
@@ -41,7 +42,7 @@ int Resolve(const std::vector<std::string>& names, const std::string& s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage("walkgen-sample --content C --style S --frames N --seed K -o out.bvh");
+  walkgen::InitFlagsUsage("walkgen-sample --content C --style S --frames N --seed K -o out.bvh");
   absl::ParseCommandLine(argc, argv);
   walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));
   absl::StatusOr<std::unique_ptr<walkgen::MotionModel>> model = walkgen::MotionModel::Load(absl::GetFlag(FLAGS_model));

@@ -3,6 +3,7 @@
 #include <string>
 
 #include "absl/flags/flag.h"
+#include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "diffusion/trainer.h"
@@ -39,7 +40,7 @@ ABSL_FLAG(int, blocks, 2, "residual blocks per U-Net level");
 ABSL_FLAG(int, embed, 128, "embedding width");
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage("walkgen-train [--data DIR] [--out models/walkgen.pt] [--steps N] ...");
+  walkgen::InitFlagsUsage("walkgen-train [--data DIR] [--out models/walkgen.pt] [--steps N] ...");
   absl::ParseCommandLine(argc, argv);
   walkgen::TrainOptions o;
   o.data_dir = absl::GetFlag(FLAGS_data);
