@@ -5,18 +5,38 @@
 
 #include <string>
 
-#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 
 namespace walkgen {
 
-// `text` between single quotes, bytes outside printable ASCII as \xNN (absl::CHexEscape:
-// a Latin-1 é reads \xe9, ESC reads \x1b, a UTF-8 BOM \xef\xbb\xbf), cut after `max_bytes`
-// input bytes with "..." and the total size appended.
+// Printable ASCII as it is, a backslash as \\, every other byte as \xNN: a Latin-1 é
+// reads \xe9, ESC \x1b, a UTF-8 BOM \xef\xbb\xbf. (absl::CHexEscape would also escape a
+// hex digit after an escape, 'H\xe9\x61\x64' for "Héad", which helps a C compiler, not a reader.)
+inline std::string EscapeBytes(absl::string_view text) {
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string out;
+  out.reserve(text.size());
+  for (char ch : text) {
+    const unsigned char c = static_cast<unsigned char>(ch);
+    if (c == '\\') {
+      out += "\\\\";
+    } else if (c >= 0x20 && c < 0x7f) {
+      out.push_back(ch);
+    } else {
+      out += "\\x";
+      out.push_back(kHex[c >> 4]);
+      out.push_back(kHex[c & 15]);
+    }
+  }
+  return out;
+}
+
+// `text` escaped (EscapeBytes) between single quotes, cut after `max_bytes` input bytes
+// with "..." and the total size appended.
 inline std::string Quote(absl::string_view text, size_t max_bytes = 64) {
-  if (text.size() <= max_bytes) return absl::StrCat("'", absl::CHexEscape(text), "'");
-  return absl::StrCat("'", absl::CHexEscape(text.substr(0, max_bytes)), "'... (", text.size(), " bytes)");
+  if (text.size() <= max_bytes) return absl::StrCat("'", EscapeBytes(text), "'");
+  return absl::StrCat("'", EscapeBytes(text.substr(0, max_bytes)), "'... (", text.size(), " bytes)");
 }
 
 // Whether `text` is well-formed UTF-8 (no overlongs, surrogates or code points past U+10FFFF).

@@ -130,6 +130,11 @@ class BatchScheduler::Impl {
     absl::MutexLock lock(&mu_);
     return static_cast<int>(active_.size());
   }
+  absl::Duration busy_for() const {
+    const int64_t since = busy_since_ns_.load(std::memory_order_acquire);
+    if (since == 0) return absl::ZeroDuration();
+    return std::max(absl::ZeroDuration(), absl::Now() - absl::FromUnixNanos(since));
+  }
 
  private:
   bool HasWorkOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
@@ -205,6 +210,12 @@ class BatchScheduler::Impl {
   }
 
   void RunPass(const std::vector<Entry*>& batch, int depth) {
+    // Cleared on every way out, so a pass that ends is never reported as running.
+    busy_since_ns_.store(absl::ToUnixNanos(absl::Now()), std::memory_order_release);
+    struct Idle {
+      std::atomic<int64_t>* since;
+      ~Idle() { since->store(0, std::memory_order_release); }
+    } idle{&busy_since_ns_};
     std::vector<DenoiseJob*> jobs;
     jobs.reserve(batch.size());
     for (Entry* entry : batch) jobs.push_back(entry->job());
@@ -222,6 +233,14 @@ class BatchScheduler::Impl {
       std::move(keep, active_.end(), std::back_inserter(leaving));
       active_.erase(keep, active_.end());
     }
+    // Before the callbacks: a client that has its final must find the pass counted.
+    if (options_.on_pass) {
+      PassStats stats;
+      stats.batch_size = static_cast<int>(batch.size());
+      stats.queue_depth = depth;
+      stats.latency = latency;
+      options_.on_pass(stats);
+    }
     // `batch` still points at the leaving entries: `leaving` owns them until the end.
     for (Entry* entry : batch) {
       if (!status.ok()) {
@@ -233,14 +252,6 @@ class BatchScheduler::Impl {
       }
     }
     leaving.clear();
-
-    if (options_.on_pass) {
-      PassStats stats;
-      stats.batch_size = static_cast<int>(batch.size());
-      stats.queue_depth = depth;
-      stats.latency = latency;
-      options_.on_pass(stats);
-    }
   }
 
   const Options options_;
@@ -255,6 +266,7 @@ class BatchScheduler::Impl {
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   bool drain_ ABSL_GUARDED_BY(mu_) = true;
 
+  std::atomic<int64_t> busy_since_ns_{0};  // Unix ns when the running pass began; 0 when idle
   absl::Mutex join_mu_;  // concurrent Shutdown calls: one joins, the others wait for it
   // Last member: starts after everything above is initialised.
   std::thread thread_;
@@ -287,5 +299,6 @@ absl::Status BatchScheduler::Submit(ScheduleRequest request) { return impl_->Sub
 void BatchScheduler::Shutdown(bool drain) { impl_->Shutdown(drain); }
 int BatchScheduler::queue_depth() const { return impl_->queue_depth(); }
 int BatchScheduler::active() const { return impl_->active(); }
+absl::Duration BatchScheduler::busy_for() const { return impl_->busy_for(); }
 
 }  // namespace walkgen

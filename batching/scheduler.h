@@ -10,7 +10,7 @@
 // sampling run. When nothing is active, the first request to arrive waits up to
 // `max_wait` for company before the first pass (or less, if max_batch fill up sooner).
 //
-// Thread-safety: Submit, Shutdown and stats may be called from any thread. Sink callbacks
+// Thread-safety: Submit, Shutdown, queue_depth, active and busy_for may be called from any thread. Sink callbacks
 // run on the scheduler thread, one at a time; they must not block for long and must not
 // call back into the scheduler.
 #pragma once
@@ -65,7 +65,8 @@ class BatchScheduler {
     // at the next pass and do not count, so max_queue = 0 means "no backlog beyond max_batch".
     int max_queue = 256;
     absl::Duration max_wait = absl::Milliseconds(5);  // a lone request's wait for company
-    // Called on the scheduler thread after every pass.
+    // Called on the scheduler thread after every denoiser step, before the sink callbacks
+    // (so a client holding its final finds the pass counted).
     std::function<void(const PassStats&)> on_pass;
     // Injected for tests; defaults to absl::Now.
     std::function<absl::Time()> now;
@@ -90,6 +91,10 @@ class BatchScheduler {
 
   int queue_depth() const;
   int active() const;
+  // How long the scheduler thread has been inside the current pass (the denoiser step and
+  // the sink callbacks that follow it, i.e. decoding); zero between passes. A watchdog
+  // reads this: a pass that never ends must not look like a healthy, idle scheduler.
+  absl::Duration busy_for() const;
 
  private:
   class Impl;

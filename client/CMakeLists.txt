@@ -7,7 +7,7 @@ add_library(walkgen_client
 add_library(walkgen::client ALIAS walkgen_client)
 target_include_directories(walkgen_client PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(walkgen_client PUBLIC
-  walkgen::proto walkgen::motion gRPC::grpc++
+  walkgen::proto walkgen::base walkgen::motion gRPC::grpc++
   absl::status absl::statusor absl::strings absl::str_format absl::synchronization absl::time)
 
 add_library(walkgen_client_preview preview.cc)

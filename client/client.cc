@@ -1,6 +1,7 @@
 #include "client/client.h"
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <random>
 #include <sstream>
@@ -13,6 +14,7 @@
 #include <grpcpp/support/byte_buffer.h>
 
 #include "absl/strings/str_cat.h"
+#include "base/text.h"
 #include "absl/synchronization/notification.h"
 
 namespace walkgen {
@@ -208,10 +210,39 @@ std::unique_ptr<grpc::ClientReader<v1::SynthesizeResponse>> Open(v1::WalkGen::St
   return stub->Transfer(ctx, request);
 }
 
+// A game server must never be handed a NaN pose with an OK status, whatever a server (of
+// any version) sends.
+absl::Status CheckFinite(const google::protobuf::RepeatedPtrField<v1::Pose>& poses, absl::string_view what) {
+  for (int f = 0; f < poses.size(); ++f) {
+    const v1::Pose& p = poses[f];
+    bool ok = std::isfinite(p.root_position().x()) && std::isfinite(p.root_position().y()) &&
+              std::isfinite(p.root_position().z());
+    for (const v1::Quaternion& q : p.local_rotations())
+      ok = ok && std::isfinite(q.w()) && std::isfinite(q.x()) && std::isfinite(q.y()) && std::isfinite(q.z());
+    for (float c : p.foot_contacts()) ok = ok && std::isfinite(c);
+    for (const v1::Vec3& v : p.joint_positions()) ok = ok && std::isfinite(v.x()) && std::isfinite(v.y()) && std::isfinite(v.z());
+    if (!ok) return absl::InternalError(absl::StrCat("server sent a non-finite pose in the ", what, " (frame ", f, ")"));
+  }
+  return absl::OkStatus();
+}
+
+// What the server would refuse anyway, refused here with the field's name: protobuf cannot
+// even send a name that is not UTF-8 as a proto3 string, and the server reports that only
+// as a transport error.
+absl::Status CheckName(absl::string_view field, const std::string& value) {
+  if (value.size() > kMaxNameBytes)
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ": a name of ", value.size(), " bytes; names are at most ", kMaxNameBytes, " bytes"));
+  if (!IsValidUtf8(value)) return absl::InvalidArgumentError(absl::StrCat(field, ": not valid UTF-8: ", Quote(value)));
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 template <typename Request>
 absl::Status WalkGenClient::Stream(const Request& request, const StreamCallbacks& callbacks, CancelToken* cancel) {
+  if (absl::Status name = CheckName("style", request.style()); !name.ok()) return name;
+  if (absl::Status name = CheckName("content", request.content()); !name.ok()) return name;
   bool got_header = false, got_final = false;
   absl::Status protocol;  // a stream that breaks the Header, Preview*, Final order
   absl::Status st = Call(
@@ -229,12 +260,14 @@ absl::Status WalkGenClient::Stream(const Request& request, const StreamCallbacks
               break;
             case v1::SynthesizeResponse::kPreview:
               if (!got_header && protocol.ok()) protocol = absl::InternalError("server sent a preview before the header");
-              if (callbacks.on_preview) callbacks.on_preview(response.preview());
+              if (protocol.ok()) protocol = CheckFinite(response.preview().poses(), "preview");
+              if (protocol.ok() && callbacks.on_preview) callbacks.on_preview(response.preview());
               break;
             case v1::SynthesizeResponse::kFinal:
               if (!got_header && protocol.ok()) protocol = absl::InternalError("server sent the final before the header");
               got_final = true;
-              if (callbacks.on_final) callbacks.on_final(response.final());
+              if (protocol.ok()) protocol = CheckFinite(response.final().poses(), "final");
+              if (protocol.ok() && callbacks.on_final) callbacks.on_final(response.final());
               break;
             default:
               if (protocol.ok()) protocol = absl::InternalError("server sent an empty response message");

@@ -85,6 +85,9 @@ struct StreamCallbacks {
   std::function<void(const v1::Final&)> on_final;
 };
 
+// Longest content or style name a request may carry (the server's limit too).
+inline constexpr size_t kMaxNameBytes = 256;
+
 class WalkGenClient {
  public:
   struct Options {
@@ -115,7 +118,9 @@ class WalkGenClient {
                                            CancelToken* cancel = nullptr);
 
   // Streaming: callbacks as messages arrive. OK only after a final was received; a stream
-  // that ends without one is an Internal error.
+  // that ends without one is an Internal error, and so is one with a non-finite value in
+  // any pose (the callback never sees it). A content or style name that is not UTF-8 or
+  // longer than kMaxNameBytes is InvalidArgument naming the field, before anything is sent.
   absl::Status SynthesizeStream(const v1::SynthesizeRequest& request, const StreamCallbacks& callbacks,
                                 CancelToken* cancel = nullptr);
   absl::Status TransferStream(const v1::TransferRequest& request, const StreamCallbacks& callbacks,

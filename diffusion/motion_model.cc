@@ -370,8 +370,13 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   if (content < 0) content = InferContent(s.input);
   if (content >= static_cast<int>(info.contents.size()))
     return absl::InvalidArgumentError(absl::StrCat("content: id ", content, " out of range"));
-  ASSIGN_OR_RETURN(Features feat, Encode(info.spec, info.skeleton, s.input));
+  absl::StatusOr<Features> encoded = Encode(info.spec, info.skeleton, s.input);
+  if (!encoded.ok()) return absl::InvalidArgumentError(absl::StrCat("input: ", encoded.status().message()));
+  Features feat = std::move(encoded).value();
   impl_->stats.Normalize(&feat);
+  // Finite but absurd inputs (a 1e7 cm jump) would feed the network values it never saw and
+  // can overflow inside it; clip them like the sampler clips its own predictions.
+  for (float& v : feat.data) v = std::clamp(v, -6.0f, 6.0f);
 
   const int start = std::clamp(static_cast<int>(std::lround(s.strength * T)), 1, T) - 1;
   auto job = std::make_unique<SampleJob>();
@@ -537,8 +542,21 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const D
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("decoding failed: ", e.what()));
   }
-  if (options.lock_feet)
-    RETURN_IF_ERROR(LockFeet(impl_->info.spec, impl_->info.skeleton, out.contacts, options.foot_lock, &out.motion));
+  // Defence in depth (issue 10): whatever went wrong upstream, no caller is ever handed a
+  // non-finite pose with an OK status. This is the model's failure, not the request's.
+  const Skeleton& skeleton = impl_->info.skeleton;
+  for (size_t i = 0; i < out.contacts.size(); ++i)
+    if (!std::isfinite(out.contacts[i]))
+      return absl::InternalError(absl::StrCat("the model produced a non-finite foot contact at frame ", i / 4));
+  if (absl::Status finite = CheckFinite(skeleton, out.motion); !finite.ok())
+    return absl::InternalError(absl::StrCat("the model produced a non-finite pose: ", finite.message()));
+  if (options.lock_feet) {
+    if (absl::Status locked = LockFeet(impl_->info.spec, skeleton, out.contacts, options.foot_lock, &out.motion);
+        !locked.ok())
+      return absl::InternalError(locked.message());
+    if (absl::Status finite = CheckFinite(skeleton, out.motion); !finite.ok())
+      return absl::InternalError(absl::StrCat("foot locking produced a non-finite pose: ", finite.message()));
+  }
   out.content = job.content;
   out.style = job.style;
   out.step = job.done_steps;

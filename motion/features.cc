@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "base/text.h"
 
 namespace walkgen {
 
@@ -113,7 +114,41 @@ absl::StatusOr<Features> Encode(const FeatureSpec& spec, const Skeleton& sk, con
     }
     std::copy_n(&contacts[static_cast<size_t>(f) * 4], 4, row + spec.ContactOffset());
   }
+  // Finite doubles can still overflow a float, or produce inf - inf on the way; nothing
+  // non-finite may reach the model (issue 10), so name the first such feature.
+  for (size_t i = 0; i < out.data.size(); ++i)
+    if (!std::isfinite(out.data[i]))
+      return absl::InvalidArgumentError(absl::StrCat("frame ", i / out.dim, ": feature ", i % out.dim, " (",
+                                                     FeatureName(spec, sk, static_cast<int>(i % out.dim)),
+                                                     ") is not a finite 32-bit number; are the input's values in range?"));
   return out;
+}
+
+std::string FeatureName(const FeatureSpec& spec, const Skeleton& sk, int index) {
+  if (index == 0) return "root height";
+  if (index == 1 || index == 2) return "root velocity";
+  if (index == 3) return "heading change";
+  if (index >= spec.RotationOffset() && index < spec.ContactOffset()) {
+    const int b = (index - spec.RotationOffset()) / 6;
+    return absl::StrCat("rotation of ", Quote(sk.joints[spec.body[b]].name));
+  }
+  if (index >= spec.ContactOffset() && index < spec.Dim()) return "foot contact";
+  return "out of range";
+}
+
+absl::Status CheckFinite(const Skeleton& sk, const Motion& m) {
+  for (int f = 0; f < m.num_frames; ++f)
+    for (int j = 0; j < m.num_joints; ++j) {
+      const Vec3& t = m.T(f, j);
+      const Quat& r = m.R(f, j);
+      const bool ok = std::isfinite(t.x) && std::isfinite(t.y) && std::isfinite(t.z) && std::isfinite(r.w) &&
+                      std::isfinite(r.x) && std::isfinite(r.y) && std::isfinite(r.z);
+      if (!ok)
+        return absl::InvalidArgumentError(absl::StrCat("frame ", f, ", joint ",
+                                                       Quote(j < sk.NumJoints() ? sk.joints[j].name : "?"),
+                                                       ": non-finite translation or rotation"));
+    }
+  return absl::OkStatus();
 }
 
 Motion Decode(const FeatureSpec& spec, const Skeleton& sk, const Features& feat, const RootStart& start,

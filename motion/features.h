@@ -13,6 +13,7 @@
 #pragma once
 
 #include <array>
+#include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -60,8 +61,13 @@ struct RootStart {
 // right-to-left hip vector.
 double HeadingYaw(const Vec3& left_hip, const Vec3& right_hip);
 
-// Needs at least 2 frames.
+// Needs at least 2 frames. InvalidArgument naming the frame and feature when a value does
+// not fit a finite float (e.g. a root position of 1e38 cm).
 absl::StatusOr<Features> Encode(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& motion);
+// A readable name for feature `index`: "root velocity", "rotation of 'Knee_L'", ...
+std::string FeatureName(const FeatureSpec& spec, const Skeleton& skeleton, int index);
+// InvalidArgument naming the first frame and joint with a non-finite translation or rotation.
+absl::Status CheckFinite(const Skeleton& skeleton, const Motion& motion);
 RootStart InitialRoot(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& motion);
 // Rebuilds local rotations and the root trajectory. Joints above the root get identity
 // rotations and their offsets; non-root body joints get their skeleton offsets.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <random>
 
 #include "absl/strings/numbers.h"
@@ -10,6 +11,7 @@
 #include "absl/strings/str_join.h"
 #include "motion/bvh.h"
 #include "base/status_macros.h"
+#include "base/text.h"
 
 namespace walkgen {
 namespace {
@@ -22,10 +24,20 @@ absl::Status FieldError(absl::string_view field, absl::string_view what) {
 constexpr float kSynthesizeDefaultGuidance = SampleSpec{}.guidance;
 const float kTransferDefaultGuidance = TransferSpec{}.guidance;
 
+// As many digits as it takes to tell the value apart: 10.000001 must not read "got 10" next
+// to "at most 10", and 0.5 should still read 0.5.
+std::string Exact(float v) {
+  for (int digits = 6; digits < 9; ++digits) {
+    const std::string s = absl::StrFormat("%.*g", digits, v);
+    if (std::strtof(s.c_str(), nullptr) == v) return s;
+  }
+  return absl::StrFormat("%.9g", v);
+}
+
 absl::StatusOr<float> ResolveGuidance(bool has, float value, const RequestLimits& limits, float unset) {
   if (!has) return unset;
   if (!std::isfinite(value) || value < 0.0f || value > limits.max_guidance)
-    return FieldError("guidance", absl::StrCat("must be finite in [0, ", limits.max_guidance, "], got ", value));
+    return FieldError("guidance", absl::StrCat("must be finite in [0, ", limits.max_guidance, "], got ", Exact(value)));
   return value;
 }
 
@@ -41,7 +53,7 @@ absl::StatusOr<int> ResolveFrames(const v1::SynthesizeRequest& r, const ModelInf
       return static_cast<int>(r.frames());
     case v1::SynthesizeRequest::kSeconds: {
       const float s = r.seconds();
-      if (!std::isfinite(s) || s <= 0) return FieldError("seconds", absl::StrCat("must be positive and finite, got ", s));
+      if (!std::isfinite(s) || s <= 0) return FieldError("seconds", absl::StrCat("must be positive and finite, got ", Exact(s)));
       const double frames = std::round(static_cast<double>(s) * info.fps);
       if (frames < info.min_frames || frames > info.max_frames)
         return FieldError("seconds", absl::StrFormat("%g s is %.0f frames; %s", s, frames, range()));
@@ -100,6 +112,9 @@ absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view valu
                                  const std::vector<std::string>& names) {
   const std::string known = absl::StrJoin(names, ", ");
   if (value.empty()) return FieldError(field, absl::StrCat("required; known: ", known));
+  if (value.size() > kMaxLabelBytes)
+    return FieldError(field, absl::StrCat("a name of ", value.size(), " bytes; names are at most ", kMaxLabelBytes,
+                                          " bytes; known: ", known));
   for (size_t i = 0; i < names.size(); ++i)
     if (names[i] == value) return static_cast<int>(i);
   if (std::all_of(value.begin(), value.end(), [](char c) { return c >= '0' && c <= '9'; })) {
@@ -107,10 +122,8 @@ absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view valu
     if (absl::SimpleAtoi(value, &id) && id < names.size()) return static_cast<int>(id);
     return FieldError(field, absl::StrCat("id ", value, " out of range [0, ", names.size(), "); known: ", known));
   }
-  // Quote at most a bounded prefix: the value is client-controlled.
-  const absl::string_view shown = value.substr(0, 64);
-  return FieldError(field, absl::StrCat("unknown ", field, " '", shown, value.size() > 64 ? "...'" : "'",
-                                        "; known: ", known));
+  // Quoted escaped and bounded: the value is client-controlled.
+  return FieldError(field, absl::StrCat("unknown ", field, " ", Quote(value), "; known: ", known));
 }
 
 absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler) {
@@ -160,13 +173,13 @@ absl::Status CheckSkeleton(const Skeleton& input, const Skeleton& model) {
     const Joint& a = input.joints[j];
     const Joint& b = model.joints[j];
     if (a.name != b.name)
-      return FieldError("bvh", absl::StrCat("joint ", j, " is '", a.name, "' but the model skeleton has '", b.name,
+      return FieldError("bvh", absl::StrCat("joint ", j, " is ", Quote(a.name), " but the model skeleton has '", b.name,
                                             "' there (model joints: ", names(), ")"));
     if (a.parent != b.parent) {
       const auto parent = [](const Skeleton& sk, int p) {
-        return p < 0 ? std::string("(none)") : absl::StrCat("'", sk.joints[p].name, "'");
+        return p < 0 ? std::string("(none)") : Quote(sk.joints[p].name);
       };
-      return FieldError("bvh", absl::StrCat("joint '", a.name, "' has parent ", parent(input, a.parent),
+      return FieldError("bvh", absl::StrCat("joint ", Quote(a.name), " has parent ", parent(input, a.parent),
                                             " but the model skeleton has ", parent(model, b.parent)));
     }
   }
@@ -188,7 +201,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   }
   if (r.has_strength()) {
     if (!std::isfinite(r.strength()) || r.strength() <= 0.0f || r.strength() > 1.0f)
-      return FieldError("strength", absl::StrCat("must be in (0, 1], got ", r.strength()));
+      return FieldError("strength", absl::StrCat("must be in (0, 1], got ", Exact(r.strength())));
     s.strength = r.strength();
   }  // else TransferSpec's default
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
@@ -210,6 +223,10 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   if (!(std::abs(clip->motion.frame_time - want) <= 0.01 * want))
     return FieldError("bvh", absl::StrFormat("frame time %g s (%.1f fps); the model runs at %g fps",
                                              clip->motion.frame_time, 1.0 / clip->motion.frame_time, info.fps));
+  // The features are what the model sees: a value that fits a double but not a float
+  // (1e38 cm) is refused here, naming its frame, not met as an infinity in the sampler.
+  if (absl::StatusOr<Features> f = Encode(info.spec, info.skeleton, clip->motion); !f.ok())
+    return FieldError("bvh", f.status().message());
   s.input = std::move(clip->motion);
   out.seed_chosen = !r.has_seed();
   s.seed = r.has_seed() ? r.seed() : RandomSeed();

@@ -48,6 +48,9 @@ struct ResolvedTransfer {
 // 64 bits from std::random_device, for requests without a seed.
 uint64_t RandomSeed();
 
+// Longest content or style name a request may carry (the catalog's are a few bytes).
+inline constexpr size_t kMaxLabelBytes = 256;
+
 // A label given as a name from `names` or as its decimal id. `field` prefixes errors.
 absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view value,
                                  const std::vector<std::string>& names);

@@ -11,11 +11,15 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <tuple>
+#include <utility>
 
 #include "absl/flags/flag.h"
+#include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/synchronization/mutex.h"
+#include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "server/server.h"
 #include "spdlog/spdlog.h"
@@ -23,6 +27,12 @@
 ABSL_FLAG(std::string, listen, "0.0.0.0:50051", "gRPC listen address (host:port; port 0 picks one)");
 ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file (the shipped model by default)");
 ABSL_FLAG(int, metrics_port, 9090, "Prometheus /metrics and /healthz HTTP port; -1 disables, 0 picks one");
+ABSL_FLAG(std::string, metrics_host, "0.0.0.0",
+          "IPv4 address the metrics endpoint binds (127.0.0.1 keeps it off the network; 0.0.0.0 for a scraper "
+          "on another host, as in Kubernetes)");
+ABSL_FLAG(double, unread_timeout_s, 30, "cancel a call whose client has not read a message for this long");
+ABSL_FLAG(double, stall_timeout_s, 30,
+          "watchdog: a denoising pass running longer than this marks the replica unhealthy and fails its calls");
 ABSL_FLAG(int, max_batch, 16, "requests per denoiser pass");
 ABSL_FLAG(int, max_queue, 256, "requests waiting for a slot before RESOURCE_EXHAUSTED");
 ABSL_FLAG(int, max_wait_ms, 5, "how long a lone request waits for company before its first pass");
@@ -40,6 +50,7 @@ walkgen::WalkGenServer* g_server ABSL_GUARDED_BY(g_mu) = nullptr;
 std::thread g_shutdown ABSL_GUARDED_BY(g_mu);
 
 int g_signal_pipe[2] = {-1, -1};
+absl::Duration g_shutdown_bound = absl::Seconds(60);  // grace + stall timeout + a margin; set in main
 
 // Libraries start threads before main (OpenBLAS, for one), so blocking signals cannot
 // steer them to one thread; a handler that only writes to a pipe works on any thread.
@@ -67,13 +78,20 @@ void SignalLoop() {
     spdlog::info("signal {}: graceful shutdown", sig);
     walkgen::WalkGenServer* server = g_server;
     g_shutdown = std::thread([server] { server->Shutdown(); });
+    // A stuck scheduler thread cannot be joined; do not let it hold the process for ever.
+    const absl::Duration bound = g_shutdown_bound;
+    std::thread([bound] {
+      absl::SleepFor(bound);
+      spdlog::error("shutdown did not complete within {}; exiting", absl::FormatDuration(bound));
+      std::_Exit(1);
+    }).detach();
   }
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage("walkgen-server: styled walking motion synthesis over gRPC");
+  walkgen::InitFlagsUsage("walkgen-server: styled walking motion synthesis over gRPC");
   absl::ParseCommandLine(argc, argv);
 
   const spdlog::level::level_enum level = spdlog::level::from_str(absl::GetFlag(FLAGS_log_level));
@@ -106,6 +124,18 @@ int main(int argc, char** argv) {
   options.tls_cert_path = absl::GetFlag(FLAGS_tls_cert);
   options.tls_key_path = absl::GetFlag(FLAGS_tls_key);
   options.grace = absl::Seconds(absl::GetFlag(FLAGS_grace_s));
+  options.metrics_host = absl::GetFlag(FLAGS_metrics_host);
+  for (const auto& [name, value, min] : {std::tuple<const char*, double, double>{"unread_timeout_s", absl::GetFlag(FLAGS_unread_timeout_s), 1e-3},
+                                         {"stall_timeout_s", absl::GetFlag(FLAGS_stall_timeout_s), 1e-3},
+                                         {"grace_s", absl::GetFlag(FLAGS_grace_s), 0}}) {
+    if (!(value >= min) || value > 86400) {
+      std::fprintf(stderr, "walkgen-server: --%s must be in [%g, 86400] seconds, got %g\n", name, min, value);
+      return 1;
+    }
+  }
+  options.unread_timeout = absl::Seconds(absl::GetFlag(FLAGS_unread_timeout_s));
+  options.stall_timeout = absl::Seconds(absl::GetFlag(FLAGS_stall_timeout_s));
+  g_shutdown_bound = options.grace + options.stall_timeout + absl::Seconds(5);
   if (absl::GetFlag(FLAGS_max_bvh_bytes) <= 0) {
     std::fprintf(stderr, "walkgen-server: --max_bvh_bytes must be positive\n");
     return 1;

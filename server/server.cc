@@ -1,5 +1,6 @@
 #include "server/server.h"
 
+#include <algorithm>
 #include <fstream>
 #include <sstream>
 
@@ -10,6 +11,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/time/time.h"
 #include "absl/time/clock.h"
 #include "base/status_macros.h"
 #include "server/service.h"
@@ -80,16 +82,25 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   BatchScheduler* scheduler = s->scheduler_.get();
   metrics->SetGauges([scheduler] { return scheduler->queue_depth(); }, [scheduler] { return scheduler->active(); });
 
+  if (options.unread_timeout <= absl::ZeroDuration())
+    return absl::InvalidArgumentError("unread_timeout: must be positive");
+  if (options.stall_timeout <= absl::ZeroDuration())
+    return absl::InvalidArgumentError("stall_timeout: must be positive");
   RequestLimits limits = options.limits;
   limits.max_batch = options.batching.max_batch;
-  s->service_ = std::make_unique<WalkGenService>(s->model_.get(), scheduler, metrics, limits);
+  ServiceOptions service_options;
+  service_options.limits = limits;
+  service_options.unread_timeout = options.unread_timeout;
+  s->service_ = std::make_unique<WalkGenService>(s->model_.get(), scheduler, metrics, service_options);
+  WalkGenServer* self = s.get();
+  metrics->SetSchedulerHealth([scheduler] { return absl::ToDoubleSeconds(scheduler->busy_for()); },
+                              [self] { return self->stalled_.load(); });
 
   // Before gRPC, so a taken metrics port fails the start without a half-running server.
   if (options.metrics_port >= 0) {
-    WalkGenServer* self = s.get();
     MetricsHttpServer::Handlers handlers;
     handlers.metrics = [metrics] { return metrics->Render(); };
-    handlers.ready = [self] { return self->serving(); };
+    handlers.health = [self] { return self->Health(); };
     ASSIGN_OR_RETURN(s->metrics_http_, MetricsHttpServer::Start(options.metrics_host, options.metrics_port, handlers));
   }
 
@@ -127,13 +138,15 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   }
   s->options_ = std::move(options);
   s->SetServing(false);
+  s->watchdog_ = std::thread([self] { self->Watch(); });
 
   const absl::Status warm = s->WarmUp();
   if (!warm.ok()) {
     s->Shutdown();
     return absl::Status(warm.code(), absl::StrCat("warm-up failed: ", warm.message()));
   }
-  s->SetServing(true);
+  s->ready_.store(true);
+  if (!s->stalled_.load()) s->SetServing(true);
   spdlog::info("walkgen-server listening on port {} ({}), metrics on {}, max_batch={} max_queue={} max_wait={}",
                s->port_, s->options_.tls_cert_path.empty() ? "plaintext" : "TLS", s->metrics_port(),
                s->options_.batching.max_batch, s->options_.batching.max_queue,
@@ -160,6 +173,44 @@ absl::Status WalkGenServer::WarmUp() {
   return absl::OkStatus();
 }
 
+absl::Status WalkGenServer::Health() const {
+  if (stalled_.load())
+    return absl::UnavailableError(absl::StrCat("scheduler stalled: the current pass has run for ",
+                                               absl::FormatDuration(absl::Trunc(scheduler_->busy_for(), absl::Milliseconds(1))),
+                                               " (limit ", absl::FormatDuration(options_.stall_timeout), ")"));
+  if (!serving_.load()) return absl::UnavailableError(ready_.load() ? "not serving" : "starting or shutting down");
+  return absl::OkStatus();
+}
+
+void WalkGenServer::Watch() {
+  const absl::Duration limit = options_.stall_timeout;
+  const absl::Duration period = std::clamp(limit / 10, absl::Milliseconds(10), absl::Milliseconds(500));
+  for (;;) {
+    {
+      absl::MutexLock lock(&watch_mu_);
+      auto stop = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(watch_mu_) { return stop_watch_; };
+      if (watch_mu_.AwaitWithTimeout(absl::Condition(&stop), period)) return;
+    }
+    const absl::Duration busy = scheduler_->busy_for();
+    if (busy > limit && !stalled_.load()) {
+      const std::string why = absl::StrCat("a denoising pass has run for ", absl::FormatDuration(absl::Trunc(busy, absl::Milliseconds(1))),
+                                           " (limit ", absl::FormatDuration(limit), ")");
+      spdlog::error("watchdog: {}; marking the replica unhealthy and failing its calls", why);
+      stalled_.store(true);
+      metrics_->CountWatchdogTrip();
+      SetServing(false);
+      service_->SetAvailability(absl::UnavailableError(absl::StrCat("replica unhealthy: ", why)));
+      service_->FailAllCalls(absl::InternalError(absl::StrCat("the server's denoiser stalled (", why,
+                                                              "); this call was abandoned")));
+    } else if (busy <= limit && stalled_.load()) {
+      spdlog::warn("watchdog: the stalled pass ended; serving again");
+      stalled_.store(false);
+      service_->SetAvailability(absl::OkStatus());
+      if (ready_.load()) SetServing(true);
+    }
+  }
+}
+
 void WalkGenServer::SetServing(bool serving) {
   serving_.store(serving);
   grpc::HealthCheckServiceInterface* health = server_ ? server_->GetHealthCheckService() : nullptr;
@@ -183,7 +234,17 @@ void WalkGenServer::Shutdown() {
   }
   const absl::Time t0 = absl::Now();
   spdlog::info("shutting down: finishing in-flight calls (grace {})", absl::FormatDuration(options_.grace));
+  // The watchdog stops first so it cannot report SERVING again behind our back.
+  if (watchdog_.joinable()) {
+    {
+      absl::MutexLock lock(&watch_mu_);
+      stop_watch_ = true;
+    }
+    watchdog_.join();
+  }
+  ready_.store(false);
   SetServing(false);
+  if (service_) service_->BeginShutdown();
   if (server_) server_->Shutdown(absl::ToChronoTime(absl::Now() + options_.grace));
   if (scheduler_) scheduler_->Shutdown(/*drain=*/true);
   if (metrics_http_) metrics_http_->Stop();

@@ -5,6 +5,9 @@
 // on the health service while one warm-up job (16 frames, DDIM, 2 steps) runs through the
 // scheduler and the model, then reports SERVING for "" and "walkgen.v1.WalkGen".
 //
+// A watchdog thread compares the scheduler's busy_for() with `stall_timeout` (see
+// ServerOptions) and takes the replica out of service while a pass is stuck.
+//
 // Shutdown() is graceful: health goes NOT_SERVING, the gRPC server stops accepting calls
 // and lets in-flight streams finish for up to `grace` (then cancels them, which frees their
 // batch slots), the scheduler drains, and the metrics endpoint stops. Idempotent and safe
@@ -14,6 +17,7 @@
 #include <atomic>
 #include <memory>
 #include <string>
+#include <thread>
 
 #include <grpcpp/server.h>
 
@@ -41,6 +45,13 @@ struct ServerOptions {
   std::string tls_cert_path, tls_key_path;  // both or neither; PEM files
   absl::Duration grace = absl::Seconds(10);
   RequestLimits limits;  // max_batch is taken from `batching`
+  // A call whose client has not taken a message for this long is cancelled.
+  absl::Duration unread_timeout = absl::Seconds(30);
+  // The watchdog: a pass (denoiser step plus decoding) running longer than this marks the
+  // replica unhealthy (health NOT_SERVING, /healthz 503, new calls UNAVAILABLE) and fails
+  // every call in progress with INTERNAL, until the pass ends. A 600-frame pass at batch 16
+  // takes well under a second on 2 cores, so 30 s only trips on a real hang.
+  absl::Duration stall_timeout = absl::Seconds(30);
 };
 
 class WalkGenServer {
@@ -57,6 +68,9 @@ class WalkGenServer {
   ServerMetrics* metrics() { return metrics_.get(); }
   const MotionModel& model() const { return *model_; }
   bool serving() const { return serving_.load(); }
+  // OK while serving with a live scheduler; otherwise UNAVAILABLE saying why (starting,
+  // shutting down, or which pass has stalled for how long). What /healthz reports.
+  absl::Status Health() const;
 
   void Shutdown();
   // Blocks until Shutdown() has completed (from another thread).
@@ -66,6 +80,7 @@ class WalkGenServer {
   WalkGenServer() = default;
   absl::Status WarmUp();
   void SetServing(bool serving);
+  void Watch();  // the watchdog thread
 
   ServerOptions options_;
   std::shared_ptr<MotionModel> model_;
@@ -76,6 +91,12 @@ class WalkGenServer {
   std::unique_ptr<MetricsHttpServer> metrics_http_;
   int port_ = 0;
   std::atomic<bool> serving_{false};
+  std::atomic<bool> ready_{false};     // warm-up done and not shutting down
+  std::atomic<bool> stalled_{false};   // the watchdog's verdict
+
+  absl::Mutex watch_mu_;
+  bool stop_watch_ ABSL_GUARDED_BY(watch_mu_) = false;
+  std::thread watchdog_;
 
   absl::Mutex shutdown_mu_;
   bool shutdown_started_ ABSL_GUARDED_BY(shutdown_mu_) = false;

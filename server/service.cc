@@ -1,5 +1,6 @@
 #include "server/service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <deque>
 #include <memory>
@@ -7,11 +8,11 @@
 #include <string>
 #include <utility>
 
-#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
+#include "base/text.h"
 #include "server/status_util.h"
 #include "spdlog/spdlog.h"
 
@@ -36,6 +37,8 @@ std::string CodeName(grpc::StatusCode code) {
   return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));
 }
 
+}  // namespace
+
 // One streaming call (Synthesize or Transfer). See service.h for the lifetime rules.
 class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse> {
  public:
@@ -45,6 +48,8 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     const char* rpc;
     uint64_t id;
     absl::Time deadline;
+    grpc::CallbackServerContext* context;  // valid until OnDone
+    const std::atomic<bool>* shutting_down;
   };
 
   // Owned by itself until OnDone and by any sink that refers to it.
@@ -72,7 +77,16 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
 
   // --- called by the sink on the scheduler thread ---
   void OnJobPreview(const DenoiseJob& job) {
-    if (!Wanted()) return;
+    {
+      absl::MutexLock lock(&mu_);
+      if (finish_ || finish_called_) return;
+      // The client has not taken the last preview yet: skip this one, undecoded. Previews
+      // are progress reports; queueing them for a slow reader only costs memory.
+      if (preview_pending_) {
+        setup_.metrics->CountPreviewDropped(setup_.rpc);
+        return;
+      }
+    }
     absl::StatusOr<GeneratedMotion> motion = setup_.model->Decode(job, DecodeFor(format_));
     if (!motion.ok()) return FailInternal(motion.status());
     v1::SynthesizeResponse response;
@@ -94,10 +108,47 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     {
       absl::MutexLock lock(&mu_);
       if (finish_called_ || finish_) return;  // we already know how this call ends
-      pending_.clear();  // a call that failed sends no further poses
+      ClearPendingLocked();  // a call that failed sends no further poses
       finish_ = ToGrpcStatus(status);
     }
     Pump();
+  }
+
+  // Fails the call from outside the scheduler (the watchdog): the scheduler may never
+  // report on it again, so it is told to drop the job too.
+  void FailFromOutside(const absl::Status& status) {
+    cancelled_->store(true);
+    OnJobError(status);
+  }
+
+  // Cancels the call when its current write has waited longer than `timeout` for the client.
+  // Returns whether it did.
+  bool CancelIfUnread(absl::Time now, absl::Duration timeout) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (!write_in_flight_ || finish_called_ || unread_cancel_ || now - write_started_ < timeout) return false;
+      unread_cancel_ = true;
+      // No Finish (hence no OnDone, which ends the context's life) until TryCancel returned.
+      hold_finish_ = true;
+      finish_ = grpc::Status(grpc::StatusCode::CANCELLED,
+                             absl::StrCat("the client read nothing for ", absl::FormatDuration(timeout)));
+      ClearPendingLocked();
+    }
+    cancelled_->store(true);
+    spdlog::warn("[{}] {}: cancelling: the client has not read for {}", setup_.id, setup_.rpc,
+                 absl::FormatDuration(timeout));
+    setup_.context->TryCancel();  // fails the stuck write; OnWriteDone(false) follows
+    {
+      absl::MutexLock lock(&mu_);
+      hold_finish_ = false;
+    }
+    Pump();
+    return true;
+  }
+
+  bool finished() {
+    absl::MutexLock lock(&mu_);
+    return finish_called_;
   }
 
   // --- grpc reactions ---
@@ -108,7 +159,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
       if (!ok) {
         // The client is gone (or the call was cancelled): stop denoising for it.
         cancelled_->store(true);
-        pending_.clear();
+        ClearPendingLocked();
         if (!finish_ || finish_->ok()) finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone");
       }
     }
@@ -119,12 +170,17 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     cancelled_->store(true);
     {
       absl::MutexLock lock(&mu_);
-      pending_.clear();
-      // The client's own deadline timer usually fires (and cancels) a moment before ours.
-      if (absl::Now() + absl::Milliseconds(250) >= setup_.deadline)
+      ClearPendingLocked();
+      if (unread_cancel_) {
+        // finish_ already says why
+      } else if (setup_.shutting_down->load()) {
+        finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "cut by the server's shutdown grace");
+      } else if (absl::Now() + absl::Milliseconds(250) >= setup_.deadline) {
+        // The client's own deadline timer usually fires (and cancels) a moment before ours.
         finish_ = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline exceeded");
-      else
+      } else {
         finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client");
+      }
     }
     Pump();
   }
@@ -144,6 +200,11 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     return !finish_ && !finish_called_;
   }
 
+  void ClearPendingLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    pending_.clear();
+    preview_pending_ = false;
+  }
+
   void FailInternal(const absl::Status& status) {
     spdlog::error("[{}] {}: decoding failed: {}", setup_.id, setup_.rpc, status.ToString());
     cancelled_->store(true);
@@ -154,6 +215,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     {
       absl::MutexLock lock(&mu_);
       if (finish_ || finish_called_) return;
+      if (response.has_preview()) preview_pending_ = true;
       pending_.push_back(std::move(response));
       if (then_finish) finish_ = *then_finish;
     }
@@ -171,9 +233,11 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
       if (!pending_.empty()) {
         current_ = std::move(pending_.front());
         pending_.pop_front();
+        if (current_.has_preview()) preview_pending_ = false;
         write_in_flight_ = true;  // keeps everyone else out until OnWriteDone
+        write_started_ = absl::Now();
         write = true;
-      } else if (finish_) {
+      } else if (finish_ && !hold_finish_) {
         finish_called_ = true;  // nothing touches the reactor after this
         status = *finish_;
       } else {
@@ -196,6 +260,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     } else {
       setup_.metrics->CountError(setup_.rpc, CodeName(status.error_code()));
     }
+    if (unread_cancel_) setup_.metrics->CountUnreadCancel(setup_.rpc);
     spdlog::info("[{}] {} {} -> {}{}{} in {:.1f} ms", setup_.id, setup_.rpc, summary_, CodeName(status.error_code()),
                  status.ok() ? "" : ": ", status.error_message(), absl::ToDoubleMilliseconds(latency));
   }
@@ -208,14 +273,21 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
   int frames_ = 0;       // written on the scheduler thread before the final is queued
 
   absl::Mutex mu_;
+  // At most: the header, one preview, the final (see service.h).
   std::deque<v1::SynthesizeResponse> pending_ ABSL_GUARDED_BY(mu_);
+  bool preview_pending_ ABSL_GUARDED_BY(mu_) = false;  // pending_ holds a preview
   v1::SynthesizeResponse current_;  // the message being written; stable until OnWriteDone
   bool started_ ABSL_GUARDED_BY(mu_) = false;
   bool write_in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  absl::Time write_started_ ABSL_GUARDED_BY(mu_);
   bool finish_called_ ABSL_GUARDED_BY(mu_) = false;
+  bool hold_finish_ ABSL_GUARDED_BY(mu_) = false;
+  bool unread_cancel_ = false;  // written under mu_; read in Record after finish_called_
   std::optional<grpc::Status> finish_ ABSL_GUARDED_BY(mu_);  // how the call ends once drained
   std::shared_ptr<StreamCall> self_;
 };
+
+namespace {
 
 class CallSink final : public RequestSink {
  public:
@@ -227,6 +299,8 @@ class CallSink final : public RequestSink {
  private:
   std::shared_ptr<StreamCall> call_;
 };
+
+}  // namespace
 
 void StreamCall::Begin(const std::string& summary, v1::Header header, std::unique_ptr<DenoiseJob> job,
                        int preview_every, const PoseOptions& format, BatchScheduler* scheduler) {
@@ -258,25 +332,85 @@ void StreamCall::Begin(const std::string& summary, v1::Header header, std::uniqu
   Pump();
 }
 
-}  // namespace
 
 WalkGenService::WalkGenService(const MotionModel* model, BatchScheduler* scheduler, ServerMetrics* metrics,
-                               const RequestLimits& limits)
-    : model_(model), scheduler_(scheduler), metrics_(metrics), limits_(limits),
-      catalog_(MakeCatalog(model->info(), limits)) {}
+                               const ServiceOptions& options)
+    : model_(model), scheduler_(scheduler), metrics_(metrics), options_(options),
+      catalog_(MakeCatalog(model->info(), options.limits)), reaper_([this] { ReapUnread(); }) {}
+
+WalkGenService::~WalkGenService() {
+  {
+    absl::MutexLock lock(&mu_);
+    stop_reaper_ = true;
+  }
+  reaper_.join();
+}
+
+void WalkGenService::ReapUnread() {
+  // A quarter of the timeout between looks: a stuck call is cancelled within 1.25x of it.
+  const absl::Duration period =
+      std::clamp(options_.unread_timeout / 4, absl::Milliseconds(10), absl::Seconds(1));
+  for (;;) {
+    {
+      absl::MutexLock lock(&mu_);
+      auto stop = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return stop_reaper_; };
+      if (mu_.AwaitWithTimeout(absl::Condition(&stop), period)) return;
+    }
+    const absl::Time now = absl::Now();
+    for (const std::shared_ptr<StreamCall>& call : LiveCalls()) call->CancelIfUnread(now, options_.unread_timeout);
+  }
+}
+
+std::vector<std::shared_ptr<StreamCall>> WalkGenService::LiveCalls() {
+  std::vector<std::shared_ptr<StreamCall>> live;
+  absl::MutexLock lock(&mu_);
+  for (auto it = calls_.begin(); it != calls_.end();) {
+    std::shared_ptr<StreamCall> call = it->lock();
+    if (call == nullptr || call->finished()) {
+      it = calls_.erase(it);
+    } else {
+      live.push_back(std::move(call));
+      ++it;
+    }
+  }
+  return live;
+}
+
+void WalkGenService::SetAvailability(const absl::Status& status) {
+  absl::MutexLock lock(&mu_);
+  availability_ = status;
+}
+
+void WalkGenService::FailAllCalls(const absl::Status& status) {
+  for (const std::shared_ptr<StreamCall>& call : LiveCalls()) call->FailFromOutside(status);
+}
+
+std::shared_ptr<StreamCall> WalkGenService::NewCall(grpc::CallbackServerContext* context, const char* rpc) {
+  metrics_->CountRequest(rpc);
+  std::shared_ptr<StreamCall> call = StreamCall::Create(
+      {model_, metrics_, rpc, next_id_.fetch_add(1), DeadlineOf(context), context, &shutting_down_});
+  absl::MutexLock lock(&mu_);
+  calls_.push_back(call);
+  return call;
+}
+
+absl::Status WalkGenService::Availability() {
+  absl::MutexLock lock(&mu_);
+  return availability_;
+}
 
 grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Synthesize(grpc::CallbackServerContext* context,
                                                                              const v1::SynthesizeRequest* request) {
-  const char* rpc = "Synthesize";
-  metrics_->CountRequest(rpc);
-  std::shared_ptr<StreamCall> call =
-      StreamCall::Create({model_, metrics_, rpc, next_id_.fetch_add(1), DeadlineOf(context)});
-  absl::StatusOr<ResolvedSynthesize> resolved = ResolveSynthesize(*request, model_->info(), limits_);
+  std::shared_ptr<StreamCall> call = NewCall(context, "Synthesize");
+  if (absl::Status available = Availability(); !available.ok()) {
+    call->Reject(available, "");
+    return call.get();
+  }
+  absl::StatusOr<ResolvedSynthesize> resolved = ResolveSynthesize(*request, model_->info(), options_.limits);
   absl::StatusOr<std::unique_ptr<DenoiseJob>> job =
       resolved.ok() ? model_->NewJob(resolved->spec) : absl::StatusOr<std::unique_ptr<DenoiseJob>>(resolved.status());
   if (!job.ok()) {
-    call->Reject(job.status(), absl::StrFormat("content='%s' style='%s'", absl::CEscape(request->content().substr(0, 64)),
-                                               absl::CEscape(request->style().substr(0, 64))));
+    call->Reject(job.status(), absl::StrCat("content=", Quote(request->content()), " style=", Quote(request->style())));
     return call.get();
   }
   const SampleSpec& s = resolved->spec;
@@ -293,14 +427,15 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Synthesize(grp
 
 grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Transfer(grpc::CallbackServerContext* context,
                                                                            const v1::TransferRequest* request) {
-  const char* rpc = "Transfer";
-  metrics_->CountRequest(rpc);
-  std::shared_ptr<StreamCall> call =
-      StreamCall::Create({model_, metrics_, rpc, next_id_.fetch_add(1), DeadlineOf(context)});
-  absl::StatusOr<ResolvedTransfer> resolved = ResolveTransfer(*request, model_->info(), limits_);
+  std::shared_ptr<StreamCall> call = NewCall(context, "Transfer");
+  if (absl::Status available = Availability(); !available.ok()) {
+    call->Reject(available, "");
+    return call.get();
+  }
+  absl::StatusOr<ResolvedTransfer> resolved = ResolveTransfer(*request, model_->info(), options_.limits);
   if (!resolved.ok()) {
-    call->Reject(resolved.status(), absl::StrFormat("style='%s' bvh=%d bytes", absl::CEscape(request->style().substr(0, 64)),
-                                                    request->bvh().size()));
+    call->Reject(resolved.status(),
+                 absl::StrCat("style=", Quote(request->style()), " bvh=", request->bvh().size(), " bytes"));
     return call.get();
   }
   TransferSpec& s = resolved->spec;

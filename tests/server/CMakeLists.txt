@@ -1,13 +1,26 @@
-# Server tests: request conversion, status mapping and metrics without a network (unit),
-# and the whole server in process on 127.0.0.1:0 with small random models (integration).
+# Server tests: request conversion and status mapping without a network, metrics and their
+# HTTP endpoint on 127.0.0.1 (unit), and the whole server in process on 127.0.0.1:0 with
+# small random models (integration).
 walkgen_test(NAME server_convert_test LABEL unit
   SOURCES convert_test.cc
   LIBS walkgen::service absl::strings)
 
+walkgen_test(NAME server_status_util_test LABEL unit
+  SOURCES status_util_test.cc
+  LIBS walkgen::service absl::strings)
+
+# Metrics and their HTTP endpoint only: no gRPC, no model.
 walkgen_test(NAME server_metrics_test LABEL unit
   SOURCES metrics_test.cc
-  LIBS walkgen::service absl::strings)
+  LIBS walkgen::metrics absl::status absl::statusor absl::strings absl::time)
 
 walkgen_test(NAME server_integration_test LABEL integration TIMEOUT 600
   SOURCES service_test.cc
   LIBS walkgen::service gRPC::grpc++ absl::strings absl::synchronization)
+
+# Issue 10's failure classes end to end: bad numbers, unread streams, a stalled scheduler,
+# idle metrics connections, --help.
+walkgen_test(NAME server_reliability_test LABEL integration TIMEOUT 600
+  SOURCES reliability_test.cc
+  LIBS walkgen::service gRPC::grpc++ absl::strings absl::synchronization)
+add_dependencies(server_reliability_test walkgen-server)

@@ -643,7 +643,7 @@ TEST_F(ServerTest, MetricsEndpointReportsCounters) {
   const std::string text = testing::HttpGet(server_->metrics_port(), "/metrics");
   for (const char* want :
        {"HTTP/1.1 200 OK", "walkgen_requests_total{rpc=\"Synthesize\"} 2",
-        "walkgen_errors_total{rpc=\"Synthesize\",code=\"INVALID_ARGUMENT\"} 1", "walkgen_queue_depth 0",
+        "walkgen_errors_total{code=\"INVALID_ARGUMENT\",rpc=\"Synthesize\"} 1", "walkgen_queue_depth 0",
         "walkgen_active_requests 0", "walkgen_batch_size_bucket{le=\"1\"}", "walkgen_pass_latency_seconds_count",
         "walkgen_request_latency_seconds_count{rpc=\"Synthesize\"} 1", "walkgen_frames_generated_total 40"})
     EXPECT_TRUE(absl::StrContains(text, want)) << "missing " << want << " in\n" << text;
