@@ -22,6 +22,13 @@ pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
+# scripts/test-sanitizers.sh: every target under AddressSanitizer and UBSan.
+option(WALKGEN_SANITIZE "Build with -fsanitize=address,undefined" OFF)
+if(WALKGEN_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 # Components land one folder at a time; each folder is one library target (plus thin tools).
 foreach(component base motion batching diffusion eval proto server client tools bench)
   if(EXISTS ${CMAKE_SOURCE_DIR}/${component}/CMakeLists.txt)

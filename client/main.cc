@@ -275,6 +275,8 @@ int FailServer(const absl::Status& st) {
   if (code == kExitInterrupted) return Fail(code, "interrupted");
   if (code == kExitUsage) return Fail(code, absl::StrCat("the server rejected the request: ", st.message()));
   if (code == kExitBusy) return Fail(code, absl::StrCat("the server is busy, retry later: ", st.message()));
+  // gRPC's own refusals can come without a message; never print a bare "error: ".
+  if (st.message().empty()) return Fail(code, absl::StrCat(absl::StatusCodeToString(st.code()), " (no message from the server)"));
   return Fail(code, st.message());
 }
 

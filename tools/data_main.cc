@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "absl/strings/str_format.h"
+#include "base/text.h"
 #include "motion/bvh.h"
 #include "motion/dataset.h"
 #include "motion/features.h"
@@ -105,7 +106,9 @@ int Inspect(const std::string& path) {
     for (int p = j.parent; p >= 0; p = sk.joints[p].parent) ++depth;
     std::string ch;
     for (Channel c : j.channels) ch += std::string(ch.empty() ? "" : " ") + ChannelLabel(c);
-    std::printf("  %*s%s [%s]%s\n", 2 * depth, "", j.name.c_str(), ch.c_str(), j.has_end_site ? " +end site" : "");
+    // Names are the file's bytes: escaped, so a file of terminal escapes cannot drive the terminal.
+    std::printf("  %*s%s [%s]%s\n", 2 * depth, "", EscapeBytes(j.name).c_str(), ch.c_str(),
+                j.has_end_site ? " +end site" : "");
   }
   absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
   std::printf("  walkgen skeleton: %s\n", spec.ok() ? "yes (usable for style transfer)"

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cmath>
 #include <thread>
 
 #include <grpcpp/grpcpp.h>
@@ -33,6 +34,7 @@ enum class Script {
   kInvalidStyle,
   kBlock,                  // header, then wait until the call is cancelled or times out
   kNoFinal,                // header, then OK without a final
+  kNanFinal,               // a final with a NaN root position in frame 1
 };
 
 class FakeWalkGen final : public v1::WalkGen::Service {
@@ -94,6 +96,7 @@ class FakeWalkGen final : public v1::WalkGen::Service {
     v1::SynthesizeResponse f;
     f.mutable_final()->set_total_steps(10);
     testing::TestPoses(testing::TestCatalog(), 3, f.mutable_final()->mutable_poses());
+    if (s == Script::kNanFinal) f.mutable_final()->mutable_poses(1)->mutable_root_position()->set_y(NAN);
     w->Write(f);
     return grpc::Status::OK;
   }
@@ -226,6 +229,33 @@ TEST_F(ClientTest, AStreamWithoutAFinalIsAnError) {
   fake_.script = Script::kNoFinal;
   auto client = Client();
   EXPECT_STATUS(client->Synthesize(Request()), absl::StatusCode::kInternal, "ended without a final");
+}
+
+// Issue 10: a game server using the library must never be handed a NaN pose with OK.
+TEST_F(ClientTest, ANonFinitePoseIsAnErrorAndNeverReachesTheCallback) {
+  fake_.script = Script::kNanFinal;
+  auto client = Client();
+  bool final_seen = false;
+  StreamCallbacks callbacks;
+  callbacks.on_final = [&](const v1::Final&) { final_seen = true; };
+  EXPECT_STATUS(client->SynthesizeStream(Request(), callbacks), absl::StatusCode::kInternal,
+                "server sent a non-finite pose in the final (frame 1)");
+  EXPECT_FALSE(final_seen);
+}
+
+// Protobuf cannot send a non-UTF-8 proto3 string; the client says so, naming the field.
+TEST_F(ClientTest, BadNamesAreRefusedBeforeSending) {
+  auto client = Client();
+  v1::SynthesizeRequest r = Request();
+  r.set_style("\xe9lderly");
+  EXPECT_STATUS(client->Synthesize(r), absl::StatusCode::kInvalidArgument, R"(style: not valid UTF-8: '\xe9lderly')");
+  r = Request();
+  r.set_content(std::string(300, 'w'));
+  EXPECT_STATUS(client->Synthesize(r), absl::StatusCode::kInvalidArgument, "content: a name of 300 bytes");
+  EXPECT_EQ(fake_.calls.load(), 0);
+  r = Request();
+  r.set_style("\xc3\xa9lderly");  // "élderly" in UTF-8 is fine to send
+  EXPECT_OK(client->Synthesize(r));
 }
 
 TEST_F(ClientTest, CancelFromAnotherThreadEndsTheCallPromptly) {

@@ -121,6 +121,16 @@ TEST_F(DataTool, InspectMalformedFileNamesTheLine) {
   EXPECT_NE(missing.output.find("cannot open"), std::string::npos) << missing.output;
 }
 
+// Joint names are the file's bytes; the tool prints them escaped, never raw to a terminal.
+TEST_F(DataTool, InspectEscapesControlBytesInNames) {
+  std::string file = CmuLikeFile();
+  file.replace(file.find("JOINT Spine"), 11, "JOINT \x1b[2JSp\xe9ne");
+  const ToolRun r = RunTool("inspect '" + WriteFile("esc.bvh", file) + "'");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find('\x1b'), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("\\x1b[2JSp\\xe9ne [Zrot Yrot Xrot]"), std::string::npos) << r.output;
+}
+
 TEST_F(DataTool, UsageErrors) {
   ToolRun r = RunTool("");
   EXPECT_EQ(r.exit_code, 2);

@@ -24,3 +24,8 @@ walkgen_test(NAME server_reliability_test LABEL integration TIMEOUT 600
   SOURCES reliability_test.cc
   LIBS walkgen::service gRPC::grpc++ absl::strings absl::synchronization)
 add_dependencies(server_reliability_test walkgen-server)
+
+# Deterministic mutation fuzzing of the BVH parser and the request validation.
+walkgen_test(NAME server_fuzz_test LABEL unit
+  SOURCES fuzz_test.cc
+  LIBS walkgen::service absl::strings)
