@@ -323,6 +323,24 @@ TEST_F(SchedulerTest, SingleRequestGetsPreviewsThenOneFinal) {
   EXPECT_FALSE(engine_.stepped_done_job());
 }
 
+// The watchdog's input: busy while a pass runs, however long; zero once it ends and between passes.
+TEST_F(SchedulerTest, BusyForMeasuresTheRunningPassOnly) {
+  engine_.HoldAfter(0);
+  Start();
+  EXPECT_EQ(scheduler_->busy_for(), absl::ZeroDuration());
+  Client a;
+  ASSERT_OK(Submit(&a, 0, 2));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  absl::SleepFor(absl::Milliseconds(50));
+  const absl::Duration held = scheduler_->busy_for();
+  EXPECT_GE(held, absl::Milliseconds(50));
+  EXPECT_LT(held, kTimeout);
+  engine_.Release();
+  ASSERT_TRUE(a.sink->WaitTerminal());
+  scheduler_->Shutdown();
+  EXPECT_EQ(scheduler_->busy_for(), absl::ZeroDuration());
+}
+
 TEST_F(SchedulerTest, OneStepCallPerPassWithAllActiveJobs) {
   engine_.HoldAfter(0);
   Start();
