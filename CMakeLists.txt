@@ -20,6 +20,9 @@ find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake)
+include(WalkgenComponent)
+
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
 # scripts/test-sanitizers.sh: every target under AddressSanitizer and UBSan.
@@ -29,12 +32,15 @@ if(WALKGEN_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-# Components land one folder at a time; each folder is one library target (plus thin tools).
-foreach(component base motion batching diffusion eval proto server client tools bench)
+# Components land one folder at a time; each folder is one library target (plus thin tools),
+# declared with walkgen_component() so that it sees only the folders it links.
+foreach(component base libtorch motion batching diffusion eval proto server client tools bench)
   if(EXISTS ${CMAKE_SOURCE_DIR}/${component}/CMakeLists.txt)
     add_subdirectory(${component})
   endif()
 endforeach()
+# cmake/layers.txt and the walkgen:: links must agree (see cmake/WalkgenComponent.cmake).
+walkgen_check_layers()
 
 if(WALKGEN_BUILD_TESTS)
   enable_testing()

@@ -2,5 +2,5 @@
 # untrusted text). Header-only and Abseil-only, so linking it costs nothing.
 add_library(walkgen_base INTERFACE)
 add_library(walkgen::base ALIAS walkgen_base)
-target_include_directories(walkgen_base INTERFACE ${CMAKE_SOURCE_DIR})
+walkgen_component(walkgen_base base)
 target_link_libraries(walkgen_base INTERFACE absl::status absl::statusor absl::strings)

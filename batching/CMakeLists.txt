@@ -5,7 +5,7 @@ add_library(walkgen_batching
   scheduler.cc
 )
 add_library(walkgen::batching ALIAS walkgen_batching)
-target_include_directories(walkgen_batching PUBLIC ${CMAKE_SOURCE_DIR})
+walkgen_component(walkgen_batching batching)
 target_link_libraries(walkgen_batching
   PUBLIC absl::status absl::statusor absl::synchronization absl::time absl::span
   PRIVATE absl::strings absl::core_headers Threads::Threads)

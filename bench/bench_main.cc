@@ -47,10 +47,10 @@
 #include "bench/scrape.h"
 #include "client/client.h"
 #include "diffusion/motion_model.h"
+#include "motion/dataset.h"
 #include "motion/features.h"
 #include "base/status_macros.h"
 #include "server/server.h"
-#include "tests/diffusion/synthetic.h"
 
 ABSL_FLAG(std::string, target, "", "host:port of a running server; empty starts in-process servers");
 ABSL_FLAG(std::string, metrics, "", "with --target: host:port of its metrics endpoint, for the batch-size column");
@@ -192,6 +192,62 @@ struct Row {
 // Where pass counters come from: the in-process hook, a scrape, or nowhere.
 using CounterSource = std::function<absl::StatusOr<PassCounters>()>;
 
+// Walk `index` of a configuration. It cycles through the catalog so the load looks like
+// many different callers; the seed makes each walk reproducible.
+v1::SynthesizeRequest MakeRequest(const v1::Catalog& catalog, const SamplerChoice& sampler, uint64_t seed, int index) {
+  v1::SynthesizeRequest r;
+  r.set_content(catalog.contents(index % catalog.contents_size()).name());
+  r.set_style(catalog.styles(index % catalog.styles_size()).name());
+  r.set_seed(seed);
+  r.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
+  r.set_sampler(sampler.sampler);
+  if (sampler.sampler == v1::SAMPLER_DDIM) r.set_steps(sampler.steps);
+  r.set_preview_every(absl::GetFlag(FLAGS_preview_every));
+  return r;
+}
+
+// One client's walks, one after another; each outcome is added to `row` under `mu`.
+void RunClient(WalkGenClient& client, const std::function<v1::SynthesizeRequest(int)>& make_request, int first,
+               int count, CancelToken* cancel, absl::Mutex* mu, Row* row) {
+  for (int i = 0; i < count; ++i) {
+    const v1::SynthesizeRequest request = make_request(first + i);
+    absl::Time first_preview = absl::InfinitePast();
+    int frames = 0;
+    StreamCallbacks cb;
+    cb.on_preview = [&](const v1::Preview&) {
+      if (first_preview == absl::InfinitePast()) first_preview = absl::Now();
+    };
+    cb.on_final = [&](const v1::Final& f) { frames = f.poses_size(); };
+    const absl::Time sent = absl::Now();
+    absl::Status s = client.SynthesizeStream(request, cb, cancel);
+    const absl::Time done = absl::Now();
+    absl::MutexLock l(mu);
+    if (s.ok()) {
+      ++row->completed;
+      row->frames += frames;
+      row->latency_s.push_back(absl::ToDoubleSeconds(done - sent));
+      if (first_preview != absl::InfinitePast())
+        row->first_preview_s.push_back(absl::ToDoubleSeconds(first_preview - sent));
+    } else if (s.code() == absl::StatusCode::kCancelled && cancel->cancelled()) {
+      ++row->cancelled;
+    } else {
+      ++row->failed;
+      if (row->first_error.empty()) row->first_error = s.ToString();
+    }
+  }
+}
+
+// The mean batch size and pass time over the configuration, from the counters' difference.
+void AddPassMeans(const absl::StatusOr<PassCounters>& before, const CounterSource& counters, Row* row) {
+  if (!before.ok()) return;
+  absl::StatusOr<PassCounters> after = counters();
+  if (after.ok() && after->passes > before->passes) {
+    const double passes = after->passes - before->passes;
+    row->mean_batch = (after->jobs - before->jobs) / passes;
+    row->mean_pass_ms = 1e3 * (after->seconds - before->seconds) / passes;
+  }
+}
+
 Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, int clients,
               const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
   Row row;
@@ -205,19 +261,7 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
 
   const uint64_t seed0 = *next_seed;
   *next_seed += row.requested;
-  const int preview_every = absl::GetFlag(FLAGS_preview_every);
-  auto make_request = [&](int index) {
-    v1::SynthesizeRequest r;
-    // Cycle through the catalog so the load looks like many different callers.
-    r.set_content(catalog.contents(index % catalog.contents_size()).name());
-    r.set_style(catalog.styles(index % catalog.styles_size()).name());
-    r.set_seed(seed0 + index);
-    r.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
-    r.set_sampler(sampler.sampler);
-    if (sampler.sampler == v1::SAMPLER_DDIM) r.set_steps(sampler.steps);
-    r.set_preview_every(preview_every);
-    return r;
-  };
+  auto make_request = [&](int index) { return MakeRequest(catalog, sampler, seed0 + index, index); };
 
   absl::StatusOr<PassCounters> before = absl::UnavailableError("no counters");
   if (counters) before = counters();
@@ -229,32 +273,7 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
   std::vector<std::thread> threads;
   for (int c = 0; c < clients; ++c) {
     threads.emplace_back([&, c] {
-      for (int i = 0; i < per_client; ++i) {
-        const v1::SynthesizeRequest request = make_request(c * per_client + i);
-        absl::Time first_preview = absl::InfinitePast();
-        int frames = 0;
-        StreamCallbacks cb;
-        cb.on_preview = [&](const v1::Preview&) {
-          if (first_preview == absl::InfinitePast()) first_preview = absl::Now();
-        };
-        cb.on_final = [&](const v1::Final& f) { frames = f.poses_size(); };
-        const absl::Time sent = absl::Now();
-        absl::Status s = client.SynthesizeStream(request, cb, &cancel);
-        const absl::Time done = absl::Now();
-        absl::MutexLock l(&mu);
-        if (s.ok()) {
-          ++row.completed;
-          row.frames += frames;
-          row.latency_s.push_back(absl::ToDoubleSeconds(done - sent));
-          if (first_preview != absl::InfinitePast())
-            row.first_preview_s.push_back(absl::ToDoubleSeconds(first_preview - sent));
-        } else if (s.code() == absl::StatusCode::kCancelled && cancel.cancelled()) {
-          ++row.cancelled;
-        } else {
-          ++row.failed;
-          if (row.first_error.empty()) row.first_error = s.ToString();
-        }
-      }
+      RunClient(client, make_request, c * per_client, per_client, &cancel, &mu, &row);
       if (running.fetch_sub(1) == 1) all_done.Notify();
     });
   }
@@ -264,15 +283,7 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
   if (!all_done.WaitForNotificationWithTimeout(budget)) cancel.Cancel();
   for (auto& t : threads) t.join();
   row.wall_s = absl::ToDoubleSeconds(absl::Now() - start);
-
-  if (before.ok()) {
-    absl::StatusOr<PassCounters> after = counters();
-    if (after.ok() && after->passes > before->passes) {
-      const double passes = after->passes - before->passes;
-      row.mean_batch = (after->jobs - before->jobs) / passes;
-      row.mean_pass_ms = 1e3 * (after->seconds - before->seconds) / passes;
-    }
-  }
+  AddPassMeans(before, counters, &row);
   return row;
 }
 
@@ -306,12 +317,20 @@ absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
     std::fprintf(stderr, "model: %s not found, falling back to --random_model\n", path.c_str());
   }
   ModelConfig config;  // the shipped architecture, so timings are representative
-  if (absl::GetFlag(FLAGS_tiny)) config = testing::TinyConfig();
-  const Skeleton skeleton = testing::SyntheticSkeleton();
+  if (absl::GetFlag(FLAGS_tiny)) {
+    config.base_channels = 16;
+    config.embed_dim = 16;
+    config.blocks_per_level = 1;
+  }
+  // The dataset's skeleton, so the feature size (and the FLOPs per frame) is the real model's;
+  // identity normalisation, since a random model was never fitted to data.
+  const Skeleton skeleton = BandaiNamcoSkeleton();
   absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(skeleton);
   if (!spec.ok()) return spec.status();
-  absl::StatusOr<std::unique_ptr<MotionModel>> m =
-      MotionModel::CreateRandom(config, skeleton, testing::UnitStats(spec->Dim()), /*seed=*/1);
+  NormStats unit;
+  unit.mean.assign(spec->Dim(), 0.f);
+  unit.std.assign(spec->Dim(), 1.f);
+  absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::CreateRandom(config, skeleton, unit, /*seed=*/1);
   if (!m.ok()) return m.status();
   std::fprintf(stderr, "model: random, base_channels=%d embed_dim=%d blocks_per_level=%d (%lld parameters)\n",
                config.base_channels, config.embed_dim, config.blocks_per_level,
@@ -385,168 +404,205 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   return out;
 }
 
-int Run() {
-  const std::string target = absl::GetFlag(FLAGS_target);
-  const bool in_process = target.empty();
+// The parsed lists and checked numbers of the command line.
+struct BenchPlan {
+  std::string target;  // empty: in-process servers
+  bool in_process = true;
+  std::vector<int> clients_list, batch_list;
+  std::vector<SamplerChoice> samplers;
+  int threads = 0;
+};
+
+absl::StatusOr<BenchPlan> ParsePlan() {
+  BenchPlan plan;
+  plan.target = absl::GetFlag(FLAGS_target);
+  plan.in_process = plan.target.empty();
   absl::StatusOr<std::vector<int>> clients_list = ParseIntList("clients_list", absl::GetFlag(FLAGS_clients_list));
   absl::StatusOr<std::vector<int>> batch_list = ParseIntList("max_batch_list", absl::GetFlag(FLAGS_max_batch_list));
   absl::StatusOr<std::vector<SamplerChoice>> samplers = ParseSamplers(absl::GetFlag(FLAGS_samplers));
-  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status()}) {
-    if (!s.ok()) {
-      std::fprintf(stderr, "walkgen-bench: %s\n", s.ToString().c_str());
-      return 2;
-    }
-  }
-  if (absl::GetFlag(FLAGS_seconds) <= 0 || absl::GetFlag(FLAGS_max_seconds_per_config) <= 0 ||
-      absl::GetFlag(FLAGS_preview_every) < 0 || absl::GetFlag(FLAGS_threads) < 0) {
-    std::fprintf(stderr, "walkgen-bench: --seconds and --max_seconds_per_config must be > 0, "
-                         "--preview_every and --threads >= 0\n");
-    return 2;
-  }
-  const int threads = absl::GetFlag(FLAGS_threads);
+  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status()})
+    if (!s.ok()) return s;
+  plan.clients_list = *std::move(clients_list);
+  plan.batch_list = *std::move(batch_list);
+  plan.samplers = *std::move(samplers);
+  plan.threads = absl::GetFlag(FLAGS_threads);
+  return plan;
+}
 
-  const double load_before = LoadAverage();
-  const absl::Time run_start = absl::Now();
+bool NumberFlagsValid() {
+  return !(absl::GetFlag(FLAGS_seconds) <= 0 || absl::GetFlag(FLAGS_max_seconds_per_config) <= 0 ||
+           absl::GetFlag(FLAGS_preview_every) < 0 || absl::GetFlag(FLAGS_threads) < 0);
+}
+
+// Prints `what` as walkgen-bench's error line and returns `code`, the exit status.
+int Fail(int code, const std::string& what) {
+  std::fprintf(stderr, "walkgen-bench: %s\n", what.c_str());
+  return code;
+}
+
+void PrintMachineHeader(const BenchPlan& plan, double load_before) {
   std::printf("## walkgen-bench\n\n- machine: %u hardware threads, %s, load average %.2f at start\n- mode: %s\n"
               "- torch threads: %d\n\n",
               std::thread::hardware_concurrency(), CpuModel().c_str(), load_before,
-              in_process ? "in-process server(s) on 127.0.0.1" : absl::StrCat("target ", target).c_str(), threads);
+              plan.in_process ? "in-process server(s) on 127.0.0.1" : absl::StrCat("target ", plan.target).c_str(),
+              plan.threads);
   std::fflush(stdout);
+}
 
-  std::shared_ptr<MotionModel> model;
-  if (in_process || absl::GetFlag(FLAGS_peak)) {
-    absl::StatusOr<std::shared_ptr<MotionModel>> m = GetModel();
-    if (!m.ok()) {
-      std::fprintf(stderr, "walkgen-bench: %s\n", m.status().ToString().c_str());
-      return 1;
-    }
-    model = *m;
-    SetComputeThreads(threads);
-  }
-  const int frames = static_cast<int>(std::lround(absl::GetFlag(FLAGS_seconds) * (model ? model->info().fps : 30.0)));
-
+// The load rows of the run so far, and the next walk's seed.
+struct LoadRun {
+  explicit LoadRun(const BenchPlan& p) : plan(p) {}
+  const BenchPlan& plan;
   std::vector<Row> rows;
   uint64_t next_seed = absl::GetFlag(FLAGS_seed);
-  auto run_against = [&](const std::string& address, int max_batch_label, const CounterSource& counters) -> int {
-    WalkGenClient::Options co;
-    co.target = address;
-    co.timeout = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config)) + absl::Seconds(60);
-    absl::StatusOr<std::unique_ptr<WalkGenClient>> client = WalkGenClient::Create(co);
-    if (!client.ok()) {
-      std::fprintf(stderr, "walkgen-bench: %s\n", client.status().ToString().c_str());
-      return 1;
-    }
-    absl::StatusOr<v1::Catalog> catalog = (*client)->GetCatalog();
-    if (!catalog.ok()) {
-      std::fprintf(stderr, "walkgen-bench: catalog: %s\n", catalog.status().ToString().c_str());
-      return 1;
-    }
-    if (catalog->contents_size() == 0 || catalog->styles_size() == 0) {
-      std::fprintf(stderr, "walkgen-bench: the server's catalog has no contents or styles\n");
-      return 1;
-    }
-    const int max_batch = max_batch_label > 0 ? max_batch_label : static_cast<int>(catalog->limits().max_batch());
-    if (absl::GetFlag(FLAGS_warmup)) {
-      v1::SynthesizeRequest w;
-      w.set_content(catalog->contents(0).name());
-      w.set_style(catalog->styles(0).name());
-      w.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
-      w.set_sampler(v1::SAMPLER_DDIM);
-      w.set_steps(2);
-      absl::StatusOr<SynthesisResult> r = (*client)->Synthesize(w);
-      if (!r.ok()) {
-        std::fprintf(stderr, "walkgen-bench: warm-up request: %s\n", r.status().ToString().c_str());
-        return 1;
-      }
-    }
-    for (const SamplerChoice& s : *samplers) {
-      for (int c : *clients_list) {
-        std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s%s ...\n", max_batch, c,
-                     s.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim:",
-                     s.sampler == v1::SAMPLER_DDPM ? "" : std::to_string(s.steps).c_str());
-        Row row = RunConfig(**client, *catalog, max_batch, c, s, counters, &next_seed);
-        if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
-        std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
-        rows.push_back(std::move(row));
-      }
-    }
-    return 0;
-  };
+};
 
-  if (in_process) {
-    for (int max_batch : *batch_list) {
-      auto tally = std::make_shared<PassTally>();
-      ServerOptions so;
-      so.listen = "127.0.0.1:0";
-      so.model = model;
-      so.threads = threads;
-      so.batching.max_batch = max_batch;
-      so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
-      so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
-      so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
-      so.grace = absl::Seconds(1);
-      absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
-      if (!server.ok()) {
-        std::fprintf(stderr, "walkgen-bench: server: %s\n", server.status().ToString().c_str());
-        return 1;
-      }
-      const int rc = run_against(absl::StrCat("127.0.0.1:", (*server)->port()), max_batch,
-                                 [tally]() -> absl::StatusOr<PassCounters> { return tally->Snapshot(); });
-      (*server)->Shutdown();
-      if (rc != 0) return rc;
-    }
-  } else {
-    const std::string metrics = absl::GetFlag(FLAGS_metrics);
-    CounterSource counters;
-    if (!metrics.empty()) {
-      counters = [metrics]() -> absl::StatusOr<PassCounters> {
-        ASSIGN_OR_RETURN(std::string text, FetchMetrics(metrics));
-        return ReadPassCounters(text);
-      };
-      if (absl::StatusOr<PassCounters> probe = counters(); !probe.ok())
-        std::fprintf(stderr, "walkgen-bench: %s (the batch column stays empty)\n", probe.status().ToString().c_str());
-    }
-    if (int rc = run_against(target, 0, counters); rc != 0) return rc;
+// One untimed short request, so the first timed row does not pay for the server's warm-up.
+absl::Status WarmUp(WalkGenClient& client, const v1::Catalog& catalog) {
+  v1::SynthesizeRequest w;
+  w.set_content(catalog.contents(0).name());
+  w.set_style(catalog.styles(0).name());
+  w.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
+  w.set_sampler(v1::SAMPLER_DDIM);
+  w.set_steps(2);
+  return client.Synthesize(w).status();
+}
+
+// Every (sampler, clients) configuration against the server at `address`; `max_batch_label`
+// 0 takes the server's own max_batch from its catalog. Returns the exit status.
+int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, const CounterSource& counters) {
+  WalkGenClient::Options co;
+  co.target = address;
+  co.timeout = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config)) + absl::Seconds(60);
+  absl::StatusOr<std::unique_ptr<WalkGenClient>> client = WalkGenClient::Create(co);
+  if (!client.ok()) return Fail(1, client.status().ToString());
+  absl::StatusOr<v1::Catalog> catalog = (*client)->GetCatalog();
+  if (!catalog.ok()) return Fail(1, absl::StrCat("catalog: ", catalog.status().ToString()));
+  if (catalog->contents_size() == 0 || catalog->styles_size() == 0)
+    return Fail(1, "the server's catalog has no contents or styles");
+  const int max_batch = max_batch_label > 0 ? max_batch_label : static_cast<int>(catalog->limits().max_batch());
+  if (absl::GetFlag(FLAGS_warmup)) {
+    if (absl::Status s = WarmUp(**client, *catalog); !s.ok())
+      return Fail(1, absl::StrCat("warm-up request: ", s.ToString()));
   }
+  for (const SamplerChoice& s : run->plan.samplers) {
+    for (int c : run->plan.clients_list) {
+      std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s%s ...\n", max_batch, c,
+                   s.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim:",
+                   s.sampler == v1::SAMPLER_DDPM ? "" : std::to_string(s.steps).c_str());
+      Row row = RunConfig(**client, *catalog, max_batch, c, s, counters, &run->next_seed);
+      if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
+      std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
+      run->rows.push_back(std::move(row));
+    }
+  }
+  return 0;
+}
 
+// One fresh in-process server per --max_batch_list entry, its pass counters from the
+// scheduler's on_pass hook. Returns the exit status.
+int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
+  for (int max_batch : run->plan.batch_list) {
+    auto tally = std::make_shared<PassTally>();
+    ServerOptions so;
+    so.listen = "127.0.0.1:0";
+    so.model = model;
+    so.threads = run->plan.threads;
+    so.batching.max_batch = max_batch;
+    so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
+    so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
+    so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
+    so.grace = absl::Seconds(1);
+    absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
+    if (!server.ok()) return Fail(1, absl::StrCat("server: ", server.status().ToString()));
+    const int rc = RunAgainst(run, absl::StrCat("127.0.0.1:", (*server)->port()), max_batch,
+                              [tally]() -> absl::StatusOr<PassCounters> { return tally->Snapshot(); });
+    (*server)->Shutdown();
+    if (rc != 0) return rc;
+  }
+  return 0;
+}
+
+// Against --target, its pass counters scraped from --metrics when given.
+int RunAgainstTarget(LoadRun* run) {
+  const std::string metrics = absl::GetFlag(FLAGS_metrics);
+  CounterSource counters;
+  if (!metrics.empty()) {
+    counters = [metrics]() -> absl::StatusOr<PassCounters> {
+      ASSIGN_OR_RETURN(std::string text, FetchMetrics(metrics));
+      return ReadPassCounters(text);
+    };
+    if (absl::StatusOr<PassCounters> probe = counters(); !probe.ok())
+      std::fprintf(stderr, "walkgen-bench: %s (the batch column stays empty)\n", probe.status().ToString().c_str());
+  }
+  return RunAgainst(run, run->plan.target, 0, counters);
+}
+
+void PrintLoadTable(const std::vector<Row>& rows, int frames) {
   std::printf("### Load (%.1f s walks = %d frames, preview every %d steps, max_wait %d ms, budget %.0f s per row)\n\n%s\n",
               absl::GetFlag(FLAGS_seconds), frames, absl::GetFlag(FLAGS_preview_every), absl::GetFlag(FLAGS_max_wait_ms),
               absl::GetFlag(FLAGS_max_seconds_per_config), TableHeader().c_str());
   for (const Row& r : rows) std::printf("%s\n", TableRow(r).c_str());
+}
 
-  // Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
-  if (in_process && batch_list->size() > 1) {
-    const int base = *std::min_element(batch_list->begin(), batch_list->end());
-    std::printf("\n### Throughput vs max_batch=%d\n\n", base);
-    for (const Row& r : rows) {
-      if (r.max_batch == base) continue;
-      for (const Row& b : rows) {
-        if (b.max_batch == base && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 && r.completed > 0) {
-          std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s%s\n", r.max_batch, r.clients, r.sampler.c_str(),
-                      (r.completed / r.wall_s) / (b.completed / b.wall_s),
-                      r.partial() || b.partial() ? " (a partial row is involved)" : "");
-        }
+// Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
+void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& batch_list) {
+  const int base = *std::min_element(batch_list.begin(), batch_list.end());
+  std::printf("\n### Throughput vs max_batch=%d\n\n", base);
+  for (const Row& r : rows) {
+    if (r.max_batch == base) continue;
+    for (const Row& b : rows) {
+      if (b.max_batch == base && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 && r.completed > 0) {
+        std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s%s\n", r.max_batch, r.clients, r.sampler.c_str(),
+                    (r.completed / r.wall_s) / (b.completed / b.wall_s),
+                    r.partial() || b.partial() ? " (a partial row is involved)" : "");
       }
     }
   }
-  if (absl::GetFlag(FLAGS_peak)) {
-    // After the in-process servers have stopped, so nothing else competes for the cores, and
-    // so that the peak measurement's BLAS threads cannot disturb the load rows.
-    absl::StatusOr<std::string> r = PeakReport(*model, frames);
-    if (!r.ok()) {
-      std::fprintf(stderr, "walkgen-bench: --peak: %s\n", r.status().ToString().c_str());
-      return 1;
-    }
-    std::printf("\n%s", r->c_str());
-  }
-  // Whether the machine was ours: a process that got much less than its cores' worth of
-  // CPU while it had work for them shared the machine, and its numbers are low.
+}
+
+// Whether the machine was ours: a process that got much less than its cores' worth of
+// CPU while it had work for them shared the machine, and its numbers are low.
+void PrintMachineShare(absl::Time run_start, double load_before) {
   const double wall = absl::ToDoubleSeconds(absl::Now() - run_start);
   std::printf("\n### Machine share\n\n- this process: %.1f CPU s over %.1f s wall (%.2f cores of %u); "
               "load average %.2f at start, %.2f at end\n",
               CpuSeconds(), wall, CpuSeconds() / wall, std::thread::hardware_concurrency(), load_before, LoadAverage());
+}
+
+int Run() {
+  absl::StatusOr<BenchPlan> plan = ParsePlan();
+  if (!plan.ok()) return Fail(2, plan.status().ToString());
+  if (!NumberFlagsValid())
+    return Fail(2, "--seconds and --max_seconds_per_config must be > 0, --preview_every and --threads >= 0");
+  const double load_before = LoadAverage();
+  const absl::Time run_start = absl::Now();
+  PrintMachineHeader(*plan, load_before);
+
+  std::shared_ptr<MotionModel> model;
+  if (plan->in_process || absl::GetFlag(FLAGS_peak)) {
+    absl::StatusOr<std::shared_ptr<MotionModel>> m = GetModel();
+    if (!m.ok()) return Fail(1, m.status().ToString());
+    model = *m;
+    SetComputeThreads(plan->threads);
+  }
+  const int frames = static_cast<int>(std::lround(absl::GetFlag(FLAGS_seconds) * (model ? model->info().fps : 30.0)));
+
+  LoadRun run(*plan);
+  const int rc = plan->in_process ? RunInProcess(&run, model) : RunAgainstTarget(&run);
+  if (rc != 0) return rc;
+  PrintLoadTable(run.rows, frames);
+  if (plan->in_process && plan->batch_list.size() > 1) PrintBatchingSpeedup(run.rows, plan->batch_list);
+  if (absl::GetFlag(FLAGS_peak)) {
+    // After the in-process servers have stopped, so nothing else competes for the cores, and
+    // so that the peak measurement's BLAS threads cannot disturb the load rows.
+    absl::StatusOr<std::string> r = PeakReport(*model, frames);
+    if (!r.ok()) return Fail(1, absl::StrCat("--peak: ", r.status().ToString()));
+    std::printf("\n%s", r->c_str());
+  }
+  PrintMachineShare(run_start, load_before);
   int failed = 0;
-  for (const Row& r : rows) failed += r.failed;
+  for (const Row& r : run.rows) failed += r.failed;
   return failed > 0 ? 1 : 0;
 }
 

@@ -4,15 +4,9 @@
 #include <chrono>
 #include <limits>
 
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-parameter"
-#pragma GCC diagnostic ignored "-Wsign-compare"
-#include <ATen/ATen.h>
-#include <ATen/Parallel.h>
-#pragma GCC diagnostic pop
-
 #include "absl/strings/str_cat.h"
 #include "diffusion/motion_model.h"
+#include "libtorch/torch_includes.h"
 
 namespace walkgen {
 

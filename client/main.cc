@@ -22,12 +22,14 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
 #include "absl/strings/match.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
 #include "client/client.h"
 #include "client/pose_io.h"
 #include "client/preview.h"
+#include "client/steer.h"
 
 namespace walkgen {
 namespace {
@@ -49,6 +51,7 @@ commands:
   catalog                 contents, styles, skeleton and limits of the server
   health                  check that the server is serving
   synth                   synthesize walks and write them as BVH, JSON or CSV
+  chain                   one long walk from continued segments (styles may change)
   transfer                restyle a BVH clip
   preview FILE.bvh        render a PNG filmstrip of a BVH file (no server needed)
   help [command]          this text, or a command's options
@@ -87,6 +90,31 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
   -o, --output FILE       .bvh, .json (poses and joint positions) or .csv (joint positions)
   --format bvh|json|csv   override the format the extension implies
   --preview FILE.png      also render a preview filmstrip (1200x400 PNG)
+
+steering (README "Steer an NPC"):
+  --style A=W,B=W         a mixture of styles, e.g. elderly=0.6,proud=0.4
+  --start X,Z,YAW         start at (X, Z) cm on the ground, facing YAW degrees (0 = +Z, 90 = +X)
+  --after FILE.bvh        continue the walk in FILE (on the server's skeleton) from its last
+                          frames (--after-frames N, default 30): position, heading and gait carry on
+  --path "X,Z[@F] ..."    follow these waypoints (cm, world frame); @F: reach it at frame F.
+                          Without --seconds/--frames the walk lasts as long as the path takes
+  --final-yaw DEG         turn to this heading at the end of the path
+)";
+
+constexpr char kChainHelp[] = R"(usage: walkgen chain --content C --styles S1,S2,... [options] -o OUT
+
+  Writes one long walk made of segments, each requested as a continuation of the one
+  before (the server gets the previous segment's last frames as history), so there is
+  no pop at the seams. Segment i uses the i-th style (and content) of the lists, cycling.
+
+  --content C1,C2,...     contents per segment (one name for all)
+  --styles S1,S2,...      styles per segment; A=W+B=W for a mixture in one segment
+  --segments N            number of segments (default: the longest list)
+  --seconds S             length of each segment (default 2)
+  --history-frames N      frames of the previous segment sent as history (default 30)
+  --start X,Z,YAW         where the first segment starts
+  --seed N  --sampler ddpm|ddim  --steps N  --guidance G  --raw-feet
+  -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
 
 constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --style S [options] -o OUT
@@ -96,6 +124,8 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
   --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.7)
   --guidance G            classifier-free guidance in [0, 10] (default: the server's, 3 for transfer)
   --content NAME|ID       content; default infers it from the input's root path
+  --style A=W,B=W         a mixture of target styles
+  --start X,Z,YAW         where the restyled motion starts (cm, cm, degrees)
   --seed N  --sampler ddpm|ddim  --raw-feet
   -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
@@ -141,10 +171,13 @@ const std::map<std::string, std::set<std::string>>& CommandOptions() {
       {"help", {}},
       {"synth",
        {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "count", "output", "format",
-        "preview", "raw-feet"}},
+        "preview", "raw-feet", "start", "after", "after-frames", "path", "final-yaw"}},
+      {"chain",
+       {"content", "styles", "segments", "seconds", "history-frames", "start", "seed", "sampler", "steps", "guidance",
+        "output", "format", "preview", "raw-feet"}},
       {"transfer",
        {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview",
-        "raw-feet"}},
+        "raw-feet", "start"}},
       {"preview", {"output", "figures"}},
   };
   return *m;
@@ -468,6 +501,17 @@ struct Job {
   double seconds = 0;
 };
 
+// Writes a received motion to the job's output (and preview) files.
+int WriteOutputs(const absl::StatusOr<ClientMotion>& motion, const Job& job, const v1::Header& header,
+                 OutputFormat format) {
+  if (!motion.ok()) return Fail(kExitServer, absl::StrCat("server sent bad poses: ", motion.status().message()));
+  MotionMetadata meta{&header};
+  if (absl::Status st = WriteMotionFile(job.output, format, *motion, meta); !st.ok()) return Fail(kExitFile, st.message());
+  if (!job.preview.empty())
+    if (absl::Status st = RenderPreviewPng(*motion, job.preview); !st.ok()) return Fail(kExitFile, st.message());
+  return kExitOk;
+}
+
 // Runs the jobs (a few at a time, so the server can batch them), writes the outputs.
 int RunJobs(Context& ctx, const v1::Catalog& catalog, std::vector<Job>& jobs, OutputFormat format,
             int estimated_steps, const std::string& label) {
@@ -517,12 +561,7 @@ int RunJobs(Context& ctx, const v1::Catalog& catalog, std::vector<Job>& jobs, Ou
   for (Job& job : jobs) {
     const double fps = job.result.header.fps() > 0 ? job.result.header.fps() : catalog.fps();
     absl::StatusOr<ClientMotion> motion = MotionFromPoses(*skeleton, job.result.final.poses(), fps);
-    if (!motion.ok()) return Fail(kExitServer, absl::StrCat("server sent bad poses: ", motion.status().message()));
-    MotionMetadata meta{&job.result.header};
-    if (absl::Status st = WriteMotionFile(job.output, format, *motion, meta); !st.ok())
-      return Fail(kExitFile, st.message());
-    if (!job.preview.empty())
-      if (absl::Status st = RenderPreviewPng(*motion, job.preview); !st.ok()) return Fail(kExitFile, st.message());
+    if (int rc = WriteOutputs(motion, job, job.result.header, format); rc != kExitOk) return rc;
     if (!ctx.quiet) {
       const v1::Header& h = job.result.header;
       std::cout << absl::StrFormat("wrote %s: %s / %s, seed %u, %d frames (%.1f s), %s %u steps, %.1f s\n",
@@ -568,6 +607,45 @@ int PreviewEvery(bool show, int estimated_steps) {
   return show ? std::max(1, estimated_steps / 25) : 0;
 }
 
+// --style NAME, or NAME=W,NAME=W for a mixture; `plus` also separates mixture entries
+// (chain's comma-separated style lists use "a=0.5+b=0.5").
+template <typename Request>
+void SetStyle(Options& opt, const std::string& text, Request* r) {
+  std::string spec = text;
+  std::replace(spec.begin(), spec.end(), '+', ',');
+  absl::StatusOr<std::vector<v1::StyleWeight>> mix = ParseStyleMix(spec);
+  if (!mix.ok()) return opt.Error(mix.status().message());
+  if (mix->empty()) {
+    r->set_style(text);
+  } else {
+    for (const v1::StyleWeight& w : *mix) *r->add_style_mix() = w;
+  }
+}
+
+template <typename Request>
+void SetStart(Options& opt, Request* r) {
+  if (!opt.Has("start")) return;
+  absl::StatusOr<v1::Placement> start = ParseStart(opt.Get("start"));
+  if (!start.ok()) return opt.Error(absl::StrCat("--", start.status().message()));
+  *r->mutable_start() = *start;
+}
+
+// --after FILE.bvh: the history of a continued walk, checked against the server's skeleton.
+int SetHistoryFromFile(Options& opt, const v1::Catalog& catalog, v1::SynthesizeRequest* r) {
+  const std::string path = opt.Get("after");
+  absl::StatusOr<BvhClip> clip = ReadBvhFile(path);
+  if (!clip.ok()) return Fail(kExitFile, absl::StrCat("cannot read ", clip.status().message()));
+  absl::StatusOr<Skeleton> skeleton = SkeletonFromCatalog(catalog);
+  if (!skeleton.ok()) return Fail(kExitServer, absl::StrCat("server catalog: ", skeleton.status().message()));
+  ClientMotion motion;
+  motion.clip = *std::move(clip);
+  const int frames = opt.Number<int>("after-frames", 2, 100000, 30);
+  if (!opt.ok()) return Fail(kExitUsage, opt.error());
+  if (absl::Status st = HistoryFromMotion(motion, *skeleton, frames, r); !st.ok())
+    return Fail(kExitFile, absl::StrCat(path, ": ", st.message()));
+  return kExitOk;
+}
+
 int RunSynth(Context& ctx) {
   const Args& a = ctx.args;
   Options opt(a);
@@ -575,13 +653,23 @@ int RunSynth(Context& ctx) {
   opt.Require("content");
   opt.Require("style");
   if (a.Has("seconds") && a.Has("frames")) opt.Error("give --seconds or --frames, not both");
+  if (a.Has("start") && a.Has("after")) opt.Error("give --start or --after, not both: a continued walk starts where its history ends");
+  if (a.Has("final-yaw") && !a.Has("path")) opt.Error("--final-yaw needs --path");
   const int count = opt.Number<int>("count", 1, 1000, 1);
   v1::SynthesizeRequest base;
   base.set_content(a.Get("content"));
-  base.set_style(a.Get("style"));
+  SetStyle(opt, a.Get("style"), &base);
+  SetStart(opt, &base);
+  if (a.Has("path")) {
+    absl::StatusOr<v1::Path> path = ParsePath(a.Get("path"));
+    if (!path.ok()) opt.Error(absl::StrCat("--", path.status().message()));
+    else *base.mutable_path() = *path;
+    if (a.Has("final-yaw"))
+      base.mutable_path()->set_final_yaw(static_cast<float>(opt.Number<double>("final-yaw", -1e6, 1e6, 0) * M_PI / 180));
+  }
   if (a.Has("frames")) {
     base.set_frames(opt.Number<uint32_t>("frames", 1, 1000000, 0));
-  } else {
+  } else if (a.Has("seconds") || !a.Has("path")) {  // a path alone: as long as it takes to walk
     base.set_seconds(opt.Number<float>("seconds", 0.001f, 100000.0f, 4.0f));
   }
   base.set_sampler(ParseSampler(opt));
@@ -601,6 +689,8 @@ int RunSynth(Context& ctx) {
 
   absl::StatusOr<v1::Catalog> catalog = ctx.client->GetCatalog();
   if (!catalog.ok()) return FailServer(catalog.status());
+  if (a.Has("after"))
+    if (int rc = SetHistoryFromFile(opt, *catalog, &base); rc != kExitOk) return rc;
   const int estimated = base.sampler() == v1::SAMPLER_DDIM ? (base.steps() ? base.steps() : 20)
                                                            : static_cast<int>(catalog->limits().max_steps());
   const bool show = !ctx.quiet && isatty(2);
@@ -623,7 +713,8 @@ int RunTransfer(Context& ctx) {
   opt.Require("input");
   opt.Require("style");
   v1::TransferRequest r;
-  r.set_style(a.Get("style"));
+  SetStyle(opt, a.Get("style"), &r);
+  SetStart(opt, &r);
   // Unset: the server's default (0.7, where the shipped model starts to show the new style).
   constexpr float kServerDefaultStrength = 0.7f;
   if (a.Has("strength")) r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, kServerDefaultStrength));
@@ -660,6 +751,75 @@ int RunTransfer(Context& ctx) {
     return client->TransferStream(r, cb, cancel);
   };
   return RunJobs(ctx, *catalog, jobs, format, estimated, "transfer");
+}
+
+int RunChain(Context& ctx) {
+  const Args& a = ctx.args;
+  Options opt(a);
+  if (!a.positional.empty()) opt.Error(absl::StrCat("unexpected argument '", a.positional[0], "'"));
+  opt.Require("content");
+  opt.Require("styles");
+  const std::vector<std::string> contents = absl::StrSplit(a.Get("content"), ',', absl::SkipWhitespace());
+  const std::vector<std::string> styles = absl::StrSplit(a.Get("styles"), ',', absl::SkipWhitespace());
+  if (opt.ok() && (contents.empty() || styles.empty())) opt.Error("--content and --styles need at least one name");
+  const int segments = opt.Number<int>(
+      "segments", 1, 1000, static_cast<int>(std::max<size_t>(1, std::max(contents.size(), styles.size()))));
+  const float seconds = opt.Number<float>("seconds", 0.001f, 100000.0f, 2.0f);
+  const int history = opt.Number<int>("history-frames", 2, 100000, 30);
+  const bool has_seed = a.Has("seed");
+  const uint64_t seed = opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0);
+  v1::SynthesizeRequest base;
+  base.set_seconds(seconds);
+  base.set_sampler(ParseSampler(opt));
+  base.set_steps(opt.Number<uint32_t>("steps", 0, 1000000, 0));
+  if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  base.mutable_format()->set_raw_feet(a.Has("raw-feet"));
+  SetStart(opt, &base);
+  std::vector<v1::SynthesizeRequest> requests(segments, base);
+  for (int i = 0; i < segments && opt.ok(); ++i) {
+    requests[i].set_content(contents[i % contents.size()]);
+    SetStyle(opt, styles[i % styles.size()], &requests[i]);
+    if (has_seed) requests[i].set_seed(seed + i);
+    if (i > 0) requests[i].clear_start();
+  }
+  const WalkGenClient::Options copts = ClientOptions(opt);
+  std::vector<Job> out;
+  OutputFormat format = OutputFormat::kBvh;
+  if (int rc = PrepareOutputs(a, opt, 1, &out, &format); rc != kExitOk) return rc;
+  if (int rc = Connect(ctx, copts); rc != kExitOk) return rc;
+  absl::StatusOr<v1::Catalog> catalog = ctx.client->GetCatalog();
+  if (!catalog.ok()) return FailServer(catalog.status());
+  absl::StatusOr<Skeleton> skeleton = SkeletonFromCatalog(*catalog);
+  if (!skeleton.ok()) return Fail(kExitServer, absl::StrCat("server catalog: ", skeleton.status().message()));
+
+  CancelToken cancel;
+  InterruptWatcher watcher(&cancel);
+  google::protobuf::RepeatedPtrField<v1::Pose> walk;
+  v1::Header first;
+  const absl::Time t0 = absl::Now();
+  for (int i = 0; i < segments; ++i) {
+    // Each segment continues what the previous ones produced, so the seams carry position,
+    // heading, gait phase and velocity.
+    if (i > 0) ContinueFrom(walk, history, &requests[i]);
+    absl::StatusOr<SynthesisResult> seg = ctx.client->Synthesize(requests[i], &cancel);
+    if (g_interrupted.load()) return Fail(kExitInterrupted, "interrupted");
+    if (!seg.ok()) {
+      return FailServer(absl::Status(seg.status().code(),
+                                     absl::StrCat("segment ", i + 1, " of ", segments, ": ", seg.status().message())));
+    }
+    if (i == 0) first = seg->header;
+    for (const v1::Pose& p : seg->final.poses()) *walk.Add() = p;
+    if (!ctx.quiet && isatty(2)) std::cerr << absl::StrFormat("\rchain: %d/%d segments", i + 1, segments) << std::flush;
+  }
+  if (!ctx.quiet && isatty(2)) std::cerr << "\n";
+  const double fps = first.fps() > 0 ? first.fps() : catalog->fps();
+  absl::StatusOr<ClientMotion> motion = MotionFromPoses(*skeleton, walk, fps);
+  if (int rc = WriteOutputs(motion, out[0], first, format); rc != kExitOk) return rc;
+  if (!ctx.quiet)
+    std::cout << absl::StrFormat("wrote %s: %d segments, %d frames (%.1f s), %.1f s\n", out[0].output, segments,
+                                 motion->clip.motion.num_frames, motion->clip.motion.num_frames / fps,
+                                 absl::ToDoubleSeconds(absl::Now() - t0));
+  return kExitOk;
 }
 
 int RunPreview(Context& ctx) {
@@ -702,6 +862,8 @@ int Main(int argc, char** argv) {
       std::cout << kSynthHelp;
     } else if (topic == "transfer") {
       std::cout << kTransferHelp;
+    } else if (topic == "chain") {
+      std::cout << kChainHelp;
     } else if (topic == "preview") {
       std::cout << kPreviewHelp;
     } else {
@@ -716,6 +878,7 @@ int Main(int argc, char** argv) {
   if (args.command == "catalog") return RunSimple(ctx, &RunCatalog);
   if (args.command == "health") return RunSimple(ctx, &RunHealth);
   if (args.command == "synth") return RunSynth(ctx);
+  if (args.command == "chain") return RunChain(ctx);
   if (args.command == "transfer") return RunTransfer(ctx);
   return Fail(kExitUsage, absl::StrCat("unknown command '", args.command, "'"));
 }

@@ -1,6 +1,7 @@
 // MotionModel's private state, shared by motion_model.cc and the trainer. Includes LibTorch.
 #pragma once
 
+#include <mutex>
 #include <string>
 #include <utility>
 #include <vector>
@@ -22,13 +23,17 @@ struct MotionModel::Impl {
   // Flat batch buffers reused across passes (scheduler thread only), viewed per pass as the
   // network inputs, the clean predictions, the ancestral noise (and one job's draw of it) and
   // the per-job sampler coefficients (A, B, S); plus (job, unconditional row) of guided jobs.
-  torch::Tensor in_x, in_mask, in_t, in_c, in_s;
+  torch::Tensor in_x, in_mask, in_t, in_c, in_s, in_sw;
   torch::Tensor x0_buf, noise_buf, job_noise, coef_buf;
   std::vector<std::pair<int, int>> guided_rows;
+  std::once_flag calibrated;  // CalibrateWalkSpeeds
 
   // Derives the schedule, tensors and info fields after config/stats/net are set.
   void Finish(const std::string& version);
   absl::Status StepBatch(absl::Span<DenoiseJob* const> jobs);
+  // Imputes a job's known frames and steers its root channels in its clean prediction
+  // `x0` (D rows of `L` floats, normalised).
+  void ApplyConstraints(SampleJob* job, float* x0, int L);
 };
 
 std::vector<std::string> ContentNamesForModel(int n);

@@ -25,6 +25,13 @@ constexpr char kFormat[] = "walkgen-model";
 constexpr int64_t kFormatVersion = 2;
 constexpr int kDefaultDdimSteps = 20;
 constexpr float kMaxGuidance = 10.0f;
+constexpr double kTypicalWalkSpeed = 3.8;  // cm/frame at 30 fps: 114 cm/s
+// A continued walk's first frames ease from the history's continuation into the sample.
+constexpr int kSeamFrames = 10;
+double SeamWeight(int i, int frames) {
+  const double x = static_cast<double>(i + 1) / (frames + 1);
+  return x * x * (3 - 2 * x);
+}
 
 uint64_t Fnv1a(const unsigned char* p, size_t n, uint64_t h = 1469598103934665603ull) {
   for (size_t i = 0; i < n; ++i) {
@@ -81,7 +88,19 @@ class SampleJob : public DenoiseJob {
   at::Generator gen;
   torch::Tensor x;       // (1, D, frames): x_t, then x_0 when done
   torch::Tensor x0_hat;  // (1, D, frames): latest clean prediction
-  RootStart start;
+  RootStart start;       // where decoding starts (frame 0, history included)
+  // Mixed styles: per style weights summing to 1, plus a 0 for the null style; empty when
+  // conditioned on `style` alone.
+  std::vector<float> style_weights;
+
+  // Continuation: the first `history` frames are given, not generated, and not returned.
+  int history = 0;
+  std::vector<float> known;  // (D, history) row-major, normalised
+  // Path following: the generated frames' root channels are steered at every step.
+  std::optional<SteeringPlan> plan;
+  RootStart steer_start;  // where the generated frames begin
+  SteeringScratch steer_scratch;
+  std::vector<float> lat, fwd, turn;  // the generated frames' root channels, denormalised
 };
 
 MotionModel::MotionModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -170,7 +189,23 @@ std::vector<std::string> StyleNamesForModel(int n) {
   return names;
 }
 
+double ModelInfo::WalkSpeed(int content, int style, const StyleMix& mix) const {
+  const int S = static_cast<int>(styles.size());
+  auto at = [&](int s) {
+    const size_t i = static_cast<size_t>(content) * S + s;
+    return i < walk_speed.size() ? walk_speed[i] : kTypicalWalkSpeed;
+  };
+  if (mix.empty()) return at(style);
+  double sum = 0, w = 0;
+  for (const auto& [s, weight] : mix) {
+    sum += weight * at(s);
+    w += weight;
+  }
+  return w > 0 ? sum / w : kTypicalWalkSpeed;
+}
+
 void MotionModel::Impl::Finish(const std::string& version) {
+  info.walk_speed.assign(info.contents.size() * info.styles.size(), kTypicalWalkSpeed);
   schedule = NoiseSchedule(config.diffusion_steps);
   info.diffusion_steps = config.diffusion_steps;
   info.version = version;
@@ -203,6 +238,8 @@ absl::Status MotionModel::Save(const std::string& path) const {
     impl_->net->save(weights);
     ar.write("model", weights);
     ar.write("weights_checksum", c10::IValue(WeightsChecksum(*impl_->net)));
+    if (impl_->info.walk_speed_measured)
+      ar.write("walk_speed", torch::tensor(impl_->info.walk_speed, torch::kFloat64));
     ar.save_to(path);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("saving model to ", path, " failed: ", e.what()));
@@ -219,6 +256,7 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
   if (bytes.size() < 4 || bytes.compare(0, 2, "PK") != 0)
     return absl::InvalidArgumentError(absl::StrCat("'", path, "' is not a walkgen model (not a LibTorch archive)"));
   auto impl = std::make_unique<Impl>();
+  std::vector<double> speeds;
   try {
     torch::serialize::InputArchive ar;
     std::istringstream is(bytes);
@@ -273,6 +311,12 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
     impl->net->eval();
     if (!ar.try_read("weights_checksum", v) || !v.isInt() || v.toInt() != WeightsChecksum(*impl->net))
       return absl::InvalidArgumentError(absl::StrCat("'", path, "' is corrupt: weights checksum mismatch"));
+    // Optional (older files measure at serving start instead, CalibrateWalkSpeeds).
+    torch::Tensor t;
+    if (ar.try_read("walk_speed", t)) {
+      t = t.to(torch::kFloat64).contiguous();
+      speeds.assign(t.data_ptr<double>(), t.data_ptr<double>() + t.numel());
+    }
   } catch (const std::exception& e) {
     std::string what = e.what();
     what = what.substr(0, what.find('\n'));
@@ -280,6 +324,12 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
         absl::StrCat("'", path, "' is truncated, corrupt or not a walkgen model: ", what));
   }
   impl->Finish(absl::StrFormat("walkgen-v1-%08x", static_cast<uint32_t>(Fnv1a(bytes))));
+  if (!speeds.empty()) {
+    std::unique_ptr<MotionModel> model(new MotionModel(std::move(impl)));
+    if (absl::Status st = model->SetWalkSpeeds(std::move(speeds)); !st.ok())
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "': ", st.message()));
+    return model;
+  }
   return std::unique_ptr<MotionModel>(new MotionModel(std::move(impl)));
 }
 
@@ -299,7 +349,8 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   if (s.content < 0 || s.content >= static_cast<int>(info.contents.size()))
     return absl::InvalidArgumentError(absl::StrCat("content: id ", s.content, " out of range [0, ", info.contents.size(), ")"));
   RETURN_IF_ERROR(ValidateCommon(info, s.style, s.guidance, s.sampler));
-  if (s.frames < info.min_frames || s.frames > info.max_frames)
+  const bool frames_from_path = s.frames == 0 && !s.steering.path.empty();
+  if (!frames_from_path && (s.frames < info.min_frames || s.frames > info.max_frames))
     return absl::InvalidArgumentError(
         absl::StrCat("frames: ", s.frames, " out of range [", info.min_frames, ", ", info.max_frames, "]"));
   int steps = s.steps;
@@ -318,15 +369,129 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   job->guidance = s.guidance;
   job->sampler = s.sampler;
   job->timesteps = Timesteps(s.sampler, T - 1, steps);
+  ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
+  RETURN_IF_ERROR(SetUpSteering(s, job.get()));
   try {
     job->gen = at::detail::createCPUGenerator(s.seed);
     const int D = impl_->config.feature_dim;
-    job->x = torch::randn({1, D, s.frames}, job->gen);
+    job->x = torch::randn({1, D, job->frames}, job->gen);
     job->x0_hat = torch::zeros_like(job->x);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating a sample failed: ", e.what()));
   }
   return std::unique_ptr<DenoiseJob>(std::move(job));
+}
+
+absl::StatusOr<std::vector<float>> MotionModel::StyleWeights(const ModelInfo& info, const StyleMix& mix) {
+  if (mix.empty()) return std::vector<float>();
+  const int S = static_cast<int>(info.styles.size());
+  std::vector<float> w(S + 1, 0.0f);
+  double sum = 0;
+  for (size_t i = 0; i < mix.size(); ++i) {
+    const auto [style, weight] = mix[i];
+    if (style < 0 || style >= S)
+      return absl::InvalidArgumentError(absl::StrCat("style_mix[", i, "].style: id ", style, " out of range"));
+    if (!std::isfinite(weight) || weight < 0)
+      return absl::InvalidArgumentError(absl::StrCat("style_mix[", i, "].weight: must be finite and >= 0, got ", weight));
+    w[style] += weight;
+    sum += weight;
+  }
+  if (!(sum > 0)) return absl::InvalidArgumentError("style_mix: the weights must sum to more than 0");
+  for (float& v : w) v = static_cast<float>(v / sum);
+  return w;
+}
+
+absl::Status MotionModel::SetUpSteering(const SampleSpec& s, SampleJob* job) const {
+  const ModelInfo& info = impl_->info;
+  const SteeringSpec& st = s.steering;
+  const int D = impl_->config.feature_dim;
+  if (st.start && st.history.num_frames > 0)
+    return absl::InvalidArgumentError("start: a continued walk starts where its history ends; give one of them");
+  if (st.start) {
+    const Placement& p = *st.start;
+    if (!std::isfinite(p.x) || !std::isfinite(p.z) || !std::isfinite(p.yaw) || std::abs(p.x) > 1e8 ||
+        std::abs(p.z) > 1e8)
+      return absl::InvalidArgumentError("start: x, z and yaw must be finite, |x| and |z| at most 1e8 cm");
+    job->start = RootStart{{p.x, 0, p.z}, WrapAngle(p.yaw)};
+  }
+  job->steer_start = job->start;
+  if (st.history.num_frames > 0) {
+    const Motion& h = st.history;
+    if (h.num_frames < 2 || h.num_frames > info.max_history_frames)
+      return absl::InvalidArgumentError(absl::StrCat("history: ", h.num_frames, " frames; give 2 to ",
+                                                     info.max_history_frames));
+    if (h.num_joints != info.skeleton.NumJoints())
+      return absl::InvalidArgumentError(absl::StrCat("history: poses have ", h.num_joints,
+                                                     " joints; the model skeleton has ", info.skeleton.NumJoints()));
+    if (absl::Status finite = CheckFinite(info.skeleton, h); !finite.ok())
+      return absl::InvalidArgumentError(absl::StrCat("history: ", finite.message()));
+    absl::StatusOr<Features> f = Encode(info.spec, info.skeleton, h);
+    if (!f.ok()) return absl::InvalidArgumentError(absl::StrCat("history: ", f.status().message()));
+    job->history = h.num_frames;
+    job->start = InitialRoot(info.spec, info.skeleton, h);
+    // The generated frames begin one frame after the last given one: integrate the given
+    // root channels as decoding will.
+    RootStart end = job->start;
+    for (int i = 0; i < h.num_frames; ++i) {
+      const float* row = f->Row(i);
+      end.position = end.position + YawQuat(end.yaw).Rotate({row[1], 0.0, row[2]});
+      end.yaw = WrapAngle(end.yaw + row[3]);
+    }
+    job->steer_start = end;
+    impl_->stats.Normalize(&*f);
+    job->known.resize(static_cast<size_t>(D) * h.num_frames);
+    for (int i = 0; i < h.num_frames; ++i)
+      for (int d = 0; d < D; ++d)
+        // Not clipped like predictions: these are real frames, and a sharp turn's heading
+        // change can lie many deviations out; decoding must reproduce them exactly.
+        job->known[static_cast<size_t>(d) * h.num_frames + i] = f->Row(i)[d];
+  }
+  int frames = s.frames;
+  if (!st.path.empty()) {
+    if (static_cast<int>(st.path.size()) > info.max_waypoints)
+      return absl::InvalidArgumentError(absl::StrCat("path: ", st.path.size(), " waypoints; at most ",
+                                                     info.max_waypoints));
+    const double x0 = job->steer_start.position.x, z0 = job->steer_start.position.z;
+    const bool derive = frames == 0;
+    if (derive) {
+      // As long as this style takes to walk the path at its own pace.
+      ASSIGN_OR_RETURN(SteeringPlan probe, MakeSteeringPlan(x0, z0, st.path, st.final_yaw, info.max_frames, false));
+      const double speed = info.WalkSpeed(s.content, s.style, s.style_mix);
+      frames = static_cast<int>(std::lround(probe.path.length() / speed));
+      if (frames > info.max_frames)
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "path: %.0f cm at this style's pace (%.0f cm/s) takes %d frames, more than the %d a walk may have; "
+            "send it as several continued segments",
+            probe.path.length(), speed * info.fps, frames, info.max_frames));
+      frames = std::max(frames, info.min_frames);
+    }
+    ASSIGN_OR_RETURN(SteeringPlan plan, MakeSteeringPlan(x0, z0, st.path, st.final_yaw, frames, derive));
+    // A timed stretch faster than a walk cannot be walked: say which waypoint asks for it.
+    for (size_t k = 1; k < plan.knots.size(); ++k) {
+      const auto [fa, sa] = plan.knots[k - 1];
+      const auto [fb, sb] = plan.knots[k];
+      const double speed = (sb - sa) / std::max(1, fb - fa) * info.fps;
+      if (speed > info.max_path_speed && !(plan.derived_end && k + 1 == plan.knots.size()))
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "path: reaching the waypoint timed at frame %d needs %.0f cm/s; a walk goes at most %.0f cm/s", fb, speed,
+            info.max_path_speed));
+    }
+    job->plan = std::move(plan);
+    const int n = frames;
+    job->steer_scratch.Reserve(n);
+    job->lat.assign(n, 0.0f);
+    job->fwd.assign(n, 0.0f);
+    job->turn.assign(n, 0.0f);
+  } else if (st.final_yaw) {
+    return absl::InvalidArgumentError("path.final_yaw: needs a path");
+  }
+  job->frames = frames + job->history;
+  return absl::OkStatus();
+}
+
+MotionModel::JobShape MotionModel::Shape(const DenoiseJob& j) const {
+  const auto& job = static_cast<const SampleJob&>(j);
+  return {job.frames - job.history, job.steer_start};
 }
 
 int MotionModel::InferContent(const Motion& motion) const {
@@ -352,6 +517,69 @@ int MotionModel::InferContent(const Motion& motion) const {
   if (turn < -kTurn) return id("walk-turn-right");
   if (std::abs(lateral) > std::abs(forward)) return lateral > 0 ? id("walk-left") : id("walk-right");
   return forward < 0 ? id("walk-back") : id("walk");
+}
+
+absl::Status MotionModel::CalibrateWalkSpeeds() {
+  absl::Status result;
+  std::call_once(impl_->calibrated, [&] {
+    ModelInfo& info = impl_->info;
+    if (info.walk_speed_measured) return;
+    const int C = static_cast<int>(info.contents.size()), S = static_cast<int>(info.styles.size());
+    // Short, few-step samples: the mean speed of a walk settles within two seconds, and the
+    // slow structure is what the first DDIM steps decide.
+    constexpr int kFrames = 48, kSteps = 3, kBatch = 16;
+    std::vector<std::unique_ptr<DenoiseJob>> jobs;
+    for (int c = 0; c < C; ++c)
+      for (int st = 0; st < S; ++st) {
+        SampleSpec spec;
+        spec.content = c;
+        spec.style = st;
+        spec.seed = 1000 + c * S + st;
+        spec.frames = std::max(kFrames, info.min_frames);
+        spec.sampler = SamplerKind::kDdim;
+        spec.steps = std::min(kSteps, info.diffusion_steps);
+        absl::StatusOr<std::unique_ptr<DenoiseJob>> job = NewJob(spec);
+        if (!job.ok()) {
+          result = job.status();
+          return;
+        }
+        jobs.push_back(std::move(job).value());
+      }
+    for (size_t b = 0; b < jobs.size(); b += kBatch) {
+      std::vector<DenoiseJob*> batch;
+      for (size_t i = b; i < std::min(jobs.size(), b + kBatch); ++i) batch.push_back(jobs[i].get());
+      while (!batch.front()->done())
+        if (absl::Status st = Step(absl::MakeSpan(batch)); !st.ok()) {
+          result = st;
+          return;
+        }
+    }
+    try {
+      c10::InferenceMode guard;
+      for (size_t i = 0; i < jobs.size(); ++i) {
+        const auto& job = static_cast<const SampleJob&>(*jobs[i]);
+        auto x = (job.x0_hat * impl_->std + impl_->mean)[0];  // (D, frames)
+        const double speed = (x[1].square() + x[2].square()).sqrt().mean().item<double>();
+        if (std::isfinite(speed) && speed > 0.1) info.walk_speed[i] = speed;
+      }
+      info.walk_speed_measured = true;
+    } catch (const std::exception& e) {
+      result = absl::InternalError(absl::StrCat("measuring walk speeds failed: ", e.what()));
+    }
+  });
+  return result;
+}
+
+absl::Status MotionModel::SetWalkSpeeds(std::vector<double> speeds) {
+  ModelInfo& info = impl_->info;
+  if (speeds.size() != info.contents.size() * info.styles.size())
+    return absl::InvalidArgumentError(absl::StrCat("walk speeds: ", speeds.size(), " values for ", info.contents.size(),
+                                                   " contents x ", info.styles.size(), " styles"));
+  for (double v : speeds)
+    if (!std::isfinite(v) || v <= 0) return absl::InvalidArgumentError("walk speeds: must be finite and positive");
+  info.walk_speed = std::move(speeds);
+  info.walk_speed_measured = true;
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const TransferSpec& s) const {
@@ -388,6 +616,16 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   job->timesteps =
       Timesteps(s.sampler, start, std::max(1, static_cast<int>(std::lround(kDefaultDdimSteps * s.strength))));
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
+  ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
+  if (s.start) {
+    const Placement& p = *s.start;
+    if (!std::isfinite(p.x) || !std::isfinite(p.z) || !std::isfinite(p.yaw) || std::abs(p.x) > 1e8 ||
+        std::abs(p.z) > 1e8)
+      return absl::InvalidArgumentError("start: x, z and yaw must be finite, |x| and |z| at most 1e8 cm");
+    // The features are relative to the start, so placing the result is choosing where
+    // decoding begins: the whole motion moves and turns rigidly with it.
+    job->start = RootStart{{p.x, job->start.position.y, p.z}, WrapAngle(p.yaw)};
+  }
   try {
     const int D = impl_->config.feature_dim;
     job->gen = at::detail::createCPUGenerator(s.seed);
@@ -426,6 +664,49 @@ torch::Tensor Scratch(torch::Tensor& buf, torch::IntArrayRef shape, torch::Dtype
   return buf.narrow(0, 0, n).view(shape);
 }
 }  // namespace
+
+void MotionModel::Impl::ApplyConstraints(SampleJob* job, float* x0, int L) {
+  const int D = config.feature_dim;
+  const int H = job->history;
+  const int n = job->frames - H;
+  for (int d = 0; d < D; ++d)
+    std::copy_n(job->known.data() + static_cast<size_t>(d) * H, H, x0 + static_cast<size_t>(d) * L);
+  // The seam: replacement alone leaves the first generated frames free to disagree with the
+  // last given ones (measured: every seam above the real clips' 95th percentile of
+  // acceleration). So the first frames ease from the history's own continuation (its last
+  // frame moved on at its last velocity) into the prediction, every step, and the network
+  // fits the rest of the walk to that. Contacts are left to the model.
+  if (H >= 2) {
+    const int K = std::min(kSeamFrames, n);
+    for (int d = 0; d < info.spec.ContactOffset(); ++d) {
+      float* row = x0 + static_cast<size_t>(d) * L;
+      const float last = row[H - 1], velocity = row[H - 1] - row[H - 2];
+      for (int i = 0; i < K; ++i) {
+        const float w = static_cast<float>(SeamWeight(i, K));
+        const float continued = last + velocity * static_cast<float>(i + 1);
+        row[H + i] = continued + (row[H + i] - continued) * w;
+      }
+    }
+  }
+  if (!job->plan) return;
+  float* lat = x0 + 1 * L + H;
+  float* fwd = x0 + 2 * L + H;
+  float* turn = x0 + 3 * L + H;
+  const float* m = stats.mean.data();
+  const float* sd = stats.std.data();
+  for (int f = 0; f < n; ++f) {
+    job->lat[f] = lat[f] * sd[1] + m[1];
+    job->fwd[f] = fwd[f] * sd[2] + m[2];
+    job->turn[f] = turn[f] * sd[3] + m[3];
+  }
+  SteerRoot(*job->plan, job->steer_start, n, job->lat.data(), job->fwd.data(), job->turn.data(), 1,
+            &job->steer_scratch);
+  for (int f = 0; f < n; ++f) {
+    lat[f] = (job->lat[f] - m[1]) / sd[1];
+    fwd[f] = (job->fwd[f] - m[2]) / sd[2];
+    turn[f] = (job->turn[f] - m[3]) / sd[3];
+  }
+}
 
 absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   const int D = config.feature_dim;
@@ -499,7 +780,25 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
       noise[i].narrow(1, 0, job->frames).copy_(z);
     }
   }
-  auto out = net->forward(x, ts, cs, ss, mask);
+  // Style mixtures: weight rows for the whole batch, built only when a job mixes.
+  torch::Tensor weights;
+  bool mixing = false;
+  for (DenoiseJob* j : jobs) mixing = mixing || !static_cast<SampleJob*>(j)->style_weights.empty();
+  if (mixing) {
+    const int S = config.num_styles;
+    weights = Scratch(in_sw, {rows, S + 1});
+    weights.zero_();
+    auto w_acc = weights.accessor<float, 2>();
+    for (int r = 0; r < rows; ++r) {
+      const SampleJob* job = r < n ? static_cast<SampleJob*>(jobs[r]) : nullptr;
+      if (job != nullptr && !job->style_weights.empty()) {
+        for (int k = 0; k <= S; ++k) w_acc[r][k] = job->style_weights[k];
+      } else {
+        w_acc[r][s_acc[r]] = 1.0f;  // the job's own style, or the null style of an unconditional row
+      }
+    }
+  }
+  auto out = net->forward(x, ts, cs, ss, mask, weights);
 
   x0.copy_(out.narrow(0, 0, n));
   // Guidance in x0 space equals guidance in eps space (the map between them is affine):
@@ -511,6 +810,12 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   // Clipped: normalised features beyond +-6 std hardly occur in the data and only feed
   // instability back into the chain.
   x0.clamp_(-6.0, 6.0);
+  // Continuation and path following impute their known values into the clean prediction
+  // (every step, so the next step's input carries them and the body follows).
+  for (int i = 0; i < n; ++i) {
+    auto* job = static_cast<SampleJob*>(jobs[i]);
+    if (job->history > 0 || job->plan) ApplyConstraints(job, x0[i].data_ptr<float>(), L);
+  }
   // x' = A x0 + B x + S z, written into the input buffer's conditional rows.
   auto xn = x.narrow(0, 0, n);
   xn.mul_(coef[1]).addcmul_(x0, coef[0]).addcmul_(noise, coef[2]);
@@ -556,6 +861,16 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const D
       return absl::InternalError(locked.message());
     if (absl::Status finite = CheckFinite(skeleton, out.motion); !finite.ok())
       return absl::InternalError(absl::StrCat("foot locking produced a non-finite pose: ", finite.message()));
+  }
+  if (job.history > 0) {
+    // The given frames were decoded (and their feet locked) with the rest, so the seam is
+    // continuous; the caller has them already.
+    const int H = job.history, J = out.motion.num_joints;
+    Motion& m = out.motion;
+    m.translations.erase(m.translations.begin(), m.translations.begin() + static_cast<size_t>(H) * J);
+    m.rotations.erase(m.rotations.begin(), m.rotations.begin() + static_cast<size_t>(H) * J);
+    m.num_frames -= H;
+    out.contacts.erase(out.contacts.begin(), out.contacts.begin() + static_cast<size_t>(H) * 4);
   }
   out.content = job.content;
   out.style = job.style;

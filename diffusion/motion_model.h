@@ -2,7 +2,7 @@
 // No LibTorch types in this header (the implementation keeps them behind a pimpl), so the
 // server, CLI and tests compile without ATen.
 //
-// A model file (one LibTorch archive, see model_file.md) carries the denoiser weights (EMA),
+// A model file (one LibTorch archive; format in MotionModel::Save) carries the denoiser weights (EMA),
 // the hyper-parameters, the feature normalisation statistics, the content and style
 // vocabularies and the skeleton; it loads without the dataset.
 //
@@ -12,6 +12,8 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
+#include <utility>
 #include <string>
 #include <vector>
 
@@ -20,10 +22,13 @@
 #include "motion/features.h"
 #include "motion/foot_lock.h"
 #include "motion/skeleton.h"
+#include "motion/steering.h"
 
 namespace walkgen {
 
 enum class SamplerKind { kDdpm, kDdim };
+
+class SampleJob;  // motion_model.cc
 
 // Architecture and diffusion hyper-parameters, stored in the model file.
 struct ModelConfig {
@@ -36,6 +41,10 @@ struct ModelConfig {
   int diffusion_steps = 100;
 };
 
+// A weighted mixture of styles: (style id, weight), weights finite and > 0. The network is
+// conditioned on the weighted mean of the styles' embeddings. Empty: the spec's `style`.
+using StyleMix = std::vector<std::pair<int, float>>;
+
 struct ModelInfo {
   std::vector<std::string> contents;
   std::vector<std::string> styles;
@@ -45,24 +54,61 @@ struct ModelInfo {
   int min_frames = 16;
   int max_frames = 600;
   int diffusion_steps = 100;  // T; DDPM runs all T, DDIM 1..T
-  std::string version;        // e.g. "walkgen-v1 (sha256 prefix of the file)"
+  std::string version;        // "walkgen-v1-<FNV-1a of the file, 8 hex digits>"
   int64_t parameters = 0;
+  // Steering limits: the most history frames a request may carry, the most waypoints, and
+  // the fastest a path may ask the walk to go (a brisk walk is ~180 cm/s, a run starts ~250).
+  int max_history_frames = 90;
+  int max_waypoints = 64;
+  double max_path_speed = 300;  // cm/s
+  // How fast each (content, style) pair walks, cm/frame, row-major by content: from the
+  // model file (measured on the training clips by walkgen-speeds) or, for older files,
+  // MotionModel::CalibrateWalkSpeeds; a typical 3.8 cm/frame (114 cm/s) until either ran.
+  // Used to pick a walk's length from its path.
+  std::vector<double> walk_speed;
+  bool walk_speed_measured = false;
+  double WalkSpeed(int content, int style, const StyleMix& mix) const;
+};
+
+// Where a walk starts in the caller's world: a ground position (cm) and heading (radians
+// about +Y; 0 faces +Z, pi/2 faces +X).
+struct Placement {
+  double x = 0, z = 0, yaw = 0;
+};
+
+// Steering of a sample (all optional; see motion/steering.h for the method).
+struct SteeringSpec {
+  std::optional<Placement> start;
+  // The character's last frames as played (model skeleton and fps, at least 2): the sample
+  // continues them (position, heading, gait phase, velocity, style) and its first frame is
+  // the one after their last. Excludes `start`.
+  Motion history;
+  // A root path in world coordinates from the start; waypoint frames count from the
+  // sample's first frame.
+  std::vector<Waypoint> path;
+  std::optional<double> final_yaw;
 };
 
 // What a request asks the model for. Validated by NewJob.
 struct SampleSpec {
   int content = 0;      // index into ModelInfo::contents
-  int style = 0;        // index into ModelInfo::styles
+  int style = 0;        // index into ModelInfo::styles (ignored when style_mix is set)
+  StyleMix style_mix;
   uint64_t seed = 0;
+  // Frames to generate (history frames not counted). 0 with a path: as many as the style
+  // takes to walk it (ModelInfo::WalkSpeed), and the walk ends at the last waypoint.
   int frames = 120;
   SamplerKind sampler = SamplerKind::kDdpm;
   int steps = 0;        // 0: T for DDPM, 20 for DDIM. DDPM accepts only T.
   float guidance = 1.0f;  // classifier-free guidance scale; 1 = conditional only, 0 = unconditional
+  SteeringSpec steering;
 };
 
 // Style transfer of an input motion (on the model's skeleton).
 struct TransferSpec {
   Motion input;
+  std::optional<Placement> start;  // where the restyled motion starts (default: where the input does)
+  StyleMix style_mix;              // as SampleSpec::style_mix
   int style = 0;
   int content = -1;     // -1: inferred from the input's root trajectory
   float strength = 0.7f;  // (0, 1]: noise the input to step round(strength * T), then denoise
@@ -135,8 +181,25 @@ class MotionModel : public DenoiseEngine {
   // Convenience for tools: runs one job to completion on the calling thread.
   absl::StatusOr<GeneratedMotion> Generate(const SampleSpec& spec);
 
+  // What a job generates: its frame count (history excluded; resolved when the spec left it
+  // to the path) and where its first generated frame's root starts.
+  struct JobShape {
+    int frames = 0;
+    RootStart start;
+  };
+  JobShape Shape(const DenoiseJob& job) const;
+
   // Content inferred from a motion's root trajectory (see motion_model.cc for the rule).
   int InferContent(const Motion& motion) const;
+
+  // Fills ModelInfo::walk_speed where the model file did not carry it (files written before
+  // walkgen-speeds measured the training clips): one short sample per (content, style),
+  // DDIM with 3 steps, batched. Runs once per model (later calls return at once); call it
+  // before the model serves, from the thread that will not race Step (it runs Step itself).
+  absl::Status CalibrateWalkSpeeds();
+  // Sets ModelInfo::walk_speed (contents x styles, cm/frame, all finite and positive), e.g.
+  // measured on the training clips; Save() stores it. Not while the model serves.
+  absl::Status SetWalkSpeeds(std::vector<double> speeds);
 
   struct Impl;  // public so the trainer (same library) can reach the network
 
@@ -144,6 +207,11 @@ class MotionModel : public DenoiseEngine {
 
  private:
   explicit MotionModel(std::unique_ptr<Impl> impl);
+  // Validates the spec's steering and sets the job up for it (history, placement, plan).
+  absl::Status SetUpSteering(const SampleSpec& spec, SampleJob* job) const;
+  // Normalised per-style weights (num_styles + 1, the last the null style's 0), empty for none.
+  static absl::StatusOr<std::vector<float>> StyleWeights(const ModelInfo& info, const StyleMix& mix);
+
   std::unique_ptr<Impl> impl_;
 };
 

@@ -1,6 +1,10 @@
 #include "diffusion/network.h"
 
 #include <cmath>
+#include <mutex>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
 
 namespace walkgen {
 namespace F = torch::nn::functional;
@@ -56,12 +60,19 @@ torch::Tensor ResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor&
 UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
   const int C = c.base_channels, E = c.embed_dim;
   widths = {C, C * 3 / 2, C * 2};
+  // Records a length-dependent part with the frames it outputs per padded input frame.
+  auto timed = [this](auto holder, double scale) {
+    frame_scale.emplace_back(holder.ptr(), scale);
+    return holder;
+  };
+  auto level_scale = [](size_t level) { return 1.0 / static_cast<double>(1 << level); };
   content_embed = register_module("content_embed", torch::nn::Embedding(c.num_contents + 1, E));
   style_embed = register_module("style_embed", torch::nn::Embedding(c.num_styles + 1, E));
   cond_mlp = register_module("cond_mlp", torch::nn::Sequential(torch::nn::Linear(3 * E, 2 * E), torch::nn::SiLU(),
                                                                torch::nn::Linear(2 * E, 2 * E)));
   const int cond_dim = 2 * E;
-  in_conv = register_module("in_conv", torch::nn::Conv1d(torch::nn::Conv1dOptions(c.feature_dim, C, 3).padding(1)));
+  in_conv = register_module(
+      "in_conv", timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(c.feature_dim, C, 3).padding(1)), level_scale(0)));
   down_blocks = register_module("down_blocks", torch::nn::ModuleList());
   up_blocks = register_module("up_blocks", torch::nn::ModuleList());
   downsamples = register_module("downsamples", torch::nn::ModuleList());
@@ -69,27 +80,31 @@ UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
   int ch = C;
   for (size_t level = 0; level < widths.size(); ++level) {
     for (int b = 0; b < c.blocks_per_level; ++b) {
-      down_blocks->push_back(ResBlock(ch, widths[level], cond_dim));
+      down_blocks->push_back(timed(ResBlock(ch, widths[level], cond_dim), level_scale(level)));
       ch = widths[level];
     }
-    if (level + 1 < widths.size())
-      downsamples->push_back(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, ch, 3).stride(2).padding(1)));
+    if (level + 1 < widths.size())  // stride 2: its output is at the coarser level's length
+      downsamples->push_back(
+          timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, ch, 3).stride(2).padding(1)), level_scale(level + 1)));
   }
-  mid1 = register_module("mid1", ResBlock(ch, ch, cond_dim));
-  mid2 = register_module("mid2", ResBlock(ch, ch, cond_dim));
+  const size_t coarsest = widths.size() - 1;
+  mid1 = register_module("mid1", timed(ResBlock(ch, ch, cond_dim), level_scale(coarsest)));
+  mid2 = register_module("mid2", timed(ResBlock(ch, ch, cond_dim), level_scale(coarsest)));
   for (int level = static_cast<int>(widths.size()) - 1; level >= 0; --level) {
     for (int b = 0; b < c.blocks_per_level; ++b) {
       // The first block of each level takes the skip connection from the down path.
       const int in = (b == 0) ? ch + widths[level] : ch;
-      up_blocks->push_back(ResBlock(in, widths[level], cond_dim));
+      up_blocks->push_back(timed(ResBlock(in, widths[level], cond_dim), level_scale(level)));
       ch = widths[level];
     }
-    if (level > 0)
-      upsamples->push_back(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, widths[level - 1], 3).padding(1)));
+    if (level > 0)  // after nearest x2 upsampling: runs at the finer level's length
+      upsamples->push_back(timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, widths[level - 1], 3).padding(1)),
+                                 level_scale(level - 1)));
     if (level > 0) ch = widths[level - 1];
   }
   out_norm = register_module("out_norm", MaskedGroupNorm(Groups(ch), ch));
-  out_conv = register_module("out_conv", torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, c.feature_dim, 3).padding(1)));
+  out_conv = register_module(
+      "out_conv", timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, c.feature_dim, 3).padding(1)), level_scale(0)));
   torch::NoGradGuard ng;
   out_conv->weight.zero_();
   out_conv->bias.zero_();
@@ -103,9 +118,13 @@ static torch::Tensor TimestepEmbedding(const torch::Tensor& t, int dim) {
 }
 
 torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t, const torch::Tensor& content,
-                                  const torch::Tensor& style, const torch::Tensor& mask) {
-  auto cond = cond_mlp->forward(
-      torch::cat({TimestepEmbedding(t, config.embed_dim), content_embed(content), style_embed(style)}, 1));
+                                  const torch::Tensor& style, const torch::Tensor& mask,
+                                  const torch::Tensor& style_weights) {
+  // A style mixture conditions on the weighted mean of the style embeddings; one-hot rows
+  // give exactly the rows the lookup would (x * 1 and + 0 are exact), so batch mates that do
+  // not mix are unaffected.
+  const torch::Tensor s = style_weights.defined() ? style_weights.mm(style_embed->weight) : style_embed(style);
+  auto cond = cond_mlp->forward(torch::cat({TimestepEmbedding(t, config.embed_dim), content_embed(content), s}, 1));
   cond = torch::silu(cond);
 
   std::vector<torch::Tensor> masks = {mask};
@@ -165,6 +184,53 @@ int64_t CountParameters(torch::nn::Module& m) {
   int64_t n = 0;
   for (const auto& p : m.parameters()) n += p.numel();
   return n;
+}
+
+absl::StatusOr<DenoiserFlops> CountDenoiserFlops(const ModelConfig& c) {
+  for (auto [field, value] : {std::pair<const char*, int>{"feature_dim", c.feature_dim},
+                              {"base_channels", c.base_channels},
+                              {"blocks_per_level", c.blocks_per_level},
+                              {"embed_dim", c.embed_dim},
+                              {"num_contents", c.num_contents},
+                              {"num_styles", c.num_styles}}) {
+    if (value <= 0) return absl::InvalidArgumentError(absl::StrCat(field, ": must be > 0, got ", value));
+  }
+  // Building the network draws its initial weights from LibTorch's global generator; put its
+  // state back so that counting leaves every later draw as it would have been.
+  at::Generator gen = at::detail::getDefaultCPUGenerator();
+  torch::Tensor rng_state;
+  {
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    rng_state = gen.get_state();
+  }
+  UNet1D net(c);
+  {
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    gen.set_state(rng_state);
+  }
+
+  DenoiserFlops f;
+  f.parameters = CountParameters(*net);
+  // Linear layers (the conditioning MLP, each block's FiLM) run once per sample.
+  int64_t convs = 0;
+  for (const auto& m : net->modules(/*include_self=*/false)) {
+    if (const auto* linear = m->as<torch::nn::Linear>()) f.per_sample += 2.0 * linear->weight.numel();
+    if (m->as<torch::nn::Conv1d>() != nullptr) ++convs;
+  }
+  // Convolutions run once per output frame, at the length recorded for their part.
+  int64_t counted = 0;
+  for (const auto& [part, scale] : net->frame_scale) {
+    for (const auto& m : part->modules(/*include_self=*/true)) {
+      if (const auto* conv = m->as<torch::nn::Conv1d>()) {
+        f.per_frame += 2.0 * conv->weight.numel() * scale;
+        ++counted;
+      }
+    }
+  }
+  if (counted != convs)
+    return absl::InternalError(absl::StrCat("CountDenoiserFlops: ", convs - counted,
+                                            " convolutions of UNet1D have no recorded length (frame_scale)"));
+  return f;
 }
 
 }  // namespace walkgen

@@ -1,5 +1,6 @@
 // The denoiser (x0-predicting, so eps_theta(x_t, t, c, s) follows): a 1D-convolution U-Net over time with FiLM
-// conditioning, and the cosine noise schedule. Internal to diffusion/ (includes LibTorch).
+// conditioning, and the cosine noise schedule. Internal to diffusion/ (includes LibTorch; what
+// the network costs, and PaddedLength, are in network_cost.h for code without LibTorch).
 //
 // Why a conv U-Net: it is translation-equivariant in time, so it generalises from 48-160
 // frame training windows to 16-600 frame requests, and convolutions run through oneDNN at
@@ -10,10 +11,13 @@
 // so a sample's output does not depend on how far it was padded (float rounding aside).
 #pragma once
 
+#include <memory>
+#include <utility>
 #include <vector>
 
 #include "diffusion/motion_model.h"
-#include "diffusion/torch_includes.h"
+#include "diffusion/network_cost.h"
+#include "libtorch/torch_includes.h"
 
 namespace walkgen {
 
@@ -42,9 +46,11 @@ struct UNet1DImpl : torch::nn::Module {
   // x: (B, D, L) noisy normalised features; t: (B) int64 step indices in [0, T);
   // content, style: (B) int64, with num_contents / num_styles meaning "null" (dropped);
   // mask: (B, 1, L) 1 for valid frames. L must be a multiple of 4. Returns the predicted
-  // clean motion x0 (normalised), (B, D, L); the sampler derives eps from it.
+  // clean motion x0 (normalised), (B, D, L); the sampler derives eps from it. style_weights,
+  // if defined: (B, num_styles + 1) float rows used instead of `style` (style mixtures).
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& t, const torch::Tensor& content,
-                        const torch::Tensor& style, const torch::Tensor& mask);
+                        const torch::Tensor& style, const torch::Tensor& mask,
+                        const torch::Tensor& style_weights = {});
 
   ModelConfig config;
   torch::nn::Embedding content_embed{nullptr}, style_embed{nullptr};
@@ -54,6 +60,11 @@ struct UNet1DImpl : torch::nn::Module {
   ResBlock mid1{nullptr}, mid2{nullptr};
   MaskedGroupNorm out_norm{nullptr};
   std::vector<int> widths;
+  // Every length-dependent part as the constructor registers it (in_conv, each ResBlock,
+  // each down/upsample conv, out_conv), with the frames it outputs per padded input frame
+  // (1, 1/2, 1/4 by level). CountDenoiserFlops walks these to count the convolutions at the
+  // lengths they run at.
+  std::vector<std::pair<std::shared_ptr<torch::nn::Module>, double>> frame_scale;
 };
 TORCH_MODULE(UNet1D);
 
@@ -64,9 +75,6 @@ struct NoiseSchedule {
   std::vector<double> beta, alpha_bar;  // index t = 0..T-1; alpha_bar[t] = prod_{s<=t} (1 - beta[s])
   double AlphaBarPrev(int t) const { return t > 0 ? alpha_bar[t - 1] : 1.0; }
 };
-
-// Frames rounded up to what the U-Net needs (a multiple of 4).
-inline int PaddedLength(int frames) { return (frames + 3) / 4 * 4; }
 
 // Number of trainable parameters.
 int64_t CountParameters(torch::nn::Module& m);

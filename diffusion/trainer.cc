@@ -43,6 +43,44 @@ struct Batch {
   torch::Tensor x0, mask, content, style;  // (B,D,L), (B,1,L), (B), (B)
 };
 
+// The losses of one training step, as tensors (for the backward passes) on the step's batch.
+struct StepLosses {
+  torch::Tensor total, eps, x0, vel, contact, root, adv;
+  torch::Tensor disc = torch::zeros({});  // set after the discriminator's update
+  torch::Tensor x0_pred, weight;          // x0' and the alpha_bar weights, for the discriminator
+};
+
+// Running sums of the logged losses between log lines.
+struct LossSums {
+  double eps = 0, contact = 0, root = 0, adv = 0, disc = 0, x0 = 0, vel = 0;
+  int n = 0;
+  void Add(const StepLosses& l) {
+    eps += l.eps.item<double>();
+    contact += l.contact.item<double>();
+    root += l.root.item<double>();
+    adv += l.adv.item<double>();
+    disc += l.disc.item<double>();
+    x0 += l.x0.item<double>();
+    vel += l.vel.item<double>();
+    ++n;
+  }
+  void Average() {
+    for (double* a : {&eps, &contact, &root, &adv, &disc, &x0, &vel}) *a /= n;
+  }
+};
+
+// Where training stands after a step, for the progress output.
+struct Pace {
+  int step = 0;
+  double seconds = 0, steps_per_second = 0, eta_seconds = 0, lr = 0;
+};
+
+// A fixed batch with fixed steps and noise, scored before, during and after training.
+struct FixedBatches {
+  Batch train, val;  // val empty without validation clips
+  torch::Tensor t, noise;
+};
+
 class Trainer {
  public:
   Trainer(const TrainOptions& o, LoadedDataset ds, std::vector<int> train, std::vector<int> val)
@@ -51,6 +89,19 @@ class Trainer {
   absl::StatusOr<TrainReport> Run();
 
  private:
+  absl::Status CreateModel();
+  void CacheTensors();
+  absl::Status CreateNetworks();
+  absl::StatusOr<int> StartStep();
+  FixedBatches MakeFixedBatches();
+  absl::StatusOr<std::FILE*> OpenLossLog(int step) const;
+  StepLosses TrainStep(int step, double* lr);
+  StepLosses Losses(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise);
+  void UpdateDiscriminator(const Batch& b, StepLosses* l);
+  void UpdateEma(int step);
+  void ShowProgressBar(const Pace& p, const StepLosses& l) const;
+  void LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* log, LossSums* sums, TrainReport* report);
+
   Batch MakeBatch(const std::vector<int>& pool, int batch, int length, std::mt19937_64* rng) const;
   // Root positions (B, L, 2) in metres from denormalised velocity channels.
   torch::Tensor RootPath(const torch::Tensor& x_norm, const torch::Tensor& mask) const;
@@ -62,6 +113,8 @@ class Trainer {
   TrainOptions o_;
   LoadedDataset ds_;
   std::vector<int> train_, val_;
+  ModelConfig cfg_;                          // model_'s, with the feature size filled in
+  NormStats stats_;                          // of the training clips
   std::vector<torch::Tensor> clip_tensors_;  // normalised (D, frames) per clip
   std::unique_ptr<MotionModel> model_;       // its net holds the EMA weights
   UNet1D net_{nullptr};
@@ -175,21 +228,24 @@ absl::Status Trainer::InitFrom(const std::string& path) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<TrainReport> Trainer::Run() {
-  SetComputeThreads(o_.threads);
+// The model on the training clips' normalisation, with the catalogue's label counts.
+absl::Status Trainer::CreateModel() {
   std::vector<const Features*> train_feats;
   for (int i : train_) train_feats.push_back(&ds_.clips[i].features);
-  const NormStats stats = NormStats::Compute(train_feats);
+  stats_ = NormStats::Compute(train_feats);
   ModelConfig cfg = o_.model;
   cfg.num_contents = static_cast<int>(ContentNames().size());
   cfg.num_styles = static_cast<int>(StyleNames().size());
-  ASSIGN_OR_RETURN(model_, MotionModel::CreateRandom(cfg, ds_.skeleton, stats, o_.seed));
-  cfg = model_->config();
-  const int D = cfg.feature_dim, T = cfg.diffusion_steps;
+  ASSIGN_OR_RETURN(model_, MotionModel::CreateRandom(cfg, ds_.skeleton, stats_, o_.seed));
+  cfg_ = model_->config();
+  return absl::OkStatus();
+}
 
+// Normalised clips and the noise schedule as tensors, so batches and losses need no copies.
+void Trainer::CacheTensors() {
   for (ClipFeatures& c : ds_.clips) {
     Features f = c.features;
-    stats.Normalize(&f);
+    stats_.Normalize(&f);
     clip_tensors_.push_back(
         torch::from_blob(f.data.data(), {f.num_frames, f.dim}, torch::kFloat32).t().contiguous());
   }
@@ -199,177 +255,222 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   ab_ = torch::tensor(std::vector<float>(impl->schedule.alpha_bar.begin(), impl->schedule.alpha_bar.end()));
   mean_ = impl->mean;
   std_ = impl->std;
+}
 
+// The trained network (its EMA copy starting equal to it, or both from --init), the
+// discriminator and their optimisers.
+absl::Status Trainer::CreateNetworks() {
   torch::manual_seed(o_.seed);
-  net_ = UNet1D(cfg);
+  net_ = UNet1D(cfg_);
   {
-    // Start the EMA copy equal to the trained network.
     torch::NoGradGuard ng;
     auto src = net_->parameters();
-    auto dst = impl->net->parameters();
+    auto dst = model_->impl()->net->parameters();
     for (size_t i = 0; i < src.size(); ++i) dst[i].copy_(src[i]);
   }
   if (!o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.init_path));
-  disc_ = Discriminator(D);
+  disc_ = Discriminator(cfg_.feature_dim);
   opt_ = std::make_unique<torch::optim::Adam>(net_->parameters(), torch::optim::AdamOptions(o_.lr));
   dopt_ = std::make_unique<torch::optim::Adam>(disc_->parameters(),
                                                torch::optim::AdamOptions(o_.lr).betas({0.5, 0.999}));
-  int step = 0;
-  if (o_.resume) {
-    std::ifstream probe(o_.checkpoint_path);
-    if (!probe) return absl::NotFoundError(absl::StrCat("--resume: no checkpoint at ", o_.checkpoint_path));
-    ASSIGN_OR_RETURN(step, LoadCheckpoint());
-    std::fprintf(stderr, "resumed from %s at step %d\n", o_.checkpoint_path.c_str(), step);
-  }
+  return absl::OkStatus();
+}
 
-  // Fixed batches (train and validation) for honest loss tracking.
+// 0, or with --resume the checkpoint's step (and its weights and optimiser state).
+absl::StatusOr<int> Trainer::StartStep() {
+  if (!o_.resume) return 0;
+  std::ifstream probe(o_.checkpoint_path);
+  if (!probe) return absl::NotFoundError(absl::StrCat("--resume: no checkpoint at ", o_.checkpoint_path));
+  ASSIGN_OR_RETURN(int step, LoadCheckpoint());
+  std::fprintf(stderr, "resumed from %s at step %d\n", o_.checkpoint_path.c_str(), step);
+  return step;
+}
+
+// Fixed batches (train and validation) for honest loss tracking, free of minibatch noise.
+FixedBatches Trainer::MakeFixedBatches() {
   std::mt19937_64 fixed_rng(o_.seed ^ 0x5eedULL);
   torch::manual_seed(o_.seed + 7);
   const int fixed_n = std::min(o_.batch, 32);
-  const Batch fixed = MakeBatch(train_, fixed_n, 120, &fixed_rng);
-  const auto fixed_t = torch::randint(0, T, {fixed_n}, torch::kInt64);
-  const auto fixed_noise = torch::randn_like(fixed.x0);
-  Batch fixed_val;
-  if (!val_.empty()) fixed_val = MakeBatch(val_, fixed_n, 120, &fixed_rng);
+  FixedBatches f;
+  f.train = MakeBatch(train_, fixed_n, 120, &fixed_rng);
+  f.t = torch::randint(0, cfg_.diffusion_steps, {fixed_n}, torch::kInt64);
+  f.noise = torch::randn_like(f.train.x0);
+  if (!val_.empty()) f.val = MakeBatch(val_, fixed_n, 120, &fixed_rng);
+  return f;
+}
+
+// The CSV loss log: appended to when resuming, else started with its header. Null without one.
+absl::StatusOr<std::FILE*> Trainer::OpenLossLog(int step) const {
+  if (o_.loss_log.empty()) return nullptr;
+  std::FILE* log = std::fopen(o_.loss_log.c_str(), step > 0 ? "a" : "w");
+  if (!log) return absl::PermissionDeniedError(absl::StrCat("cannot write loss log ", o_.loss_log));
+  if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0,vel\n");
+  return log;
+}
+
+// One optimisation step of the network, the discriminator and the EMA weights; *lr is the
+// learning rate it used.
+StepLosses Trainer::TrainStep(int step, double* lr) {
+  // Per-step seeding makes a resumed run identical to an uninterrupted one.
+  std::mt19937_64 rng(o_.seed * 1000003ULL + step);
+  torch::manual_seed(o_.seed * 1000003ULL + step);
+  std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
+  const int L = PaddedLength(len_dist(rng));
+  Batch b = MakeBatch(train_, o_.batch, L, &rng);
+  auto t = torch::randint(0, cfg_.diffusion_steps, {o_.batch}, torch::kInt64);
+  auto noise = torch::randn_like(b.x0) * b.mask;
+  StepLosses l = Losses(b, t, noise);
+
+  // Linear warm-up, then cosine decay to a tenth.
+  const double warm = std::min(1.0, (step + 1.0) / std::max(1, o_.warmup));
+  const double progress = static_cast<double>(step) / std::max(1, o_.steps);
+  *lr = o_.lr * warm * (0.1 + 0.9 * 0.5 * (1 + std::cos(M_PI * progress)));
+  for (auto& g : opt_->param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(*lr);
+  opt_->zero_grad();
+  l.total.backward();
+  torch::nn::utils::clip_grad_norm_(net_->parameters(), o_.grad_clip);
+  opt_->step();
+
+  if (o_.w_adv > 0) UpdateDiscriminator(b, &l);
+  UpdateEma(step);
+  return l;
+}
+
+// Every loss term on batch `b` noised to steps `t`, with conditions dropped at the
+// --cond_drop rate (classifier-free guidance trains the unconditional model alongside).
+StepLosses Trainer::Losses(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise) {
+  const int B = o_.batch, D = cfg_.feature_dim;
+  auto drop_c = torch::rand({B}) < o_.cond_drop;
+  auto drop_s = torch::rand({B}) < o_.cond_drop;
+  auto c_in = torch::where(drop_c, torch::full_like(b.content, cfg_.num_contents), b.content);
+  auto s_in = torch::where(drop_s, torch::full_like(b.style, cfg_.num_styles), b.style);
+  auto sa = sqrt_ab_.index({t}).view({-1, 1, 1}), s1 = sqrt_1mab_.index({t}).view({-1, 1, 1});
+  auto xt = (sa * b.x0 + s1 * noise) * b.mask;
+  StepLosses l;
+  // The network predicts the clean motion x0'; eps' follows analytically. Predicting eps
+  // directly made the 134 white-noise channels squeeze through 128-channel layers, a floor
+  // of ~0.23 on the eps error at every step that left samples noisy (measured, run v1).
+  auto x0p = net_->forward(xt, t, c_in, s_in, b.mask) * b.mask;
+  auto eps = (xt - sa * x0p) / s1;
+  const auto valid = b.mask.sum().clamp_min(1.0);
+  // The paper's eps-MSE, with min-SNR-5 weighting (Hang et al. 2023) so the nearly
+  // noise-free steps, where eps' = SNR-amplified x0 error, do not dominate.
+  auto snr = (sa * sa) / (s1 * s1);
+  l.eps = (snr.clamp_max(5.0) / snr * (eps - noise).pow(2) * b.mask).sum() / (valid * D);
+  // MDM's plain x0 reconstruction: it trains the high-noise steps, which the eps loss all
+  // but ignores (their weight there is SNR -> 0) yet which lay out the whole walk.
+  l.x0 = ((x0p - b.x0).pow(2) * b.mask).sum() / (valid * D);
+  // Frame-to-frame differences of x0' against the data's: the per-frame losses above let
+  // each frame's error be independent of its neighbours'. Tried against the samples' jitter
+  // (1.7x the real clips' jerk): at weight 1 it left the jitter unchanged (models/EVAL.md),
+  // so it is off by default. Only pairs of frames that are both inside the window count.
+  l.vel = torch::zeros({});
+  if (o_.w_vel > 0) {
+    const int64_t n = x0p.size(2);
+    auto pair = b.mask.narrow(2, 1, n - 1) * b.mask.narrow(2, 0, n - 1);
+    auto dp = x0p.narrow(2, 1, n - 1) - x0p.narrow(2, 0, n - 1);
+    auto dt = b.x0.narrow(2, 1, n - 1) - b.x0.narrow(2, 0, n - 1);
+    l.vel = ((dp - dt).pow(2) * pair).sum() / (pair.sum().clamp_min(1.0) * D);
+  }
+  l.weight = ab_.index({t}).view({-1, 1, 1});  // alpha_bar weighting of the adversarial terms
+  const int contact_off = D - 4;
+  auto c_pred = x0p.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
+  auto c_true = b.x0.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
+  l.contact = ((c_pred - c_true).pow(2) * b.mask).sum() / (valid * 4);
+  l.root = (RootPath(x0p, b.mask) - RootPath(b.x0, b.mask)).pow(2).sum() / (valid * 2);
+  l.adv = torch::zeros({});
+  if (o_.w_adv > 0) l.adv = (l.weight.view({-1}) * 0.5 * (disc_->forward(x0p, b.mask) - 1).pow(2)).mean();
+  l.total = o_.w_eps * l.eps + o_.w_x0 * l.x0 + o_.w_contact * l.contact + o_.w_root * l.root + o_.w_adv * l.adv +
+            o_.w_vel * l.vel;
+  l.x0_pred = x0p;
+  return l;
+}
+
+// LSGAN: 1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2 on the detached prediction.
+void Trainer::UpdateDiscriminator(const Batch& b, StepLosses* l) {
+  auto xf = l->x0_pred.detach();
+  auto wd = l->weight.view({-1});
+  l->disc = (wd * 0.5 * ((disc_->forward(b.x0, b.mask) - 1).pow(2) + disc_->forward(xf, b.mask).pow(2))).mean();
+  dopt_->zero_grad();
+  l->disc.backward();
+  dopt_->step();
+}
+
+// The sampling weights: an exponential moving average, its decay ramped up over early steps.
+void Trainer::UpdateEma(int step) {
+  torch::NoGradGuard ng;
+  const double d = std::min(o_.ema_decay, (1.0 + step) / (10.0 + step));
+  auto src = net_->parameters();
+  auto dst = model_->impl()->net->parameters();
+  for (size_t i = 0; i < src.size(); ++i) dst[i].mul_(d).add_(src[i], 1 - d);
+}
+
+void Trainer::ShowProgressBar(const Pace& p, const StepLosses& l) const {
+  const int width = 24, filled = static_cast<int>(width * static_cast<double>(p.step) / o_.steps);
+  const double eta = p.eta_seconds;
+  std::fprintf(stderr, "\r[%s%s] %d/%d %.2f steps/s eps %.4f contact %.4f root %.4f adv %.3f D %.3f ETA %dm%02ds ",
+               std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(), p.step, o_.steps, p.steps_per_second,
+               l.eps.item<double>(), l.contact.item<double>(), l.root.item<double>(), l.adv.item<double>(),
+               l.disc.item<double>(), static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
+}
+
+// At a log interval: the interval's mean losses and the fixed batches' x0 error, to stderr
+// (without a progress bar), the loss log and the report; then the sums restart.
+void Trainer::LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* log, LossSums* sums,
+                          TrainReport* report) {
+  LossSums& a = *sums;
+  const double eta = p.eta_seconds;
+  a.Average();
+  net_->eval();
+  const double ft = FixedLoss(fixed.train, fixed.t, fixed.noise);
+  const double fv = val_.empty() ? NAN : FixedLoss(fixed.val, fixed.t, fixed.noise);
+  net_->train();
+  const bool tty = o_.progress && isatty(2);
+  if (!tty && o_.progress)
+    std::fprintf(stderr, "step %d/%d %.2f steps/s lr %.2e eps %.4f x0 %.4f contact %.4f root %.4f adv %.3f D %.3f "
+                 "fixed-x0 train %.4f val %.4f ETA %dm%02ds\n",
+                 p.step, o_.steps, p.steps_per_second, p.lr, a.eps, a.x0, a.contact, a.root, a.adv, a.disc, ft, fv,
+                 static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
+  if (log) {
+    std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", p.step, p.seconds, p.lr, a.eps, a.x0,
+                 a.contact, a.root, a.adv, a.disc, ft, fv, a.vel);
+    std::fflush(log);
+  }
+  report->last_eps = a.eps;
+  report->last_contact = a.contact;
+  report->last_root = a.root;
+  report->last_adv = a.adv;
+  report->last_disc = a.disc;
+  report->last_vel = a.vel;
+  a = LossSums{};
+}
+
+absl::StatusOr<TrainReport> Trainer::Run() {
+  SetComputeThreads(o_.threads);
+  RETURN_IF_ERROR(CreateModel());
+  CacheTensors();
+  RETURN_IF_ERROR(CreateNetworks());
+  ASSIGN_OR_RETURN(int step, StartStep());
+  const FixedBatches fixed = MakeFixedBatches();
 
   TrainReport report;
-  report.fixed_batch_loss_before = FixedLoss(fixed, fixed_t, fixed_noise);
-  std::FILE* log = nullptr;
-  if (!o_.loss_log.empty()) {
-    log = std::fopen(o_.loss_log.c_str(), step > 0 ? "a" : "w");
-    if (!log) return absl::PermissionDeniedError(absl::StrCat("cannot write loss log ", o_.loss_log));
-    if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0,vel\n");
-  }
+  report.fixed_batch_loss_before = FixedLoss(fixed.train, fixed.t, fixed.noise);
+  ASSIGN_OR_RETURN(std::FILE* log, OpenLossLog(step));
   const bool tty = o_.progress && isatty(2);
   const auto t0 = std::chrono::steady_clock::now();
   const int start_step = step;
-  double acc[7] = {0, 0, 0, 0, 0, 0, 0};
-  int acc_n = 0;
+  LossSums sums;
   net_->train();
-  const int contact_off = D - 4;
   while (step < o_.steps) {
-    // Per-step seeding makes a resumed run identical to an uninterrupted one.
-    std::mt19937_64 rng(o_.seed * 1000003ULL + step);
-    torch::manual_seed(o_.seed * 1000003ULL + step);
-    std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
-    const int L = PaddedLength(len_dist(rng));
-    Batch b = MakeBatch(train_, o_.batch, L, &rng);
-    const int B = o_.batch;
-    auto t = torch::randint(0, T, {B}, torch::kInt64);
-    auto noise = torch::randn_like(b.x0) * b.mask;
-    auto drop_c = torch::rand({B}) < o_.cond_drop;
-    auto drop_s = torch::rand({B}) < o_.cond_drop;
-    auto c_in = torch::where(drop_c, torch::full_like(b.content, cfg.num_contents), b.content);
-    auto s_in = torch::where(drop_s, torch::full_like(b.style, cfg.num_styles), b.style);
-    auto sa = sqrt_ab_.index({t}).view({-1, 1, 1}), s1 = sqrt_1mab_.index({t}).view({-1, 1, 1});
-    auto xt = (sa * b.x0 + s1 * noise) * b.mask;
-    // The network predicts the clean motion x0'; eps' follows analytically. Predicting eps
-    // directly made the 134 white-noise channels squeeze through 128-channel layers, a floor
-    // of ~0.23 on the eps error at every step that left samples noisy (measured, run v1).
-    auto x0p = net_->forward(xt, t, c_in, s_in, b.mask) * b.mask;
-    auto eps = (xt - sa * x0p) / s1;
-    const auto valid = b.mask.sum().clamp_min(1.0);
-    // The paper's eps-MSE, with min-SNR-5 weighting (Hang et al. 2023) so the nearly
-    // noise-free steps, where eps' = SNR-amplified x0 error, do not dominate.
-    auto snr = (sa * sa) / (s1 * s1);
-    auto l_eps = (snr.clamp_max(5.0) / snr * (eps - noise).pow(2) * b.mask).sum() / (valid * D);
-    // MDM's plain x0 reconstruction: it trains the high-noise steps, which the eps loss all
-    // but ignores (their weight there is SNR -> 0) yet which lay out the whole walk.
-    auto l_x0 = ((x0p - b.x0).pow(2) * b.mask).sum() / (valid * D);
-    // Frame-to-frame differences of x0' against the data's: the per-frame losses above let
-    // each frame's error be independent of its neighbours'. Tried against the samples' jitter
-    // (1.7x the real clips' jerk): at weight 1 it left the jitter unchanged (models/EVAL.md),
-    // so it is off by default. Only pairs of frames that are both inside the window count.
-    torch::Tensor l_vel = torch::zeros({});
-    if (o_.w_vel > 0) {
-      const int64_t n = x0p.size(2);
-      auto pair = b.mask.narrow(2, 1, n - 1) * b.mask.narrow(2, 0, n - 1);
-      auto dp = x0p.narrow(2, 1, n - 1) - x0p.narrow(2, 0, n - 1);
-      auto dt = b.x0.narrow(2, 1, n - 1) - b.x0.narrow(2, 0, n - 1);
-      l_vel = ((dp - dt).pow(2) * pair).sum() / (pair.sum().clamp_min(1.0) * D);
-    }
-    auto w = ab_.index({t}).view({-1, 1, 1});  // alpha_bar weighting of the adversarial terms
-    auto c_pred = x0p.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
-    auto c_true = b.x0.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
-    auto l_contact = ((c_pred - c_true).pow(2) * b.mask).sum() / (valid * 4);
-    auto l_root = (RootPath(x0p, b.mask) - RootPath(b.x0, b.mask)).pow(2).sum() / (valid * 2);
-    torch::Tensor l_adv = torch::zeros({});
-    torch::Tensor l_disc = torch::zeros({});
-    if (o_.w_adv > 0) {
-      l_adv = (w.view({-1}) * 0.5 * (disc_->forward(x0p, b.mask) - 1).pow(2)).mean();
-    }
-    auto loss = o_.w_eps * l_eps + o_.w_x0 * l_x0 + o_.w_contact * l_contact + o_.w_root * l_root + o_.w_adv * l_adv +
-                o_.w_vel * l_vel;
-
-    const double warm = std::min(1.0, (step + 1.0) / std::max(1, o_.warmup));
-    const double progress = static_cast<double>(step) / std::max(1, o_.steps);
-    const double lr = o_.lr * warm * (0.1 + 0.9 * 0.5 * (1 + std::cos(M_PI * progress)));
-    for (auto& g : opt_->param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
-    opt_->zero_grad();
-    loss.backward();
-    torch::nn::utils::clip_grad_norm_(net_->parameters(), o_.grad_clip);
-    opt_->step();
-
-    if (o_.w_adv > 0) {
-      // 1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2 on the detached prediction.
-      auto xf = x0p.detach();
-      auto wd = w.view({-1});
-      l_disc = (wd * 0.5 * ((disc_->forward(b.x0, b.mask) - 1).pow(2) + disc_->forward(xf, b.mask).pow(2))).mean();
-      dopt_->zero_grad();
-      l_disc.backward();
-      dopt_->step();
-    }
-    {
-      torch::NoGradGuard ng;
-      const double d = std::min(o_.ema_decay, (1.0 + step) / (10.0 + step));
-      auto src = net_->parameters();
-      auto dst = impl->net->parameters();
-      for (size_t i = 0; i < src.size(); ++i) dst[i].mul_(d).add_(src[i], 1 - d);
-    }
-    ++step;
-    acc[0] += l_eps.item<double>();
-    acc[1] += l_contact.item<double>();
-    acc[2] += l_root.item<double>();
-    acc[3] += l_adv.item<double>();
-    acc[4] += l_disc.item<double>();
-    acc[5] += l_x0.item<double>();
-    acc[6] += l_vel.item<double>();
-    ++acc_n;
-    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double rate = (step - start_step) / std::max(secs, 1e-9);
-    const double eta = (o_.steps - step) / std::max(rate, 1e-9);
-    if (tty) {
-      const int width = 24, filled = static_cast<int>(width * static_cast<double>(step) / o_.steps);
-      std::fprintf(stderr, "\r[%s%s] %d/%d %.2f steps/s eps %.4f contact %.4f root %.4f adv %.3f D %.3f ETA %dm%02ds ",
-                   std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(), step, o_.steps, rate,
-                   l_eps.item<double>(), l_contact.item<double>(), l_root.item<double>(), l_adv.item<double>(),
-                   l_disc.item<double>(), static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
-    }
-    if (step % o_.log_every == 0 || step == o_.steps) {
-      for (double& a : acc) a /= acc_n;
-      net_->eval();
-      const double ft = FixedLoss(fixed, fixed_t, fixed_noise);
-      const double fv = val_.empty() ? NAN : FixedLoss(fixed_val, fixed_t, fixed_noise);
-      net_->train();
-      if (!tty && o_.progress)
-        std::fprintf(stderr, "step %d/%d %.2f steps/s lr %.2e eps %.4f x0 %.4f contact %.4f root %.4f adv %.3f D %.3f "
-                     "fixed-x0 train %.4f val %.4f ETA %dm%02ds\n",
-                     step, o_.steps, rate, lr, acc[0], acc[5], acc[1], acc[2], acc[3], acc[4], ft, fv,
-                     static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
-      if (log) {
-        std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", step, secs, lr, acc[0], acc[5],
-                     acc[1], acc[2], acc[3], acc[4], ft, fv, acc[6]);
-        std::fflush(log);
-      }
-      report.last_eps = acc[0];
-      report.last_contact = acc[1];
-      report.last_root = acc[2];
-      report.last_adv = acc[3];
-      report.last_disc = acc[4];
-      report.last_vel = acc[6];
-      for (double& a : acc) a = 0;
-      acc_n = 0;
-    }
+    Pace p;
+    const StepLosses l = TrainStep(step, &p.lr);
+    p.step = ++step;
+    sums.Add(l);
+    p.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    p.steps_per_second = (step - start_step) / std::max(p.seconds, 1e-9);
+    p.eta_seconds = (o_.steps - step) / std::max(p.steps_per_second, 1e-9);
+    if (tty) ShowProgressBar(p, l);
+    if (step % o_.log_every == 0 || step == o_.steps) LogInterval(p, fixed, log, &sums, &report);
     if (step % o_.checkpoint_every == 0 || step == o_.steps) {
       SaveCheckpoint(step);
       RETURN_IF_ERROR(model_->Save(o_.out_path));
@@ -380,7 +481,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   // Also when resuming an already finished run: rewrites the model in the current format.
   RETURN_IF_ERROR(model_->Save(o_.out_path));
   net_->eval();
-  report.fixed_batch_loss_after = FixedLoss(fixed, fixed_t, fixed_noise);
+  report.fixed_batch_loss_after = FixedLoss(fixed.train, fixed.t, fixed.noise);
   report.steps_done = step;
   report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return report;

@@ -7,7 +7,7 @@
 #include <random>
 
 #include "absl/strings/str_cat.h"
-#include "diffusion/torch_includes.h"
+#include "libtorch/torch_includes.h"
 
 namespace walkgen::eval {
 

@@ -11,6 +11,7 @@
 #include "absl/flags/usage.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_split.h"
+#include "eval/control.h"
 #include "eval/evaluator.h"
 #include "motion/dataset.h"
 
@@ -44,6 +45,9 @@ ABSL_FLAG(double, transfer_guidance, walkgen::TransferSpec{}.guidance,
           "guidance for style transfer (default: the service's default for Transfer)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(std::string, out, "", "also write the Markdown report to this file");
+ABSL_FLAG(bool, control, false,
+          "evaluate steering instead (paths, chains, continuation; eval/control.h), with --sampler/--steps' first entry");
+ABSL_FLAG(std::string, control_bvh_dir, "", "with --control: write a path walk and a chained walk as BVH here");
 
 namespace {
 int Fail(const std::string& msg) {
@@ -115,7 +119,24 @@ int main(int argc, char** argv) {
     std::fflush(stderr);
   };
 
-  absl::StatusOr<std::string> report = walkgen::eval::RunEvaluation(o);
+  absl::StatusOr<std::string> report;
+  if (absl::GetFlag(FLAGS_control)) {
+    walkgen::eval::ControlEvalOptions c;
+    c.data_dir = o.data_dir;
+    c.model_path = o.model_path;
+    c.classifier_path = o.classifier_path;
+    c.classifier = o.classifier;
+    c.sampler = o.samplers[0].sampler;
+    c.steps = o.samplers[0].steps;
+    c.seed = o.seed;
+    c.batch = o.batch;
+    c.decode = o.decode;
+    c.bvh_dir = absl::GetFlag(FLAGS_control_bvh_dir);
+    c.log = o.log;
+    report = walkgen::eval::RunControlEvaluation(c);
+  } else {
+    report = walkgen::eval::RunEvaluation(o);
+  }
   if (!report.ok()) return Fail(std::string(report.status().message()));
   std::fputs(report->c_str(), stdout);
   const std::string out = absl::GetFlag(FLAGS_out);

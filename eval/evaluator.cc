@@ -220,224 +220,329 @@ int Find(const std::vector<std::string>& names, const std::string& name) {
   return -1;
 }
 
-}  // namespace
+// One generated set: the samples of every condition with one sampler setting, measured.
+struct GeneratedSet {
+  std::string label;  // SamplerLabel
+  MotionSet set;
+  double seconds = 0;     // generation time
+  SetMetrics comparable;  // on the validation conditions
+  SetMetrics others;      // on the rest (--all_pairs)
+};
 
-std::string SamplerLabel(const SamplerSetting& s, int diffusion_steps) {
-  if (s.sampler == SamplerKind::kDdpm) return absl::StrCat("ddpm-", diffusion_steps);
-  return absl::StrCat("ddim-", s.steps > 0 ? s.steps : 20);
-}
+// The real reference sets: centre windows of the generated length.
+struct RealSets {
+  std::set<Condition> val_conditions, train_conditions;
+  MotionSet val;    // every validation clip, with its poses (transfer inputs)
+  MotionSet train;  // training clips of the validation conditions: the Fréchet floor
+  SetMetrics val_metrics, train_metrics;
+  double floor_fd = 0;  // Fréchet distance, train vs validation
+  std::set<int> val_styles;
+};
 
-absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
-  RETURN_IF_ERROR(CheckOptions(o));
-  const auto t0 = Clock::now();
-  auto log = [&](const std::string& s) {
-    if (o.log) o.log(s);
-  };
+// One style transfer job's input clip (index into RealSets::val), target style and strength.
+struct TransferMeta {
+  int clip, target, strength;
+};
 
-  // --- Model first: a bad model path should fail before minutes of data loading.
-  ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::Load(o.model_path));
-  const ModelInfo& info = model->info();
-  const double fps = info.fps;
-  if (o.frames < info.min_frames || o.frames > info.max_frames)
+// Transfer results per strength; the last cell is the untouched input, scored against the
+// same targets: the chance-level reference.
+struct TransferCell {
+  double deviation = 0;
+  int count = 0, target = 0, source = 0, content = 0;
+};
+
+// The pipeline's steps, in the order Run takes them; each reads what the earlier ones left.
+class Evaluation {
+ public:
+  explicit Evaluation(const EvalOptions& o) : o_(o), t0_(Clock::now()) {}
+  absl::StatusOr<std::string> Run();
+
+ private:
+  void Log(const std::string& s) const {
+    if (o_.log) o_.log(s);
+  }
+  const ModelInfo& info() const { return model_->info(); }
+  const FeatureSpec& spec() const { return ds_.spec; }
+  const Skeleton& skeleton() const { return ds_.skeleton; }
+
+  absl::Status LoadModel();
+  absl::Status LoadRealClips();
+  void MapLabels();
+  absl::Status GetClassifier();
+  absl::Status BuildRealSets();
+  absl::Status ChooseConditions();
+  absl::StatusOr<GeneratedSet> Generate(const SamplerSetting& setting);
+  absl::Status MeasureGenerated(GeneratedSet* g) const;
+
+  std::string ReportHeader() const;
+  std::string ComparisonTable() const;
+  std::string StyleTable() const;
+  std::string OtherPairsTable() const;
+
+  absl::StatusOr<std::string> TransferSection();
+  absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> TransferJobs(const std::vector<int>& clips,
+                                                                        std::vector<TransferMeta>* meta,
+                                                                        std::vector<TransferCell>* cells) const;
+  std::vector<double> SeedSpread(const std::vector<Classification>& cls, const std::vector<TransferMeta>& meta) const;
+  std::string TransferTable(size_t clips, const std::vector<TransferCell>& cells,
+                            const std::vector<double>& spread) const;
+
+  const EvalOptions& o_;
+  const Clock::time_point t0_;
+  std::unique_ptr<MotionModel> model_;
+  LoadedDataset ds_;
+  std::vector<int> train_pool_, val_pool_;
+  std::vector<int> model_content_, model_style_;  // catalogue (dataset) ids -> model ids, by name
+  std::unique_ptr<MotionClassifier> clf_;
+  RealSets real_;
+  std::vector<Condition> conditions_;
+  std::vector<GeneratedSet> gens_;
+};
+
+// The model first: a bad model path or options it cannot run should fail before minutes of
+// data loading.
+absl::Status Evaluation::LoadModel() {
+  ASSIGN_OR_RETURN(model_, MotionModel::Load(o_.model_path));
+  const ModelInfo& info = model_->info();
+  if (o_.frames < info.min_frames || o_.frames > info.max_frames)
     return absl::InvalidArgumentError(
-        absl::StrCat("frames: ", o.frames, " out of the model's range [", info.min_frames, ", ", info.max_frames, "]"));
-  for (const SamplerSetting& s : o.samplers) {
+        absl::StrCat("frames: ", o_.frames, " out of the model's range [", info.min_frames, ", ", info.max_frames, "]"));
+  for (const SamplerSetting& s : o_.samplers) {
     if (s.sampler == SamplerKind::kDdpm && s.steps != 0 && s.steps != info.diffusion_steps)
       return absl::InvalidArgumentError(
           absl::StrCat("steps: DDPM runs all ", info.diffusion_steps, " steps; got ", s.steps, " (use DDIM for fewer)"));
     if (s.sampler == SamplerKind::kDdim && (s.steps < 0 || s.steps > info.diffusion_steps))
       return absl::InvalidArgumentError(absl::StrCat("steps: DDIM needs 1 to ", info.diffusion_steps, ", got ", s.steps));
   }
+  return absl::OkStatus();
+}
 
-  // --- Real clips.
-  ASSIGN_OR_RETURN(std::vector<ClipInfo> index, IndexDataset(o.data_dir));
-  log(absl::StrCat("loading ", index.size(), " clips from ", o.data_dir));
-  ASSIGN_OR_RETURN(LoadedDataset ds, LoadDataset(index));
-  if (ds.skeleton.NumJoints() != info.skeleton.NumJoints())
-    return absl::InvalidArgumentError(absl::StrCat("model skeleton has ", info.skeleton.NumJoints(),
-                                                   " joints; the data's has ", ds.skeleton.NumJoints()));
-  for (int j = 0; j < ds.skeleton.NumJoints(); ++j)
-    if (ds.skeleton.joints[j].name != info.skeleton.joints[j].name)
-      return absl::InvalidArgumentError(absl::StrCat("model skeleton joint ", j, " is '", info.skeleton.joints[j].name,
-                                                     "'; the data's is '", ds.skeleton.joints[j].name, "'"));
-  const FeatureSpec& spec = ds.spec;
-  const Skeleton& skeleton = ds.skeleton;
-  std::vector<int> train_pool, val_pool;
-  for (size_t i = 0; i < ds.clips.size(); ++i)
-    (ds.clips[i].info.split == Split::kTrain ? train_pool : val_pool).push_back(static_cast<int>(i));
-  if (train_pool.empty() || val_pool.empty())
-    return absl::InvalidArgumentError(absl::StrCat("data folder '", o.data_dir, "' has ", train_pool.size(),
-                                                   " training and ", val_pool.size(), " validation clips; need both"));
-  log(absl::StrFormat("%d training, %d validation clips (%.0f s)", train_pool.size(), val_pool.size(), Seconds(t0)));
+// The real clips, on the model's skeleton (same joints in the same order), split.
+absl::Status Evaluation::LoadRealClips() {
+  ASSIGN_OR_RETURN(std::vector<ClipInfo> index, IndexDataset(o_.data_dir));
+  Log(absl::StrCat("loading ", index.size(), " clips from ", o_.data_dir));
+  ASSIGN_OR_RETURN(ds_, LoadDataset(index));
+  const Skeleton& model_sk = info().skeleton;
+  if (ds_.skeleton.NumJoints() != model_sk.NumJoints())
+    return absl::InvalidArgumentError(absl::StrCat("model skeleton has ", model_sk.NumJoints(),
+                                                   " joints; the data's has ", ds_.skeleton.NumJoints()));
+  for (int j = 0; j < ds_.skeleton.NumJoints(); ++j)
+    if (ds_.skeleton.joints[j].name != model_sk.joints[j].name)
+      return absl::InvalidArgumentError(absl::StrCat("model skeleton joint ", j, " is '", model_sk.joints[j].name,
+                                                     "'; the data's is '", ds_.skeleton.joints[j].name, "'"));
+  for (size_t i = 0; i < ds_.clips.size(); ++i)
+    (ds_.clips[i].info.split == Split::kTrain ? train_pool_ : val_pool_).push_back(static_cast<int>(i));
+  if (train_pool_.empty() || val_pool_.empty())
+    return absl::InvalidArgumentError(absl::StrCat("data folder '", o_.data_dir, "' has ", train_pool_.size(),
+                                                   " training and ", val_pool_.size(), " validation clips; need both"));
+  Log(absl::StrFormat("%d training, %d validation clips (%.0f s)", train_pool_.size(), val_pool_.size(), Seconds(t0_)));
+  return absl::OkStatus();
+}
 
-  // Catalogue ids (dataset) -> model ids, by name.
+void Evaluation::MapLabels() {
   const int num_contents = static_cast<int>(ContentNames().size());
   const int num_styles = static_cast<int>(StyleNames().size());
-  std::vector<int> model_content(num_contents), model_style(num_styles);
-  for (int c = 0; c < num_contents; ++c) model_content[c] = Find(info.contents, ContentNames()[c]);
-  for (int s = 0; s < num_styles; ++s) model_style[s] = Find(info.styles, StyleNames()[s]);
+  model_content_.resize(num_contents);
+  model_style_.resize(num_styles);
+  for (int c = 0; c < num_contents; ++c) model_content_[c] = Find(info().contents, ContentNames()[c]);
+  for (int s = 0; s < num_styles; ++s) model_style_[s] = Find(info().styles, StyleNames()[s]);
+}
 
-  // --- Classifier.
-  std::unique_ptr<MotionClassifier> clf;
-  if (!o.retrain_classifier) {
-    absl::StatusOr<std::unique_ptr<MotionClassifier>> loaded = MotionClassifier::Load(o.classifier_path);
-    if (loaded.ok() && (*loaded)->feature_dim() == spec.Dim() && (*loaded)->num_contents() == num_contents &&
+// The cached classifier when it fits the data (and no retraining is asked for), else a
+// freshly trained one, saved for the next run.
+absl::Status Evaluation::GetClassifier() {
+  const int num_contents = static_cast<int>(ContentNames().size());
+  const int num_styles = static_cast<int>(StyleNames().size());
+  if (!o_.retrain_classifier) {
+    absl::StatusOr<std::unique_ptr<MotionClassifier>> loaded = MotionClassifier::Load(o_.classifier_path);
+    if (loaded.ok() && (*loaded)->feature_dim() == spec().Dim() && (*loaded)->num_contents() == num_contents &&
         (*loaded)->num_styles() == num_styles) {
-      clf = std::move(*loaded);
-      log(absl::StrCat("classifier loaded from ", o.classifier_path));
-    } else if (loaded.ok()) {
-      log(absl::StrCat("classifier ", o.classifier_path, " does not fit this data; retraining"));
+      clf_ = std::move(*loaded);
+      Log(absl::StrCat("classifier loaded from ", o_.classifier_path));
+      return absl::OkStatus();
+    }
+    if (loaded.ok()) {
+      Log(absl::StrCat("classifier ", o_.classifier_path, " does not fit this data; retraining"));
     } else if (!absl::IsNotFound(loaded.status())) {
-      log(absl::StrCat("classifier not usable (", loaded.status().message(), "); retraining"));
+      Log(absl::StrCat("classifier not usable (", loaded.status().message(), "); retraining"));
     }
   }
-  if (!clf) {
-    log(absl::StrCat("training the classifier (", o.classifier.steps, " steps, batch ", o.classifier.batch, ")"));
-    const auto tc = Clock::now();
-    ASSIGN_OR_RETURN(clf, MotionClassifier::Train(ds.clips, train_pool, num_contents, num_styles, o.classifier,
-                                                  [&](int step, double loss) {
-                                                    log(absl::StrFormat("  classifier step %d/%d loss %.4f (%.0f s)", step,
-                                                                        o.classifier.steps, loss, Seconds(tc)));
-                                                  }));
-    RETURN_IF_ERROR(clf->Save(o.classifier_path));
-    log(absl::StrCat("classifier saved to ", o.classifier_path));
-  }
+  Log(absl::StrCat("training the classifier (", o_.classifier.steps, " steps, batch ", o_.classifier.batch, ")"));
+  const auto tc = Clock::now();
+  ASSIGN_OR_RETURN(clf_, MotionClassifier::Train(ds_.clips, train_pool_, num_contents, num_styles, o_.classifier,
+                                                 [&](int step, double loss) {
+                                                   Log(absl::StrFormat("  classifier step %d/%d loss %.4f (%.0f s)",
+                                                                       step, o_.classifier.steps, loss, Seconds(tc)));
+                                                 }));
+  RETURN_IF_ERROR(clf_->Save(o_.classifier_path));
+  Log(absl::StrCat("classifier saved to ", o_.classifier_path));
+  return absl::OkStatus();
+}
 
-  // --- Real reference sets: centre windows of the generated length.
-  std::set<Condition> val_conditions, train_conditions;
-  for (int i : val_pool) val_conditions.insert({ds.clips[i].info.content, ds.clips[i].info.style});
-  for (int i : train_pool) train_conditions.insert({ds.clips[i].info.content, ds.clips[i].info.style});
-  MotionSet real_val, real_train;
-  real_val.Resize(val_pool.size());
-  for (size_t k = 0; k < val_pool.size(); ++k) {
-    const ClipFeatures& clip = ds.clips[val_pool[k]];
-    real_val.features[k] = CenterWindow(clip.features, o.frames);
-    real_val.labels.push_back({clip.info.content, clip.info.style});
-    real_val.motions.push_back(ToMotion(spec, skeleton, real_val.features[k], fps));
-    real_val.MeasurePoses(k, spec, skeleton, real_val.motions.back(), fps);
+absl::Status Evaluation::BuildRealSets() {
+  RealSets& r = real_;
+  const double fps = info().fps;
+  for (int i : val_pool_) r.val_conditions.insert({ds_.clips[i].info.content, ds_.clips[i].info.style});
+  for (int i : train_pool_) r.train_conditions.insert({ds_.clips[i].info.content, ds_.clips[i].info.style});
+  for (const Condition& c : r.val_conditions) r.val_styles.insert(c.style);
+  r.val.Resize(val_pool_.size());
+  for (size_t k = 0; k < val_pool_.size(); ++k) {
+    const ClipFeatures& clip = ds_.clips[val_pool_[k]];
+    r.val.features[k] = CenterWindow(clip.features, o_.frames);
+    r.val.labels.push_back({clip.info.content, clip.info.style});
+    r.val.motions.push_back(ToMotion(spec(), skeleton(), r.val.features[k], fps));
+    r.val.MeasurePoses(k, spec(), skeleton(), r.val.motions.back(), fps);
   }
   // The floor compares like with like: training clips of the validation conditions only.
-  for (int i : train_pool) {
-    const Condition c{ds.clips[i].info.content, ds.clips[i].info.style};
-    if (!val_conditions.count(c)) continue;
-    real_train.features.push_back(CenterWindow(ds.clips[i].features, o.frames));
-    real_train.labels.push_back(c);
+  for (int i : train_pool_) {
+    const Condition c{ds_.clips[i].info.content, ds_.clips[i].info.style};
+    if (!r.val_conditions.count(c)) continue;
+    r.train.features.push_back(CenterWindow(ds_.clips[i].features, o_.frames));
+    r.train.labels.push_back(c);
   }
-  real_train.Resize(real_train.features.size());  // physical metrics unused for this set
-  RETURN_IF_ERROR(ClassifySet(*clf, &real_val));
-  RETURN_IF_ERROR(ClassifySet(*clf, &real_train));
-  const SetMetrics real = Measure(real_val, AllIndices(real_val), o, o.seed);
-  ASSIGN_OR_RETURN(const double floor_fd, Frechet(real_train, AllIndices(real_train), real_val, AllIndices(real_val)));
-  const SetMetrics real_train_m = Measure(real_train, AllIndices(real_train), o, o.seed);
-  log(absl::StrFormat("classifier on real validation: style %.1f%%, content %.1f%% (%d clips); floor FD %.3f",
-                      real.style_acc, real.content_acc, real.count, floor_fd));
+  r.train.Resize(r.train.features.size());  // physical metrics unused for this set
+  RETURN_IF_ERROR(ClassifySet(*clf_, &r.val));
+  RETURN_IF_ERROR(ClassifySet(*clf_, &r.train));
+  r.val_metrics = Measure(r.val, AllIndices(r.val), o_, o_.seed);
+  ASSIGN_OR_RETURN(r.floor_fd, Frechet(r.train, AllIndices(r.train), r.val, AllIndices(r.val)));
+  r.train_metrics = Measure(r.train, AllIndices(r.train), o_, o_.seed);
+  Log(absl::StrFormat("classifier on real validation: style %.1f%%, content %.1f%% (%d clips); floor FD %.3f",
+                      r.val_metrics.style_acc, r.val_metrics.content_acc, r.val_metrics.count, r.floor_fd));
+  return absl::OkStatus();
+}
 
-  // --- Conditions to generate.
-  std::vector<Condition> conditions(val_conditions.begin(), val_conditions.end());
-  if (o.all_pairs)
-    for (const Condition& c : train_conditions)
-      if (!val_conditions.count(c)) conditions.push_back(c);
-  if (o.max_conditions > 0 && static_cast<int>(conditions.size()) > o.max_conditions) conditions.resize(o.max_conditions);
-  for (const Condition& c : conditions)
-    if (model_content[c.content] < 0 || model_style[c.style] < 0)
+// The validation conditions, with --all_pairs also the training-only ones, capped by
+// --max_conditions; each must be in the model's catalogue.
+absl::Status Evaluation::ChooseConditions() {
+  conditions_.assign(real_.val_conditions.begin(), real_.val_conditions.end());
+  if (o_.all_pairs)
+    for (const Condition& c : real_.train_conditions)
+      if (!real_.val_conditions.count(c)) conditions_.push_back(c);
+  if (o_.max_conditions > 0 && static_cast<int>(conditions_.size()) > o_.max_conditions)
+    conditions_.resize(o_.max_conditions);
+  for (const Condition& c : conditions_)
+    if (model_content_[c.content] < 0 || model_style_[c.style] < 0)
       return absl::InvalidArgumentError(absl::StrCat("the model has no '", ContentNames()[c.content], "' / '",
                                                      StyleNames()[c.style], "' in its catalogue"));
+  return absl::OkStatus();
+}
 
-  // --- Generation, one sample set per sampler setting.
-  std::vector<std::string> labels;
-  std::vector<MotionSet> gens;
-  std::vector<double> gen_seconds;
-  for (const SamplerSetting& setting : o.samplers) {
-    const std::string label = SamplerLabel(setting, info.diffusion_steps);
-    MotionSet gen;
-    std::vector<std::unique_ptr<DenoiseJob>> jobs;
-    for (const Condition& c : conditions) {
-      for (int k = 0; k < o.samples_per_condition; ++k) {
-        SampleSpec s;
-        s.content = model_content[c.content];
-        s.style = model_style[c.style];
-        // The seed depends only on (--seed, condition, k): a sample is the same whatever
-        // else is evaluated.
-        s.seed = (o.seed << 32) ^ (static_cast<uint64_t>(c.content) << 24) ^ (static_cast<uint64_t>(c.style) << 16) ^
-                 static_cast<uint64_t>(k);
-        s.frames = o.frames;
-        s.sampler = setting.sampler;
-        s.steps = setting.steps;
-        s.guidance = o.guidance;
-        ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model->NewJob(s));
-        jobs.push_back(std::move(job));
-        gen.labels.push_back(c);
-      }
+// --n samples per condition with one sampler setting, decoded, re-encoded and classified.
+absl::StatusOr<GeneratedSet> Evaluation::Generate(const SamplerSetting& setting) {
+  GeneratedSet out;
+  out.label = SamplerLabel(setting, info().diffusion_steps);
+  MotionSet& gen = out.set;
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  for (const Condition& c : conditions_) {
+    for (int k = 0; k < o_.samples_per_condition; ++k) {
+      SampleSpec s;
+      s.content = model_content_[c.content];
+      s.style = model_style_[c.style];
+      // The seed depends only on (--seed, condition, k): a sample is the same whatever
+      // else is evaluated.
+      s.seed = (o_.seed << 32) ^ (static_cast<uint64_t>(c.content) << 24) ^ (static_cast<uint64_t>(c.style) << 16) ^
+               static_cast<uint64_t>(k);
+      s.frames = o_.frames;
+      s.sampler = setting.sampler;
+      s.steps = setting.steps;
+      s.guidance = o_.guidance;
+      ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
+      jobs.push_back(std::move(job));
+      gen.labels.push_back(c);
     }
-    gen.Resize(jobs.size());
-    log(absl::StrFormat("generating %d samples (%d conditions x %d) with %s, guidance %.2f, %d frames, batch %d",
-                        jobs.size(), conditions.size(), o.samples_per_condition, label, o.guidance, o.frames, o.batch));
-    const auto tg = Clock::now();
-    Progress progress(o, "  " + label);
-    RETURN_IF_ERROR(RunJobs(
-        model.get(), std::move(jobs), o.batch, o.decode,
-        [&](size_t i, const GeneratedMotion& g) -> absl::Status {
-          // Re-encode the decoded poses, so generated motion reaches the classifier exactly
-          // as real motion does (contacts from the poses, not the model's contact channel).
-          ASSIGN_OR_RETURN(gen.features[i], Encode(spec, skeleton, g.motion));
-          gen.MeasurePoses(i, spec, skeleton, g.motion, fps);
-          return absl::OkStatus();
-        },
-        std::ref(progress)));
-    gen_seconds.push_back(Seconds(tg));
-    RETURN_IF_ERROR(ClassifySet(*clf, &gen));
-    labels.push_back(label);
-    gens.push_back(std::move(gen));
   }
+  gen.Resize(jobs.size());
+  Log(absl::StrFormat("generating %d samples (%d conditions x %d) with %s, guidance %.2f, %d frames, batch %d",
+                      jobs.size(), conditions_.size(), o_.samples_per_condition, out.label, o_.guidance, o_.frames,
+                      o_.batch));
+  const auto tg = Clock::now();
+  Progress progress(o_, "  " + out.label);
+  const double fps = info().fps;
+  RETURN_IF_ERROR(RunJobs(
+      model_.get(), std::move(jobs), o_.batch, o_.decode,
+      [&](size_t i, const GeneratedMotion& g) -> absl::Status {
+        // Re-encode the decoded poses, so generated motion reaches the classifier exactly
+        // as real motion does (contacts from the poses, not the model's contact channel).
+        ASSIGN_OR_RETURN(gen.features[i], Encode(spec(), skeleton(), g.motion));
+        gen.MeasurePoses(i, spec(), skeleton(), g.motion, fps);
+        return absl::OkStatus();
+      },
+      std::ref(progress)));
+  out.seconds = Seconds(tg);
+  RETURN_IF_ERROR(ClassifySet(*clf_, &gen));
+  return out;
+}
 
-  // --- Metrics on the comparable subset (validation conditions) and, with --all_pairs, the rest.
-  std::vector<SetMetrics> comparable, others;
-  for (size_t g = 0; g < gens.size(); ++g) {
-    std::vector<int> in_val, out_val;
-    for (int i = 0; i < gens[g].size(); ++i) (val_conditions.count(gens[g].labels[i]) ? in_val : out_val).push_back(i);
-    SetMetrics a = Measure(gens[g], in_val, o, o.seed);
-    SetMetrics b = Measure(gens[g], out_val, o, o.seed);
-    if (in_val.size() >= 2 && real_val.size() >= 2) {
-      ASSIGN_OR_RETURN(a.frechet, Frechet(gens[g], in_val, real_val, AllIndices(real_val)));
-    }
-    comparable.push_back(a);
-    others.push_back(b);
+// Metrics on the comparable subset (validation conditions) and, with --all_pairs, the rest.
+absl::Status Evaluation::MeasureGenerated(GeneratedSet* g) const {
+  std::vector<int> in_val, out_val;
+  for (int i = 0; i < g->set.size(); ++i)
+    (real_.val_conditions.count(g->set.labels[i]) ? in_val : out_val).push_back(i);
+  g->comparable = Measure(g->set, in_val, o_, o_.seed);
+  g->others = Measure(g->set, out_val, o_, o_.seed);
+  if (in_val.size() >= 2 && real_.val.size() >= 2) {
+    ASSIGN_OR_RETURN(g->comparable.frechet, Frechet(g->set, in_val, real_.val, AllIndices(real_.val)));
   }
+  return absl::OkStatus();
+}
 
-  // --- Report.
+// What was evaluated, and how: model, data, classifier, conditions, settings, timings.
+std::string Evaluation::ReportHeader() const {
+  const SetMetrics& real = real_.val_metrics;
   std::string md;
   absl::StrAppend(&md, "# walkgen-eval report\n\n");
-  absl::StrAppend(&md, "- model: `", o.model_path, "` (", info.version, ", ", info.parameters, " parameters)\n");
-  absl::StrAppend(&md, "- data: ", train_pool.size(), " training / ", val_pool.size(), " validation clips\n");
+  absl::StrAppend(&md, "- model: `", o_.model_path, "` (", info().version, ", ", info().parameters, " parameters)\n");
+  absl::StrAppend(&md, "- data: ", train_pool_.size(), " training / ", val_pool_.size(), " validation clips\n");
   absl::StrAppend(&md, absl::StrFormat("- classifier: `%s`, %d steps; on real validation (centre %d-frame windows): "
                                        "style %.1f%%, content %.1f%%; on real training windows of the same conditions: "
                                        "style %.1f%%, content %.1f%%\n",
-                                       o.classifier_path, clf->trained_steps(), o.frames, real.style_acc,
-                                       real.content_acc, real_train_m.style_acc, real_train_m.content_acc));
+                                       o_.classifier_path, clf_->trained_steps(), o_.frames, real.style_acc,
+                                       real.content_acc, real_.train_metrics.style_acc,
+                                       real_.train_metrics.content_acc));
   std::vector<std::string> cond_names;
-  for (const Condition& c : conditions) cond_names.push_back(absl::StrCat(ContentNames()[c.content], "/", StyleNames()[c.style]));
-  absl::StrAppend(&md, "- conditions evaluated (", conditions.size(), "): ", absl::StrJoin(cond_names, ", "), "\n");
+  for (const Condition& c : conditions_)
+    cond_names.push_back(absl::StrCat(ContentNames()[c.content], "/", StyleNames()[c.style]));
+  absl::StrAppend(&md, "- conditions evaluated (", conditions_.size(), "): ", absl::StrJoin(cond_names, ", "), "\n");
   const std::string locking =
-      o.decode.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames)", o.decode.foot_lock.threshold,
-                                           o.decode.foot_lock.blend_frames)
-                         : "off (raw feet)";
+      o_.decode.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames)", o_.decode.foot_lock.threshold,
+                                            o_.decode.foot_lock.blend_frames)
+                          : "off (raw feet)";
   absl::StrAppend(&md, absl::StrFormat("- %d samples per condition, %d frames, guidance %.2f, foot locking %s, seed %d; "
                                        "S_d = %d, S_l = %d\n",
-                                       o.samples_per_condition, o.frames, o.guidance, locking, o.seed,
-                                       o.diversity_pairs, o.multimodality_pairs));
-  for (size_t g = 0; g < gens.size(); ++g)
-    absl::StrAppend(&md, absl::StrFormat("- %s: %d samples in %.0f s (%.2f samples/s)\n", labels[g], gens[g].size(),
-                                         gen_seconds[g], gens[g].size() / std::max(gen_seconds[g], 1e-9)));
-  absl::StrAppend(&md, "\n## Generated vs real validation (validation conditions)\n\n");
-  absl::StrAppend(&md, "| Metric | Real validation |");
-  for (const std::string& l : labels) absl::StrAppend(&md, " Generated ", l, " |");
-  absl::StrAppend(&md, " Target |\n|---|---|");
-  for (size_t g = 0; g < labels.size(); ++g) absl::StrAppend(&md, "---|");
-  absl::StrAppend(&md, "---|\n");
+                                       o_.samples_per_condition, o_.frames, o_.guidance, locking, o_.seed,
+                                       o_.diversity_pairs, o_.multimodality_pairs));
+  for (const GeneratedSet& g : gens_)
+    absl::StrAppend(&md, absl::StrFormat("- %s: %d samples in %.0f s (%.2f samples/s)\n", g.label, g.set.size(),
+                                         g.seconds, g.set.size() / std::max(g.seconds, 1e-9)));
+  return md;
+}
+
+// The table header: a first column, `first_cells` further fixed columns, one per
+// generated set (`prefix` + its label), and `last` columns.
+std::string TableHead(const std::string& first, const std::vector<std::string>& fixed, const std::string& prefix,
+                      const std::vector<GeneratedSet>& gens, const std::string& last) {
+  std::string md = absl::StrCat("| ", first, " |");
+  for (const std::string& f : fixed) absl::StrAppend(&md, " ", f, " |");
+  for (const GeneratedSet& g : gens) absl::StrAppend(&md, " ", prefix, g.label, " |");
+  if (!last.empty()) absl::StrAppend(&md, " ", last, " |");
+  absl::StrAppend(&md, "\n|---|");
+  for (size_t i = 0; i < fixed.size(); ++i) absl::StrAppend(&md, "---|");
+  for (size_t g = 0; g < gens.size(); ++g) absl::StrAppend(&md, "---|");
+  if (!last.empty()) absl::StrAppend(&md, "---|");
+  absl::StrAppend(&md, "\n");
+  return md;
+}
+
+// Generated vs real validation on the validation conditions, with the targets.
+std::string Evaluation::ComparisonTable() const {
+  const SetMetrics& real = real_.val_metrics;
+  const double floor_fd = real_.floor_fd;
+  std::string md = "\n## Generated vs real validation (validation conditions)\n\n";
+  absl::StrAppend(&md, TableHead("Metric", {"Real validation"}, "Generated ", gens_, "Target"));
   auto row = [&](const std::string& name, const std::string& real_cell,
                  const std::function<std::string(const SetMetrics&)>& cell, const std::string& target) {
     absl::StrAppend(&md, "| ", name, " | ", real_cell, " |");
-    for (const SetMetrics& m : comparable) absl::StrAppend(&md, " ", cell(m), " |");
+    for (const GeneratedSet& g : gens_) absl::StrAppend(&md, " ", cell(g.comparable), " |");
     absl::StrAppend(&md, " ", target, " |\n");
   };
   row("Samples", absl::StrCat(real.count, " clips"), [](const SetMetrics& m) { return absl::StrCat(m.count); }, "");
@@ -470,161 +575,211 @@ absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
       absl::StrFormat("<= 1.5x real (%.1f%%)", 1.5 * real.skate_share));
   row("Jitter (cm/s^3)", absl::StrFormat("%.0f", real.jitter),
       [&](const SetMetrics& m) { return absl::StrFormat("%.0f", m.jitter); }, "(reported)");
-
-  // Per-style accuracy on the comparable set: where style recognition fails.
-  absl::StrAppend(&md, "\n### Style accuracy by style (validation conditions)\n\n| Style | Real validation |");
-  for (const std::string& l : labels) absl::StrAppend(&md, " ", l, " |");
-  absl::StrAppend(&md, "\n|---|---|");
-  for (size_t g = 0; g < labels.size(); ++g) absl::StrAppend(&md, "---|");
-  absl::StrAppend(&md, "\n");
-  std::set<int> val_styles;
-  for (const Condition& c : val_conditions) val_styles.insert(c.style);
-  auto style_acc = [](const MotionSet& s, int style, bool val_only, const std::set<Condition>& vc) {
-    int n = 0, ok = 0;
-    for (int i = 0; i < s.size(); ++i) {
-      if (s.labels[i].style != style || (val_only && !vc.count(s.labels[i]))) continue;
-      ++n;
-      ok += s.classes[i].style == style;
-    }
-    return n ? absl::StrFormat("%.0f%% (%d)", 100.0 * ok / n, n) : std::string("-");
-  };
-  for (int st : val_styles) {
-    absl::StrAppend(&md, "| ", StyleNames()[st], " | ", style_acc(real_val, st, false, val_conditions), " |");
-    for (const MotionSet& g : gens) absl::StrAppend(&md, " ", style_acc(g, st, true, val_conditions), " |");
-    absl::StrAppend(&md, "\n");
-  }
-
-  if (o.all_pairs) {
-    absl::StrAppend(&md, "\n## Conditions without validation clips (dataset-1 only)\n\n");
-    absl::StrAppend(&md, "No real counterpart: the classifier was trained on these very clips (1-2 per cell), so the "
-                         "accuracies say whether a sample resembles them.\n\n| Metric |");
-    for (const std::string& l : labels) absl::StrAppend(&md, " ", l, " |");
-    absl::StrAppend(&md, "\n|---|");
-    for (size_t g = 0; g < labels.size(); ++g) absl::StrAppend(&md, "---|");
-    absl::StrAppend(&md, "\n| Samples |");
-    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", m.count, " |");
-    absl::StrAppend(&md, "\n| Style accuracy |");
-    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Pct(m.style_acc), " |");
-    absl::StrAppend(&md, "\n| Content accuracy |");
-    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Pct(m.content_acc), " |");
-    absl::StrAppend(&md, "\n| Multimodality |");
-    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Num(m.multimodality), " |");
-    absl::StrAppend(&md, "\n| Foot skating: contact frames > 10 cm/s |");
-    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", Pct(m.skate_share), " |");
-    absl::StrAppend(&md, "\n| Jitter (cm/s^3) |");
-    for (const SetMetrics& m : others) absl::StrAppend(&md, " ", absl::StrFormat("%.0f", m.jitter), " |");
-    absl::StrAppend(&md, "\n");
-  }
-
-  // --- Style transfer.
-  if (o.transfer) {
-    std::vector<int> clips;
-    const int n = std::min<int>(o.transfer_clips, static_cast<int>(val_pool.size()));
-    for (int k = 0; k < n; ++k) clips.push_back(static_cast<int>(static_cast<int64_t>(k) * val_pool.size() / n));
-    struct Cell {
-      double deviation = 0;
-      int count = 0, target = 0, source = 0, content = 0;
-    };
-    std::vector<Cell> cells(o.strengths.size() + 1);  // last: the input itself
-    std::vector<std::unique_ptr<DenoiseJob>> jobs;
-    struct Meta {
-      int clip, target, strength;
-    };
-    std::vector<Meta> meta;
-    for (int k : clips) {
-      const Motion& input = real_val.motions[k];
-      if (input.num_frames < info.min_frames) continue;
-      for (int st : val_styles) {
-        if (st == real_val.labels[k].style) continue;
-        for (size_t si = 0; si < o.strengths.size(); ++si) {
-          for (int rep = 0; rep < o.transfer_seeds; ++rep) {
-            TransferSpec t;
-            t.input = input;
-            t.style = model_style[st];
-            t.content = model_content[real_val.labels[k].content];
-            t.strength = o.strengths[si];
-            t.seed = (o.seed << 32) ^ (static_cast<uint64_t>(rep) << 24) ^ (static_cast<uint64_t>(k) << 12) ^
-                     (static_cast<uint64_t>(st) << 4) ^ si;
-            t.sampler = o.transfer_sampler;
-            t.guidance = o.transfer_guidance;
-            ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model->NewTransferJob(t));
-            jobs.push_back(std::move(job));
-            meta.push_back({k, st, static_cast<int>(si)});
-          }
-        }
-        // The untouched input, scored against the same target: the chance-level reference.
-        Cell& c = cells.back();
-        ++c.count;
-        c.target += real_val.classes[k].style == st;
-        c.source += real_val.classes[k].style == real_val.labels[k].style;
-        c.content += real_val.classes[k].content == real_val.labels[k].content;
-      }
-    }
-    log(absl::StrFormat("style transfer: %d jobs (%d clips x other validation styles x %d strengths x %d seeds)",
-                        jobs.size(), clips.size(), o.strengths.size(), o.transfer_seeds));
-    std::vector<Features> out_features(jobs.size());
-    std::vector<double> deviation(jobs.size());
-    Progress progress(o, "  transfer");
-    RETURN_IF_ERROR(RunJobs(
-        model.get(), std::move(jobs), o.batch, o.decode,
-        [&](size_t i, const GeneratedMotion& g) -> absl::Status {
-          ASSIGN_OR_RETURN(out_features[i], Encode(spec, skeleton, g.motion));
-          deviation[i] = RootTrajectoryDeviation(spec, skeleton, real_val.motions[meta[i].clip], g.motion);
-          return absl::OkStatus();
-        },
-        std::ref(progress)));
-    std::vector<const Features*> ptrs;
-    for (const Features& f : out_features) ptrs.push_back(&f);
-    ASSIGN_OR_RETURN(std::vector<Classification> cls, clf->Classify(ptrs));
-    for (size_t i = 0; i < cls.size(); ++i) {
-      Cell& c = cells[meta[i].strength];
-      const Condition& src = real_val.labels[meta[i].clip];
-      ++c.count;
-      c.deviation += deviation[i];
-      c.target += cls[i].style == meta[i].target;
-      c.source += cls[i].style == src.style;
-      c.content += cls[i].content == src.content;
-    }
-    // Seed spread per strength: the mean classifier-embedding distance between the seeds of
-    // one (clip, target) transfer, i.e. Multimodality with that pair as the condition.
-    std::vector<double> spread(o.strengths.size(), 0.0);
-    if (o.transfer_seeds > 1) {
-      for (size_t si = 0; si < o.strengths.size(); ++si) {
-        FeatureRows rows;
-        std::vector<int> group;
-        for (size_t i = 0; i < cls.size(); ++i) {
-          if (meta[i].strength != static_cast<int>(si)) continue;
-          rows.push_back(cls[i].embedding);
-          group.push_back(meta[i].clip * 1000 + meta[i].target);
-        }
-        spread[si] = Multimodality(rows, group, o.multimodality_pairs, o.seed + 7);
-      }
-    }
-    absl::StrAppend(&md, "\n## Style transfer (", clips.size(), " validation clips x every other validation style x ",
-                    o.transfer_seeds, o.transfer_seeds == 1 ? " seed, " : " seeds, ",
-                    o.transfer_sampler == SamplerKind::kDdpm ? "DDPM" : "DDIM",
-                    absl::StrFormat(", guidance %.2f)\n\n", o.transfer_guidance));
-    if (o.transfer_seeds > 1)
-      absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o.transfer_seeds,
-                      " seeds of one (clip, target style) transfer. A deterministic transfer method gives one "
-                      "answer per input and style, a spread of 0; for scale, the spread between real clips of "
-                      "one condition (Multimodality above) is ",
-                      Num(real.multimodality), ".\n\n");
-    absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Target style recognised | "
-                         "Source style still recognised | Content recognised | Seed spread |\n"
-                         "|---|---|---|---|---|---|---|\n");
-    auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
-    for (size_t si = 0; si <= o.strengths.size(); ++si) {
-      const Cell& c = cells[si];
-      const std::string name = si < o.strengths.size() ? absl::StrFormat("%.2f", o.strengths[si]) : "input (none)";
-      absl::StrAppend(&md, "| ", name, " | ", c.count, " | ",
-                      si < o.strengths.size() && c.count ? absl::StrFormat("%.1f", c.deviation / c.count) : "0",
-                      " | ", pct(c.target, c.count), " | ", pct(c.source, c.count), " | ", pct(c.content, c.count),
-                      " | ", si < o.strengths.size() && o.transfer_seeds > 1 ? Num(spread[si]) : "-", " |\n");
-    }
-  }
-  absl::StrAppend(&md, absl::StrFormat("\nTotal evaluation time: %.0f s.\n", Seconds(t0)));
   return md;
+}
+
+// Style accuracy of `s`'s samples labelled `style` (with `val_only`, only those of the
+// validation conditions `vc`): "93% (14)", or "-" when there are none.
+std::string StyleAccuracy(const MotionSet& s, int style, bool val_only, const std::set<Condition>& vc) {
+  int n = 0, ok = 0;
+  for (int i = 0; i < s.size(); ++i) {
+    if (s.labels[i].style != style || (val_only && !vc.count(s.labels[i]))) continue;
+    ++n;
+    ok += s.classes[i].style == style;
+  }
+  return n ? absl::StrFormat("%.0f%% (%d)", 100.0 * ok / n, n) : std::string("-");
+}
+
+// Per-style accuracy on the comparable set: where style recognition fails.
+std::string Evaluation::StyleTable() const {
+  std::string md = "\n### Style accuracy by style (validation conditions)\n\n";
+  absl::StrAppend(&md, TableHead("Style", {"Real validation"}, "", gens_, ""));
+  for (int st : real_.val_styles) {
+    absl::StrAppend(&md, "| ", StyleNames()[st], " | ", StyleAccuracy(real_.val, st, false, real_.val_conditions), " |");
+    for (const GeneratedSet& g : gens_) absl::StrAppend(&md, " ", StyleAccuracy(g.set, st, true, real_.val_conditions), " |");
+    absl::StrAppend(&md, "\n");
+  }
+  return md;
+}
+
+// --all_pairs: the conditions without validation clips, which have no real counterpart.
+std::string Evaluation::OtherPairsTable() const {
+  std::string md = "\n## Conditions without validation clips (dataset-1 only)\n\n";
+  absl::StrAppend(&md, "No real counterpart: the classifier was trained on these very clips (1-2 per cell), so the "
+                       "accuracies say whether a sample resembles them.\n\n");
+  absl::StrAppend(&md, TableHead("Metric", {}, "", gens_, ""));
+  auto row = [&](const char* name, const std::function<std::string(const SetMetrics&)>& cell) {
+    absl::StrAppend(&md, "| ", name, " |");
+    for (const GeneratedSet& g : gens_) absl::StrAppend(&md, " ", cell(g.others), " |");
+    absl::StrAppend(&md, "\n");
+  };
+  row("Samples", [](const SetMetrics& m) { return absl::StrCat(m.count); });
+  row("Style accuracy", [](const SetMetrics& m) { return Pct(m.style_acc); });
+  row("Content accuracy", [](const SetMetrics& m) { return Pct(m.content_acc); });
+  row("Multimodality", [](const SetMetrics& m) { return Num(m.multimodality); });
+  row("Foot skating: contact frames > 10 cm/s", [](const SetMetrics& m) { return Pct(m.skate_share); });
+  row("Jitter (cm/s^3)", [](const SetMetrics& m) { return absl::StrFormat("%.0f", m.jitter); });
+  return md;
+}
+
+// Jobs transferring each usable clip to every other validation style at every strength and
+// seed, with their meta; scores the untouched inputs into the last cell as it goes.
+absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> Evaluation::TransferJobs(
+    const std::vector<int>& clips, std::vector<TransferMeta>* meta, std::vector<TransferCell>* cells) const {
+  const MotionSet& val = real_.val;
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  for (int k : clips) {
+    const Motion& input = val.motions[k];
+    if (input.num_frames < info().min_frames) continue;
+    for (int st : real_.val_styles) {
+      if (st == val.labels[k].style) continue;
+      for (size_t si = 0; si < o_.strengths.size(); ++si) {
+        for (int rep = 0; rep < o_.transfer_seeds; ++rep) {
+          TransferSpec t;
+          t.input = input;
+          t.style = model_style_[st];
+          t.content = model_content_[val.labels[k].content];
+          t.strength = o_.strengths[si];
+          t.seed = (o_.seed << 32) ^ (static_cast<uint64_t>(rep) << 24) ^ (static_cast<uint64_t>(k) << 12) ^
+                   (static_cast<uint64_t>(st) << 4) ^ si;
+          t.sampler = o_.transfer_sampler;
+          t.guidance = o_.transfer_guidance;
+          ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewTransferJob(t));
+          jobs.push_back(std::move(job));
+          meta->push_back({k, st, static_cast<int>(si)});
+        }
+      }
+      TransferCell& c = cells->back();
+      ++c.count;
+      c.target += val.classes[k].style == st;
+      c.source += val.classes[k].style == val.labels[k].style;
+      c.content += val.classes[k].content == val.labels[k].content;
+    }
+  }
+  return jobs;
+}
+
+// Seed spread per strength: the mean classifier-embedding distance between the seeds of
+// one (clip, target) transfer, i.e. Multimodality with that pair as the condition.
+std::vector<double> Evaluation::SeedSpread(const std::vector<Classification>& cls,
+                                           const std::vector<TransferMeta>& meta) const {
+  std::vector<double> spread(o_.strengths.size(), 0.0);
+  if (o_.transfer_seeds <= 1) return spread;
+  for (size_t si = 0; si < o_.strengths.size(); ++si) {
+    FeatureRows rows;
+    std::vector<int> group;
+    for (size_t i = 0; i < cls.size(); ++i) {
+      if (meta[i].strength != static_cast<int>(si)) continue;
+      rows.push_back(cls[i].embedding);
+      group.push_back(meta[i].clip * 1000 + meta[i].target);
+    }
+    spread[si] = Multimodality(rows, group, o_.multimodality_pairs, o_.seed + 7);
+  }
+  return spread;
+}
+
+std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCell>& cells,
+                                      const std::vector<double>& spread) const {
+  std::string md;
+  absl::StrAppend(&md, "\n## Style transfer (", clips, " validation clips x every other validation style x ",
+                  o_.transfer_seeds, o_.transfer_seeds == 1 ? " seed, " : " seeds, ",
+                  o_.transfer_sampler == SamplerKind::kDdpm ? "DDPM" : "DDIM",
+                  absl::StrFormat(", guidance %.2f)\n\n", o_.transfer_guidance));
+  if (o_.transfer_seeds > 1)
+    absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o_.transfer_seeds,
+                    " seeds of one (clip, target style) transfer. A deterministic transfer method gives one "
+                    "answer per input and style, a spread of 0; for scale, the spread between real clips of "
+                    "one condition (Multimodality above) is ",
+                    Num(real_.val_metrics.multimodality), ".\n\n");
+  absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Target style recognised | "
+                       "Source style still recognised | Content recognised | Seed spread |\n"
+                       "|---|---|---|---|---|---|---|\n");
+  auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
+  for (size_t si = 0; si <= o_.strengths.size(); ++si) {
+    const TransferCell& c = cells[si];
+    const bool input_row = si == o_.strengths.size();
+    const std::string name = !input_row ? absl::StrFormat("%.2f", o_.strengths[si]) : "input (none)";
+    absl::StrAppend(&md, "| ", name, " | ", c.count, " | ",
+                    !input_row && c.count ? absl::StrFormat("%.1f", c.deviation / c.count) : "0", " | ",
+                    pct(c.target, c.count), " | ", pct(c.source, c.count), " | ", pct(c.content, c.count), " | ",
+                    !input_row && o_.transfer_seeds > 1 ? Num(spread[si]) : "-", " |\n");
+  }
+  return md;
+}
+
+// Style transfer of validation clips to the other validation styles: how far the root path
+// moves and which style and content the classifier then recognises.
+absl::StatusOr<std::string> Evaluation::TransferSection() {
+  const MotionSet& val = real_.val;
+  std::vector<int> clips;
+  const int n = std::min<int>(o_.transfer_clips, static_cast<int>(val_pool_.size()));
+  for (int k = 0; k < n; ++k) clips.push_back(static_cast<int>(static_cast<int64_t>(k) * val_pool_.size() / n));
+  std::vector<TransferCell> cells(o_.strengths.size() + 1);
+  std::vector<TransferMeta> meta;
+  ASSIGN_OR_RETURN(std::vector<std::unique_ptr<DenoiseJob>> jobs, TransferJobs(clips, &meta, &cells));
+  Log(absl::StrFormat("style transfer: %d jobs (%d clips x other validation styles x %d strengths x %d seeds)",
+                      jobs.size(), clips.size(), o_.strengths.size(), o_.transfer_seeds));
+  std::vector<Features> out_features(jobs.size());
+  std::vector<double> deviation(jobs.size());
+  Progress progress(o_, "  transfer");
+  RETURN_IF_ERROR(RunJobs(
+      model_.get(), std::move(jobs), o_.batch, o_.decode,
+      [&](size_t i, const GeneratedMotion& g) -> absl::Status {
+        ASSIGN_OR_RETURN(out_features[i], Encode(spec(), skeleton(), g.motion));
+        deviation[i] = RootTrajectoryDeviation(spec(), skeleton(), val.motions[meta[i].clip], g.motion);
+        return absl::OkStatus();
+      },
+      std::ref(progress)));
+  std::vector<const Features*> ptrs;
+  for (const Features& f : out_features) ptrs.push_back(&f);
+  ASSIGN_OR_RETURN(std::vector<Classification> cls, clf_->Classify(ptrs));
+  for (size_t i = 0; i < cls.size(); ++i) {
+    TransferCell& c = cells[meta[i].strength];
+    const Condition& src = val.labels[meta[i].clip];
+    ++c.count;
+    c.deviation += deviation[i];
+    c.target += cls[i].style == meta[i].target;
+    c.source += cls[i].style == src.style;
+    c.content += cls[i].content == src.content;
+  }
+  return TransferTable(clips.size(), cells, SeedSpread(cls, meta));
+}
+
+absl::StatusOr<std::string> Evaluation::Run() {
+  RETURN_IF_ERROR(LoadModel());
+  RETURN_IF_ERROR(LoadRealClips());
+  MapLabels();
+  RETURN_IF_ERROR(GetClassifier());
+  RETURN_IF_ERROR(BuildRealSets());
+  RETURN_IF_ERROR(ChooseConditions());
+  for (const SamplerSetting& setting : o_.samplers) {
+    ASSIGN_OR_RETURN(GeneratedSet g, Generate(setting));
+    gens_.push_back(std::move(g));
+  }
+  for (GeneratedSet& g : gens_) RETURN_IF_ERROR(MeasureGenerated(&g));
+
+  std::string md = ReportHeader();
+  absl::StrAppend(&md, ComparisonTable(), StyleTable());
+  if (o_.all_pairs) absl::StrAppend(&md, OtherPairsTable());
+  if (o_.transfer) {
+    ASSIGN_OR_RETURN(std::string transfer, TransferSection());
+    absl::StrAppend(&md, transfer);
+  }
+  absl::StrAppend(&md, absl::StrFormat("\nTotal evaluation time: %.0f s.\n", Seconds(t0_)));
+  return md;
+}
+
+}  // namespace
+
+std::string SamplerLabel(const SamplerSetting& s, int diffusion_steps) {
+  if (s.sampler == SamplerKind::kDdpm) return absl::StrCat("ddpm-", diffusion_steps);
+  return absl::StrCat("ddim-", s.steps > 0 ? s.steps : 20);
+}
+
+absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {
+  RETURN_IF_ERROR(CheckOptions(o));
+  Evaluation evaluation(o);
+  return evaluation.Run();
 }
 
 }  // namespace walkgen::eval

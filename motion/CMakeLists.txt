@@ -7,7 +7,8 @@ add_library(walkgen_motion
   foot_lock.cc
   geometry.cc
   skeleton.cc
+  steering.cc
 )
 add_library(walkgen::motion ALIAS walkgen_motion)
-target_include_directories(walkgen_motion PUBLIC ${CMAKE_SOURCE_DIR})
+walkgen_component(walkgen_motion motion)
 target_link_libraries(walkgen_motion PUBLIC walkgen::base absl::status absl::statusor absl::strings absl::str_format absl::span)

@@ -50,6 +50,51 @@ uint64_t StableHash(absl::string_view s) {
 }
 }  // namespace
 
+Skeleton BandaiNamcoSkeleton() {
+  struct Def {
+    const char* name;
+    const char* parent;
+    double x, y, z;
+    bool end_site;
+  };
+  static const Def kJoints[] = {
+      {"joint_Root", nullptr, 0, 0, 0, false},
+      {"Hips", "joint_Root", 4.5925, 91.4895, -427.239, false},
+      {"Spine", "Hips", 15.7357, 0, 0, false},
+      {"Chest", "Spine", 8.98455, -0.406207, 0, false},
+      {"Neck", "Chest", 16.3773, 0, 0, false},
+      {"Head", "Neck", 6.45672, 0, 0, true},
+      {"Shoulder_L", "Chest", 12.9942, -0.242716, 4.98039, false},
+      {"UpperArm_L", "Shoulder_L", 5.34809, 0, 0, false},
+      {"LowerArm_L", "UpperArm_L", 24.3286, 1.87007e-05, 0, false},
+      {"Hand_L", "LowerArm_L", 22.2916, 0, 0, true},
+      {"Shoulder_R", "Chest", 12.9945, -0.242716, -4.98039, false},
+      {"UpperArm_R", "Shoulder_R", -5.34813, 0, 0, false},
+      {"LowerArm_R", "UpperArm_R", -24.3289, 0.000322201, 0, false},
+      {"Hand_R", "LowerArm_R", -22.2915, -0.000108084, 0, true},
+      {"UpperLeg_L", "Hips", -2.19248, -6.46944, 0, false},
+      {"LowerLeg_L", "UpperLeg_L", 39.0811, 0, -1.23785e-05, false},
+      {"Foot_L", "LowerLeg_L", 40.9854, 0, -1.26872e-05, false},
+      {"Toes_L", "Foot_L", 11.7543, 0, 0, true},
+      {"UpperLeg_R", "Hips", -2.19251, 6.46944, 0, false},
+      {"LowerLeg_R", "UpperLeg_R", -39.0811, -0.00228153, -0.0401928, false},
+      {"Foot_R", "LowerLeg_R", -40.9854, 0, 0, false},
+      {"Toes_R", "Foot_R", -11.7543, 0, 0, true},
+  };
+  Skeleton sk;
+  for (const Def& d : kJoints) {
+    Joint j;
+    j.name = d.name;
+    j.parent = d.parent ? sk.Find(d.parent) : -1;
+    j.offset = {d.x, d.y, d.z};
+    j.channels = {Channel::kXposition, Channel::kYposition, Channel::kZposition,
+                  Channel::kZrotation, Channel::kXrotation, Channel::kYrotation};
+    j.has_end_site = d.end_site;
+    sk.joints.push_back(j);
+  }
+  return sk;
+}
+
 int ContentId(absl::string_view name) { return IndexOf(ContentNames(), name); }
 int StyleId(absl::string_view name) { return IndexOf(StyleNames(), name); }
 

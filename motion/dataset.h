@@ -28,6 +28,14 @@ const std::vector<std::string>& StyleNames();
 int ContentId(absl::string_view name);
 int StyleId(absl::string_view name);
 
+// The skeleton of the dataset's files: 22 joints (joint_Root, Hips, a spine to the head, two
+// arms, two legs to the toes), every one with the files' six channels (Xposition Yposition
+// Zposition Zrotation Xrotation Yrotation), End Sites (at zero offset) on Head, the hands
+// and the toes, and the rest offsets of dataset-2 in cm (dataset-1's files have the same
+// joints and channels; only the Hips offset differs). For code that needs the dataset's
+// skeleton without reading a clip: random models in the bench, and the tests.
+Skeleton BandaiNamcoSkeleton();
+
 enum class Split { kTrain, kValidation };
 
 struct ClipInfo {

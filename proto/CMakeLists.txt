@@ -13,5 +13,7 @@ add_custom_command(
   COMMENT "protoc walkgen.proto")
 add_library(walkgen_proto ${GEN}/walkgen.pb.cc ${GEN}/walkgen.grpc.pb.cc)
 add_library(walkgen::proto ALIAS walkgen_proto)
+# Generated headers (walkgen/v1/*.pb.h) are included from the binary dir; no view.
 target_include_directories(walkgen_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+walkgen_component(walkgen_proto proto NO_VIEW)
 target_link_libraries(walkgen_proto PUBLIC gRPC::grpc++ protobuf::libprotobuf)

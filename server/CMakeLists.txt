@@ -8,7 +8,7 @@ find_package(prometheus-cpp CONFIG REQUIRED)
 pkg_check_modules(MHD REQUIRED IMPORTED_TARGET libmicrohttpd)
 add_library(walkgen_metrics metrics.cc)
 add_library(walkgen::metrics ALIAS walkgen_metrics)
-target_include_directories(walkgen_metrics PUBLIC ${CMAKE_SOURCE_DIR})
+walkgen_component(walkgen_metrics server)
 target_link_libraries(walkgen_metrics
   PUBLIC absl::status absl::statusor absl::strings absl::synchronization absl::time
   PRIVATE prometheus-cpp::core PkgConfig::MHD)
@@ -20,12 +20,13 @@ add_library(walkgen_service
   status_util.cc
 )
 add_library(walkgen::service ALIAS walkgen_service)
-target_include_directories(walkgen_service PUBLIC ${CMAKE_SOURCE_DIR})
+walkgen_component(walkgen_service server)
 target_link_libraries(walkgen_service
   PUBLIC walkgen::proto walkgen::diffusion walkgen::batching walkgen::motion walkgen::metrics
          gRPC::grpc++ absl::status absl::statusor absl::synchronization absl::time
-  PRIVATE gRPC::grpc++_reflection spdlog::spdlog absl::strings absl::str_format)
+  PRIVATE walkgen::base gRPC::grpc++_reflection spdlog::spdlog absl::strings absl::str_format)
 
 add_executable(walkgen-server main.cc)
-target_link_libraries(walkgen-server PRIVATE walkgen::service spdlog::spdlog absl::flags absl::flags_parse
+walkgen_component(walkgen-server server)
+target_link_libraries(walkgen-server PRIVATE walkgen::service walkgen::base spdlog::spdlog absl::flags absl::flags_parse
                                               absl::flags_usage absl::flags_config)

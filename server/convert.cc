@@ -20,8 +20,11 @@ absl::Status FieldError(absl::string_view field, absl::string_view what) {
   return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
 }
 
+// A world coordinate beyond 1,000 km is a unit mistake, not a place.
+constexpr double kMaxWorldCm = 1e8;
+
 // Unset guidance takes the model library's defaults (see TransferSpec for why they differ).
-constexpr float kSynthesizeDefaultGuidance = SampleSpec{}.guidance;
+const float kSynthesizeDefaultGuidance = SampleSpec{}.guidance;
 const float kTransferDefaultGuidance = TransferSpec{}.guidance;
 
 // As many digits as it takes to tell the value apart: 10.000001 must not read "got 10" next
@@ -62,7 +65,7 @@ absl::StatusOr<int> ResolveFrames(const v1::SynthesizeRequest& r, const ModelInf
     case v1::SynthesizeRequest::LENGTH_NOT_SET:
       break;
   }
-  return FieldError("length", absl::StrCat("set frames or seconds; ", range()));
+  return FieldError("length", absl::StrCat("set frames or seconds (or give a path); ", range()));
 }
 
 absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const ModelInfo& info,
@@ -143,13 +146,126 @@ v1::Sampler ToProto(SamplerKind sampler) {
   return sampler == SamplerKind::kDdim ? v1::SAMPLER_DDIM : v1::SAMPLER_DDPM;
 }
 
+namespace {
+
+absl::StatusOr<StyleMix> ResolveStyleMix(const google::protobuf::RepeatedPtrField<v1::StyleWeight>& mix,
+                                         const ModelInfo& info) {
+  if (mix.size() > static_cast<int>(info.styles.size()))
+    return FieldError("style_mix", absl::StrCat(mix.size(), " entries; at most ", info.styles.size()));
+  StyleMix out;
+  double sum = 0;
+  for (int i = 0; i < mix.size(); ++i) {
+    const std::string field = absl::StrCat("style_mix[", i, "]");
+    ASSIGN_OR_RETURN(const int style, ResolveLabel(absl::StrCat(field, ".style"), mix[i].style(), info.styles));
+    const float w = mix[i].weight();
+    if (!std::isfinite(w) || w < 0)
+      return FieldError(absl::StrCat(field, ".weight"), absl::StrCat("must be finite and >= 0, got ", Exact(w)));
+    sum += w;
+    out.emplace_back(style, w);
+  }
+  if (!(sum > 0)) return FieldError("style_mix", "the weights must sum to more than 0");
+  return out;
+}
+
+// `style` or `style_mix`, exactly one.
+absl::Status ResolveStyles(const std::string& style, const google::protobuf::RepeatedPtrField<v1::StyleWeight>& mix,
+                           const ModelInfo& info, int* style_id, StyleMix* style_mix) {
+  if (!mix.empty()) {
+    if (!style.empty()) return FieldError("style", "leave it empty when style_mix is given");
+    ASSIGN_OR_RETURN(*style_mix, ResolveStyleMix(mix, info));
+    // The heaviest style names the walk in headers and logs.
+    *style_id = std::max_element(style_mix->begin(), style_mix->end(),
+                                 [](const auto& a, const auto& b) { return a.second < b.second; })->first;
+    return absl::OkStatus();
+  }
+  ASSIGN_OR_RETURN(*style_id, ResolveLabel("style", style, info.styles));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::optional<Placement>> ResolvePlacement(bool has, const v1::Placement& p) {
+  if (!has) return std::optional<Placement>();
+  if (!std::isfinite(p.x()) || !std::isfinite(p.z()) || !std::isfinite(p.yaw()) || std::abs(p.x()) > kMaxWorldCm ||
+      std::abs(p.z()) > kMaxWorldCm)
+    return FieldError("start", absl::StrCat("x, z and yaw must be finite and |x|, |z| at most 1e8 cm; got (",
+                                            Exact(p.x()), ", ", Exact(p.z()), ", ", Exact(p.yaw()), ")"));
+  return Placement{p.x(), p.z(), p.yaw()};
+}
+
+absl::StatusOr<Motion> ResolveHistory(const google::protobuf::RepeatedPtrField<v1::Pose>& poses, const ModelInfo& info) {
+  Motion m;
+  if (poses.empty()) return m;
+  if (poses.size() < 2 || poses.size() > info.max_history_frames)
+    return FieldError("history", absl::StrCat(poses.size(), " poses; give 2 to ", info.max_history_frames));
+  const Skeleton& sk = info.skeleton;
+  const int J = sk.NumJoints();
+  const int root = info.spec.root;
+  Vec3 above;  // the static chain above the root (joint_Root)
+  for (int j = sk.joints[root].parent; j >= 0; j = sk.joints[j].parent) above = above + sk.joints[j].offset;
+  m.frame_time = 1.0 / info.fps;
+  m.Resize(poses.size(), J);
+  for (int f = 0; f < poses.size(); ++f) {
+    const v1::Pose& p = poses[f];
+    const std::string field = absl::StrCat("history[", f, "]");
+    if (p.local_rotations_size() != J)
+      return FieldError(absl::StrCat(field, ".local_rotations"),
+                        absl::StrCat(p.local_rotations_size(), " rotations; the catalog skeleton has ", J, " joints"));
+    const v1::Vec3& r = p.root_position();
+    if (!std::isfinite(r.x()) || !std::isfinite(r.y()) || !std::isfinite(r.z()) || std::abs(r.x()) > kMaxWorldCm ||
+        std::abs(r.y()) > kMaxWorldCm || std::abs(r.z()) > kMaxWorldCm)
+      return FieldError(absl::StrCat(field, ".root_position"), "must be finite, each coordinate at most 1e8 cm");
+    for (int j = 0; j < J; ++j) {
+      m.T(f, j) = sk.joints[j].offset;
+      const v1::Quaternion& q = p.local_rotations(j);
+      const double norm = std::sqrt(double{q.w()} * q.w() + double{q.x()} * q.x() + double{q.y()} * q.y() +
+                                    double{q.z()} * q.z());
+      if (!std::isfinite(norm) || norm < 1e-6)
+        return FieldError(absl::StrCat(field, ".local_rotations[", j, "]"), "not a rotation (zero or non-finite)");
+      m.R(f, j) = Quat{q.w() / norm, q.x() / norm, q.y() / norm, q.z() / norm};
+    }
+    m.T(f, root) = Vec3{r.x(), r.y(), r.z()} - above;
+  }
+  return m;
+}
+
+absl::StatusOr<std::vector<Waypoint>> ResolvePath(const v1::Path& path, const ModelInfo& info) {
+  if (path.waypoints_size() > info.max_waypoints)
+    return FieldError("path.waypoints", absl::StrCat(path.waypoints_size(), " waypoints; at most ", info.max_waypoints));
+  std::vector<Waypoint> out;
+  for (int i = 0; i < path.waypoints_size(); ++i) {
+    const v1::Waypoint& w = path.waypoints(i);
+    if (!std::isfinite(w.x()) || !std::isfinite(w.z()) || std::abs(w.x()) > kMaxWorldCm || std::abs(w.z()) > kMaxWorldCm)
+      return FieldError(absl::StrCat("path.waypoints[", i, "]"), "x and z must be finite and at most 1e8 cm");
+    if (w.has_frame() && w.frame() > 100000)
+      return FieldError(absl::StrCat("path.waypoints[", i, "].frame"), absl::StrCat(w.frame(), " is too large"));
+    out.push_back(Waypoint{w.x(), w.z(), w.has_frame() ? static_cast<int>(w.frame()) : -1});
+  }
+  if (path.has_final_yaw() && !std::isfinite(path.final_yaw())) return FieldError("path.final_yaw", "not finite");
+  return out;
+}
+
+}  // namespace
+
 absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest& r, const ModelInfo& info,
                                                      const RequestLimits& limits) {
   ResolvedSynthesize out;
   SampleSpec& s = out.spec;
   ASSIGN_OR_RETURN(s.content, ResolveLabel("content", r.content(), info.contents));
-  ASSIGN_OR_RETURN(s.style, ResolveLabel("style", r.style(), info.styles));
-  ASSIGN_OR_RETURN(s.frames, ResolveFrames(r, info));
+  RETURN_IF_ERROR(ResolveStyles(r.style(), r.style_mix(), info, &s.style, &s.style_mix));
+  SteeringSpec& steer = s.steering;
+  ASSIGN_OR_RETURN(steer.start, ResolvePlacement(r.has_start(), r.start()));
+  ASSIGN_OR_RETURN(steer.history, ResolveHistory(r.history(), info));
+  if (steer.start && steer.history.num_frames > 0)
+    return FieldError("start", "a continued walk starts where its history ends; give start or history, not both");
+  if (r.has_path()) {
+    ASSIGN_OR_RETURN(steer.path, ResolvePath(r.path(), info));
+    if (steer.path.empty()) return FieldError("path.waypoints", "a path needs at least one waypoint");
+    if (r.path().has_final_yaw()) steer.final_yaw = r.path().final_yaw();
+  }
+  if (r.length_case() == v1::SynthesizeRequest::LENGTH_NOT_SET && !steer.path.empty()) {
+    s.frames = 0;  // as long as the style takes to walk the path
+  } else {
+    ASSIGN_OR_RETURN(s.frames, ResolveFrames(r, info));
+  }
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
   ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info, limits));
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits, kSynthesizeDefaultGuidance));
@@ -193,7 +309,8 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   if (r.bvh().empty()) return FieldError("bvh", "required: BVH text on the model skeleton (see GetCatalog)");
   if (r.bvh().size() > limits.max_bvh_bytes)
     return FieldError("bvh", absl::StrCat(r.bvh().size(), " bytes exceeds the limit of ", limits.max_bvh_bytes, " bytes"));
-  ASSIGN_OR_RETURN(s.style, ResolveLabel("style", r.style(), info.styles));
+  RETURN_IF_ERROR(ResolveStyles(r.style(), r.style_mix(), info, &s.style, &s.style_mix));
+  ASSIGN_OR_RETURN(s.start, ResolvePlacement(r.has_start(), r.start()));
   if (!r.content().empty()) {
     ASSIGN_OR_RETURN(s.content, ResolveLabel("content", r.content(), info.contents));
   } else {
@@ -233,15 +350,31 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   return out;
 }
 
-v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps) {
+namespace {
+void SetMix(const ModelInfo& info, const StyleMix& mix, v1::Header* h) {
+  for (const auto& [style, weight] : mix) {
+    v1::StyleWeight* w = h->add_style_mix();
+    w->set_style(info.styles.at(style));
+    w->set_weight(weight);
+  }
+}
+}  // namespace
+
+v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps,
+                      const MotionModel::JobShape& shape) {
   v1::Header h;
   h.set_content_id(spec.content);
   h.set_content(info.contents.at(spec.content));
   h.set_style_id(spec.style);
   h.set_style(info.styles.at(spec.style));
+  SetMix(info, spec.style_mix, &h);
   h.set_seed(spec.seed);
   h.set_fps(static_cast<float>(info.fps));
-  h.set_frames(spec.frames);
+  h.set_frames(shape.frames);
+  h.mutable_start()->set_x(static_cast<float>(shape.start.position.x));
+  h.mutable_start()->set_z(static_cast<float>(shape.start.position.z));
+  h.mutable_start()->set_yaw(static_cast<float>(shape.start.yaw));
+  h.set_history_frames(spec.steering.history.num_frames);
   h.set_sampler(ToProto(spec.sampler));
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
@@ -255,9 +388,15 @@ v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, i
   h.set_content(info.contents.at(content));
   h.set_style_id(spec.style);
   h.set_style(info.styles.at(spec.style));
+  SetMix(info, spec.style_mix, &h);
   h.set_seed(spec.seed);
   h.set_fps(static_cast<float>(info.fps));
   h.set_frames(spec.input.num_frames);
+  if (spec.start) {
+    h.mutable_start()->set_x(static_cast<float>(spec.start->x));
+    h.mutable_start()->set_z(static_cast<float>(spec.start->z));
+    h.mutable_start()->set_yaw(static_cast<float>(spec.start->yaw));
+  }
   h.set_sampler(ToProto(spec.sampler));
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
@@ -343,6 +482,10 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_batch(limits.max_batch);
   l->set_max_bvh_bytes(limits.max_bvh_bytes);
   l->set_max_guidance(limits.max_guidance);
+  l->set_max_history_frames(info.max_history_frames);
+  l->set_max_waypoints(info.max_waypoints);
+  l->set_max_path_speed(static_cast<float>(info.max_path_speed));
+  l->set_max_style_mix(static_cast<uint32_t>(info.styles.size()));
   c.set_model_version(info.version);
   return c;
 }

@@ -69,7 +69,9 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& requ
 // an error starting with "bvh: " that names the first mismatch.
 absl::Status CheckSkeleton(const Skeleton& input, const Skeleton& model);
 
-v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps);
+// `shape` is what the job generates (its frames when the path chose them, its start).
+v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps,
+                      const MotionModel::JobShape& shape);
 // `content` is the resolved (or inferred) content id.
 v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps);
 

@@ -66,6 +66,14 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
     s->model_ = std::move(model).value();
   }
   SetComputeThreads(options.threads);
+  // Before any call: path requests without a length need the styles' paces, and the
+  // calibration runs the denoiser on this thread (the scheduler does not exist yet).
+  const absl::Time c0 = absl::Now();
+  if (absl::Status calibrated = s->model_->CalibrateWalkSpeeds(); !calibrated.ok())
+    return absl::Status(calibrated.code(), absl::StrCat("measuring the styles' walking speeds failed: ",
+                                                        calibrated.message()));
+  spdlog::info("walking speeds of {} content x style pairs measured in {:.0f} ms", s->model_->info().walk_speed.size(),
+               absl::ToDoubleMilliseconds(absl::Now() - c0));
   const ModelInfo& info = s->model_->info();
   spdlog::info("model {} loaded in {:.0f} ms: {} parameters, {} contents, {} styles, T={}", info.version,
                absl::ToDoubleMilliseconds(absl::Now() - t0), info.parameters, info.contents.size(),

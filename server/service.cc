@@ -416,12 +416,17 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Synthesize(grp
   const SampleSpec& s = resolved->spec;
   const ModelInfo& info = model_->info();
   const int total = (*job)->total_steps();
-  const std::string summary =
-      absl::StrFormat("content=%s style=%s seed=%d%s frames=%d %s/%d guidance=%g", info.contents[s.content],
-                      info.styles[s.style], s.seed, resolved->seed_chosen ? "(picked)" : "", s.frames,
-                      SamplerName(s.sampler), total, s.guidance);
-  call->Begin(summary, MakeHeader(info, s, total), std::move(job).value(), resolved->preview_every, resolved->format,
-              scheduler_);
+  const MotionModel::JobShape shape = model_->Shape(**job);
+  const SteeringSpec& steer = s.steering;
+  const std::string summary = absl::StrFormat(
+      "content=%s style=%s%s seed=%d%s frames=%d %s/%d guidance=%g%s%s%s", info.contents[s.content],
+      info.styles[s.style], s.style_mix.size() > 1 ? absl::StrCat("(mix of ", s.style_mix.size(), ")") : "", s.seed,
+      resolved->seed_chosen ? "(picked)" : "", shape.frames, SamplerName(s.sampler), total, s.guidance,
+      steer.start ? " placed" : "",
+      steer.history.num_frames > 0 ? absl::StrCat(" history=", steer.history.num_frames) : "",
+      steer.path.empty() ? "" : absl::StrCat(" path=", steer.path.size()));
+  call->Begin(summary, MakeHeader(info, s, total, shape), std::move(job).value(), resolved->preview_every,
+              resolved->format, scheduler_);
   return call.get();
 }
 

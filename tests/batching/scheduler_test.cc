@@ -15,9 +15,9 @@
 #include "absl/time/time.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "tests/test_util.h"
+#include "tests/testing/test_util.h"
 
-// tests/test_util.h's EXPECT_STATUS names its parameter `code`, which the preprocessor also
+// tests/testing/test_util.h's EXPECT_STATUS names its parameter `code`, which the preprocessor also
 // substitutes into `_st.code()`, so it does not compile; this is the same check until it is fixed.
 #define EXPECT_STATUS_IS(expr, want_code, substr)                                  \
   do {                                                                            \

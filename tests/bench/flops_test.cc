@@ -1,5 +1,6 @@
-// The analytic FLOP count of bench/flops.h against hand counts, and its layer walk against
-// the real network's parameter count (which catches drift from diffusion/network.cc).
+// The FLOP count (diffusion/network_cost.h, counted from the U-Net's own layers, and the
+// per-step helpers of bench/flops.h) against hand counts, and its network's parameter count
+// against the model's.
 #include "bench/flops.h"
 
 #include <cmath>
@@ -7,8 +8,9 @@
 #include "diffusion/motion_model.h"
 #include "gtest/gtest.h"
 #include "motion/features.h"
-#include "tests/diffusion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {
@@ -83,8 +85,8 @@ TEST(FlopsTest, BadConfigNamesTheField) {
   EXPECT_STATUS(FlopsPerSampleStep(Small(1), 0), absl::StatusCode::kInvalidArgument, "frames");
 }
 
-// The same layer walk gives the parameter count; if it equals the real network's, the
-// walk (and so the FLOP count) has every layer with the right widths.
+// The network CountDenoiserFlops walks has the model's parameter count: it is the network
+// MotionModel builds for the config.
 void ExpectParametersMatchNetwork(ModelConfig config) {
   const Skeleton sk = testing::SyntheticSkeleton();
   absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);

@@ -10,7 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
 #include "server/metrics.h"
-#include "tests/test_util.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

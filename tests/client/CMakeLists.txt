@@ -5,7 +5,7 @@ walkgen_test(NAME client_pose_io_test LABEL unit
   LIBS walkgen::client walkgen::client_preview PkgConfig::CAIRO absl::strings)
 
 walkgen_test(NAME client_library_test LABEL unit
-  SOURCES client_test.cc
+  SOURCES client_test.cc steer_test.cc
   LIBS walkgen::client)
 
 if(TARGET walkgen_service)

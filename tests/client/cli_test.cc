@@ -29,12 +29,12 @@
 #include "motion/bvh.h"
 #include "base/status_macros.h"
 #include "server/server.h"
-#include "tests/client/json_check.h"
-#include "tests/client/test_catalog.h"
-#include "tests/diffusion/synthetic.h"
-#include "tests/grpc_test_server.h"
-#include "tests/server/test_model.h"
-#include "tests/test_util.h"
+#include "tests/testing/grpc_test_server.h"
+#include "tests/testing/json_check.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/test_catalog.h"
+#include "tests/testing/test_server.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

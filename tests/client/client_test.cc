@@ -16,9 +16,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
-#include "tests/client/test_catalog.h"
-#include "tests/grpc_test_server.h"
-#include "tests/test_util.h"
+#include "tests/testing/grpc_test_server.h"
+#include "tests/testing/test_catalog.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

@@ -14,9 +14,9 @@
 #include "absl/strings/str_split.h"
 #include "client/preview.h"
 #include "gtest/gtest.h"
-#include "tests/client/json_check.h"
-#include "tests/client/test_catalog.h"
-#include "tests/test_util.h"
+#include "tests/testing/json_check.h"
+#include "tests/testing/test_catalog.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

@@ -33,10 +33,10 @@
 #include "gtest/gtest.h"
 #include "motion/features.h"
 #include "base/status_macros.h"
-#include "tests/diffusion/synthetic.h"
-#include "tests/http_exchange.h"
-#include "tests/motion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/http_exchange.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

@@ -6,8 +6,9 @@
 #include <fstream>
 
 #include "motion/features.h"
-#include "tests/diffusion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

@@ -1,6 +1,6 @@
 #include "diffusion/trainer.h"
 
-#include "tests/test_util.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

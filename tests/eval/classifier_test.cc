@@ -6,7 +6,7 @@
 #include <random>
 
 #include "gtest/gtest.h"
-#include "tests/test_util.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen::eval {
 namespace {

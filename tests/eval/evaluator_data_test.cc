@@ -8,8 +8,8 @@
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
 #include "motion/dataset.h"
-#include "tests/diffusion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen::eval {
 namespace {

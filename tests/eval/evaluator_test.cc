@@ -8,8 +8,9 @@
 
 #include "absl/strings/match.h"
 #include "gtest/gtest.h"
-#include "tests/diffusion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen::eval {
 namespace {

@@ -4,8 +4,9 @@
 #include <random>
 
 #include "gtest/gtest.h"
-#include "tests/motion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/motions.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen::eval {
 namespace {

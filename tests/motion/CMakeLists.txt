@@ -8,6 +8,7 @@ walkgen_test(NAME motion_test LABEL unit
     features_test.cc
     foot_lock_test.cc
     geometry_test.cc
+    steering_test.cc
   LIBS walkgen::motion absl::strings)
 # The tool tests run the built binary; build it whenever the suite is built.
 if(TARGET walkgen-data)

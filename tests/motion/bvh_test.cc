@@ -20,8 +20,9 @@
 #include "absl/strings/str_split.h"
 #include "gtest/gtest.h"
 #include "motion/features.h"
-#include "tests/motion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/motions.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 // Records the largest single allocation so the tests can show that a header's frame count
 // never turns into an allocation of that size. (GCC cannot see that these replacements pair

@@ -8,8 +8,9 @@
 
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
-#include "tests/motion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/motions.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

@@ -6,8 +6,9 @@
 #include "absl/strings/str_cat.h"
 
 #include "motion/features.h"
-#include "tests/motion/synthetic.h"
-#include "tests/test_util.h"
+#include "tests/testing/motions.h"
+#include "tests/testing/skeletons.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

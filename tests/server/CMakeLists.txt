@@ -29,3 +29,8 @@ add_dependencies(server_reliability_test walkgen-server)
 walkgen_test(NAME server_fuzz_test LABEL unit
   SOURCES fuzz_test.cc
   LIBS walkgen::service absl::strings)
+
+# Issue 11: placement, paths, continuation and style mixes through the service, batched.
+walkgen_test(NAME server_steering_test LABEL integration TIMEOUT 600
+  SOURCES steering_test.cc
+  LIBS walkgen::service gRPC::grpc++ absl::strings)

@@ -7,13 +7,10 @@
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
 #include "motion/dataset.h"
-#include "tests/server/test_model.h"
-#include "tests/test_util.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {
-
-using ::walkgen::testing::BandaiNamcoSkeleton;
 
 constexpr auto kInvalid = absl::StatusCode::kInvalidArgument;
 
@@ -377,7 +374,7 @@ TEST(Header, ReportsTheResolvedRequest) {
   const ModelInfo info = TestInfo();
   absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(ValidRequest(), info, {});
   ASSERT_OK(r);
-  const v1::Header h = MakeHeader(info, r->spec, 100);
+  const v1::Header h = MakeHeader(info, r->spec, 100, MotionModel::JobShape{r->spec.frames, {}});
   EXPECT_EQ(h.content(), "walk-turn-left");
   EXPECT_EQ(h.content_id(), 1u);
   EXPECT_EQ(h.style(), "elderly");

@@ -17,8 +17,9 @@
 #include "motion/dataset.h"
 #include "motion/features.h"
 #include "server/convert.h"
-#include "tests/server/test_model.h"
-#include "tests/test_util.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/test_server.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {
@@ -27,7 +28,7 @@ ModelInfo Info() {
   ModelInfo info;
   info.contents = ContentNames();
   info.styles = StyleNames();
-  info.skeleton = testing::BandaiNamcoSkeleton();
+  info.skeleton = BandaiNamcoSkeleton();
   info.spec = FeatureSpec::ForSkeleton(info.skeleton).value();
   info.fps = 30;
   info.min_frames = 16;

@@ -21,8 +21,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "gtest/gtest.h"
-#include "tests/http_exchange.h"
-#include "tests/test_util.h"
+#include "tests/testing/http_exchange.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {

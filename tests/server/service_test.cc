@@ -20,9 +20,10 @@
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
 #include "server/server.h"
-#include "tests/http_exchange.h"
-#include "tests/server/test_model.h"
-#include "tests/test_util.h"
+#include "tests/testing/http_exchange.h"
+#include "tests/testing/random_model.h"
+#include "tests/testing/test_server.h"
+#include "tests/testing/test_util.h"
 #include "walkgen/v1/walkgen.grpc.pb.h"
 
 namespace walkgen {

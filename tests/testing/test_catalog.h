@@ -1,9 +1,12 @@
-// A small Bandai-Namco-like skeleton as a Catalog, and poses on it, for client tests that
-// run without a model or a server.
+// A small skeleton derived from the dataset's as a Catalog, and poses on it, for client tests
+// that run without a model or a server.
 #pragma once
 
 #include <cmath>
 
+#include "motion/dataset.h"
+#include "motion/skeleton.h"
+#include "tests/testing/skeletons.h"
 #include "walkgen/v1/walkgen.pb.h"
 
 namespace walkgen::testing {
@@ -17,22 +20,18 @@ inline void AddJoint(v1::Catalog* c, const char* name, int parent, double x, dou
   j->mutable_offset()->set_z(z);
 }
 
-// joint_Root (offset (10, 0, 5), so the root's local translation must subtract it), Hips,
-// a spine with a head and two legs with the contact joints FeatureSpec needs.
+// The dataset's joint_Root (offset (10, 0, 5), so the root's local translation must subtract
+// it), Hips, Spine, Head and both legs with the contact joints FeatureSpec needs, upright.
 inline v1::Catalog TestCatalog() {
+  Skeleton sk = KeepJoints(BandaiNamcoSkeleton(), {"joint_Root", "Hips", "Spine", "Head", "UpperLeg_L", "LowerLeg_L",
+                                                   "Foot_L", "Toes_L", "UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R"});
+  SetUprightOffsets(&sk, {
+      {"joint_Root", {10, 0, 5}},  {"Hips", {0, 90, 0}},        {"Spine", {0, 20, 0}},   {"Head", {0, 40, 0}},
+      {"UpperLeg_L", {10, 0, 0}},  {"LowerLeg_L", {0, -40, 0}}, {"Foot_L", {0, -40, 0}}, {"Toes_L", {0, -8, 12}},
+      {"UpperLeg_R", {-10, 0, 0}}, {"LowerLeg_R", {0, -40, 0}}, {"Foot_R", {0, -40, 0}}, {"Toes_R", {0, -8, 12}},
+  });
   v1::Catalog c;
-  AddJoint(&c, "joint_Root", -1, 10, 0, 5);
-  AddJoint(&c, "Hips", 0, 0, 90, 0);
-  AddJoint(&c, "Spine", 1, 0, 20, 0);
-  AddJoint(&c, "Head", 2, 0, 40, 0);
-  AddJoint(&c, "UpperLeg_L", 1, 10, 0, 0);
-  AddJoint(&c, "LowerLeg_L", 4, 0, -40, 0);
-  AddJoint(&c, "Foot_L", 5, 0, -40, 0);
-  AddJoint(&c, "Toes_L", 6, 0, -8, 12);
-  AddJoint(&c, "UpperLeg_R", 1, -10, 0, 0);
-  AddJoint(&c, "LowerLeg_R", 8, 0, -40, 0);
-  AddJoint(&c, "Foot_R", 9, 0, -40, 0);
-  AddJoint(&c, "Toes_R", 10, 0, -8, 12);
+  for (const Joint& j : sk.joints) AddJoint(&c, j.name.c_str(), j.parent, j.offset.x, j.offset.y, j.offset.z);
   c.set_fps(30);
   c.set_model_version("test-catalog");
   for (const char* name : {"walk", "walk-turn-left"}) {

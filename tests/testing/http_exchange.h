@@ -12,24 +12,35 @@
 
 namespace walkgen::testing {
 
-// Sends `request` to 127.0.0.1:port as it is and returns everything the server answers
-// until it closes the connection, or `timeout_ms` pass without data ("connect failed" when
-// nothing listens).
-inline std::string HttpExchange(int port, const std::string& request, int timeout_ms) {
+// A TCP connection to 127.0.0.1:port that sends nothing (yet): -1 when it cannot connect.
+// With `timeout_ms` > 0, sends and receives on it give up after that long without progress
+// (set before connecting, so the connect is bounded too). The caller closes it.
+inline int ConnectLoopback(int port, int timeout_ms = 0) {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  if (fd < 0) return "connect failed";
-  // A server that never answers must not hang the suite.
-  timeval timeout{timeout_ms / 1000, (timeout_ms % 1000) * 1000};
-  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof(timeout));
-  setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &timeout, sizeof(timeout));
+  if (fd < 0) return -1;
+  if (timeout_ms > 0) {
+    timeval timeout{timeout_ms / 1000, (timeout_ms % 1000) * 1000};
+    setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof(timeout));
+    setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &timeout, sizeof(timeout));
+  }
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<uint16_t>(port));
   addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
   if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
     close(fd);
-    return "connect failed";
+    return -1;
   }
+  return fd;
+}
+
+// Sends `request` to 127.0.0.1:port as it is and returns everything the server answers
+// until it closes the connection, or `timeout_ms` pass without data ("connect failed" when
+// nothing listens).
+inline std::string HttpExchange(int port, const std::string& request, int timeout_ms) {
+  // A server that never answers must not hang the suite.
+  const int fd = ConnectLoopback(port, timeout_ms);
+  if (fd < 0) return "connect failed";
   size_t sent = 0;
   while (sent < request.size()) {
     const ssize_t n = send(fd, request.data() + sent, request.size() - sent, MSG_NOSIGNAL);
@@ -48,22 +59,6 @@ inline std::string HttpExchange(int port, const std::string& request) { return H
 
 inline std::string HttpGet(int port, const std::string& path, int timeout_ms = 5000) {
   return HttpExchange(port, "GET " + path + " HTTP/1.1\r\nHost: localhost\r\n\r\n", timeout_ms);
-}
-
-// A TCP connection to 127.0.0.1:port that sends nothing (yet): -1 when it cannot connect.
-// The caller closes it.
-inline int ConnectLoopback(int port) {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  if (fd < 0) return -1;
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
-    close(fd);
-    return -1;
-  }
-  return fd;
 }
 
 }  // namespace walkgen::testing
