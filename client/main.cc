@@ -691,8 +691,9 @@ int RunSynth(Context& ctx) {
   if (!catalog.ok()) return FailServer(catalog.status());
   if (a.Has("after"))
     if (int rc = SetHistoryFromFile(opt, *catalog, &base); rc != kExitOk) return rc;
-  const int estimated = base.sampler() == v1::SAMPLER_DDIM ? (base.steps() ? base.steps() : 20)
-                                                           : static_cast<int>(catalog->limits().max_steps());
+  const int estimated = base.sampler() == v1::SAMPLER_DDIM
+                            ? static_cast<int>(base.steps() ? base.steps() : catalog->limits().default_ddim_steps())
+                            : static_cast<int>(catalog->limits().max_steps());
   const bool show = !ctx.quiet && isatty(2);
   base.set_preview_every(PreviewEvery(show, estimated));
   for (int i = 0; i < count; ++i) {

@@ -23,8 +23,6 @@ namespace {
 constexpr char kFormat[] = "walkgen-model";
 // 2: the network predicts x0 (version 1 files predicted eps and are not loadable).
 constexpr int64_t kFormatVersion = 2;
-constexpr int kDefaultDdimSteps = 20;
-constexpr float kMaxGuidance = 10.0f;
 constexpr double kTypicalWalkSpeed = 3.8;  // cm/frame at 30 fps: 114 cm/s
 // A continued walk's first frames ease from the history's continuation into the sample.
 constexpr int kSeamFrames = 10;
@@ -336,8 +334,9 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
 absl::Status ValidateCommon(const ModelInfo& info, int style, float guidance, SamplerKind sampler) {
   if (style < 0 || style >= static_cast<int>(info.styles.size()))
     return absl::InvalidArgumentError(absl::StrCat("style: id ", style, " out of range [0, ", info.styles.size(), ")"));
-  if (!std::isfinite(guidance) || guidance < 0 || guidance > kMaxGuidance)
-    return absl::InvalidArgumentError(absl::StrCat("guidance: must be finite in [0, ", kMaxGuidance, "], got ", guidance));
+  const float max_guidance = info.sampling.max_guidance;
+  if (!std::isfinite(guidance) || guidance < 0 || guidance > max_guidance)
+    return absl::InvalidArgumentError(absl::StrCat("guidance: must be finite in [0, ", max_guidance, "], got ", guidance));
   if (sampler != SamplerKind::kDdpm && sampler != SamplerKind::kDdim)
     return absl::InvalidArgumentError("sampler: unknown sampler");
   return absl::OkStatus();
@@ -359,7 +358,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
       return absl::InvalidArgumentError(absl::StrCat("steps: DDPM runs all ", T, " steps; got ", steps, " (use DDIM for fewer)"));
     steps = T;
   } else {
-    if (steps == 0) steps = kDefaultDdimSteps;
+    if (steps == 0) steps = info.DefaultDdimSteps();
     if (steps < 1 || steps > T) return absl::InvalidArgumentError(absl::StrCat("steps: DDIM needs 1 to ", T, ", got ", steps));
   }
   auto job = std::make_unique<SampleJob>();
@@ -614,7 +613,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   job->guidance = s.guidance;
   job->sampler = s.sampler;
   job->timesteps =
-      Timesteps(s.sampler, start, std::max(1, static_cast<int>(std::lround(kDefaultDdimSteps * s.strength))));
+      Timesteps(s.sampler, start, std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength))));
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   if (s.start) {
@@ -856,7 +855,9 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const D
   if (absl::Status finite = CheckFinite(skeleton, out.motion); !finite.ok())
     return absl::InternalError(absl::StrCat("the model produced a non-finite pose: ", finite.message()));
   if (options.lock_feet) {
-    if (absl::Status locked = LockFeet(impl_->info.spec, skeleton, out.contacts, options.foot_lock, &out.motion);
+    FootLockOptions lock = options.foot_lock;
+    lock.fixed_frames = std::max(lock.fixed_frames, job.history);  // the client played those as they are
+    if (absl::Status locked = LockFeet(impl_->info.spec, skeleton, out.contacts, lock, &out.motion);
         !locked.ok())
       return absl::InternalError(locked.message());
     if (absl::Status finite = CheckFinite(skeleton, out.motion); !finite.ok())

@@ -10,6 +10,7 @@
 // from one thread at a time (the scheduler thread), which enters inference mode itself.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -45,7 +46,17 @@ struct ModelConfig {
 // conditioned on the weighted mean of the styles' embeddings. Empty: the spec's `style`.
 using StyleMix = std::vector<std::pair<int, float>>;
 
+// The sampling rules, in one place: the model enforces them, the server validates requests
+// against them and publishes them in the catalog, and the CLI and walkgen-eval read them.
+struct SamplingLimits {
+  int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
+  float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
+};
+
 struct ModelInfo {
+  SamplingLimits sampling;
+  // DDIM steps for a request that leaves them at 0.
+  int DefaultDdimSteps() const { return std::min(sampling.default_ddim_steps, diffusion_steps); }
   std::vector<std::string> contents;
   std::vector<std::string> styles;
   Skeleton skeleton;

@@ -773,7 +773,7 @@ absl::StatusOr<std::string> Evaluation::Run() {
 
 std::string SamplerLabel(const SamplerSetting& s, int diffusion_steps) {
   if (s.sampler == SamplerKind::kDdpm) return absl::StrCat("ddpm-", diffusion_steps);
-  return absl::StrCat("ddim-", s.steps > 0 ? s.steps : 20);
+  return absl::StrCat("ddim-", s.steps > 0 ? s.steps : std::min(SamplingLimits{}.default_ddim_steps, diffusion_steps));
 }
 
 absl::StatusOr<std::string> RunEvaluation(const EvalOptions& o) {

@@ -69,8 +69,12 @@ Pin PinsFor(int channel, int joint, int num_joints, const std::vector<Vec3>& pos
     while (end < frames && planted(end)) ++end;
     if (end - f >= o.min_contact_frames) {
       Vec3 mean;
-      for (int g = f; g < end; ++g) mean = mean + positions[static_cast<size_t>(g) * num_joints + joint];
-      mean = mean * (1.0 / (end - f));
+      if (f < o.fixed_frames) {
+        mean = positions[static_cast<size_t>(std::min(end, o.fixed_frames) - 1) * num_joints + joint];
+      } else {
+        for (int g = f; g < end; ++g) mean = mean + positions[static_cast<size_t>(g) * num_joints + joint];
+        mean = mean * (1.0 / (end - f));
+      }
       const int k = o.blend_frames;
       for (int g = std::max(0, f - k); g < std::min(frames, end + k); ++g) {
         const int outside = g < f ? f - g : g >= end ? g - end + 1 : 0;
@@ -129,8 +133,10 @@ void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const 
 absl::Status ValidateFootLockOptions(const FootLockOptions& options) {
   if (!std::isfinite(options.threshold) || options.threshold <= 0 || options.threshold >= 1)
     return absl::InvalidArgumentError(absl::StrCat("foot lock threshold: must be in (0, 1), got ", options.threshold));
-  if (options.min_contact_frames < 1 || options.blend_frames < 0 || options.blend_frames > 60)
-    return absl::InvalidArgumentError("foot lock: min_contact_frames must be >= 1 and blend_frames in [0, 60]");
+  if (options.min_contact_frames < 1 || options.blend_frames < 0 || options.blend_frames > 60 ||
+      options.fixed_frames < 0)
+    return absl::InvalidArgumentError(
+        "foot lock: min_contact_frames must be >= 1, blend_frames in [0, 60], fixed_frames >= 0");
   return absl::OkStatus();
 }
 
@@ -177,7 +183,7 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
     pins[c] = PinsFor(c, spec.contact_joints[c], n, positions, contacts, frames, options);
 
   GlobalPose pose;
-  for (int f = 0; f < frames; ++f) {
+  for (int f = std::max(0, options.fixed_frames); f < frames; ++f) {
     bool any = false;
     for (const Pin& p : pins) any = any || p.weight[f] > 0;
     if (!any) continue;

@@ -28,6 +28,10 @@ struct FootLockOptions {
   // the next pin: on the shipped model (DDIM 20, 210 samples) 4 frames moved the Fréchet
   // distance from 338 (raw) to 454, 2 frames to 328.
   int blend_frames = 2;
+  // Frames already played (a continued walk's history): left as they are, and a contact that
+  // runs on from them keeps the foot where they left it rather than at the contact's mean,
+  // so the first new frames do not jump.
+  int fixed_frames = 0;
 };
 
 // InvalidArgument naming the option that is out of range.

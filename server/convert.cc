@@ -37,10 +37,11 @@ std::string Exact(float v) {
   return absl::StrFormat("%.9g", v);
 }
 
-absl::StatusOr<float> ResolveGuidance(bool has, float value, const RequestLimits& limits, float unset) {
+absl::StatusOr<float> ResolveGuidance(bool has, float value, const ModelInfo& info, float unset) {
   if (!has) return unset;
-  if (!std::isfinite(value) || value < 0.0f || value > limits.max_guidance)
-    return FieldError("guidance", absl::StrCat("must be finite in [0, ", limits.max_guidance, "], got ", Exact(value)));
+  const float max = info.sampling.max_guidance;
+  if (!std::isfinite(value) || value < 0.0f || value > max)
+    return FieldError("guidance", absl::StrCat("must be finite in [0, ", max, "], got ", Exact(value)));
   return value;
 }
 
@@ -68,8 +69,7 @@ absl::StatusOr<int> ResolveFrames(const v1::SynthesizeRequest& r, const ModelInf
   return FieldError("length", absl::StrCat("set frames or seconds (or give a path); ", range()));
 }
 
-absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const ModelInfo& info,
-                                 const RequestLimits& limits) {
+absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const ModelInfo& info) {
   const int T = info.diffusion_steps;
   if (sampler == SamplerKind::kDdpm) {
     if (steps != 0 && steps != static_cast<uint32_t>(T))
@@ -77,7 +77,7 @@ absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const Mode
                                               " (use 0 for the default, or DDIM for fewer steps)"));
     return T;
   }
-  if (steps == 0) return std::min(limits.default_ddim_steps, T);
+  if (steps == 0) return info.DefaultDdimSteps();
   if (steps > static_cast<uint32_t>(T))
     return FieldError("steps", absl::StrCat("DDIM needs 1 to ", T, " steps, got ", steps));
   return static_cast<int>(steps);
@@ -267,8 +267,8 @@ absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest
     ASSIGN_OR_RETURN(s.frames, ResolveFrames(r, info));
   }
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
-  ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info, limits));
-  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits, kSynthesizeDefaultGuidance));
+  ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info));
+  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kSynthesizeDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
   out.seed_chosen = !r.has_seed();
@@ -322,7 +322,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
     s.strength = r.strength();
   }  // else TransferSpec's default
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
-  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), limits, kTransferDefaultGuidance));
+  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kTransferDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
 
@@ -481,7 +481,8 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_steps(info.diffusion_steps);
   l->set_max_batch(limits.max_batch);
   l->set_max_bvh_bytes(limits.max_bvh_bytes);
-  l->set_max_guidance(limits.max_guidance);
+  l->set_max_guidance(info.sampling.max_guidance);
+  l->set_default_ddim_steps(info.DefaultDdimSteps());
   l->set_max_history_frames(info.max_history_frames);
   l->set_max_waypoints(info.max_waypoints);
   l->set_max_path_speed(static_cast<float>(info.max_path_speed));

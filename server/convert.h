@@ -18,11 +18,10 @@
 namespace walkgen {
 
 // Server-side request limits (the model's own limits come from ModelInfo).
+// The sampling rules (steps, guidance) are the model's, ModelInfo::sampling.
 struct RequestLimits {
   size_t max_bvh_bytes = 4u << 20;  // Transfer input; checked before parsing
-  float max_guidance = 10.0f;
   int max_batch = 16;               // only reported in the catalog
-  int default_ddim_steps = 20;      // steps = 0 with DDIM (capped at T)
 };
 
 struct PoseOptions {

@@ -141,6 +141,23 @@ TEST_F(FootLockTest, RejectsBadInput) {
   EXPECT_STATUS(LockFeet(spec_, odd, contacts, FootLockOptions{}, &m), absl::StatusCode::kInvalidArgument, "left leg");
 }
 
+// A continued walk: the played frames stay as they are, and a foot planted across the seam
+// stays where the last played frame has it.
+TEST_F(FootLockTest, FixedFramesAreKeptAndAContactRunningOnFromThemStaysPut) {
+  const int frames = 30;
+  Motion m = Skating(frames);
+  const Motion before = m;
+  const std::vector<float> contacts(frames * 4, 1.0f);
+  FootLockOptions o;
+  o.fixed_frames = 10;
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, o, &m));
+  for (int f = 0; f < 10; ++f)
+    for (int j = 0; j < sk_.NumJoints(); ++j) EXPECT_EQ(m.R(f, j).x, before.R(f, j).x) << f;
+  const int heel = spec_.contact_joints[0];
+  const Vec3 played = Position(before, 9, heel);
+  for (int f = 10; f < frames; ++f) EXPECT_LT((Position(m, f, heel) - played).Norm(), 0.05) << f;
+}
+
 // The replica-stalling input of issue 10: a NaN contact once spun PinsFor for ever.
 TEST_F(FootLockTest, NonFiniteContactsOrPosesAreRefusedAtOnce) {
   const int frames = 20;

@@ -50,6 +50,7 @@ inline v1::Catalog TestCatalog() {
   c.mutable_limits()->set_max_batch(4);
   c.mutable_limits()->set_max_bvh_bytes(1 << 20);
   c.mutable_limits()->set_max_guidance(10);
+  c.mutable_limits()->set_default_ddim_steps(20);
   return c;
 }
 
