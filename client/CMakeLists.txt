@@ -16,6 +16,12 @@ add_library(walkgen::client_preview ALIAS walkgen_client_preview)
 walkgen_component(walkgen_client_preview client)
 target_link_libraries(walkgen_client_preview PUBLIC walkgen::client PRIVATE walkgen::motion PkgConfig::CAIRO)
 
+# The command-line parser, a module of its own so it is tested apart from the commands.
+add_library(walkgen_cli cli_args.cc)
+add_library(walkgen::cli ALIAS walkgen_cli)
+walkgen_component(walkgen_cli client)
+target_link_libraries(walkgen_cli PUBLIC absl::strings)
+
 add_executable(walkgen main.cc)
 walkgen_component(walkgen client)
-target_link_libraries(walkgen PRIVATE walkgen::client walkgen::client_preview absl::strings absl::str_format)
+target_link_libraries(walkgen PRIVATE walkgen::cli walkgen::client walkgen::client_preview absl::strings absl::str_format)

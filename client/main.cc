@@ -26,6 +26,7 @@
 #include "absl/strings/match.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
+#include "client/cli_args.h"
 #include "client/client.h"
 #include "client/pose_io.h"
 #include "client/preview.h"
@@ -138,34 +139,15 @@ constexpr char kPreviewHelp[] = R"(usage: walkgen preview FILE.bvh -o FILE.png [
 )";
 
 // ---------------------------------------------------------------------------------------
-// Command line
+// Command line (the parser: client/cli_args.h)
 
-struct Args {
-  std::string command;
-  std::vector<std::string> positional;
-  std::map<std::string, std::string> values;  // option -> value ("" for flags)
-  bool Has(const std::string& k) const { return values.count(k) > 0; }
-  std::string Get(const std::string& k, const std::string& def = "") const {
-    auto it = values.find(k);
-    return it == values.end() ? def : it->second;
-  }
-};
-
-const std::set<std::string>& GlobalFlags() {
-  static const auto* s = new std::set<std::string>{"tls", "quiet", "help"};
-  return *s;
-}
-// Options without a value that only some commands take (listed in CommandOptions too).
-const std::set<std::string>& CommandFlags() {
-  static const auto* s = new std::set<std::string>{"raw-feet"};
-  return *s;
-}
-const std::set<std::string>& GlobalValues() {
-  static const auto* s = new std::set<std::string>{"server", "timeout", "tls-roots"};
-  return *s;
-}
-const std::map<std::string, std::set<std::string>>& CommandOptions() {
-  static const auto* m = new std::map<std::string, std::set<std::string>>{
+const CliSpec& Spec() {
+  static const auto* spec = new CliSpec{
+      /*global_flags=*/{"tls", "quiet", "help"},
+      /*global_values=*/{"server", "timeout", "tls-roots"},
+      // Options without a value that only some commands take (listed under them too).
+      /*command_flags=*/{"raw-feet"},
+      /*commands=*/{
       {"catalog", {}},
       {"health", {}},
       {"help", {}},
@@ -179,93 +161,9 @@ const std::map<std::string, std::set<std::string>>& CommandOptions() {
        {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview",
         "raw-feet", "start"}},
       {"preview", {"output", "figures"}},
-  };
-  return *m;
+      }};
+  return *spec;
 }
-
-// Returns an error message, or "" on success.
-std::string ParseArgs(int argc, char** argv, Args* args) {
-  for (int i = 1; i < argc; ++i) {
-    std::string a = argv[i];
-    if (a == "-h") a = "--help";
-    if (a == "-o") a = "--output";
-    if (a.size() > 2 && a.compare(0, 2, "--") == 0) {
-      std::string name = a.substr(2), value;
-      bool inline_value = false;
-      if (size_t eq = name.find('='); eq != std::string::npos) {
-        value = name.substr(eq + 1);
-        name = name.substr(0, eq);
-        inline_value = true;
-      }
-      const bool flag = GlobalFlags().count(name) > 0 || CommandFlags().count(name) > 0;
-      bool known = GlobalFlags().count(name) > 0 || GlobalValues().count(name) > 0;
-      if (!known) {
-        auto it = CommandOptions().find(args->command);
-        known = it != CommandOptions().end() && it->second.count(name) > 0;
-      }
-      if (!known) {
-        if (args->command.empty())
-          return absl::StrCat("unknown option --", name, " before the command (see walkgen --help)");
-        return absl::StrCat("unknown option --", name, " for '", args->command, "' (see walkgen help ", args->command,
-                            ")");
-      }
-      if (flag) {
-        if (inline_value) return absl::StrCat("--", name, " takes no value");
-      } else if (!inline_value) {
-        if (i + 1 >= argc) return absl::StrCat("--", name, " needs a value");
-        value = argv[++i];
-      }
-      if (args->values.count(name)) return absl::StrCat("--", name, " given twice");
-      args->values[name] = value;
-    } else if (args->command.empty()) {
-      if (!CommandOptions().count(a)) return absl::StrCat("unknown command '", a, "' (see walkgen --help)");
-      args->command = a;
-    } else {
-      args->positional.push_back(a);
-    }
-  }
-  return "";
-}
-
-// Reads typed option values; the first problem is kept and reported as a usage error.
-class Options {
- public:
-  explicit Options(const Args& args) : args_(args) {}
-  bool Has(const std::string& k) const { return args_.Has(k); }
-  std::string Get(const std::string& k, const std::string& def = "") const { return args_.Get(k, def); }
-
-  template <typename T>
-  T Number(const std::string& key, T lo, T hi, T def) {
-    if (!args_.Has(key)) return def;
-    const std::string s = args_.Get(key);
-    bool ok;
-    T v{};
-    if constexpr (std::is_floating_point<T>::value) {
-      double d;
-      ok = absl::SimpleAtod(s, &d) && std::isfinite(d);
-      v = static_cast<T>(d);
-    } else {
-      ok = absl::SimpleAtoi(s, &v);
-    }
-    if (!ok || v < lo || v > hi) {
-      Error(absl::StrCat("--", key, " must be a number in [", lo, ", ", hi, "]; was '", s, "'"));
-      return def;
-    }
-    return v;
-  }
-  void Require(const std::string& key, absl::string_view why = "") {
-    if (!args_.Has(key)) Error(absl::StrCat("--", key, " is required", why));
-  }
-  void Error(absl::string_view message) {
-    if (error_.empty()) error_ = std::string(message);
-  }
-  bool ok() const { return error_.empty(); }
-  const std::string& error() const { return error_; }
-
- private:
-  const Args& args_;
-  std::string error_;
-};
 
 // ---------------------------------------------------------------------------------------
 // Errors and exits
@@ -855,7 +753,7 @@ int RunSimple(Context& ctx, int (*run)(Context&)) {
 
 int Main(int argc, char** argv) {
   Args args;
-  if (std::string err = ParseArgs(argc, argv, &args); !err.empty()) return Fail(kExitUsage, err);
+  if (std::string err = ParseArgs(Spec(), argc, argv, &args); !err.empty()) return Fail(kExitUsage, err);
   if (args.command.empty() || args.command == "help" || args.Has("help")) {
     const std::string topic = args.command == "help" ? (args.positional.empty() ? "" : args.positional[0])
                                                      : args.command;

@@ -4,6 +4,10 @@ walkgen_test(NAME client_pose_io_test LABEL unit
   SOURCES pose_io_test.cc
   LIBS walkgen::client walkgen::client_preview PkgConfig::CAIRO absl::strings)
 
+walkgen_test(NAME client_cli_args_test LABEL unit
+  SOURCES cli_args_test.cc
+  LIBS walkgen::cli)
+
 walkgen_test(NAME client_library_test LABEL unit
   SOURCES client_test.cc steer_test.cc
   LIBS walkgen::client)

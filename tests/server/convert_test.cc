@@ -7,6 +7,7 @@
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
 #include "motion/dataset.h"
+#include "tests/testing/random_model.h"
 #include "tests/testing/test_util.h"
 
 namespace walkgen {
@@ -14,19 +15,7 @@ namespace {
 
 constexpr auto kInvalid = absl::StatusCode::kInvalidArgument;
 
-ModelInfo TestInfo(int T = 100) {
-  ModelInfo info;
-  info.contents = ContentNames();
-  info.styles = StyleNames();
-  info.skeleton = BandaiNamcoSkeleton();
-  info.spec = FeatureSpec::ForSkeleton(info.skeleton).value();
-  info.fps = 30;
-  info.min_frames = 16;
-  info.max_frames = 600;
-  info.diffusion_steps = T;
-  info.version = "test-model";
-  return info;
-}
+ModelInfo TestInfo(int T = 100) { return testing::TestModelInfo(T); }
 
 v1::SynthesizeRequest ValidRequest() {
   v1::SynthesizeRequest r;

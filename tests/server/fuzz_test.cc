@@ -24,19 +24,7 @@
 namespace walkgen {
 namespace {
 
-ModelInfo Info() {
-  ModelInfo info;
-  info.contents = ContentNames();
-  info.styles = StyleNames();
-  info.skeleton = BandaiNamcoSkeleton();
-  info.spec = FeatureSpec::ForSkeleton(info.skeleton).value();
-  info.fps = 30;
-  info.min_frames = 16;
-  info.max_frames = 600;
-  info.diffusion_steps = 100;
-  info.version = "fuzz";
-  return info;
-}
+ModelInfo Info() { return testing::TestModelInfo(); }
 
 // A 20-frame walk on the model skeleton, as a client would upload it.
 std::string SeedBvh(const Skeleton& sk) {

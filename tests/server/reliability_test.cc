@@ -31,17 +31,7 @@
 namespace walkgen {
 namespace {
 
-std::shared_ptr<MotionModel> Model() {
-  static std::shared_ptr<MotionModel> model = [] {
-    absl::StatusOr<std::shared_ptr<MotionModel>> m = testing::MakeTestModel({100, 1});
-    if (!m.ok()) {
-      ADD_FAILURE() << m.status();
-      return std::shared_ptr<MotionModel>();
-    }
-    return *m;
-  }();
-  return model;
-}
+std::shared_ptr<MotionModel> Model() { return testing::SharedTestModel(100, 1); }
 
 struct Outcome {
   grpc::Status status;
@@ -94,11 +84,7 @@ class ReliabilityTest : public ::testing::Test {
     absl::StatusOr<std::unique_ptr<WalkGenServer>> s = WalkGenServer::Start(std::move(o));
     ASSERT_OK(s);
     server_ = std::move(s).value();
-    grpc::ChannelArguments args;
-    args.SetMaxReceiveMessageSize(64 << 20);
-    args.SetMaxSendMessageSize(64 << 20);
-    channel_ = grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", server_->port()),
-                                         grpc::InsecureChannelCredentials(), args);
+    channel_ = testing::LoopbackChannel(server_->port());
     stub_ = v1::WalkGen::NewStub(channel_);
   }
   Outcome Synthesize(const v1::SynthesizeRequest& r) {

@@ -33,30 +33,10 @@ using ::walkgen::testing::MakeTestModel;
 using ::walkgen::testing::TestModelOptions;
 
 // T = 100: fast enough for DDPM runs in tests.
-std::shared_ptr<MotionModel> Model() {
-  static std::shared_ptr<MotionModel> model = [] {
-    absl::StatusOr<std::shared_ptr<MotionModel>> m = MakeTestModel({100, 1});
-    if (!m.ok()) {
-      ADD_FAILURE() << m.status();
-      return std::shared_ptr<MotionModel>();
-    }
-    return *m;
-  }();
-  return model;
-}
+std::shared_ptr<MotionModel> Model() { return testing::SharedTestModel(100, 1); }
 
 // T = 1000: a DDPM request at 600 frames runs for seconds, for cancel/deadline/overload.
-std::shared_ptr<MotionModel> SlowModel() {
-  static std::shared_ptr<MotionModel> model = [] {
-    absl::StatusOr<std::shared_ptr<MotionModel>> m = MakeTestModel({1000, 2});
-    if (!m.ok()) {
-      ADD_FAILURE() << m.status();
-      return std::shared_ptr<MotionModel>();
-    }
-    return *m;
-  }();
-  return model;
-}
+std::shared_ptr<MotionModel> SlowModel() { return testing::SharedTestModel(1000, 2); }
 
 ServerOptions TestOptions(std::shared_ptr<MotionModel> model) {
   ServerOptions o = testing::InProcessServerOptions(std::move(model));
@@ -163,10 +143,7 @@ class ServerTest : public ::testing::Test {
     absl::StatusOr<std::unique_ptr<WalkGenServer>> s = WalkGenServer::Start(std::move(options));
     ASSERT_OK(s);
     server_ = std::move(s).value();
-    grpc::ChannelArguments args;
-    args.SetMaxReceiveMessageSize(64 << 20);
-    channel_ = grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", server_->port()),
-                                         grpc::InsecureChannelCredentials(), args);
+    channel_ = testing::LoopbackChannel(server_->port());
     stub_ = v1::WalkGen::NewStub(channel_);
   }
   void SetUp() override {

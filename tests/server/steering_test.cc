@@ -89,10 +89,7 @@ class SteeringTest : public ::testing::Test {
     absl::StatusOr<std::unique_ptr<WalkGenServer>> s = WalkGenServer::Start(o);
     ASSERT_OK(s);
     server_ = std::move(s).value();
-    grpc::ChannelArguments args;
-    args.SetMaxReceiveMessageSize(64 << 20);
-    channel_ = grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", server_->port()),
-                                         grpc::InsecureChannelCredentials(), args);
+    channel_ = testing::LoopbackChannel(server_->port());
     stub_ = v1::WalkGen::NewStub(channel_);
   }
 

@@ -3,9 +3,13 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <memory>
+#include <utility>
 
 #include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "gtest/gtest.h"
 #include "diffusion/motion_model.h"
 #include "motion/dataset.h"
 #include "motion/features.h"
@@ -50,6 +54,41 @@ inline absl::StatusOr<std::shared_ptr<MotionModel>> MakeTestModel(const TestMode
   absl::StatusOr<std::unique_ptr<MotionModel>> model = MotionModel::CreateRandom(config, sk, stats, o.seed);
   if (!model.ok()) return model.status();
   return std::shared_ptr<MotionModel>(std::move(model).value());
+}
+
+// One MakeTestModel per (steps, seed) for the whole test binary: building one takes a
+// moment, and suites start many servers on the same model. Null (with a test failure) when
+// it cannot be built.
+inline std::shared_ptr<MotionModel> SharedTestModel(int diffusion_steps, uint64_t seed) {
+  static absl::Mutex mu;
+  static auto* models = new std::map<std::pair<int, uint64_t>, std::shared_ptr<MotionModel>>();
+  absl::MutexLock lock(&mu);
+  std::shared_ptr<MotionModel>& m = (*models)[{diffusion_steps, seed}];
+  if (m == nullptr) {
+    absl::StatusOr<std::shared_ptr<MotionModel>> made = MakeTestModel({diffusion_steps, seed});
+    if (!made.ok()) {
+      ADD_FAILURE() << made.status();
+      return nullptr;
+    }
+    m = *made;
+  }
+  return m;
+}
+
+// ModelInfo as a model on the dataset's skeleton reports it, without building a model: for
+// request-validation tests.
+inline ModelInfo TestModelInfo(int diffusion_steps = 100) {
+  ModelInfo info;
+  info.contents = ContentNames();
+  info.styles = StyleNames();
+  info.skeleton = BandaiNamcoSkeleton();
+  info.spec = FeatureSpec::ForSkeleton(info.skeleton).value();
+  info.fps = 30;
+  info.min_frames = 16;
+  info.max_frames = 600;
+  info.diffusion_steps = diffusion_steps;
+  info.version = "test-model";
+  return info;
 }
 
 }  // namespace walkgen::testing
