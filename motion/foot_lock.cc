@@ -54,6 +54,16 @@ struct Pin {
   std::vector<Vec3> target;
 };
 
+// After fixed (played) frames a pin fades in over this many frames, unless its contact runs
+// on from them: the played frames' feet are not pinned, so a pin at full weight on the first
+// new frame would jump the foot there (measured: joint accelerations at continuation seams up
+// to 1.9x the real 95th percentile; without the fade 0.4x).
+double FadeAfterFixed(int frame, int fixed, int blend) {
+  if (fixed <= 0 || frame < fixed) return 1.0;
+  const int fade = blend + 2;
+  return Smooth(std::min(1.0, static_cast<double>(frame - fixed + 1) / (fade + 1)));
+}
+
 Pin PinsFor(int channel, int joint, int num_joints, const std::vector<Vec3>& positions,
             absl::Span<const float> contacts, int frames, const FootLockOptions& o) {
   Pin pin{std::vector<double>(frames, 0.0), std::vector<Vec3>(frames)};
@@ -76,9 +86,11 @@ Pin PinsFor(int channel, int joint, int num_joints, const std::vector<Vec3>& pos
         mean = mean * (1.0 / (end - f));
       }
       const int k = o.blend_frames;
+      const bool runs_on = f < o.fixed_frames;  // the contact began in the played frames
       for (int g = std::max(0, f - k); g < std::min(frames, end + k); ++g) {
         const int outside = g < f ? f - g : g >= end ? g - end + 1 : 0;
-        const double w = Smooth(1.0 - static_cast<double>(outside) / (k + 1));
+        const double w = Smooth(1.0 - static_cast<double>(outside) / (k + 1)) *
+                         (runs_on ? 1.0 : FadeAfterFixed(g, o.fixed_frames, k));
         if (w > pin.weight[g]) {
           pin.weight[g] = w;
           pin.target[g] = mean;

@@ -158,6 +158,27 @@ TEST_F(FootLockTest, FixedFramesAreKeptAndAContactRunningOnFromThemStaysPut) {
   for (int f = 10; f < frames; ++f) EXPECT_LT((Position(m, f, heel) - played).Norm(), 0.05) << f;
 }
 
+// A contact that starts right after the played frames fades in instead of snapping the
+// foot to its pin on the first new frame.
+TEST_F(FootLockTest, APinStartingAfterFixedFramesFadesIn) {
+  const int frames = 30;
+  Motion m = Skating(frames);
+  const Motion raw = m;
+  std::vector<float> contacts(frames * 4, 0.0f);
+  for (int f = 10; f < frames; ++f) contacts[f * 4 + 0] = 1.0f;  // left heel planted from frame 10
+  FootLockOptions o;
+  o.fixed_frames = 10;
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, o, &m));
+  const int heel = spec_.contact_joints[0];
+  // The first new frame moves the heel little; later frames hold it.
+  EXPECT_LT((Position(m, 10, heel) - Position(raw, 10, heel)).Norm(), 1.5);
+  EXPECT_LT(MaxStep(m, heel, 16, frames), 0.01);
+  // Without played frames the same contact pins at full weight from its first frame.
+  Motion free = raw;
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, FootLockOptions{}, &free));
+  EXPECT_GT((Position(free, 10, heel) - Position(raw, 10, heel)).Norm(), 2.0);
+}
+
 // The replica-stalling input of issue 10: a NaN contact once spun PinsFor for ever.
 TEST_F(FootLockTest, NonFiniteContactsOrPosesAreRefusedAtOnce) {
   const int frames = 20;
