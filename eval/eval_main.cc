@@ -31,6 +31,8 @@ ABSL_FLAG(int, batch, 16, "samples per denoising pass");
 ABSL_FLAG(bool, lock_feet, true, "decode with foot locking, as the server does unless a request asks for raw_feet");
 ABSL_FLAG(double, lock_threshold, walkgen::FootLockOptions{}.threshold, "foot locking: contact value that plants a joint");
 ABSL_FLAG(int, lock_blend, walkgen::FootLockOptions{}.blend_frames, "foot locking: blend frames around a contact");
+ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,
+          "foot locking: the most the leg IK may change a knee's bend, degrees (180: no bound)");
 ABSL_FLAG(bool, all_pairs, false, "also generate the conditions that have no validation clips");
 ABSL_FLAG(int, max_conditions, 0, "evaluate only the first N conditions (0: all; for smoke runs)");
 ABSL_FLAG(int, diversity_pairs, 200, "S_d: random pairs for diversity");
@@ -83,6 +85,7 @@ int main(int argc, char** argv) {
   o.decode.lock_feet = absl::GetFlag(FLAGS_lock_feet);
   o.decode.foot_lock.threshold = absl::GetFlag(FLAGS_lock_threshold);
   o.decode.foot_lock.blend_frames = absl::GetFlag(FLAGS_lock_blend);
+  o.decode.foot_lock.max_knee_change = absl::GetFlag(FLAGS_lock_max_knee);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.all_pairs = absl::GetFlag(FLAGS_all_pairs);

@@ -37,17 +37,20 @@ struct MotionSet {
   std::vector<Motion> motions;     // kept only where needed (transfer inputs)
   std::vector<FootSkating> skate;  // per motion, so any subset can be summed
   std::vector<Jitter> jitter;
+  std::vector<KneeFlexion> knees;
   std::vector<Classification> classes;
 
   void Resize(size_t n) {
     features.resize(n);
     skate.resize(n);
     jitter.resize(n);
+    knees.resize(n);
   }
   void MeasurePoses(size_t i, const FeatureSpec& spec, const Skeleton& skeleton, const Motion& m, double fps) {
     const std::vector<Vec3> p = JointPositions(skeleton, m);
     skate[i].Add(spec, skeleton.NumJoints(), p, m.num_frames, fps);
     jitter[i].Add(spec, skeleton.NumJoints(), p, m.num_frames, fps);
+    knees[i].Add(spec, skeleton, p, m.num_frames);
   }
   int size() const { return static_cast<int>(features.size()); }
 };
@@ -57,7 +60,7 @@ struct SetMetrics {
   double style_acc = 0, content_acc = 0;
   double diversity = 0, multimodality = 0;
   int mm_conditions = 0;
-  double skate_speed = 0, skate_share = 0, contact_share = 0, jitter = 0;
+  double skate_speed = 0, skate_share = 0, contact_share = 0, jitter = 0, knee_range = 0;
   double frechet = -1;  // against real validation; -1 when not computed
 };
 
@@ -112,7 +115,10 @@ SetMetrics Measure(const MotionSet& s, const std::vector<int>& idx, const EvalOp
   m.multimodality = Multimodality(rows, cond, o.multimodality_pairs, seed + 1, &m.mm_conditions);
   FootSkating skate;
   Jitter jitter;
+  KneeFlexion knees;
   for (int i : idx) {
+    knees.range_sum += s.knees[i].range_sum;
+    knees.count += s.knees[i].count;
     skate.speed_sum += s.skate[i].speed_sum;
     skate.contact_frames += s.skate[i].contact_frames;
     skate.sliding_frames += s.skate[i].sliding_frames;
@@ -124,6 +130,7 @@ SetMetrics Measure(const MotionSet& s, const std::vector<int>& idx, const EvalOp
   m.skate_share = 100.0 * skate.SlidingShare();
   m.contact_share = 100.0 * skate.ContactShare();
   m.jitter = jitter.Mean();
+  m.knee_range = knees.Mean();
   return m;
 }
 
@@ -504,8 +511,9 @@ std::string Evaluation::ReportHeader() const {
     cond_names.push_back(absl::StrCat(ContentNames()[c.content], "/", StyleNames()[c.style]));
   absl::StrAppend(&md, "- conditions evaluated (", conditions_.size(), "): ", absl::StrJoin(cond_names, ", "), "\n");
   const std::string locking =
-      o_.decode.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames)", o_.decode.foot_lock.threshold,
-                                            o_.decode.foot_lock.blend_frames)
+      o_.decode.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames, knee change <= %g deg)",
+                                            o_.decode.foot_lock.threshold, o_.decode.foot_lock.blend_frames,
+                                            o_.decode.foot_lock.max_knee_change)
                           : "off (raw feet)";
   absl::StrAppend(&md, absl::StrFormat("- %d samples per condition, %d frames, guidance %.2f, foot locking %s, seed %d; "
                                        "S_d = %d, S_l = %d\n",
@@ -575,6 +583,8 @@ std::string Evaluation::ComparisonTable() const {
       absl::StrFormat("<= 1.5x real (%.1f%%)", 1.5 * real.skate_share));
   row("Jitter (cm/s^3)", absl::StrFormat("%.0f", real.jitter),
       [&](const SetMetrics& m) { return absl::StrFormat("%.0f", m.jitter); }, "(reported)");
+  row("Knee flexion range (deg)", absl::StrFormat("%.1f", real.knee_range),
+      [&](const SetMetrics& m) { return absl::StrFormat("%.1f", m.knee_range); }, "(reported)");
   return md;
 }
 

@@ -215,6 +215,27 @@ void Jitter::Add(const FeatureSpec& spec, int num_joints, const std::vector<Vec3
   }
 }
 
+void KneeFlexion::Add(const FeatureSpec& spec, const Skeleton& skeleton, const std::vector<Vec3>& p, int frames) {
+  const int J = skeleton.NumJoints();
+  for (int side = 0; side < 2; ++side) {
+    const int ankle = spec.contact_joints[2 * side];
+    const int knee = skeleton.joints[ankle].parent;
+    const int hip = knee >= 0 ? skeleton.joints[knee].parent : -1;
+    if (hip < 0 || frames < 1) continue;
+    double lo = 1e9, hi = -1e9;
+    for (int f = 0; f < frames; ++f) {
+      auto at = [&](int j) { return p[static_cast<size_t>(f) * J + j]; };
+      const Vec3 thigh = at(knee) - at(hip), shin = at(ankle) - at(knee);
+      const double c = thigh.Dot(shin) / std::max(1e-9, thigh.Norm() * shin.Norm());
+      const double deg = std::acos(std::clamp(c, -1.0, 1.0)) * 180.0 / M_PI;
+      lo = std::min(lo, deg);
+      hi = std::max(hi, deg);
+    }
+    range_sum += hi - lo;
+    ++count;
+  }
+}
+
 double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b) {
   const std::vector<Vec3> pa = JointPositions(skeleton, a), pb = JointPositions(skeleton, b);
   const int frames = std::min(a.num_frames, b.num_frames);

@@ -74,6 +74,18 @@ struct Jitter {
   double Mean() const { return count ? sum / count : 0.0; }
 };
 
+// Knee flexion: per motion and knee, the range (max - min, degrees) of the angle between
+// thigh and shin (0 = straight) over the motion's frames; Mean() averages the ranges over
+// motions and both knees. Foot locking's leg IK can widen it beyond real (issue 13).
+struct KneeFlexion {
+  double range_sum = 0;
+  int count = 0;
+  // `positions`: JointPositions(skeleton, motion). Uses the contact joints' chains (Foot_*'s
+  // parent is the knee, its parent the hip).
+  void Add(const FeatureSpec& spec, const Skeleton& skeleton, const std::vector<Vec3>& positions, int frames);
+  double Mean() const { return count ? range_sum / count : 0.0; }
+};
+
 // Mean horizontal distance (cm) between the root (Hips) paths of two motions on one
 // skeleton, over their common frames.
 double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b);

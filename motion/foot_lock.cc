@@ -105,7 +105,7 @@ Pin PinsFor(int channel, int joint, int num_joints, const std::vector<Vec3>& pos
 }  // namespace
 
 void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const Vec3& target, Quat* hip_global,
-                    Quat* knee_global) {
+                    Quat* knee_global, double max_knee_change) {
   const Vec3& a = pose.positions[hip];
   const Vec3& b = pose.positions[knee];
   const Vec3& c = pose.positions[ankle];
@@ -118,7 +118,19 @@ void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const 
   // distance, the knee off that line towards where it points now (the bend plane).
   const Vec3 to_target = target - a;
   const Vec3 dir = to_target.Norm() > kTiny ? Unit(to_target) : Unit(c - a);
-  const double reach = std::clamp(to_target.Norm(), std::abs(thigh - shin) + 1e-6, thigh + shin - 1e-6);
+  double reach = std::clamp(to_target.Norm(), std::abs(thigh - shin) + 1e-6, thigh + shin - 1e-6);
+  if (max_knee_change < M_PI) {
+    // The interior knee angle phi (pi = straight) sets the reach: r^2 = t^2 + s^2 - 2 t s cos(phi).
+    auto reach_at = [&](double phi) {
+      return std::sqrt(std::max(0.0, thigh * thigh + shin * shin - 2 * thigh * shin * std::cos(phi)));
+    };
+    const double now = (c - a).Norm();
+    const double phi0 =
+        std::acos(std::clamp((thigh * thigh + shin * shin - now * now) / (2 * thigh * shin), -1.0, 1.0));
+    const double lo = reach_at(std::max(0.0, phi0 - max_knee_change));
+    const double hi = reach_at(std::min(M_PI, phi0 + max_knee_change));
+    reach = std::clamp(reach, std::max(lo, std::abs(thigh - shin) + 1e-6), std::min(hi, thigh + shin - 1e-6));
+  }
   const Vec3 leg = Unit(c - a);
   // The knee's current bend direction, across the hip-ankle line; a straight leg bends the
   // way the thigh's own frame calls forward.
@@ -145,6 +157,9 @@ void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const 
 absl::Status ValidateFootLockOptions(const FootLockOptions& options) {
   if (!std::isfinite(options.threshold) || options.threshold <= 0 || options.threshold >= 1)
     return absl::InvalidArgumentError(absl::StrCat("foot lock threshold: must be in (0, 1), got ", options.threshold));
+  if (!(options.max_knee_change >= 0 && options.max_knee_change <= 180))
+    return absl::InvalidArgumentError(
+        absl::StrCat("foot lock max_knee_change: must be in [0, 180] degrees, got ", options.max_knee_change));
   if (options.min_contact_frames < 1 || options.blend_frames < 0 || options.blend_frames > 60 ||
       options.fixed_frames < 0)
     return absl::InvalidArgumentError(
@@ -211,7 +226,8 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
       const Vec3 ankle_target = heel + (pins[2 * side].target[f] - heel) * wh +
                                 (pins[2 * side + 1].target[f] - toe) * (wt * (1 - wh));
       Quat hip_g, knee_g;
-      SolveTwoBoneIk(pose, leg.hip, leg.knee, leg.heel, ankle_target, &hip_g, &knee_g);
+      SolveTwoBoneIk(pose, leg.hip, leg.knee, leg.heel, ankle_target, &hip_g, &knee_g,
+                     options.max_knee_change * M_PI / 180.0);
       Quat foot_g = pose.rotations[leg.heel];
       if (wt > 0) {
         const Vec3 ankle = pose.positions[leg.hip] + hip_g.Rotate(motion->T(f, leg.knee)) +

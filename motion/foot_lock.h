@@ -14,6 +14,8 @@
 // Root motion and the upper body are untouched. Plain C++, no tensors.
 #pragma once
 
+#include <cmath>
+
 #include "absl/status/status.h"
 #include "absl/types/span.h"
 #include "motion/features.h"
@@ -32,6 +34,13 @@ struct FootLockOptions {
   // runs on from them keeps the foot where they left it rather than at the contact's mean,
   // so the first new frames do not jump.
   int fixed_frames = 0;
+  // The most the IK may change a knee's bend from the pose it was given, degrees; the hip
+  // then does the rest and the ankle may stop short. Reaching every pin exactly widened the
+  // knees' flexion range 8 degrees beyond real (issue 13). Measured on the shipped model
+  // (DDIM 20, 210 samples; real 62.1 deg): no bound 70.0 deg, FD 366, sliding 30.1%;
+  // 10 deg: 67.0, 347, 30.2%; 5: 64.3, 330, 30.5%; 2.5: 62.6, 323, 30.7% (raw feet: 61.2,
+  // 485, 91.9%). 180: no bound.
+  double max_knee_change = 2.5;
 };
 
 // InvalidArgument naming the option that is out of range.
@@ -47,7 +56,9 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
 // that bring the ankle to `target`, or as close as the leg's length allows. The knee stays a
 // hinge: it bends in the plane it already bends in, carried along by the hip. `pose` is the
 // frame's global pose before the change.
+// `max_knee_change` (radians) bounds how much the knee's bend may change; the ankle then
+// stops short of (or beyond) the target.
 void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const Vec3& target, Quat* hip_global,
-                    Quat* knee_global);
+                    Quat* knee_global, double max_knee_change = M_PI);
 
 }  // namespace walkgen

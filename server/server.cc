@@ -69,11 +69,16 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   // Before any call: path requests without a length need the styles' paces, and the
   // calibration runs the denoiser on this thread (the scheduler does not exist yet).
   const absl::Time c0 = absl::Now();
+  const bool from_file = s->model_->info().walk_speed_measured;
   if (absl::Status calibrated = s->model_->CalibrateWalkSpeeds(); !calibrated.ok())
     return absl::Status(calibrated.code(), absl::StrCat("measuring the styles' walking speeds failed: ",
                                                         calibrated.message()));
-  spdlog::info("walking speeds of {} content x style pairs measured in {:.0f} ms", s->model_->info().walk_speed.size(),
-               absl::ToDoubleMilliseconds(absl::Now() - c0));
+  if (from_file) {
+    spdlog::info("walking speeds of {} content x style pairs from the model file", s->model_->info().walk_speed.size());
+  } else {
+    spdlog::info("walking speeds of {} content x style pairs measured in {:.0f} ms (the model file has none)",
+                 s->model_->info().walk_speed.size(), absl::ToDoubleMilliseconds(absl::Now() - c0));
+  }
   const ModelInfo& info = s->model_->info();
   spdlog::info("model {} loaded in {:.0f} ms: {} parameters, {} contents, {} styles, T={}", info.version,
                absl::ToDoubleMilliseconds(absl::Now() - t0), info.parameters, info.contents.size(),

@@ -1,5 +1,6 @@
 #include "motion/foot_lock.h"
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -150,6 +151,7 @@ TEST_F(FootLockTest, FixedFramesAreKeptAndAContactRunningOnFromThemStaysPut) {
   const std::vector<float> contacts(frames * 4, 1.0f);
   FootLockOptions o;
   o.fixed_frames = 10;
+  o.max_knee_change = 180;  // reach every pin exactly: this test is about where they are
   ASSERT_OK(LockFeet(spec_, sk_, contacts, o, &m));
   for (int f = 0; f < 10; ++f)
     for (int j = 0; j < sk_.NumJoints(); ++j) EXPECT_EQ(m.R(f, j).x, before.R(f, j).x) << f;
@@ -177,6 +179,35 @@ TEST_F(FootLockTest, APinStartingAfterFixedFramesFadesIn) {
   Motion free = raw;
   ASSERT_OK(LockFeet(spec_, sk_, contacts, FootLockOptions{}, &free));
   EXPECT_GT((Position(free, 10, heel) - Position(raw, 10, heel)).Norm(), 2.0);
+}
+
+// The knee's bend changes by at most max_knee_change from the given pose; the hip and a
+// shorter reach take the rest (issue 13: exact reaching bent the knees beyond real).
+TEST_F(FootLockTest, TheKneeBendChangesAtMostTheBound) {
+  const int frames = 30;
+  const Motion raw = Skating(frames);
+  const std::vector<float> contacts(frames * 4, 1.0f);
+  auto knee_angle = [&](const Motion& m, int f, int side) {
+    const int heel = spec_.contact_joints[2 * side];
+    const int knee = sk_.joints[heel].parent, hip = sk_.joints[knee].parent;
+    const Vec3 thigh = Position(m, f, knee) - Position(m, f, hip), shin = Position(m, f, heel) - Position(m, f, knee);
+    return std::acos(std::clamp(thigh.Dot(shin) / (thigh.Norm() * shin.Norm()), -1.0, 1.0)) * 180 / M_PI;
+  };
+  for (double bound : {2.5, 10.0}) {
+    Motion m = raw;
+    FootLockOptions o;
+    o.max_knee_change = bound;
+    ASSERT_OK(LockFeet(spec_, sk_, contacts, o, &m));
+    double worst = 0;
+    for (int f = 0; f < frames; ++f)
+      for (int side = 0; side < 2; ++side) worst = std::max(worst, std::abs(knee_angle(m, f, side) - knee_angle(raw, f, side)));
+    EXPECT_LE(worst, bound + 0.01) << "bound " << bound;
+    EXPECT_GT(worst, 1.0) << "the IK still bends the knee within the bound";
+  }
+  FootLockOptions bad;
+  bad.max_knee_change = -1;
+  Motion m = raw;
+  EXPECT_STATUS(LockFeet(spec_, sk_, contacts, bad, &m), absl::StatusCode::kInvalidArgument, "max_knee_change");
 }
 
 // The replica-stalling input of issue 10: a NaN contact once spun PinsFor for ever.
