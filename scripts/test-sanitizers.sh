@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds walkgen with AddressSanitizer + UndefinedBehaviorSanitizer (in build-asan/) and runs
-# the unit suites, or the ctest selection given as arguments (e.g. `-R Fuzz`). Slow on 2
+# the unit suites, or the ctest selection given as arguments (e.g. `-R Fuzz`, `-L integration`). Slow on 2
 # cores (a full build is ~20 minutes), so it is a CI option, not part of scripts/test.sh.
 # Leak checking is off: LibTorch and gRPC keep process-lifetime allocations on purpose.
 set -euo pipefail

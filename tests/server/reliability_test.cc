@@ -263,8 +263,10 @@ TEST_F(ReliabilityTest, NeverReadingClientsHoldBoundedMemoryAndAreCancelled) {
   EXPECT_GT(server_->metrics()->previews_dropped("Synthesize"), static_cast<uint64_t>(kStreams * 20));
   // ... holding a few messages a stream, with gRPC's buffers on both sides (measured: about
   // 10 MiB a stream, 4 of them without previews), not 40 previews.
+#ifndef __SANITIZE_ADDRESS__  // ASan's quarantine keeps freed memory resident: RSS says nothing there
   EXPECT_LT(rss_done - rss_before, kStreams * 16.0) << "MiB for " << kStreams << " unread streams; before "
                                                     << rss_before << ", after " << rss_done;
+#endif
   std::printf("RSS %.0f -> %.0f MiB with %d never-reading streams\n", rss_before, rss_done, kStreams);
   // Then the unread calls are cancelled.
   while (absl::Now() < end && server_->metrics()->unread_cancels("Synthesize") < static_cast<uint64_t>(kStreams))
