@@ -828,6 +828,19 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
   return absl::OkStatus();
 }
 
+namespace {
+// Smooths each joint-rotation feature over frames [keep, end) (earlier frames are given).
+void SmoothRotations(const FeatureSpec& spec, double sigma, int keep, Features* f) {
+  const int n = f->num_frames;
+  std::vector<double> in(n), out(n);
+  for (int d = spec.RotationOffset(); d < spec.ContactOffset(); ++d) {
+    for (int i = 0; i < n; ++i) in[i] = f->Row(i)[d];
+    GaussianSmooth(in.data(), n, sigma, out.data());
+    for (int i = keep; i < n; ++i) f->Row(i)[d] = static_cast<float>(out[i]);
+  }
+}
+}  // namespace
+
 absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const DecodeOptions& options) const {
   const auto& job = static_cast<const SampleJob&>(j);
   GeneratedMotion out;
@@ -838,6 +851,7 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const D
     f.num_frames = job.frames;
     f.dim = impl_->config.feature_dim;
     f.data.assign(x.data_ptr<float>(), x.data_ptr<float>() + x.numel());
+    if (options.smooth_sigma > 0) SmoothRotations(impl_->info.spec, options.smooth_sigma, job.history, &f);
     out.motion = walkgen::Decode(impl_->info.spec, impl_->info.skeleton, f, job.start, 1.0 / impl_->info.fps);
     out.contacts.resize(static_cast<size_t>(job.frames) * 4);
     const int off = impl_->info.spec.ContactOffset();

@@ -185,6 +185,13 @@ class MotionModel : public DenoiseEngine {
   struct DecodeOptions {
     bool lock_feet = true;  // false: the network's poses as sampled, sliding feet included
     FootLockOptions foot_lock;
+    // Gaussian smoothing (standard deviation, frames) of the joint-rotation features over
+    // time before decoding; 0 for none. The samples' excess jitter is a residual above the
+    // gait's own frequencies (issue 13). Measured on the shipped model (DDIM 20, 210 samples,
+    // foot locking on; real jitter 13,410 cm/s^3, knee range 62.1 deg): sigma 0: jitter
+    // 20,452, FD 323, knee 62.6; 0.7: 16,220, 327, 60.3; 1.0: 14,976, 331, 58.3. Given frames
+    // of a continued walk are not changed; the root path is untouched.
+    double smooth_sigma = 0.7;
   };
   absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job, const DecodeOptions& options) const;
   absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job) const { return Decode(job, DecodeOptions{}); }

@@ -235,6 +235,39 @@ TEST_F(MotionModelTest, PreviewsAreDecodableMidway) {
   }
 }
 
+// Rotation smoothing on decode lowers the frame-to-frame wobble of the joint rotations and
+// leaves the root path alone (issue 13).
+TEST_F(MotionModelTest, SmoothingOnDecodeCalmsRotationsOnly) {
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(Spec(60, 8));
+  ASSERT_OK(j);
+  RunTogether({j->get()});
+  MotionModel::DecodeOptions raw, smooth;
+  raw.lock_feet = smooth.lock_feet = false;
+  raw.smooth_sigma = 0;
+  smooth.smooth_sigma = 1.0;
+  absl::StatusOr<GeneratedMotion> a = model_->Decode(**j, raw), b = model_->Decode(**j, smooth);
+  ASSERT_OK(a);
+  ASSERT_OK(b);
+  auto wobble = [](const GeneratedMotion& g) {
+    double sum = 0;
+    const Motion& m = g.motion;
+    for (int f = 1; f + 1 < m.num_frames; ++f)
+      for (int jnt = 2; jnt < m.num_joints; ++jnt) {
+        const Quat& p = m.R(f - 1, jnt);
+        const Quat& q = m.R(f, jnt);
+        const Quat& r = m.R(f + 1, jnt);
+        sum += std::abs(p.x - 2 * q.x + r.x) + std::abs(p.y - 2 * q.y + r.y) + std::abs(p.z - 2 * q.z + r.z);
+      }
+    return sum;
+  };
+  EXPECT_LT(wobble(*b), 0.7 * wobble(*a));
+  const int root = model_->info().spec.root;
+  for (int f = 0; f < 60; ++f) {
+    EXPECT_NEAR(a->motion.T(f, root).x, b->motion.T(f, root).x, 1e-6);
+    EXPECT_NEAR(a->motion.T(f, root).z, b->motion.T(f, root).z, 1e-6);
+  }
+}
+
 TEST_F(MotionModelTest, SaveLoadRoundTripAndBadFiles) {
   const std::string dir = ::testing::TempDir();
   const std::string path = dir + "/tiny.pt";
