@@ -511,10 +511,12 @@ std::string Evaluation::ReportHeader() const {
     cond_names.push_back(absl::StrCat(ContentNames()[c.content], "/", StyleNames()[c.style]));
   absl::StrAppend(&md, "- conditions evaluated (", conditions_.size(), "): ", absl::StrJoin(cond_names, ", "), "\n");
   const std::string locking =
-      o_.decode.lock_feet ? absl::StrFormat("on (threshold %.2f, blend %d frames, knee change <= %g deg)",
-                                            o_.decode.foot_lock.threshold, o_.decode.foot_lock.blend_frames,
-                                            o_.decode.foot_lock.max_knee_change)
-                          : "off (raw feet)";
+      absl::StrCat(o_.decode.lock_feet
+                       ? absl::StrFormat("on (threshold %.2f, blend %d frames, knee change <= %g deg)",
+                                         o_.decode.foot_lock.threshold, o_.decode.foot_lock.blend_frames,
+                                         o_.decode.foot_lock.max_knee_change)
+                       : "off (raw feet)",
+                   absl::StrFormat(", rotation smoothing sigma %g frames", o_.decode.smooth_sigma));
   absl::StrAppend(&md, absl::StrFormat("- %d samples per condition, %d frames, guidance %.2f, foot locking %s, seed %d; "
                                        "S_d = %d, S_l = %d\n",
                                        o_.samples_per_condition, o_.frames, o_.guidance, locking, o_.seed,
