@@ -331,6 +331,16 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
   return std::unique_ptr<MotionModel>(new MotionModel(std::move(impl)));
 }
 
+namespace {
+// Where decoding starts for a placed walk; InvalidArgument for a placement out of range.
+absl::StatusOr<RootStart> PlacedStart(const Placement& p, double height) {
+  if (!std::isfinite(p.x) || !std::isfinite(p.z) || !std::isfinite(p.yaw) || std::abs(p.x) > 1e8 ||
+      std::abs(p.z) > 1e8)
+    return absl::InvalidArgumentError("start: x, z and yaw must be finite, |x| and |z| at most 1e8 cm");
+  return RootStart{{p.x, height, p.z}, WrapAngle(p.yaw)};
+}
+}  // namespace
+
 absl::Status ValidateCommon(const ModelInfo& info, int style, float guidance, SamplerKind sampler) {
   if (style < 0 || style >= static_cast<int>(info.styles.size()))
     return absl::InvalidArgumentError(absl::StrCat("style: id ", style, " out of range [0, ", info.styles.size(), ")"));
@@ -407,11 +417,7 @@ absl::Status MotionModel::SetUpSteering(const SampleSpec& s, SampleJob* job) con
   if (st.start && st.history.num_frames > 0)
     return absl::InvalidArgumentError("start: a continued walk starts where its history ends; give one of them");
   if (st.start) {
-    const Placement& p = *st.start;
-    if (!std::isfinite(p.x) || !std::isfinite(p.z) || !std::isfinite(p.yaw) || std::abs(p.x) > 1e8 ||
-        std::abs(p.z) > 1e8)
-      return absl::InvalidArgumentError("start: x, z and yaw must be finite, |x| and |z| at most 1e8 cm");
-    job->start = RootStart{{p.x, 0, p.z}, WrapAngle(p.yaw)};
+    ASSIGN_OR_RETURN(job->start, PlacedStart(*st.start, 0));
   }
   job->steer_start = job->start;
   if (st.history.num_frames > 0) {
@@ -616,14 +622,10 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
       Timesteps(s.sampler, start, std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength))));
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
+  // The features are relative to the start, so placing the result is choosing where
+  // decoding begins: the whole motion moves and turns rigidly with it.
   if (s.start) {
-    const Placement& p = *s.start;
-    if (!std::isfinite(p.x) || !std::isfinite(p.z) || !std::isfinite(p.yaw) || std::abs(p.x) > 1e8 ||
-        std::abs(p.z) > 1e8)
-      return absl::InvalidArgumentError("start: x, z and yaw must be finite, |x| and |z| at most 1e8 cm");
-    // The features are relative to the start, so placing the result is choosing where
-    // decoding begins: the whole motion moves and turns rigidly with it.
-    job->start = RootStart{{p.x, job->start.position.y, p.z}, WrapAngle(p.yaw)};
+    ASSIGN_OR_RETURN(job->start, PlacedStart(*s.start, job->start.position.y));
   }
   try {
     const int D = impl_->config.feature_dim;

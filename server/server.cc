@@ -56,6 +56,11 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   if (options.tls_cert_path.empty() != options.tls_key_path.empty())
     return absl::InvalidArgumentError("tls: give both a certificate and a key, or neither");
   if (options.threads < 0) return absl::InvalidArgumentError("threads: must be >= 0");
+  // Before the model loads (and perhaps measures its walking speeds): bad options fail fast.
+  if (options.unread_timeout <= absl::ZeroDuration())
+    return absl::InvalidArgumentError("unread_timeout: must be positive");
+  if (options.stall_timeout <= absl::ZeroDuration())
+    return absl::InvalidArgumentError("stall_timeout: must be positive");
   std::unique_ptr<WalkGenServer> s(new WalkGenServer());
   const absl::Time t0 = absl::Now();
   if (options.model) {
@@ -95,10 +100,6 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   BatchScheduler* scheduler = s->scheduler_.get();
   metrics->SetGauges([scheduler] { return scheduler->queue_depth(); }, [scheduler] { return scheduler->active(); });
 
-  if (options.unread_timeout <= absl::ZeroDuration())
-    return absl::InvalidArgumentError("unread_timeout: must be positive");
-  if (options.stall_timeout <= absl::ZeroDuration())
-    return absl::InvalidArgumentError("stall_timeout: must be positive");
   RequestLimits limits = options.limits;
   limits.max_batch = options.batching.max_batch;
   ServiceOptions service_options;

@@ -122,11 +122,10 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
   }
 
   // Cancels the call when its current write has waited longer than `timeout` for the client.
-  // Returns whether it did.
-  bool CancelIfUnread(absl::Time now, absl::Duration timeout) {
+  void CancelIfUnread(absl::Time now, absl::Duration timeout) {
     {
       absl::MutexLock lock(&mu_);
-      if (!write_in_flight_ || finish_called_ || unread_cancel_ || now - write_started_ < timeout) return false;
+      if (!write_in_flight_ || finish_called_ || unread_cancel_ || now - write_started_ < timeout) return;
       unread_cancel_ = true;
       // No Finish (hence no OnDone, which ends the context's life) until TryCancel returned.
       hold_finish_ = true;
@@ -143,7 +142,6 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
       hold_finish_ = false;
     }
     Pump();
-    return true;
   }
 
   bool finished() {
