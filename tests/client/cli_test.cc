@@ -411,6 +411,70 @@ TEST_F(CliTest, UnwritableOutputExitsOneBeforeAnyRequest) {
   EXPECT_TRUE(absl::StrContains(folder.err, "is a folder")) << folder.err;
 }
 
+// Issue 11 from the shell: placement, paths, continuing a file, mixtures, chains, and the
+// usage errors of each flag.
+TEST_F(CliTest, SteeringFlagsAndChain) {
+  const std::string& other = server_->model().info().styles[2];
+  const CliRun a = Cli({"synth", "--content", Content(), "--style", Style(), "--seconds", "2", "--seed", "4",
+                        "--sampler", "ddim", "--steps", "4", "--start", "100,50,90", "--path", "100,250 300,250",
+                        "-o", Path("a.bvh"), "--quiet"});
+  ASSERT_EQ(a.exit_code, 0) << Describe(a);
+  absl::StatusOr<BvhClip> first = ReadBvhFile(Path("a.bvh"));
+  ASSERT_OK(first);
+  ASSERT_EQ(first->motion.num_frames, 60);
+  const std::vector<Vec3> pa = JointPositions(first->skeleton, first->motion);
+  const int hips = first->skeleton.Find("Hips"), J = first->skeleton.NumJoints();
+  ASSERT_GE(hips, 0);
+  EXPECT_LT(std::hypot(pa[hips].x - 100, pa[hips].z - 50), 0.5) << "the walk starts at --start";
+
+  // Continue it: the next file's first frame is a step on from this one's last.
+  const CliRun b = Cli({"synth", "--content", Content(), "--style", absl::StrCat(Style(), "=0.5,", other, "=0.5"),
+                        "--seconds", "1", "--seed", "5", "--sampler", "ddim", "--steps", "4", "--after", Path("a.bvh"),
+                        "-o", Path("b.bvh"), "--quiet"});
+  ASSERT_EQ(b.exit_code, 0) << Describe(b);
+  absl::StatusOr<BvhClip> second = ReadBvhFile(Path("b.bvh"));
+  ASSERT_OK(second);
+  const std::vector<Vec3> pb = JointPositions(second->skeleton, second->motion);
+  const Vec3& last = pa[static_cast<size_t>(59) * J + hips];
+  EXPECT_LT(std::hypot(pb[hips].x - last.x, pb[hips].z - last.z), 10.0) << "cm from the end of a.bvh";
+
+  const CliRun c = Cli({"chain", "--content", Content(), "--styles", absl::StrCat(Style(), ",", other), "--segments", "3",
+                        "--seconds", "1", "--seed", "6", "--sampler", "ddim", "--steps", "4", "-o", Path("c.bvh")});
+  ASSERT_EQ(c.exit_code, 0) << Describe(c);
+  EXPECT_TRUE(absl::StrContains(c.out, "3 segments, 90 frames")) << c.out;
+  absl::StatusOr<BvhClip> chained = ReadBvhFile(Path("c.bvh"));
+  ASSERT_OK(chained);
+  EXPECT_EQ(chained->motion.num_frames, 90);
+
+  struct Bad {
+    std::vector<std::string> args;
+    int exit_code;
+    const char* message;
+  };
+  const std::vector<std::string> synth = {"synth", "--content", Content(), "--style", Style(), "-o", Path("x.bvh")};
+  auto with = [&](std::vector<std::string> extra) {
+    std::vector<std::string> v = synth;
+    v.insert(v.end(), extra.begin(), extra.end());
+    return v;
+  };
+  const std::vector<Bad> bad = {
+      {with({"--path", "1,2,3"}), 2, "--path: '1,2,3' is not X,Z[@FRAME]"},
+      {with({"--path", "1,nan"}), 2, "is not X,Z[@FRAME]"},
+      {with({"--start", "1,2"}), 2, "--start: '1,2' is not X,Z,YAW"},
+      {with({"--start", "0,0,0", "--after", Path("a.bvh")}), 2, "give --start or --after, not both"},
+      {with({"--final-yaw", "90"}), 2, "--final-yaw needs --path"},
+      {{"synth", "--content", Content(), "--style", "x=oops", "-o", Path("x.bvh")}, 2, "is not NAME=WEIGHT"},
+      {with({"--after", Path("missing.bvh")}), 1, "cannot read"},
+      {with({"--path", "0,1e9"}), 2, "path.waypoints[0]: x and z must be finite and at most 1e8 cm"},
+      {{"chain", "--content", Content(), "-o", Path("y.bvh")}, 2, "--styles is required"},
+  };
+  for (const Bad& x : bad) {
+    const CliRun r = Cli(x.args);
+    EXPECT_EQ(r.exit_code, x.exit_code) << Describe(r);
+    EXPECT_TRUE(absl::StrContains(r.err, x.message)) << x.message << "\n" << Describe(r);
+  }
+}
+
 TEST_F(CliTest, TransferRestylesASynthOutput) {
   ASSERT_EQ(Cli(Synth(Path("in.bvh"), 36, 2)).exit_code, 0);
   const CliRun r = Cli({"transfer", "--input", Path("in.bvh"), "--style", server_->model().info().styles[2], "--strength",

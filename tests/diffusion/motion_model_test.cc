@@ -2,9 +2,11 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
+#include "motion/dataset.h"
 #include "motion/features.h"
 #include "tests/testing/random_model.h"
 #include "tests/testing/skeletons.h"
@@ -266,6 +268,75 @@ TEST_F(MotionModelTest, SmoothingOnDecodeCalmsRotationsOnly) {
     EXPECT_NEAR(a->motion.T(f, root).x, b->motion.T(f, root).x, 1e-6);
     EXPECT_NEAR(a->motion.T(f, root).z, b->motion.T(f, root).z, 1e-6);
   }
+}
+
+// The per-(content, style) walking speeds: set, validated, saved and loaded; a file without
+// them is measured by CalibrateWalkSpeeds instead.
+TEST_F(MotionModelTest, WalkSpeedsAreValidatedSavedAndLoaded) {
+  const ModelInfo& info = model_->info();
+  const size_t n = info.contents.size() * info.styles.size();
+  EXPECT_FALSE(info.walk_speed_measured);
+  EXPECT_STATUS(model_->SetWalkSpeeds(std::vector<double>(n - 1, 3.0)), absl::StatusCode::kInvalidArgument, "values for");
+  std::vector<double> bad(n, 3.0);
+  bad[5] = NAN;
+  EXPECT_STATUS(model_->SetWalkSpeeds(bad), absl::StatusCode::kInvalidArgument, "finite and positive");
+  bad[5] = 0;
+  EXPECT_STATUS(model_->SetWalkSpeeds(bad), absl::StatusCode::kInvalidArgument, "finite and positive");
+
+  const std::string unmeasured = std::filesystem::temp_directory_path() / "walkgen_speeds_none.pt";
+  ASSERT_OK(model_->Save(unmeasured));
+  std::vector<double> speeds(n);
+  for (size_t i = 0; i < n; ++i) speeds[i] = 1.0 + 0.1 * i;
+  ASSERT_OK(model_->SetWalkSpeeds(speeds));
+  EXPECT_NEAR(model_->info().WalkSpeed(1, 2, {}), speeds[1 * info.styles.size() + 2], 1e-12);
+  EXPECT_NEAR(model_->info().WalkSpeed(0, 0, {{0, 1.0f}, {1, 3.0f}}), (speeds[0] + 3 * speeds[1]) / 4, 1e-9);
+  const std::string measured = std::filesystem::temp_directory_path() / "walkgen_speeds.pt";
+  ASSERT_OK(model_->Save(measured));
+  absl::StatusOr<std::unique_ptr<MotionModel>> loaded = MotionModel::Load(measured);
+  ASSERT_OK(loaded);
+  EXPECT_TRUE((*loaded)->info().walk_speed_measured);
+  EXPECT_EQ((*loaded)->info().walk_speed, speeds);
+  ASSERT_OK((*loaded)->CalibrateWalkSpeeds());  // already measured: unchanged
+  EXPECT_EQ((*loaded)->info().walk_speed, speeds);
+
+  absl::StatusOr<std::unique_ptr<MotionModel>> plain = MotionModel::Load(unmeasured);
+  ASSERT_OK(plain);
+  EXPECT_FALSE((*plain)->info().walk_speed_measured);
+  ASSERT_OK((*plain)->CalibrateWalkSpeeds());
+  EXPECT_TRUE((*plain)->info().walk_speed_measured);
+  for (double v : (*plain)->info().walk_speed) EXPECT_TRUE(std::isfinite(v) && v > 0);
+  std::filesystem::remove(measured);
+  std::filesystem::remove(unmeasured);
+}
+
+// walkgen-speeds measures the training clips' paces into a model file (real data: CI only).
+TEST(WalkgenSpeeds, WritesTheTrainingClipsPacesIntoTheModelFile) {
+  SKIP_WITHOUT_DATA();
+  const Skeleton sk = BandaiNamcoSkeleton();
+  const int dim = FeatureSpec::ForSkeleton(sk)->Dim();
+  ModelConfig config = TinyConfig();
+  absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::CreateRandom(config, sk, UnitStats(dim), 1);
+  ASSERT_OK(m);
+  const std::string in = std::filesystem::temp_directory_path() / "walkgen_speeds_in.pt";
+  const std::string out = std::filesystem::temp_directory_path() / "walkgen_speeds_out.pt";
+  ASSERT_OK((*m)->Save(in));
+  const std::string cmd = std::string(WALKGEN_BINARY_DIR) + "/tools/walkgen-speeds --model " + in + " --out " + out +
+                          " --data " + testing::DataDir() + " > /dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  absl::StatusOr<std::unique_ptr<MotionModel>> speeds = MotionModel::Load(out);
+  ASSERT_OK(speeds);
+  const ModelInfo& info = (*speeds)->info();
+  EXPECT_TRUE(info.walk_speed_measured);
+  // A normal walk goes at about 114 cm/s in these clips, an elderly one slower.
+  const double normal = info.WalkSpeed(ContentId("walk"), StyleId("normal"), {}) * info.fps;
+  const double elderly = info.WalkSpeed(ContentId("walk"), StyleId("elderly"), {}) * info.fps;
+  EXPECT_GT(normal, 90);
+  EXPECT_LT(normal, 140);
+  EXPECT_LT(elderly, normal);
+  // A missing model file is an error exit.
+  EXPECT_NE(std::system((std::string(WALKGEN_BINARY_DIR) + "/tools/walkgen-speeds --model /nonexistent.pt > /dev/null 2>&1").c_str()), 0);
+  std::filesystem::remove(in);
+  std::filesystem::remove(out);
 }
 
 TEST_F(MotionModelTest, SaveLoadRoundTripAndBadFiles) {

@@ -331,6 +331,56 @@ TEST_F(SteeringTest, BadSteeringInputsNameTheField) {
          w->set_weight(0);
        },
        "style_mix: the weights must sum to more than 0"},
+      {"huge start", [](v1::SynthesizeRequest* r) { r->mutable_start()->set_x(1e9f); }, "start: x, z and yaw must be finite"},
+      {"inf start", [](v1::SynthesizeRequest* r) { r->mutable_start()->set_z(INFINITY); }, "start: x, z and yaw must be finite"},
+      {"nan history root",
+       [&](v1::SynthesizeRequest* r) {
+         history(3, 22)(r);
+         r->mutable_history(2)->mutable_root_position()->set_x(NAN);
+       },
+       "history[2].root_position: must be finite"},
+      {"huge history root",
+       [&](v1::SynthesizeRequest* r) {
+         history(3, 22)(r);
+         r->mutable_history(0)->mutable_root_position()->set_y(3e38f);
+       },
+       "history[0].root_position: must be finite, each coordinate at most 1e8 cm"},
+      {"inf history rotation",
+       [&](v1::SynthesizeRequest* r) {
+         history(3, 22)(r);
+         r->mutable_history(1)->mutable_local_rotations(7)->set_x(INFINITY);
+       },
+       "history[1].local_rotations[7]: not a rotation"},
+      {"inf waypoint", [](v1::SynthesizeRequest* r) { *r->mutable_path()->add_waypoints() = Point(0, INFINITY); },
+       "path.waypoints[0]: x and z must be finite"},
+      {"huge waypoint", [](v1::SynthesizeRequest* r) { *r->mutable_path()->add_waypoints() = Point(3e38f, 0); },
+       "path.waypoints[0]: x and z must be finite and at most 1e8 cm"},
+      {"huge waypoint frame", [](v1::SynthesizeRequest* r) { *r->mutable_path()->add_waypoints() = Point(0, 10, 4000000); },
+       "path.waypoints[0].frame: 4000000 is too large"},
+      {"nan final yaw",
+       [](v1::SynthesizeRequest* r) {
+         *r->mutable_path()->add_waypoints() = Point(0, 100);
+         r->mutable_path()->set_final_yaw(NAN);
+       },
+       "path.final_yaw: not finite"},
+      {"nan weight",
+       [](v1::SynthesizeRequest* r) {
+         r->clear_style();
+         v1::StyleWeight* w = r->add_style_mix();
+         w->set_style("elderly");
+         w->set_weight(NAN);
+       },
+       "style_mix[0].weight: must be finite and >= 0, got nan"},
+      {"too many mixed styles",
+       [](v1::SynthesizeRequest* r) {
+         r->clear_style();
+         for (int i = 0; i < 17; ++i) {
+           v1::StyleWeight* w = r->add_style_mix();
+           w->set_style("elderly");
+           w->set_weight(1);
+         }
+       },
+       "style_mix: 17 entries; at most 16"},
       {"unknown mixed style",
        [](v1::SynthesizeRequest* r) {
          r->clear_style();
@@ -347,6 +397,27 @@ TEST_F(SteeringTest, BadSteeringInputsNameTheField) {
     EXPECT_EQ(o.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << c.name << ": " << o.status.error_message();
     EXPECT_TRUE(absl::StrContains(o.status.error_message(), c.message)) << c.name << ": " << o.status.error_message();
   }
+  // Transfer's new fields too.
+  v1::SynthesizeRequest src = Walk(2, 40);
+  src.mutable_format()->set_include_bvh(true);
+  const Outcome walk = Run(src);
+  ASSERT_TRUE(walk.status.ok());
+  v1::TransferRequest t;
+  t.set_bvh(walk.final.bvh());
+  t.set_style("elderly");
+  t.mutable_start()->set_yaw(NAN);
+  Outcome o = RunTransfer(t);
+  EXPECT_EQ(o.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(o.status.error_message(), "start: x, z and yaw must be finite")) << o.status.error_message();
+  t.clear_start();
+  t.add_style_mix()->set_style("proud");  // weight 0 and a style given as well
+  o = RunTransfer(t);
+  EXPECT_TRUE(absl::StrContains(o.status.error_message(), "style: leave it empty when style_mix is given"))
+      << o.status.error_message();
+  // After all of that the server still serves.
+  const Outcome fine = Run(Walk(3, 30));
+  EXPECT_TRUE(fine.status.ok()) << fine.status.error_message();
+  EXPECT_OK(server_->Health());
 }
 
 double MaxRootDifference(const v1::Final& a, const v1::Final& b) {
