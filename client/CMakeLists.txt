@@ -9,7 +9,8 @@ add_library(walkgen::client ALIAS walkgen_client)
 walkgen_component(walkgen_client client)
 target_link_libraries(walkgen_client PUBLIC
   walkgen::proto walkgen::base walkgen::motion gRPC::grpc++
-  absl::status absl::statusor absl::strings absl::str_format absl::synchronization absl::time)
+  absl::status absl::statusor absl::strings absl::str_format absl::synchronization absl::time
+  PRIVATE walkgen::formats)
 
 add_library(walkgen_client_preview preview.cc)
 add_library(walkgen::client_preview ALIAS walkgen_client_preview)
@@ -24,4 +25,5 @@ target_link_libraries(walkgen_cli PUBLIC absl::strings)
 
 add_executable(walkgen main.cc)
 walkgen_component(walkgen client)
-target_link_libraries(walkgen PRIVATE walkgen::cli walkgen::client walkgen::client_preview absl::strings absl::str_format)
+target_link_libraries(walkgen PRIVATE walkgen::cli walkgen::client walkgen::client_preview walkgen::formats absl::strings
+                                      absl::str_format)

@@ -8,11 +8,15 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <set>
+#include <sstream>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "formats/gltf.h"
+#include "formats/motion_json.h"
 #include "motion/features.h"
 
 namespace walkgen {
@@ -116,7 +120,10 @@ absl::StatusOr<OutputFormat> ParseOutputFormat(absl::string_view name) {
   if (n == "bvh") return OutputFormat::kBvh;
   if (n == "json") return OutputFormat::kJson;
   if (n == "csv") return OutputFormat::kCsv;
-  return absl::InvalidArgumentError(absl::StrCat("unknown format '", name, "' (expected bvh, json or csv)"));
+  if (n == "glb") return OutputFormat::kGlb;
+  if (n == "gltf") return OutputFormat::kGltf;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown format '", name, "' (expected bvh, json, csv, glb or gltf)"));
 }
 
 absl::StatusOr<OutputFormat> FormatFromPath(const std::string& path) {
@@ -126,7 +133,7 @@ absl::StatusOr<OutputFormat> FormatFromPath(const std::string& path) {
     if (f.ok()) return f;
   }
   return absl::InvalidArgumentError(
-      absl::StrCat("cannot tell the output format of '", path, "' (use a .bvh, .json or .csv name, or --format)"));
+      absl::StrCat("cannot tell the output format of '", path, "' (use a .bvh, .json, .csv, .glb or .gltf name, or --format)"));
 }
 
 namespace {
@@ -314,6 +321,20 @@ absl::Status WriteTextFile(const std::string& path, absl::string_view data) {
   return absl::OkStatus();
 }
 
+namespace {
+
+// The animation is named after the request ("walk-turn-left elderly"), as an engine lists it.
+formats::GltfOptions GltfOptionsFor(const MotionMetadata& meta) {
+  formats::GltfOptions o;
+  if (meta.header != nullptr && !meta.header->content().empty())
+    o.animation_name = absl::StrCat(meta.header->content(), " ", meta.header->style());
+  if (meta.header != nullptr && !meta.header->model_version().empty())
+    o.generator = absl::StrCat("walkgen (model ", meta.header->model_version(), ")");
+  return o;
+}
+
+}  // namespace
+
 absl::Status WriteMotionFile(const std::string& path, OutputFormat format, const ClientMotion& motion,
                              const MotionMetadata& meta) {
   switch (format) {
@@ -323,8 +344,46 @@ absl::Status WriteMotionFile(const std::string& path, OutputFormat format, const
       return WriteTextFile(path, MotionToJson(motion, meta));
     case OutputFormat::kCsv:
       return WriteTextFile(path, MotionToCsv(motion));
+    case OutputFormat::kGlb: {
+      absl::StatusOr<std::string> glb = formats::ClipToGlb(motion.clip, GltfOptionsFor(meta));
+      if (!glb.ok())
+        return absl::Status(glb.status().code(), absl::StrCat("cannot write ", path, ": ", glb.status().message()));
+      return WriteTextFile(path, *glb);
+    }
+    case OutputFormat::kGltf: {
+      // The .bin goes first: a .gltf never names a buffer that is not there.
+      const std::filesystem::path p(path);
+      const std::string bin = p.stem().string() + ".bin";
+      absl::StatusOr<formats::GltfFiles> files = formats::ClipToGltf(motion.clip, bin, GltfOptionsFor(meta));
+      if (!files.ok())
+        return absl::Status(files.status().code(), absl::StrCat("cannot write ", path, ": ", files.status().message()));
+      if (absl::Status st = WriteTextFile((p.parent_path() / bin).string(), files->bin); !st.ok()) return st;
+      return WriteTextFile(path, files->json);
+    }
   }
   return absl::InternalError("unknown output format");
+}
+
+absl::StatusOr<ClientMotion> ReadMotionFile(const std::string& path) {
+  const std::string ext = absl::AsciiStrToLower(std::filesystem::path(path).extension().string());
+  if (ext == ".bvh") {
+    absl::StatusOr<BvhClip> clip = ReadBvhFile(path);
+    if (!clip.ok()) return clip.status();
+    return ClientMotionFromBvh(*std::move(clip));
+  }
+  if (ext != ".json")
+    return absl::InvalidArgumentError(absl::StrCat(path, ": cannot tell its format (a .bvh or .json motion)"));
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return ErrnoStatus(errno, absl::StrCat("cannot read ", path));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) return absl::InternalError(absl::StrCat("cannot read ", path, ": read error"));
+  absl::StatusOr<formats::MotionWithContacts> m = formats::ParseMotionJson(text.str());
+  if (!m.ok()) return absl::Status(m.status().code(), absl::StrCat(path, ": ", m.status().message()));
+  ClientMotion out;
+  out.clip = std::move(m->clip);
+  out.contacts = std::move(m->contacts);
+  return out;
 }
 
 absl::Status CheckWritable(const std::string& path) {

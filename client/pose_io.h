@@ -46,9 +46,11 @@ absl::StatusOr<ClientMotion> MotionFromPoses(const Skeleton& skeleton,
 // Bandai-Namco foot joints, else empty.
 absl::StatusOr<ClientMotion> ClientMotionFromBvh(BvhClip clip);
 
-enum class OutputFormat { kBvh, kJson, kCsv };
+// glb and gltf are glTF 2.0 (formats/gltf.h: skin, animation and a box figure, in metres,
+// +Y up); gltf writes its buffer beside it as <name>.bin.
+enum class OutputFormat { kBvh, kJson, kCsv, kGlb, kGltf };
 
-// "bvh", "json", "csv" (any case). InvalidArgument otherwise.
+// "bvh", "json", "csv", "glb", "gltf" (any case). InvalidArgument otherwise.
 absl::StatusOr<OutputFormat> ParseOutputFormat(absl::string_view name);
 // From the path's extension; InvalidArgument naming the path when it has none we know.
 absl::StatusOr<OutputFormat> FormatFromPath(const std::string& path);
@@ -73,6 +75,10 @@ std::string MotionToCsv(const ClientMotion& motion);
 // an unwritable path, Internal for a failed write (disk full).
 absl::Status WriteMotionFile(const std::string& path, OutputFormat format, const ClientMotion& motion,
                              const MotionMetadata& meta = {});
+
+// Reads a motion file by its extension: .bvh (contacts estimated as ClientMotionFromBvh
+// does) or .json as MotionToJson writes it (with its foot contacts). Errors name the path.
+absl::StatusOr<ClientMotion> ReadMotionFile(const std::string& path);
 
 // Fails fast, before any work, when `path` cannot be written: its folder is missing or not
 // writable, or it names a folder. Does not create the file.

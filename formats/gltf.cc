@@ -13,49 +13,19 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "formats/naming.h"
 
 namespace walkgen::formats {
 namespace {
+
+using internal::IsHead;
+using internal::Utf8Name;
+using internal::SideOf;
 
 constexpr int kArrayBuffer = 34962;         // GL_ARRAY_BUFFER
 constexpr int kElementArrayBuffer = 34963;  // GL_ELEMENT_ARRAY_BUFFER
 
 bool Finite(const Vec3& v) { return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z); }
-
-// glTF is JSON, which is UTF-8; BVH joint names are bytes, and older tools write Latin-1.
-// Valid UTF-8 passes through; anything else is read as Latin-1, so every name survives.
-std::string Utf8Name(const std::string& name) {
-  bool valid = true;
-  for (size_t i = 0; i < name.size() && valid;) {
-    const unsigned char c = name[i];
-    const int extra = c < 0x80 ? 0 : (c >> 5) == 0x6 ? 1 : (c >> 4) == 0xE ? 2 : (c >> 3) == 0x1E ? 3 : -1;
-    valid = c >= 0x20 && extra >= 0 && i + extra < name.size();  // control bytes: no engine wants them
-    for (int k = 1; k <= extra && valid; ++k) valid = (static_cast<unsigned char>(name[i + k]) >> 6) == 0x2;
-    i += 1 + std::max(extra, 0);
-  }
-  if (valid) return name;
-  std::string out;
-  for (unsigned char c : name) {
-    if (c < 0x20) {
-      out.push_back('_');
-    } else if (c < 0x80) {
-      out.push_back(static_cast<char>(c));
-    } else {
-      out.push_back(static_cast<char>(0xC0 | (c >> 6)));
-      out.push_back(static_cast<char>(0x80 | (c & 0x3F)));
-    }
-  }
-  return out;
-}
-
-enum class Side { kCentre, kLeft, kRight };
-
-Side SideOf(const std::string& name) {
-  const std::string n = absl::AsciiStrToLower(name);
-  if (absl::EndsWith(n, "_l") || absl::EndsWith(n, ".l") || absl::StrContains(n, "left")) return Side::kLeft;
-  if (absl::EndsWith(n, "_r") || absl::EndsWith(n, ".r") || absl::StrContains(n, "right")) return Side::kRight;
-  return Side::kCentre;
-}
 
 // Appends raw little-endian values to the one buffer, 4-byte aligned, as a buffer view.
 class BufferWriter {
@@ -269,7 +239,7 @@ absl::StatusOr<tinygltf::Model> BuildModel(const BvhClip& clip, const GltfOption
       const double plen = dir.Norm();
       if (plen < 1e-6) continue;
       dir = dir * (1.0 / plen);
-      const bool head = absl::StrContains(absl::AsciiStrToLower(sk.joints[j].name), "head");
+      const bool head = IsHead(sk.joints[j].name);
       const double len = head ? 0.2 : Clamp(0.35 * plen, 0.03, 0.1);
       const double width = head ? 0.16 : Clamp(0.28 * plen, kMinWidth, kMaxWidth);
       part.AddBox(gp[j], gp[j] + dir * len, width, j);

@@ -4,6 +4,11 @@ walkgen_test(NAME client_pose_io_test LABEL unit
   SOURCES pose_io_test.cc
   LIBS walkgen::client walkgen::client_preview PkgConfig::CAIRO absl::strings)
 
+find_package(TinyGLTF REQUIRED)
+walkgen_test(NAME client_gltf_io_test LABEL unit
+  SOURCES gltf_io_test.cc
+  LIBS walkgen::client TinyGLTF::TinyGLTF)
+
 walkgen_test(NAME client_cli_args_test LABEL unit
   SOURCES cli_args_test.cc
   LIBS walkgen::cli)

@@ -5,3 +5,9 @@ find_package(nlohmann_json REQUIRED)
 walkgen_test(NAME formats_gltf_test LABEL unit
   SOURCES gltf_test.cc
   LIBS walkgen::formats walkgen::motion walkgen::testing TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json absl::strings)
+
+# The viewer page, and the page in headless Chromium (skipped without a browser; CI installs
+# Debian's chromium).
+walkgen_test(NAME formats_viewer_test LABEL integration
+  SOURCES viewer_test.cc
+  LIBS walkgen::formats walkgen::motion walkgen::testing PkgConfig::CAIRO absl::strings)
