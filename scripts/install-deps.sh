@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Installs walkgen's build and runtime dependencies from Debian packages.
 # Idempotent: when everything is present it only runs dpkg-query and exits.
+# glTF export: libtinygltf-dev, nlohmann-json3-dev; the viewer embeds libjs-three (three.js);
+# chromium runs the viewer test headless. Blender (optional, heavy) is not installed: its
+# import test skips without it.
 set -euo pipefail
 
 PACKAGES=(
@@ -11,6 +14,8 @@ PACKAGES=(
   libcairo2-dev
   prometheus-cpp-dev libmicrohttpd-dev
   nginx-light
+  libtinygltf-dev nlohmann-json3-dev libjs-three
+  chromium
 )
 
 missing=()
