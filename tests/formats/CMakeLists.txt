@@ -11,3 +11,8 @@ walkgen_test(NAME formats_gltf_test LABEL unit
 walkgen_test(NAME formats_viewer_test LABEL integration
   SOURCES viewer_test.cc
   LIBS walkgen::formats walkgen::motion walkgen::testing PkgConfig::CAIRO absl::strings)
+
+# Blender's glTF importer (skipped without blender).
+walkgen_test(NAME formats_blender_test LABEL integration TIMEOUT 600
+  SOURCES blender_import_test.cc
+  LIBS walkgen::formats walkgen::motion walkgen::testing nlohmann_json::nlohmann_json absl::strings)
