@@ -374,10 +374,11 @@ absl::StatusOr<ClientMotion> ReadMotionFile(const std::string& path) {
   if (ext != ".json")
     return absl::InvalidArgumentError(absl::StrCat(path, ": cannot tell its format (a .bvh or .json motion)"));
   std::ifstream in(path, std::ios::binary);
-  if (!in) return ErrnoStatus(errno, absl::StrCat("cannot read ", path));
+  // Errors name the path alone, as ReadBvhFile's do; callers say what they were doing.
+  if (!in) return ErrnoStatus(errno, path);
   std::ostringstream text;
   text << in.rdbuf();
-  if (in.bad()) return absl::InternalError(absl::StrCat("cannot read ", path, ": read error"));
+  if (in.bad()) return absl::InternalError(absl::StrCat(path, ": read error"));
   absl::StatusOr<formats::MotionWithContacts> m = formats::ParseMotionJson(text.str());
   if (!m.ok()) return absl::Status(m.status().code(), absl::StrCat(path, ": ", m.status().message()));
   ClientMotion out;
