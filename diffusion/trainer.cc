@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -75,10 +76,16 @@ struct Pace {
   double seconds = 0, steps_per_second = 0, eta_seconds = 0, lr = 0;
 };
 
+// Distillation pairs of one length: the teacher's sample x0 of each row and the noise eps
+// that, with it, reproduces the teacher's starting point x_T = sqrt(ab_T) x0 + sqrt(1-ab_T) eps.
+struct PairGroup {
+  torch::Tensor eps, x0, content, style;  // (B, D, L), (B, D, L), (B), (B)
+};
+
 // A fixed batch with fixed steps and noise, scored before, during and after training.
 struct FixedBatches {
   Batch train, val;  // val empty without validation clips
-  torch::Tensor t, noise;
+  torch::Tensor t, noise, val_noise;
 };
 
 class Trainer {
@@ -96,8 +103,13 @@ class Trainer {
   FixedBatches MakeFixedBatches();
   absl::StatusOr<std::FILE*> OpenLossLog(int step) const;
   StepLosses TrainStep(int step, double* lr);
-  StepLosses Losses(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise);
-  void UpdateDiscriminator(const Batch& b, StepLosses* l);
+  StepLosses Losses(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise, double cond_drop);
+  void UpdateDiscriminator(const Batch& real, const torch::Tensor& fake_mask, StepLosses* l);
+  // Distillation: the teacher, its pairs (generated, or loaded from an earlier run's file)
+  // and one held-out group for the validation column of the loss log.
+  absl::Status PreparePairs();
+  PairGroup TeacherPairs(int length, std::mt19937_64* rng);
+  bool distilling() const { return !o_.teacher_path.empty(); }
   void UpdateEma(int step);
   void ShowProgressBar(const Pace& p, const StepLosses& l) const;
   void LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* log, LossSums* sums, TrainReport* report);
@@ -121,6 +133,9 @@ class Trainer {
   Discriminator disc_{nullptr};
   std::unique_ptr<torch::optim::Adam> opt_, dopt_;
   torch::Tensor sqrt_ab_, sqrt_1mab_, ab_, mean_, std_;
+  std::unique_ptr<MotionModel> teacher_;
+  std::vector<PairGroup> pairs_;
+  PairGroup held_out_;
 };
 
 Batch Trainer::MakeBatch(const std::vector<int>& pool, int batch, int length, std::mt19937_64* rng) const {
@@ -269,6 +284,11 @@ absl::Status Trainer::CreateNetworks() {
     for (size_t i = 0; i < src.size(); ++i) dst[i].copy_(src[i]);
   }
   if (!o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.init_path));
+  if (distilling()) {
+    RETURN_IF_ERROR(InitFrom(o_.teacher_path));
+    ASSIGN_OR_RETURN(teacher_, MotionModel::Load(o_.teacher_path));
+    model_->impl()->info.distilled_from = absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps);
+  }
   disc_ = Discriminator(cfg_.feature_dim);
   opt_ = std::make_unique<torch::optim::Adam>(net_->parameters(), torch::optim::AdamOptions(o_.lr));
   dopt_ = std::make_unique<torch::optim::Adam>(disc_->parameters(),
@@ -292,10 +312,24 @@ FixedBatches Trainer::MakeFixedBatches() {
   torch::manual_seed(o_.seed + 7);
   const int fixed_n = std::min(o_.batch, 32);
   FixedBatches f;
+  if (distilling()) {
+    // The student's one-step error against the teacher, on a trained-on group and on the
+    // held-out one (both start from x_T, where a one-step sampler starts).
+    auto as_batch = [](const PairGroup& g) {
+      return Batch{g.x0, torch::ones({g.x0.size(0), 1, g.x0.size(2)}), g.content, g.style};
+    };
+    f.train = as_batch(pairs_[0]);
+    f.val = as_batch(held_out_);
+    f.t = torch::full({f.train.x0.size(0)}, cfg_.diffusion_steps - 1, torch::kInt64);
+    f.noise = pairs_[0].eps;
+    f.val_noise = held_out_.eps;
+    return f;
+  }
   f.train = MakeBatch(train_, fixed_n, 120, &fixed_rng);
   f.t = torch::randint(0, cfg_.diffusion_steps, {fixed_n}, torch::kInt64);
   f.noise = torch::randn_like(f.train.x0);
   if (!val_.empty()) f.val = MakeBatch(val_, fixed_n, 120, &fixed_rng);
+  f.val_noise = f.noise;
   return f;
 }
 
@@ -315,11 +349,30 @@ StepLosses Trainer::TrainStep(int step, double* lr) {
   std::mt19937_64 rng(o_.seed * 1000003ULL + step);
   torch::manual_seed(o_.seed * 1000003ULL + step);
   std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
-  const int L = PaddedLength(len_dist(rng));
-  Batch b = MakeBatch(train_, o_.batch, L, &rng);
-  auto t = torch::randint(0, cfg_.diffusion_steps, {o_.batch}, torch::kInt64);
-  auto noise = torch::randn_like(b.x0) * b.mask;
-  StepLosses l = Losses(b, t, noise);
+  Batch b, real;
+  torch::Tensor t, noise;
+  StepLosses l;
+  if (distilling()) {
+    // A group of pairs (one length), each row at a step on its own line from the teacher's
+    // x_T to its sample: x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) eps. A student that maps every
+    // point of that line to the line's x0 gives the teacher's sample after any number of
+    // DDIM steps; x_T itself, where every few-step sample starts, gets 30% of the rows.
+    const PairGroup& g = pairs_[std::uniform_int_distribution<size_t>(0, pairs_.size() - 1)(rng)];
+    const int T = cfg_.diffusion_steps;
+    b = Batch{g.x0, torch::ones({g.x0.size(0), 1, g.x0.size(2)}), g.content, g.style};
+    t = torch::where(torch::rand({o_.batch}) < 0.3, torch::full({o_.batch}, T - 1, torch::kInt64),
+                     torch::randint(0, T - 1, {o_.batch}, torch::kInt64));
+    noise = g.eps;
+    l = Losses(b, t, noise, /*cond_drop=*/0.0);  // the pairs' conditions already include the null ones
+    real = MakeBatch(train_, o_.batch, static_cast<int>(g.x0.size(2)), &rng);
+  } else {
+    const int L = PaddedLength(len_dist(rng));
+    b = MakeBatch(train_, o_.batch, L, &rng);
+    t = torch::randint(0, cfg_.diffusion_steps, {o_.batch}, torch::kInt64);
+    noise = torch::randn_like(b.x0) * b.mask;
+    l = Losses(b, t, noise, o_.cond_drop);
+    real = b;
+  }
 
   // Linear warm-up, then cosine decay to a tenth.
   const double warm = std::min(1.0, (step + 1.0) / std::max(1, o_.warmup));
@@ -331,17 +384,17 @@ StepLosses Trainer::TrainStep(int step, double* lr) {
   torch::nn::utils::clip_grad_norm_(net_->parameters(), o_.grad_clip);
   opt_->step();
 
-  if (o_.w_adv > 0) UpdateDiscriminator(b, &l);
+  if (o_.w_adv > 0) UpdateDiscriminator(real, b.mask, &l);
   UpdateEma(step);
   return l;
 }
 
 // Every loss term on batch `b` noised to steps `t`, with conditions dropped at the
 // --cond_drop rate (classifier-free guidance trains the unconditional model alongside).
-StepLosses Trainer::Losses(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise) {
+StepLosses Trainer::Losses(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise, double cond_drop) {
   const int B = o_.batch, D = cfg_.feature_dim;
-  auto drop_c = torch::rand({B}) < o_.cond_drop;
-  auto drop_s = torch::rand({B}) < o_.cond_drop;
+  auto drop_c = torch::rand({B}) < cond_drop;
+  auto drop_s = torch::rand({B}) < cond_drop;
   auto c_in = torch::where(drop_c, torch::full_like(b.content, cfg_.num_contents), b.content);
   auto s_in = torch::where(drop_s, torch::full_like(b.style, cfg_.num_styles), b.style);
   auto sa = sqrt_ab_.index({t}).view({-1, 1, 1}), s1 = sqrt_1mab_.index({t}).view({-1, 1, 1});
@@ -372,7 +425,9 @@ StepLosses Trainer::Losses(const Batch& b, const torch::Tensor& t, const torch::
     auto dt = b.x0.narrow(2, 1, n - 1) - b.x0.narrow(2, 0, n - 1);
     l.vel = ((dp - dt).pow(2) * pair).sum() / (pair.sum().clamp_min(1.0) * D);
   }
-  l.weight = ab_.index({t}).view({-1, 1, 1});  // alpha_bar weighting of the adversarial terms
+  // alpha_bar weighting of the adversarial terms; a student's prediction from x_T is already
+  // its one-step sample, so there every step's prediction should look real.
+  l.weight = distilling() ? torch::ones({B, 1, 1}) : ab_.index({t}).view({-1, 1, 1});
   const int contact_off = D - 4;
   auto c_pred = x0p.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
   auto c_true = b.x0.narrow(1, contact_off, 4) * std_.narrow(1, contact_off, 4) + mean_.narrow(1, contact_off, 4);
@@ -386,14 +441,116 @@ StepLosses Trainer::Losses(const Batch& b, const torch::Tensor& t, const torch::
   return l;
 }
 
-// LSGAN: 1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2 on the detached prediction.
-void Trainer::UpdateDiscriminator(const Batch& b, StepLosses* l) {
+// LSGAN: 1/2 ||D(x0) - 1||^2 + 1/2 ||D(x0')||^2 on the detached prediction; `real` is the
+// batch the prediction was made from, or (distilling) real windows of the same length.
+void Trainer::UpdateDiscriminator(const Batch& real, const torch::Tensor& fake_mask, StepLosses* l) {
   auto xf = l->x0_pred.detach();
   auto wd = l->weight.view({-1});
-  l->disc = (wd * 0.5 * ((disc_->forward(b.x0, b.mask) - 1).pow(2) + disc_->forward(xf, b.mask).pow(2))).mean();
+  l->disc =
+      (wd * 0.5 * ((disc_->forward(real.x0, real.mask) - 1).pow(2) + disc_->forward(xf, fake_mask).pow(2))).mean();
   dopt_->zero_grad();
   l->disc.backward();
   dopt_->step();
+}
+
+// `rows` of the teacher's DDIM samples of one length, from fresh noise, with conditions
+// drawn like training windows' (a quarter of them any (content, style) pair, since the
+// service composes pairs the data lacks), each dropped to null at --cond_drop.
+PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
+  const int B = o_.batch, T = cfg_.diffusion_steps;
+  Batch w = MakeBatch(train_, B, length, rng);
+  PairGroup g;
+  g.content = w.content.clone();
+  g.style = w.style.clone();
+  std::uniform_real_distribution<double> u(0, 1);
+  for (int i = 0; i < B; ++i) {
+    if (u(*rng) < 0.25) {
+      g.content[i] = std::uniform_int_distribution<int>(0, cfg_.num_contents - 1)(*rng);
+      g.style[i] = std::uniform_int_distribution<int>(0, cfg_.num_styles - 1)(*rng);
+    }
+    if (u(*rng) < o_.cond_drop) g.content[i] = cfg_.num_contents;
+    if (u(*rng) < o_.cond_drop) g.style[i] = cfg_.num_styles;
+  }
+  torch::NoGradGuard ng;
+  MotionModel::Impl* ti = teacher_->impl();
+  auto mask = torch::ones({B, 1, length});
+  auto z = torch::randn({B, cfg_.feature_dim, length});
+  auto x = z;
+  const int steps = std::clamp(o_.teacher_steps, 1, T);
+  for (int i = steps - 1; i >= 0; --i) {
+    // The served DDIM (eta 0, x0 clipped, eps re-derived from it) over evenly spread steps.
+    const int t = steps == 1 ? T - 1 : static_cast<int>(std::lround(static_cast<double>(i) * (T - 1) / (steps - 1)));
+    const int t_prev = i == 0 ? -1 : static_cast<int>(std::lround(static_cast<double>(i - 1) * (T - 1) / (steps - 1)));
+    auto x0 = ti->net->forward(x, torch::full({B}, t, torch::kInt64), g.content, g.style, mask).clamp(-6.0, 6.0);
+    if (t_prev < 0) {
+      x = x0;
+      break;
+    }
+    const double b = ti->sqrt_1mab[t_prev] / ti->sqrt_1mab[t];
+    x = (ti->sqrt_ab[t_prev] - b * ti->sqrt_ab[t]) * x0 + b * x;
+  }
+  g.x0 = x.contiguous();
+  g.eps = ((z - ti->sqrt_ab[T - 1] * g.x0) / ti->sqrt_1mab[T - 1]).contiguous();
+  return g;
+}
+
+// The distillation pairs: loaded when an earlier run of the same teacher left them next to
+// the checkpoint, otherwise generated (DDIM at the teacher's steps) and saved there.
+absl::Status Trainer::PreparePairs() {
+  const std::string path = o_.checkpoint_path + ".pairs";
+  const int groups = std::max(1, (o_.distill_pairs + o_.batch - 1) / o_.batch);
+  const std::string key = absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch,
+                                       "/", o_.seed);
+  try {
+    torch::serialize::InputArchive ar;
+    ar.load_from(path);
+    c10::IValue v;
+    if (ar.try_read("key", v) && v.isString() && v.toStringRef() == key) {
+      auto read = [&](const std::string& name, PairGroup* g) {
+        ar.read(name + "/eps", g->eps);
+        ar.read(name + "/x0", g->x0);
+        ar.read(name + "/content", g->content);
+        ar.read(name + "/style", g->style);
+      };
+      pairs_.resize(groups);
+      for (int i = 0; i < groups; ++i) read(absl::StrCat("g", i), &pairs_[i]);
+      read("held_out", &held_out_);
+      std::fprintf(stderr, "loaded %d distillation pairs from %s\n", groups * o_.batch, path.c_str());
+      return absl::OkStatus();
+    }
+  } catch (const std::exception&) {
+    // No pairs file yet (or another run's): generate them.
+  }
+  std::mt19937_64 rng(o_.seed ^ 0xd157111ULL);
+  torch::manual_seed(o_.seed ^ 0xd157111ULL);
+  std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
+  const auto t0 = std::chrono::steady_clock::now();
+  pairs_.clear();
+  for (int i = 0; i <= groups; ++i) {
+    PairGroup g = TeacherPairs(PaddedLength(len_dist(rng)), &rng);
+    if (i == groups) {
+      held_out_ = std::move(g);
+    } else {
+      pairs_.push_back(std::move(g));
+    }
+    if (o_.progress)
+      std::fprintf(stderr, "\rteacher samples: %d/%d groups of %d (%.0f s)", i + 1, groups + 1, o_.batch,
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  if (o_.progress) std::fprintf(stderr, "\n");
+  torch::serialize::OutputArchive ar;
+  ar.write("key", c10::IValue(key));
+  auto write = [&](const std::string& name, const PairGroup& g) {
+    ar.write(name + "/eps", g.eps);
+    ar.write(name + "/x0", g.x0);
+    ar.write(name + "/content", g.content);
+    ar.write(name + "/style", g.style);
+  };
+  for (int i = 0; i < groups; ++i) write(absl::StrCat("g", i), pairs_[i]);
+  write("held_out", held_out_);
+  ar.save_to(path + ".tmp");
+  std::rename((path + ".tmp").c_str(), path.c_str());
+  return absl::OkStatus();
 }
 
 // The sampling weights: an exponential moving average, its decay ramped up over early steps.
@@ -423,7 +580,7 @@ void Trainer::LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* l
   a.Average();
   net_->eval();
   const double ft = FixedLoss(fixed.train, fixed.t, fixed.noise);
-  const double fv = val_.empty() ? NAN : FixedLoss(fixed.val, fixed.t, fixed.noise);
+  const double fv = fixed.val.x0.defined() ? FixedLoss(fixed.val, fixed.t, fixed.val_noise) : NAN;
   net_->train();
   const bool tty = o_.progress && isatty(2);
   if (!tty && o_.progress)
@@ -451,6 +608,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   CacheTensors();
   RETURN_IF_ERROR(CreateNetworks());
   ASSIGN_OR_RETURN(int step, StartStep());
+  if (distilling()) RETURN_IF_ERROR(PreparePairs());
   const FixedBatches fixed = MakeFixedBatches();
 
   TrainReport report;
@@ -500,6 +658,10 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (!(o.lr > 0)) return absl::InvalidArgumentError("lr: must be > 0");
   if (o.resume && !o.init_path.empty())
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
+  if (!o.teacher_path.empty() && !o.init_path.empty())
+    return absl::InvalidArgumentError("teacher: a distilled student starts from its teacher; --init cannot be given too");
+  if (!o.teacher_path.empty() && (o.teacher_steps < 1 || o.distill_pairs < 1))
+    return absl::InvalidArgumentError("teacher_steps and distill_pairs must be >= 1");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)
     return absl::InvalidArgumentError("loss weights must be >= 0");
   ASSIGN_OR_RETURN(std::vector<ClipInfo> all, IndexDataset(o.data_dir));

@@ -44,6 +44,17 @@ struct TrainOptions {
   uint64_t seed = 1;
   int max_clips = 0;  // > 0: use only that many clips (smoke tests)
   int threads = 2;
+  // Distillation (issue 12): instead of learning the data, teach a few-step student to
+  // reproduce this teacher model file's DDIM samples (`teacher_steps` steps). The student
+  // starts from the teacher's weights (same architecture, data and normalisation); its
+  // pairs (the teacher's starting noise and its sample, `distill_pairs` of them, conditions
+  // drawn like the training windows', some left null for guidance) are generated first and
+  // kept next to the checkpoint, so --resume does not redo them. The discriminator still
+  // sees real training windows, so the adversarial term pulls the student towards the
+  // data, not only towards the teacher.
+  std::string teacher_path;
+  int teacher_steps = 20;
+  int distill_pairs = 6144;
   int log_every = 25;
   int checkpoint_every = 500;
   bool progress = true;  // a progress bar on stderr when it is a terminal

@@ -15,6 +15,11 @@ ABSL_FLAG(std::string, checkpoint, "", "training-state file for --resume (defaul
 ABSL_FLAG(std::string, loss_log, "", "CSV file for the loss curve");
 ABSL_FLAG(bool, resume, false, "continue from --checkpoint");
 ABSL_FLAG(std::string, init, "", "fine-tune: start from this model file's weights (same architecture and data)");
+ABSL_FLAG(std::string, teacher, "",
+          "distil a few-step student of this model file instead of training on the data (issue 12; "
+          "the student starts from the teacher's weights)");
+ABSL_FLAG(int, teacher_steps, 20, "with --teacher: the teacher's DDIM steps for its samples");
+ABSL_FLAG(int, distill_pairs, 6144, "with --teacher: how many teacher samples to learn from");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
 ABSL_FLAG(int, window_min, 48, "shortest training window (frames)");
@@ -49,6 +54,9 @@ int main(int argc, char** argv) {
   o.loss_log = absl::GetFlag(FLAGS_loss_log);
   o.resume = absl::GetFlag(FLAGS_resume);
   o.init_path = absl::GetFlag(FLAGS_init);
+  o.teacher_path = absl::GetFlag(FLAGS_teacher);
+  o.teacher_steps = absl::GetFlag(FLAGS_teacher_steps);
+  o.distill_pairs = absl::GetFlag(FLAGS_distill_pairs);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.window_min = absl::GetFlag(FLAGS_window_min);

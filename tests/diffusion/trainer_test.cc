@@ -23,6 +23,13 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.w_vel = -1;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "loss weights");
   o.w_vel = 0;
+  o.teacher_path = ::testing::TempDir() + "/teacher.pt";
+  EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher");  // with --init
+  o.init_path = "";
+  o.teacher_steps = 0;
+  EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_steps");
+  o.teacher_steps = 20;
+  o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
 }
@@ -85,6 +92,62 @@ TEST(TrainerTest, SmokeRunLowersTheLoss) {
   tune.model.base_channels = 32;
   tune.init_path = ::testing::TempDir() + "/missing.pt";
   EXPECT_STATUS(Train(tune), absl::StatusCode::kNotFound, "missing.pt");
+}
+
+// Distillation (issue 12): a student of a smoke-trained teacher learns to land on the
+// teacher's DDIM samples in one step from x_T (the fixed-batch error is exactly that), its
+// file names its teacher, and it attaches to the teacher as the fast sampler.
+TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
+  SKIP_WITHOUT_DATA();
+  TrainOptions t;
+  t.data_dir = testing::DataDir();
+  t.out_path = ::testing::TempDir() + "/distill-teacher.pt";
+  t.steps = 5;
+  t.batch = 8;
+  t.window_min = 32;
+  t.window_max = 48;
+  t.lr = 2e-3;
+  t.warmup = 1;
+  t.max_clips = 10;
+  t.progress = false;
+  t.model.base_channels = 32;
+  t.model.embed_dim = 32;
+  t.model.blocks_per_level = 1;
+  ASSERT_OK(Train(t));
+
+  TrainOptions d = t;
+  d.teacher_path = t.out_path;
+  d.teacher_steps = 4;
+  d.distill_pairs = 16;
+  d.out_path = ::testing::TempDir() + "/distill-student.pt";
+  d.checkpoint_path = "";
+  d.steps = 20;
+  d.log_every = 10;
+  d.checkpoint_every = 10;
+  absl::StatusOr<TrainReport> r = Train(d);
+  ASSERT_OK(r);
+  EXPECT_LT(r->fixed_batch_loss_after, 0.9 * r->fixed_batch_loss_before)
+      << r->fixed_batch_loss_before << " -> " << r->fixed_batch_loss_after;
+  absl::StatusOr<std::unique_ptr<MotionModel>> teacher = MotionModel::Load(t.out_path);
+  absl::StatusOr<std::unique_ptr<MotionModel>> student = MotionModel::Load(d.out_path);
+  ASSERT_OK(teacher);
+  ASSERT_OK(student);
+  EXPECT_EQ((*student)->info().distilled_from, (*teacher)->info().version + " ddim-4");
+  EXPECT_TRUE((*teacher)->info().distilled_from.empty());
+  ASSERT_OK((*teacher)->AttachStudentFile(d.out_path));
+  SampleSpec s;
+  s.frames = 32;
+  s.sampler = SamplerKind::kFast;
+  absl::StatusOr<GeneratedMotion> walk = (*teacher)->Generate(s);
+  ASSERT_OK(walk);
+  EXPECT_EQ(walk->total_steps, (*teacher)->info().sampling.default_fast_steps);
+
+  // Resuming reuses the saved pairs (same teacher, same options) and continues.
+  d.resume = true;
+  d.steps = 22;
+  absl::StatusOr<TrainReport> more = Train(d);
+  ASSERT_OK(more);
+  EXPECT_EQ(more->steps_done, 22);
 }
 
 }  // namespace
