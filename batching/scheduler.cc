@@ -242,6 +242,7 @@ class BatchScheduler::Impl {
       options_.on_pass(stats);
     }
     // `batch` still points at the leaving entries: `leaving` owns them until the end.
+    const absl::Time callbacks = absl::Now();
     for (Entry* entry : batch) {
       if (!status.ok()) {
         entry->Fail(status);
@@ -252,6 +253,7 @@ class BatchScheduler::Impl {
       }
     }
     leaving.clear();
+    if (options_.on_callbacks) options_.on_callbacks(absl::Now() - callbacks);
   }
 
   const Options options_;

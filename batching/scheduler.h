@@ -68,6 +68,9 @@ class BatchScheduler {
     // Called on the scheduler thread after every denoiser step, before the sink callbacks
     // (so a client holding its final finds the pass counted).
     std::function<void(const PassStats&)> on_pass;
+    // Called on the scheduler thread after a pass's sink callbacks (decoding and encoding
+    // the previews and finals), with how long they took: time in which no pass runs.
+    std::function<void(absl::Duration)> on_callbacks;
     // Injected for tests; defaults to absl::Now.
     std::function<absl::Time()> now;
   };

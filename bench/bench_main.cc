@@ -60,7 +60,9 @@ ABSL_FLAG(bool, random_model, false,
 ABSL_FLAG(bool, tiny, false, "with a random model: a tiny U-Net (16 channels, one block per level) for smoke runs");
 ABSL_FLAG(std::string, max_batch_list, "1,16", "in-process: one fresh server per max_batch");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
-ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps>");
+ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
+ABSL_FLAG(std::string, fast_model, "auto",
+          "few-step student for fast samplers: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(int, requests_per_client, 0, "walks per client; 0: ceil(max(clients, 16) / clients)");
 ABSL_FLAG(double, seconds, 4.0, "walk length in seconds");
 ABSL_FLAG(int, preview_every, 10, "ask for a preview every k steps (0: none, and no time-to-first-preview column)");
@@ -108,8 +110,14 @@ absl::StatusOr<std::vector<SamplerChoice>> ParseSamplers(const std::string& text
       s.steps = 20;
       if (kv.size() == 2 && (!absl::SimpleAtoi(kv[1], &s.steps) || s.steps < 1))
         return absl::InvalidArgumentError(absl::StrCat("--samplers: bad DDIM step count in \"", part, "\""));
+    } else if (kv[0] == "fast" && kv.size() <= 2) {
+      s.sampler = v1::SAMPLER_FAST;
+      s.steps = SamplingLimits{}.default_fast_steps;
+      if (kv.size() == 2 && (!absl::SimpleAtoi(kv[1], &s.steps) || s.steps < 1))
+        return absl::InvalidArgumentError(absl::StrCat("--samplers: bad fast step count in \"", part, "\""));
     } else {
-      return absl::InvalidArgumentError(absl::StrCat("--samplers: \"", part, "\" is not ddpm or ddim:<steps>"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--samplers: \"", part, "\" is not ddpm, ddim:<steps> or fast[:<steps>]"));
     }
     out.push_back(s);
   }
@@ -163,7 +171,12 @@ struct PassTally {
   int64_t passes ABSL_GUARDED_BY(mu) = 0;
   int64_t jobs ABSL_GUARDED_BY(mu) = 0;
   double seconds ABSL_GUARDED_BY(mu) = 0;
+  double callback_seconds ABSL_GUARDED_BY(mu) = 0;
 
+  void AddCallbacks(absl::Duration d) {
+    absl::MutexLock l(&mu);
+    callback_seconds += absl::ToDoubleSeconds(d);
+  }
   void Add(const PassStats& p) {
     absl::MutexLock l(&mu);
     ++passes;
@@ -172,7 +185,7 @@ struct PassTally {
   }
   PassCounters Snapshot() {
     absl::MutexLock l(&mu);
-    return PassCounters{static_cast<double>(passes), static_cast<double>(jobs), seconds};
+    return PassCounters{static_cast<double>(passes), static_cast<double>(jobs), seconds, callback_seconds};
   }
 };
 
@@ -185,6 +198,7 @@ struct Row {
   int64_t frames = 0;
   std::vector<double> latency_s, first_preview_s;
   double mean_batch = std::nan(""), mean_pass_ms = std::nan("");
+  double mean_callbacks_ms = std::nan("");  // decoding and encoding after each pass
   std::string first_error;
   bool partial() const { return completed < requested; }
 };
@@ -201,7 +215,7 @@ v1::SynthesizeRequest MakeRequest(const v1::Catalog& catalog, const SamplerChoic
   r.set_seed(seed);
   r.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
   r.set_sampler(sampler.sampler);
-  if (sampler.sampler == v1::SAMPLER_DDIM) r.set_steps(sampler.steps);
+  if (sampler.sampler != v1::SAMPLER_DDPM) r.set_steps(sampler.steps);
   r.set_preview_every(absl::GetFlag(FLAGS_preview_every));
   return r;
 }
@@ -245,6 +259,7 @@ void AddPassMeans(const absl::StatusOr<PassCounters>& before, const CounterSourc
     const double passes = after->passes - before->passes;
     row->mean_batch = (after->jobs - before->jobs) / passes;
     row->mean_pass_ms = 1e3 * (after->seconds - before->seconds) / passes;
+    row->mean_callbacks_ms = 1e3 * (after->callback_seconds - before->callback_seconds) / passes;
   }
 }
 
@@ -254,7 +269,8 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
   row.max_batch = max_batch;
   row.clients = clients;
   const int steps = sampler.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps()) : sampler.steps;
-  row.sampler = absl::StrCat(sampler.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim", "/", steps);
+  row.sampler = absl::StrCat(sampler.sampler == v1::SAMPLER_DDPM ? "ddpm" : sampler.sampler == v1::SAMPLER_FAST ? "fast" : "ddim",
+                             "/", steps);
   int per_client = absl::GetFlag(FLAGS_requests_per_client);
   if (per_client <= 0) per_client = (std::max(clients, 16) + clients - 1) / clients;
   row.requested = per_client * clients;
@@ -289,8 +305,8 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
 
 std::string TableHeader() {
   return "| max_batch | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
-         "first preview p50 s | p95 s | mean batch | pass ms | note |\n"
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+         "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | note |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
 std::string TableRow(const Row& r) {
@@ -302,7 +318,7 @@ std::string TableRow(const Row& r) {
                       Fmt(Percentile(r.latency_s, 50)), " | ", Fmt(Percentile(r.latency_s, 95)), " | ",
                       Fmt(Percentile(r.latency_s, 99)), " | ", Fmt(Percentile(r.first_preview_s, 50)), " | ",
                       Fmt(Percentile(r.first_preview_s, 95)), " | ", Fmt(r.mean_batch, "%.2f"), " | ",
-                      Fmt(r.mean_pass_ms, "%.1f"), " | ", note, " |");
+                      Fmt(r.mean_pass_ms, "%.1f"), " | ", Fmt(r.mean_callbacks_ms, "%.1f"), " | ", note, " |");
 }
 
 absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
@@ -311,6 +327,10 @@ absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
     if (std::ifstream(path).good()) {
       absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::Load(path);
       if (!m.ok()) return m.status();
+      if (const std::string student = ResolveStudentPath(absl::GetFlag(FLAGS_fast_model), path); !student.empty()) {
+        RETURN_IF_ERROR((*m)->AttachStudentFile(student));
+        std::fprintf(stderr, "few-step student: %s (%s)\n", student.c_str(), (*m)->info().student_version.c_str());
+      }
       std::fprintf(stderr, "model: %s (%s)\n", path.c_str(), (*m)->info().version.c_str());
       return std::shared_ptr<MotionModel>(std::move(m).value());
     }
@@ -512,6 +532,7 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
     so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
     so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
+    so.batching.on_callbacks = [tally](absl::Duration d) { tally->AddCallbacks(d); };
     so.grace = absl::Seconds(1);
     absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
     if (!server.ok()) return Fail(1, absl::StrCat("server: ", server.status().ToString()));

@@ -100,6 +100,8 @@ absl::StatusOr<PassCounters> ReadPassCounters(absl::string_view text) {
     if (!v.ok()) return v.status();
     *out = *v;
   }
+  absl::StatusOr<double> callbacks = MetricValue(text, "walkgen_pass_callbacks_seconds_sum");
+  c.callback_seconds = callbacks.ok() ? *callbacks : std::nan("");
   return c;
 }
 

@@ -23,6 +23,9 @@ struct PassCounters {
   double passes = 0;     // walkgen_batch_size_count
   double jobs = 0;       // walkgen_batch_size_sum
   double seconds = 0;    // walkgen_pass_latency_seconds_sum
+  // walkgen_pass_callbacks_seconds_sum: decoding/encoding after the passes (NaN from a
+  // server too old to report it)
+  double callback_seconds = 0;
 };
 absl::StatusOr<PassCounters> ReadPassCounters(absl::string_view text);
 

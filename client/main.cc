@@ -31,6 +31,7 @@
 #include "client/pose_io.h"
 #include "client/preview.h"
 #include "client/steer.h"
+#include "formats/viewer.h"
 
 namespace walkgen {
 namespace {
@@ -55,6 +56,7 @@ commands:
   chain                   one long walk from continued segments (styles may change)
   transfer                restyle a BVH clip
   preview FILE.bvh        render a PNG filmstrip of a BVH file (no server needed)
+  view FILE... -o F.html  a 3D viewer page playing BVH or JSON walks side by side (no server)
   help [command]          this text, or a command's options
 
 global options (anywhere on the line):
@@ -83,13 +85,15 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
   --style NAME|ID         how it looks, e.g. elderly
   --seconds S | --frames N  length (default 4 seconds), within the catalog limits
   --seed N                random seed (default: the server picks; with --count a random base)
-  --sampler ddpm|ddim     ddpm runs all T steps; ddim runs --steps (default 20)
-  --steps N               denoising steps (ddim only; 0 = sampler default)
+  --sampler ddpm|ddim|fast  ddpm runs all T steps; ddim --steps (default 20); fast is the
+                          distilled few-step sampler (default 2 steps); unset: the server's default
+  --steps N               denoising steps (ddim and fast; 0 = the sampler's default)
   --guidance G            classifier-free guidance scale in [0, 10] (default 1)
   --count N               N variations with seeds seed..seed+N-1, written to OUT_000.ext ...
   --raw-feet              no foot locking: the network's poses as sampled (for your own foot IK)
-  -o, --output FILE       .bvh, .json (poses and joint positions) or .csv (joint positions)
-  --format bvh|json|csv   override the format the extension implies
+  -o, --output FILE       .bvh, .json (poses and joint positions), .csv (joint positions),
+                          .glb or .gltf (+ .bin): glTF 2.0 for game engines, in metres, +Y up
+  --format bvh|json|csv|glb|gltf  override the format the extension implies
   --preview FILE.png      also render a preview filmstrip (1200x400 PNG)
 
 steering (README "Steer an NPC"):
@@ -114,7 +118,7 @@ constexpr char kChainHelp[] = R"(usage: walkgen chain --content C --styles S1,S2
   --seconds S             length of each segment (default 2)
   --history-frames N      frames of the previous segment sent as history (default 30)
   --start X,Z,YAW         where the first segment starts
-  --seed N  --sampler ddpm|ddim  --steps N  --guidance G  --raw-feet
+  --seed N  --sampler ddpm|ddim|fast  --steps N  --guidance G  --raw-feet
   -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
 
@@ -127,8 +131,17 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
   --content NAME|ID       content; default infers it from the input's root path
   --style A=W,B=W         a mixture of target styles
   --start X,Z,YAW         where the restyled motion starts (cm, cm, degrees)
-  --seed N  --sampler ddpm|ddim  --raw-feet
+  --seed N  --sampler ddpm|ddim|fast  --raw-feet
   -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
+)";
+
+constexpr char kViewHelp[] = R"(usage: walkgen view FILE... -o walks.html [--title TEXT]
+
+  Writes one self-contained HTML page (three.js embedded: it works from file:// with no
+  network) that plays the walks side by side in 3D: orbit camera, ground grid, play/pause,
+  speed, frame scrubber, each root path drawn on the ground, feet marked orange while in
+  contact. FILE is a .bvh (contacts estimated from the feet) or a .json from synth/chain/
+  transfer (the server's predicted contacts). Needs no server.
 )";
 
 constexpr char kPreviewHelp[] = R"(usage: walkgen preview FILE.bvh -o FILE.png [--figures N]
@@ -161,6 +174,7 @@ const CliSpec& Spec() {
        {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview",
         "raw-feet", "start"}},
       {"preview", {"output", "figures"}},
+      {"view", {"output", "title"}},
       }};
   return *spec;
 }
@@ -347,7 +361,12 @@ int RunCatalog(Context& ctx) {
             << "skeleton  " << cat->skeleton_size() << " joints\n"
             << absl::StrFormat("frames    %u..%u (%.1f..%.1f s)\n", l.min_frames(), l.max_frames(),
                                l.min_frames() / fps, l.max_frames() / fps)
-            << "steps     " << l.max_steps() << " (DDPM runs all; DDIM 1.." << l.max_steps() << ")\n"
+            << "steps     " << l.max_steps() << " (DDPM runs all; DDIM 1.." << l.max_steps() << ", default "
+            << l.default_ddim_steps() << ")\n"
+            << (cat->fast_sampler().empty()
+                    ? std::string("fast      none (this server has no few-step student)\n")
+                    : absl::StrFormat("fast      %s: 1..%u steps, default %u\n", cat->fast_sampler(),
+                                      l.max_fast_steps(), l.default_fast_steps()))
             << "guidance  0.." << l.max_guidance() << "\n"
             << "batch     " << l.max_batch() << " requests per denoising pass\n"
             << "bvh input " << l.max_bvh_bytes() << " bytes at most\n";
@@ -383,12 +402,26 @@ std::string IndexedPath(const std::string& path, int i, int count) {
   return path.substr(0, dot) + suffix + path.substr(dot);
 }
 
+// Without --sampler the request leaves it unset, so the server's default applies.
 v1::Sampler ParseSampler(Options& opt) {
-  const std::string s = opt.Get("sampler", "ddpm");
+  const std::string s = opt.Get("sampler", "");
+  if (s.empty()) return v1::SAMPLER_UNSPECIFIED;
   if (s == "ddpm") return v1::SAMPLER_DDPM;
   if (s == "ddim") return v1::SAMPLER_DDIM;
-  opt.Error(absl::StrCat("--sampler must be ddpm or ddim; was '", s, "'"));
-  return v1::SAMPLER_DDPM;
+  if (s == "fast") return v1::SAMPLER_FAST;
+  opt.Error(absl::StrCat("--sampler must be ddpm, ddim or fast; was '", s, "'"));
+  return v1::SAMPLER_UNSPECIFIED;
+}
+
+const char* SamplerLabel(v1::Sampler s) {
+  switch (s) {
+    case v1::SAMPLER_DDIM:
+      return "ddim";
+    case v1::SAMPLER_FAST:
+      return "fast";
+    default:
+      return "ddpm";
+  }
 }
 
 struct Job {
@@ -465,7 +498,7 @@ int RunJobs(Context& ctx, const v1::Catalog& catalog, std::vector<Job>& jobs, Ou
       std::cout << absl::StrFormat("wrote %s: %s / %s, seed %u, %d frames (%.1f s), %s %u steps, %.1f s\n",
                                    job.output, h.content(), h.style(), h.seed(), motion->clip.motion.num_frames,
                                    motion->clip.motion.num_frames / fps,
-                                   h.sampler() == v1::SAMPLER_DDIM ? "ddim" : "ddpm", h.steps(), job.seconds);
+                                   SamplerLabel(h.sampler()), h.steps(), job.seconds);
       if (!job.preview.empty()) std::cout << "wrote " << job.preview << "\n";
     }
   }
@@ -589,9 +622,10 @@ int RunSynth(Context& ctx) {
   if (!catalog.ok()) return FailServer(catalog.status());
   if (a.Has("after"))
     if (int rc = SetHistoryFromFile(opt, *catalog, &base); rc != kExitOk) return rc;
-  const int estimated = base.sampler() == v1::SAMPLER_DDIM
-                            ? static_cast<int>(base.steps() ? base.steps() : catalog->limits().default_ddim_steps())
-                            : static_cast<int>(catalog->limits().max_steps());
+  const v1::Limits& limits = catalog->limits();
+  int estimated = static_cast<int>(limits.max_steps());
+  if (base.sampler() == v1::SAMPLER_DDIM) estimated = static_cast<int>(base.steps() ? base.steps() : limits.default_ddim_steps());
+  if (base.sampler() == v1::SAMPLER_FAST) estimated = static_cast<int>(base.steps() ? base.steps() : limits.default_fast_steps());
   const bool show = !ctx.quiet && isatty(2);
   base.set_preview_every(PreviewEvery(show, estimated));
   for (int i = 0; i < count; ++i) {
@@ -742,6 +776,33 @@ int RunPreview(Context& ctx) {
   return kExitOk;
 }
 
+int RunView(Context& ctx) {
+  const Args& a = ctx.args;
+  Options opt(a);
+  if (a.positional.empty()) opt.Error("view takes one or more motion files (walkgen view A.bvh B.json -o walks.html)");
+  opt.Require("output");
+  if (!opt.ok()) return FailUsage(a, opt.error());
+  const std::string out = a.Get("output");
+  if (absl::Status st = CheckWritable(out); !st.ok()) return Fail(kExitFile, st.message());
+  std::vector<formats::ViewerWalk> walks;
+  for (const std::string& path : a.positional) {
+    absl::StatusOr<ClientMotion> motion = ReadMotionFile(path);
+    if (!motion.ok()) return Fail(kExitFile, absl::StrCat("cannot read ", motion.status().message()));
+    formats::ViewerWalk walk;
+    walk.name = path.substr(path.find_last_of('/') + 1);
+    walk.clip = std::move(motion->clip);
+    walk.contacts = std::move(motion->contacts);
+    walks.push_back(std::move(walk));
+  }
+  formats::ViewerOptions options;
+  options.title = a.Get("title", walks.size() == 1 ? walks[0].name : absl::StrCat(walks.size(), " walks"));
+  absl::StatusOr<std::string> html = formats::ViewerHtml(walks, options);
+  if (!html.ok()) return Fail(kExitFile, html.status().message());
+  if (absl::Status st = WriteTextFile(out, *html); !st.ok()) return Fail(kExitFile, st.message());
+  if (!ctx.quiet) std::cout << "wrote " << out << " (" << walks.size() << (walks.size() == 1 ? " walk" : " walks") << ")\n";
+  return kExitOk;
+}
+
 int RunSimple(Context& ctx, int (*run)(Context&)) {
   Options opt(ctx.args);
   if (!ctx.args.positional.empty()) opt.Error(absl::StrCat("unexpected argument '", ctx.args.positional[0], "'"));
@@ -765,6 +826,8 @@ int Main(int argc, char** argv) {
       std::cout << kChainHelp;
     } else if (topic == "preview") {
       std::cout << kPreviewHelp;
+    } else if (topic == "view") {
+      std::cout << kViewHelp;
     } else {
       std::cout << kHelp;
     }
@@ -774,6 +837,7 @@ int Main(int argc, char** argv) {
   Context ctx{args, false, nullptr};
   ctx.quiet = args.Has("quiet");
   if (args.command == "preview") return RunPreview(ctx);
+  if (args.command == "view") return RunView(ctx);
   if (args.command == "catalog") return RunSimple(ctx, &RunCatalog);
   if (args.command == "health") return RunSimple(ctx, &RunHealth);
   if (args.command == "synth") return RunSynth(ctx);

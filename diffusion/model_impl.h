@@ -17,6 +17,8 @@ struct MotionModel::Impl {
   ModelInfo info;
   NormStats stats;
   UNet1D net{nullptr};  // sampling weights (the EMA weights when trained)
+  UNet1D fast_net{nullptr};  // the attached few-step student's, or none
+  std::vector<DenoiseJob*> slow_jobs, fast_jobs;  // Step's split of a batch by network
   NoiseSchedule schedule{2};
   std::vector<double> sqrt_ab, sqrt_1mab;
   torch::Tensor mean, std;  // (1, D, 1)
@@ -30,7 +32,7 @@ struct MotionModel::Impl {
 
   // Derives the schedule, tensors and info fields after config/stats/net are set.
   void Finish(const std::string& version);
-  absl::Status StepBatch(absl::Span<DenoiseJob* const> jobs);
+  absl::Status StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network);
   // Imputes a job's known frames and steers its root channels in its clean prediction
   // `x0` (D rows of `L` floats, normalised).
   void ApplyConstraints(SampleJob* job, float* x0, int L);

@@ -1,6 +1,7 @@
 #include "diffusion/motion_model.h"
 
 #include <dlfcn.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -55,9 +56,18 @@ int64_t WeightsChecksum(torch::nn::Module& net) {
 }
 
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
-// DDIM: `steps` indices spread evenly over [0, start].
+// DDIM: `steps` indices spread evenly over [0, start]. Fast: `steps` evenly spread over
+// (0, start], without DDIM's last step at 0, which a student that lands on the path's end
+// from any point would spend on a nearly clean input (2 steps: 99 then 49).
 std::vector<int> Timesteps(SamplerKind sampler, int start, int steps) {
   std::vector<int> ts;
+  if (sampler == SamplerKind::kFast) {
+    for (int k = 0; k < steps; ++k) {
+      const int t = static_cast<int>(std::lround(static_cast<double>(steps - k) * (start + 1) / steps)) - 1;
+      if (t >= 0 && (ts.empty() || ts.back() != t)) ts.push_back(t);
+    }
+    return ts;
+  }
   if (sampler == SamplerKind::kDdpm || steps >= start + 1) {
     for (int t = start; t >= 0; --t) ts.push_back(t);
     return ts;
@@ -72,6 +82,26 @@ std::vector<int> Timesteps(SamplerKind sampler, int start, int steps) {
 
 // One request's sampling state. Every random draw comes from `gen`, seeded from the
 // request's seed, so a sample depends only on (model, spec), never on its batch mates.
+const char* SamplerName(SamplerKind s) {
+  switch (s) {
+    case SamplerKind::kDdim:
+      return "DDIM";
+    case SamplerKind::kFast:
+      return "FAST";
+    case SamplerKind::kDdpm:
+      break;
+  }
+  return "DDPM";
+}
+
+bool ParseSamplerName(const std::string& name, SamplerKind* out) {
+  if (name == "ddpm") *out = SamplerKind::kDdpm;
+  else if (name == "ddim") *out = SamplerKind::kDdim;
+  else if (name == "fast") *out = SamplerKind::kFast;
+  else return false;
+  return true;
+}
+
 class SampleJob : public DenoiseJob {
  public:
   int total_steps() const override { return static_cast<int>(timesteps.size()); }
@@ -236,6 +266,7 @@ absl::Status MotionModel::Save(const std::string& path) const {
     impl_->net->save(weights);
     ar.write("model", weights);
     ar.write("weights_checksum", c10::IValue(WeightsChecksum(*impl_->net)));
+    if (!impl_->info.distilled_from.empty()) ar.write("distilled_from", c10::IValue(impl_->info.distilled_from));
     if (impl_->info.walk_speed_measured)
       ar.write("walk_speed", torch::tensor(impl_->info.walk_speed, torch::kFloat64));
     ar.save_to(path);
@@ -309,6 +340,7 @@ absl::StatusOr<std::unique_ptr<MotionModel>> MotionModel::Load(const std::string
     impl->net->eval();
     if (!ar.try_read("weights_checksum", v) || !v.isInt() || v.toInt() != WeightsChecksum(*impl->net))
       return absl::InvalidArgumentError(absl::StrCat("'", path, "' is corrupt: weights checksum mismatch"));
+    if (ar.try_read("distilled_from", v) && v.isString()) impl->info.distilled_from = v.toStringRef();
     // Optional (older files measure at serving start instead, CalibrateWalkSpeeds).
     torch::Tensor t;
     if (ar.try_read("walk_speed", t)) {
@@ -347,8 +379,10 @@ absl::Status ValidateCommon(const ModelInfo& info, int style, float guidance, Sa
   const float max_guidance = info.sampling.max_guidance;
   if (!std::isfinite(guidance) || guidance < 0 || guidance > max_guidance)
     return absl::InvalidArgumentError(absl::StrCat("guidance: must be finite in [0, ", max_guidance, "], got ", guidance));
-  if (sampler != SamplerKind::kDdpm && sampler != SamplerKind::kDdim)
+  if (sampler != SamplerKind::kDdpm && sampler != SamplerKind::kDdim && sampler != SamplerKind::kFast)
     return absl::InvalidArgumentError("sampler: unknown sampler");
+  if (sampler == SamplerKind::kFast && !info.HasFastSampler())
+    return absl::InvalidArgumentError("sampler: this model has no few-step student attached (use DDIM or DDPM)");
   return absl::OkStatus();
 }
 
@@ -367,6 +401,11 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
     if (steps != 0 && steps != T)
       return absl::InvalidArgumentError(absl::StrCat("steps: DDPM runs all ", T, " steps; got ", steps, " (use DDIM for fewer)"));
     steps = T;
+  } else if (s.sampler == SamplerKind::kFast) {
+    const int max = info.sampling.max_fast_steps;
+    if (steps == 0) steps = std::min(info.sampling.default_fast_steps, max);
+    if (steps < 1 || steps > max)
+      return absl::InvalidArgumentError(absl::StrCat("steps: the few-step sampler needs 1 to ", max, ", got ", steps));
   } else {
     if (steps == 0) steps = info.DefaultDdimSteps();
     if (steps < 1 || steps > T) return absl::InvalidArgumentError(absl::StrCat("steps: DDIM needs 1 to ", T, ", got ", steps));
@@ -618,8 +657,12 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   job->style = s.style;
   job->guidance = s.guidance;
   job->sampler = s.sampler;
-  job->timesteps =
-      Timesteps(s.sampler, start, std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength))));
+  // DDIM keeps its step density over the shorter path; the student's few steps are already
+  // the least it needs from any start.
+  const int steps = s.sampler == SamplerKind::kFast
+                        ? std::min(info.sampling.default_fast_steps, info.sampling.max_fast_steps)
+                        : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
+  job->timesteps = Timesteps(s.sampler, start, steps);
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   // The features are relative to the start, so placing the result is choosing where
@@ -645,7 +688,18 @@ absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
   if (jobs.empty()) return absl::OkStatus();
   try {
     c10::InferenceMode guard;
-    return impl_->StepBatch(jobs);
+    // One forward per network: the student's jobs cannot share the teacher's pass.
+    Impl& m = *impl_;
+    m.slow_jobs.clear();
+    m.fast_jobs.clear();
+    for (DenoiseJob* j : jobs)
+      (static_cast<SampleJob*>(j)->sampler == SamplerKind::kFast ? m.fast_jobs : m.slow_jobs).push_back(j);
+    if (!m.slow_jobs.empty()) RETURN_IF_ERROR(m.StepBatch(m.slow_jobs, m.net));
+    if (!m.fast_jobs.empty()) {
+      if (!m.fast_net) return absl::InternalError("a few-step job without a student network");
+      RETURN_IF_ERROR(m.StepBatch(m.fast_jobs, m.fast_net));
+    }
+    return absl::OkStatus();
   } catch (const std::exception& e) {
     std::string what = e.what();
     return absl::InternalError(absl::StrCat("denoising pass failed: ", what.substr(0, what.find('\n'))));
@@ -709,7 +763,7 @@ void MotionModel::Impl::ApplyConstraints(SampleJob* job, float* x0, int L) {
   }
 }
 
-absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
+absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network) {
   const int D = config.feature_dim;
   const int n = static_cast<int>(jobs.size());
   int rows = n, lmax = 0;
@@ -799,7 +853,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs) {
       }
     }
   }
-  auto out = net->forward(x, ts, cs, ss, mask, weights);
+  auto out = network->forward(x, ts, cs, ss, mask, weights);
 
   x0.copy_(out.narrow(0, 0, n));
   // Guidance in x0 space equals guidance in eps space (the map between them is affine):
@@ -894,6 +948,43 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const D
   out.step = job.done_steps;
   out.total_steps = job.total_steps();
   return out;
+}
+
+absl::Status MotionModel::AttachStudent(std::unique_ptr<MotionModel> student) {
+  if (!student) return absl::InvalidArgumentError("student: none given");
+  const Impl& a = *impl_;
+  const Impl& b = *student->impl_;
+  const ModelConfig &ca = a.config, &cb = b.config;
+  std::vector<std::string> differs;
+  if (ca.feature_dim != cb.feature_dim || ca.base_channels != cb.base_channels ||
+      ca.blocks_per_level != cb.blocks_per_level || ca.embed_dim != cb.embed_dim ||
+      ca.diffusion_steps != cb.diffusion_steps)
+    differs.push_back("architecture");
+  if (a.info.contents != b.info.contents || a.info.styles != b.info.styles) differs.push_back("contents or styles");
+  if (a.stats.mean != b.stats.mean || a.stats.std != b.stats.std) differs.push_back("feature normalisation");
+  if (WriteBvhHierarchy(a.info.skeleton) != WriteBvhHierarchy(b.info.skeleton)) differs.push_back("skeleton");
+  if (!differs.empty())
+    return absl::InvalidArgumentError(absl::StrCat("student ", b.info.version, " does not fit model ", a.info.version,
+                                                   ": its ", absl::StrJoin(differs, ", "), " differ"));
+  impl_->fast_net = student->impl_->net;
+  impl_->info.student_version = b.info.version;
+  return absl::OkStatus();
+}
+
+absl::Status MotionModel::AttachStudentFile(const std::string& path) {
+  absl::StatusOr<std::unique_ptr<MotionModel>> student = Load(path);
+  if (!student.ok())
+    return absl::Status(student.status().code(), absl::StrCat("the few-step student: ", student.status().message()));
+  return AttachStudent(std::move(student).value());
+}
+
+std::string ResolveStudentPath(const std::string& flag, const std::string& model_path) {
+  if (flag == "none") return "";
+  if (flag != "auto") return flag;
+  const size_t slash = model_path.rfind('/');
+  const std::string path =
+      absl::StrCat(slash == std::string::npos ? "" : model_path.substr(0, slash + 1), "walkgen-fast.pt");
+  return access(path.c_str(), R_OK) == 0 ? path : "";
 }
 
 absl::StatusOr<GeneratedMotion> MotionModel::Generate(const SampleSpec& spec) {

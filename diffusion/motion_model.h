@@ -27,7 +27,13 @@
 
 namespace walkgen {
 
-enum class SamplerKind { kDdpm, kDdim };
+// kFast: the distilled few-step student (issue 12), for a model with one attached
+// (MotionModel::AttachStudent): DDIM-style steps (1 to SamplingLimits::max_fast_steps) of a
+// network trained to give, from any point of a DDIM path, that path's end.
+enum class SamplerKind { kDdpm, kDdim, kFast };
+const char* SamplerName(SamplerKind s);  // "DDPM", "DDIM", "FAST"
+// "ddpm", "ddim" or "fast" (the tools' spelling); false for anything else.
+bool ParseSamplerName(const std::string& name, SamplerKind* out);
 
 class SampleJob;  // motion_model.cc
 
@@ -51,12 +57,17 @@ using StyleMix = std::vector<std::pair<int, float>>;
 struct SamplingLimits {
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
+  int default_fast_steps = 2;   // the few-step student's steps when a request leaves them at 0
+  int max_fast_steps = 8;
 };
 
 struct ModelInfo {
   SamplingLimits sampling;
   // DDIM steps for a request that leaves them at 0.
   int DefaultDdimSteps() const { return std::min(sampling.default_ddim_steps, diffusion_steps); }
+  // The attached few-step student's version ("" without one: SamplerKind::kFast is refused).
+  std::string student_version;
+  bool HasFastSampler() const { return !student_version.empty(); }
   std::vector<std::string> contents;
   std::vector<std::string> styles;
   Skeleton skeleton;
@@ -66,6 +77,9 @@ struct ModelInfo {
   int max_frames = 600;
   int diffusion_steps = 100;  // T; DDPM runs all T, DDIM 1..T
   std::string version;        // "walkgen-v1-<FNV-1a of the file, 8 hex digits>"
+  // A distilled few-step student (issue 12): its teacher's version and sampler, e.g.
+  // "walkgen-v1-d30a6652 ddim-20"; empty for a model trained on the data.
+  std::string distilled_from;
   int64_t parameters = 0;
   // Steering limits: the most history frames a request may carry, the most waypoints, and
   // the fastest a path may ask the walk to go (a brisk walk is ~180 cm/s, a run starts ~250).
@@ -154,6 +168,10 @@ void SetComputeThreads(int threads);
 int BlasThreads();
 bool SetBlasThreads(int threads);
 
+// The few-step student a --fast_model flag names: "none" -> "", "auto" -> walkgen-fast.pt in
+// the model file's folder when it exists (else ""), anything else as given.
+std::string ResolveStudentPath(const std::string& flag, const std::string& model_path);
+
 class MotionModel : public DenoiseEngine {
  public:
   // Errors: NotFound (no file), InvalidArgument naming what is wrong for a truncated,
@@ -218,6 +236,13 @@ class MotionModel : public DenoiseEngine {
   // Sets ModelInfo::walk_speed (contents x styles, cm/frame, all finite and positive), e.g.
   // measured on the training clips; Save() stores it. Not while the model serves.
   absl::Status SetWalkSpeeds(std::vector<double> speeds);
+
+  // Attaches a distilled few-step student (a model file written by walkgen-train --teacher)
+  // for SamplerKind::kFast. InvalidArgument unless it has this model's architecture,
+  // normalisation, labels and skeleton. Not while the model serves.
+  absl::Status AttachStudent(std::unique_ptr<MotionModel> student);
+  // Loads the student file and attaches it; errors say it was the student that failed.
+  absl::Status AttachStudentFile(const std::string& path);
 
   struct Impl;  // public so the trainer (same library) can reach the network
 

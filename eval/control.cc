@@ -158,6 +158,7 @@ absl::StatusOr<std::string> RunControlEvaluation(const ControlEvalOptions& o) {
   };
   const absl::Time t0 = absl::Now();
   ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::Load(o.model_path));
+  if (!o.student_path.empty()) RETURN_IF_ERROR(model->AttachStudentFile(o.student_path));
   RETURN_IF_ERROR(model->CalibrateWalkSpeeds());
   const ModelInfo& info = model->info();
   ASSIGN_OR_RETURN(std::vector<ClipInfo> index, IndexDataset(o.data_dir));
@@ -379,7 +380,7 @@ absl::StatusOr<std::string> RunControlEvaluation(const ControlEvalOptions& o) {
                         "Model `%s` (%s), %s %d steps, foot locking %s; %d styles with validation clips x %d seeds "
                         "per path, content walk, each walked at the style's own pace (no length given) to the "
                         "path's end. %.0f s on this machine.\n\n",
-                        o.model_path, info.version, o.sampler == SamplerKind::kDdim ? "DDIM" : "DDPM", o.steps,
+                        o.model_path, info.version, SamplerName(o.sampler), o.steps,
                         o.decode.lock_feet ? "on" : "off", styles.size(), o.seeds, absl::ToDoubleSeconds(absl::Now() - t0));
   absl::StrAppend(&r, "| path | Hips from path, mean (cm) | max (cm) | end from last waypoint, mean / max (cm) | "
                       "style acc. | content walk |\n|---|---|---|---|---|---|\n");

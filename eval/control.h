@@ -26,6 +26,7 @@ namespace walkgen::eval {
 struct ControlEvalOptions {
   std::string data_dir;
   std::string model_path;
+  std::string student_path;  // the few-step student for SamplerKind::kFast ("" for none)
   std::string classifier_path = "runs/classifier.pt";  // trained (and saved) when missing
   ClassifierOptions classifier;
   SamplerKind sampler = SamplerKind::kDdim;

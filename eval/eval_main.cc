@@ -22,7 +22,9 @@ ABSL_FLAG(bool, retrain, false, "retrain the classifier even if --classifier exi
 ABSL_FLAG(int, classifier_steps, 1500, "classifier training steps");
 ABSL_FLAG(int, classifier_batch, 32, "classifier training batch");
 ABSL_FLAG(int, n, 10, "samples per (content, style) condition");
-ABSL_FLAG(std::string, sampler, "ddpm", "ddpm or ddim, or a comma list (one report column each)");
+ABSL_FLAG(std::string, sampler, "ddpm", "ddpm, ddim or fast, or a comma list (one report column each)");
+ABSL_FLAG(std::string, fast_model, "auto",
+          "few-step student for --sampler fast: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(std::string, steps, "0", "denoising steps per sampler, comma list matching --sampler (0: default)");
 ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale");
 ABSL_FLAG(int, frames, 120, "frames per generated sample (and per real validation window)");
@@ -43,7 +45,7 @@ ABSL_FLAG(bool, transfer, false, "also evaluate style transfer on validation cli
 ABSL_FLAG(int, transfer_clips, 20, "validation clips used for style transfer");
 ABSL_FLAG(std::string, strengths, "0.3,0.5,0.7,1.0", "style-transfer strengths");
 ABSL_FLAG(std::string, transfer_sampler, "ddim",
-          "sampler for style transfer: ddim (round(20 x strength) steps) or ddpm (round(100 x strength))");
+          "sampler for style transfer: ddim (round(20 x strength) steps), ddpm (round(100 x strength)) or fast");
 ABSL_FLAG(int, transfer_seeds, 2, "seeds per style transfer (2+: the report gives the spread between them)");
 ABSL_FLAG(double, transfer_guidance, walkgen::TransferSpec{}.guidance,
           "guidance for style transfer (default: the service's default for Transfer)");
@@ -59,12 +61,6 @@ int Fail(const std::string& msg) {
   return 1;
 }
 
-bool ParseSampler(const std::string& s, walkgen::SamplerKind* out) {
-  if (s == "ddpm") *out = walkgen::SamplerKind::kDdpm;
-  else if (s == "ddim") *out = walkgen::SamplerKind::kDdim;
-  else return false;
-  return true;
-}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -76,6 +72,7 @@ int main(int argc, char** argv) {
   walkgen::eval::EvalOptions o;
   o.data_dir = absl::GetFlag(FLAGS_data);
   o.model_path = absl::GetFlag(FLAGS_model);
+  o.student_path = walkgen::ResolveStudentPath(absl::GetFlag(FLAGS_fast_model), o.model_path);
   o.classifier_path = absl::GetFlag(FLAGS_classifier);
   o.retrain_classifier = absl::GetFlag(FLAGS_retrain);
   o.classifier.steps = absl::GetFlag(FLAGS_classifier_steps);
@@ -107,13 +104,13 @@ int main(int argc, char** argv) {
   o.samplers.clear();
   for (size_t i = 0; i < samplers.size(); ++i) {
     walkgen::eval::SamplerSetting s;
-    if (!ParseSampler(samplers[i], &s.sampler)) return Fail("--sampler: '" + samplers[i] + "' is not ddpm or ddim");
+    if (!walkgen::ParseSamplerName(samplers[i], &s.sampler)) return Fail("--sampler: '" + samplers[i] + "' is not ddpm, ddim or fast");
     const std::string& st = steps.size() == 1 ? steps[0] : steps[i];
     if (!absl::SimpleAtoi(st, &s.steps) || s.steps < 0) return Fail("--steps: '" + st + "' is not a step count");
     o.samplers.push_back(s);
   }
-  if (!ParseSampler(absl::GetFlag(FLAGS_transfer_sampler), &o.transfer_sampler))
-    return Fail("--transfer_sampler: must be ddpm or ddim");
+  if (!walkgen::ParseSamplerName(absl::GetFlag(FLAGS_transfer_sampler), &o.transfer_sampler))
+    return Fail("--transfer_sampler: must be ddpm, ddim or fast");
   o.strengths.clear();
   for (absl::string_view s : absl::StrSplit(absl::GetFlag(FLAGS_strengths), ',')) {
     float v;
@@ -130,6 +127,7 @@ int main(int argc, char** argv) {
     walkgen::eval::ControlEvalOptions c;
     c.data_dir = o.data_dir;
     c.model_path = o.model_path;
+    c.student_path = o.student_path;
     c.classifier_path = o.classifier_path;
     c.classifier = o.classifier;
     c.sampler = o.samplers[0].sampler;

@@ -310,6 +310,7 @@ class Evaluation {
 // data loading.
 absl::Status Evaluation::LoadModel() {
   ASSIGN_OR_RETURN(model_, MotionModel::Load(o_.model_path));
+  if (!o_.student_path.empty()) RETURN_IF_ERROR(model_->AttachStudentFile(o_.student_path));
   const ModelInfo& info = model_->info();
   if (o_.frames < info.min_frames || o_.frames > info.max_frames)
     return absl::InvalidArgumentError(
@@ -318,6 +319,11 @@ absl::Status Evaluation::LoadModel() {
     if (s.sampler == SamplerKind::kDdpm && s.steps != 0 && s.steps != info.diffusion_steps)
       return absl::InvalidArgumentError(
           absl::StrCat("steps: DDPM runs all ", info.diffusion_steps, " steps; got ", s.steps, " (use DDIM for fewer)"));
+    if (s.sampler == SamplerKind::kFast && !info.HasFastSampler())
+      return absl::InvalidArgumentError("sampler: fast needs a few-step student (--fast_model)");
+    if (s.sampler == SamplerKind::kFast && (s.steps < 0 || s.steps > info.sampling.max_fast_steps))
+      return absl::InvalidArgumentError(
+          absl::StrCat("steps: the few-step sampler needs 1 to ", info.sampling.max_fast_steps, ", got ", s.steps));
     if (s.sampler == SamplerKind::kDdim && (s.steps < 0 || s.steps > info.diffusion_steps))
       return absl::InvalidArgumentError(absl::StrCat("steps: DDIM needs 1 to ", info.diffusion_steps, ", got ", s.steps));
   }
@@ -695,7 +701,7 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
   std::string md;
   absl::StrAppend(&md, "\n## Style transfer (", clips, " validation clips x every other validation style x ",
                   o_.transfer_seeds, o_.transfer_seeds == 1 ? " seed, " : " seeds, ",
-                  o_.transfer_sampler == SamplerKind::kDdpm ? "DDPM" : "DDIM",
+                  SamplerName(o_.transfer_sampler),
                   absl::StrFormat(", guidance %.2f)\n\n", o_.transfer_guidance));
   if (o_.transfer_seeds > 1)
     absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o_.transfer_seeds,
@@ -785,6 +791,7 @@ absl::StatusOr<std::string> Evaluation::Run() {
 
 std::string SamplerLabel(const SamplerSetting& s, int diffusion_steps) {
   if (s.sampler == SamplerKind::kDdpm) return absl::StrCat("ddpm-", diffusion_steps);
+  if (s.sampler == SamplerKind::kFast) return absl::StrCat("fast-", s.steps > 0 ? s.steps : SamplingLimits{}.default_fast_steps);
   return absl::StrCat("ddim-", s.steps > 0 ? s.steps : std::min(SamplingLimits{}.default_ddim_steps, diffusion_steps));
 }
 

@@ -29,6 +29,7 @@ struct SamplerSetting {
 struct EvalOptions {
   std::string data_dir;
   std::string model_path;
+  std::string student_path;  // the few-step student for SamplerKind::kFast ("" for none)
   std::string classifier_path = "runs/classifier.pt";
   bool retrain_classifier = false;  // also retrained when the file is missing or does not fit the data
   ClassifierOptions classifier;

@@ -24,7 +24,7 @@ walkgen_component(walkgen_service server)
 target_link_libraries(walkgen_service
   PUBLIC walkgen::proto walkgen::diffusion walkgen::batching walkgen::motion walkgen::metrics
          gRPC::grpc++ absl::status absl::statusor absl::synchronization absl::time
-  PRIVATE walkgen::base gRPC::grpc++_reflection spdlog::spdlog absl::strings absl::str_format)
+  PRIVATE walkgen::base walkgen::formats gRPC::grpc++_reflection spdlog::spdlog absl::strings absl::str_format)
 
 add_executable(walkgen-server main.cc)
 walkgen_component(walkgen-server server)

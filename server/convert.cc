@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "formats/gltf.h"
 #include "motion/bvh.h"
 #include "base/status_macros.h"
 #include "base/text.h"
@@ -77,6 +78,14 @@ absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const Mode
                                               " (use 0 for the default, or DDIM for fewer steps)"));
     return T;
   }
+  if (sampler == SamplerKind::kFast) {
+    if (!info.HasFastSampler())
+      return FieldError("sampler", "SAMPLER_FAST: this server has no few-step student (Catalog.fast_sampler is empty)");
+    const uint32_t max = static_cast<uint32_t>(info.sampling.max_fast_steps);
+    if (steps == 0) return std::min(info.sampling.default_fast_steps, info.sampling.max_fast_steps);
+    if (steps > max) return FieldError("steps", absl::StrCat("SAMPLER_FAST needs 1 to ", max, " steps, got ", steps));
+    return static_cast<int>(steps);
+  }
   if (steps == 0) return info.DefaultDdimSteps();
   if (steps > static_cast<uint32_t>(T))
     return FieldError("steps", absl::StrCat("DDIM needs 1 to ", T, " steps, got ", steps));
@@ -88,6 +97,7 @@ PoseOptions ToOptions(const v1::PoseFormat& f) {
   o.include_bvh = f.include_bvh();
   o.include_joint_positions = f.include_joint_positions();
   o.raw_feet = f.raw_feet();
+  o.include_glb = f.include_glb();
   return o;
 }
 
@@ -136,14 +146,24 @@ absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler) {
       return SamplerKind::kDdpm;
     case v1::SAMPLER_DDIM:
       return SamplerKind::kDdim;
+    case v1::SAMPLER_FAST:
+      return SamplerKind::kFast;
     default:
       return FieldError("sampler", absl::StrCat("unknown sampler ", static_cast<int>(sampler),
-                                                " (SAMPLER_DDPM = 1, SAMPLER_DDIM = 2)"));
+                                                " (SAMPLER_DDPM = 1, SAMPLER_DDIM = 2, SAMPLER_FAST = 3)"));
   }
 }
 
 v1::Sampler ToProto(SamplerKind sampler) {
-  return sampler == SamplerKind::kDdim ? v1::SAMPLER_DDIM : v1::SAMPLER_DDPM;
+  switch (sampler) {
+    case SamplerKind::kDdim:
+      return v1::SAMPLER_DDIM;
+    case SamplerKind::kFast:
+      return v1::SAMPLER_FAST;
+    case SamplerKind::kDdpm:
+      break;
+  }
+  return v1::SAMPLER_DDPM;
 }
 
 namespace {
@@ -322,6 +342,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
     s.strength = r.strength();
   }  // else TransferSpec's default
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
+  RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kTransferDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
@@ -456,6 +477,16 @@ v1::Final MakeFinal(const GeneratedMotion& gm, const ModelInfo& info, const Pose
   return f;
 }
 
+absl::Status AddGlb(const GeneratedMotion& gm, const ModelInfo& info, v1::Final* final) {
+  BvhClip clip;
+  clip.skeleton = info.skeleton;
+  clip.motion = gm.motion;
+  absl::StatusOr<std::string> glb = formats::ClipToGlb(clip);
+  if (!glb.ok()) return absl::InternalError(absl::StrCat("glb: ", glb.status().message()));
+  final->set_glb(*std::move(glb));
+  return absl::OkStatus();
+}
+
 v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   v1::Catalog c;
   for (size_t i = 0; i < info.contents.size(); ++i) {
@@ -483,11 +514,14 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_bvh_bytes(limits.max_bvh_bytes);
   l->set_max_guidance(info.sampling.max_guidance);
   l->set_default_ddim_steps(info.DefaultDdimSteps());
+  l->set_default_fast_steps(info.sampling.default_fast_steps);
+  l->set_max_fast_steps(info.sampling.max_fast_steps);
   l->set_max_history_frames(info.max_history_frames);
   l->set_max_waypoints(info.max_waypoints);
   l->set_max_path_speed(static_cast<float>(info.max_path_speed));
   l->set_max_style_mix(static_cast<uint32_t>(info.styles.size()));
   c.set_model_version(info.version);
+  c.set_fast_sampler(info.student_version);
   return c;
 }
 

@@ -28,6 +28,7 @@ struct PoseOptions {
   bool include_bvh = false;
   bool include_joint_positions = false;
   bool raw_feet = false;  // decode without foot locking
+  bool include_glb = false;
 };
 
 struct ResolvedSynthesize {
@@ -81,6 +82,9 @@ void AppendPoses(const GeneratedMotion& motion, const ModelInfo& info, bool incl
                  google::protobuf::RepeatedPtrField<v1::Pose>* out);
 v1::Preview MakePreview(const GeneratedMotion& motion, const ModelInfo& info, const PoseOptions& format);
 v1::Final MakeFinal(const GeneratedMotion& motion, const ModelInfo& info, const PoseOptions& format);
+// Final.glb for format.include_glb: the motion on the model skeleton as binary glTF. INTERNAL
+// if the writer refuses it (a decoded motion is finite, so this is a bug, not bad input).
+absl::Status AddGlb(const GeneratedMotion& motion, const ModelInfo& info, v1::Final* final);
 
 v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits);
 

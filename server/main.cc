@@ -26,6 +26,9 @@
 
 ABSL_FLAG(std::string, listen, "0.0.0.0:50051", "gRPC listen address (host:port; port 0 picks one)");
 ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file (the shipped model by default)");
+ABSL_FLAG(std::string, fast_model, "auto",
+          "few-step student for SAMPLER_FAST: a file, \"auto\" (walkgen-fast.pt next to --model, if there) "
+          "or \"none\"");
 ABSL_FLAG(int, metrics_port, 9090, "Prometheus /metrics and /healthz HTTP port; -1 disables, 0 picks one");
 ABSL_FLAG(std::string, metrics_host, "0.0.0.0",
           "IPv4 address the metrics endpoint binds (127.0.0.1 keeps it off the network; 0.0.0.0 for a scraper "
@@ -116,6 +119,7 @@ int main(int argc, char** argv) {
   walkgen::ServerOptions options;
   options.listen = absl::GetFlag(FLAGS_listen);
   options.model_path = absl::GetFlag(FLAGS_model);
+  options.student_path = walkgen::ResolveStudentPath(absl::GetFlag(FLAGS_fast_model), options.model_path);
   options.metrics_port = absl::GetFlag(FLAGS_metrics_port);
   options.batching.max_batch = absl::GetFlag(FLAGS_max_batch);
   options.batching.max_queue = absl::GetFlag(FLAGS_max_queue);

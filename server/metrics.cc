@@ -121,6 +121,12 @@ struct ServerMetrics::Impl {
                                 .Help("Wall time of one denoiser pass.")
                                 .Register(registry)
                                 .Add({}, LatencyBounds());
+  Histogram& pass_callbacks = prometheus::BuildHistogram()
+                                  .Name("walkgen_pass_callbacks_seconds")
+                                  .Help("Wall time after a pass spent decoding and encoding its previews and finals "
+                                        "(on the scheduler thread: no pass runs meanwhile).")
+                                  .Register(registry)
+                                  .Add({}, LatencyBounds());
   Family<Histogram>& request_latency = prometheus::BuildHistogram()
                                            .Name("walkgen_request_latency_seconds")
                                            .Help("Call start to final message, OK calls, by RPC.")
@@ -175,6 +181,8 @@ void ServerMetrics::ObservePass(int batch_size, absl::Duration latency) {
   impl_->batch_size.Observe(batch_size);
   impl_->pass_latency.Observe(absl::ToDoubleSeconds(latency));
 }
+
+void ServerMetrics::ObservePassCallbacks(absl::Duration d) { impl_->pass_callbacks.Observe(absl::ToDoubleSeconds(d)); }
 
 void ServerMetrics::CountFramesGenerated(int frames) {
   if (frames > 0) impl_->frames.Increment(frames);  // a counter never goes down

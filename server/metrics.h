@@ -61,6 +61,7 @@ class ServerMetrics {
   void CountError(absl::string_view rpc, absl::string_view code);
   void ObserveRequestLatency(absl::string_view rpc, absl::Duration latency);
   void ObservePass(int batch_size, absl::Duration latency);
+  void ObservePassCallbacks(absl::Duration d);  // a pass's decoding/encoding time
   void CountFramesGenerated(int frames);
   // A preview not sent because the client had not read the previous one.
   void CountPreviewDropped(absl::string_view rpc);

@@ -70,6 +70,11 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
     if (!model.ok()) return model.status();
     s->model_ = std::move(model).value();
   }
+  if (!options.student_path.empty()) {
+    RETURN_IF_ERROR(s->model_->AttachStudentFile(options.student_path));
+    spdlog::info("few-step student {} attached ({} steps by default)", s->model_->info().student_version,
+                 s->model_->info().sampling.default_fast_steps);
+  }
   SetComputeThreads(options.threads);
   // Before any call: path requests without a length need the styles' paces, and the
   // calibration runs the denoiser on this thread (the scheduler does not exist yet).
@@ -95,6 +100,10 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   batching.on_pass = [metrics, user = options.batching.on_pass](const PassStats& p) {
     metrics->ObservePass(p.batch_size, p.latency);
     if (user) user(p);
+  };
+  batching.on_callbacks = [metrics, user = options.batching.on_callbacks](absl::Duration d) {
+    metrics->ObservePassCallbacks(d);
+    if (user) user(d);
   };
   ASSIGN_OR_RETURN(s->scheduler_, BatchScheduler::Create(batching, s->model_.get()));
   BatchScheduler* scheduler = s->scheduler_.get();

@@ -38,6 +38,9 @@ struct ServerOptions {
   std::string listen = "0.0.0.0:50051";  // host:port; port 0 picks a free one (see port())
   std::string model_path = "models/walkgen.pt";
   std::shared_ptr<MotionModel> model;  // if set, used instead of loading model_path
+  // The few-step student for SAMPLER_FAST (walkgen-train --teacher), attached to the model
+  // at start; "" for none (fast requests are then INVALID_ARGUMENT naming the sampler).
+  std::string student_path;
   BatchScheduler::Options batching;    // on_pass, if set, is called after the metrics hook
   int threads = 2;                     // LibTorch intra-op threads (process-wide, set once)
   int metrics_port = -1;               // -1: no metrics endpoint; 0: ephemeral

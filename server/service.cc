@@ -25,7 +25,7 @@ absl::Time DeadlineOf(const grpc::CallbackServerContext* context) {
   return absl::FromChrono(deadline);
 }
 
-const char* SamplerName(SamplerKind s) { return s == SamplerKind::kDdim ? "DDIM" : "DDPM"; }
+
 
 MotionModel::DecodeOptions DecodeFor(const PoseOptions& format) {
   MotionModel::DecodeOptions o;
@@ -100,6 +100,9 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
     if (!motion.ok()) return FailInternal(motion.status());
     v1::SynthesizeResponse response;
     *response.mutable_final() = MakeFinal(*motion, setup_.model->info(), format_);
+    if (format_.include_glb)
+      if (absl::Status st = AddGlb(*motion, setup_.model->info(), response.mutable_final()); !st.ok())
+        return FailInternal(st);
     frames_ = motion->motion.num_frames;
     Enqueue(std::move(response), grpc::Status::OK);
   }

@@ -17,7 +17,9 @@ ABSL_FLAG(std::string, content, "walk", "content name or id (omit with --input t
 ABSL_FLAG(std::string, style, "normal", "style name or id");
 ABSL_FLAG(int, frames, 120, "length in frames (30 fps)");
 ABSL_FLAG(uint64_t, seed, 0, "random seed");
-ABSL_FLAG(std::string, sampler, "ddpm", "ddpm or ddim");
+ABSL_FLAG(std::string, sampler, "ddpm", "ddpm, ddim or fast (the few-step student)");
+ABSL_FLAG(std::string, fast_model, "auto",
+          "few-step student for --sampler fast: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(int, steps, 0, "denoising steps (0: the sampler's default)");
 ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale (with --input, 3 unless given)");
 ABSL_FLAG(std::string, input, "", "BVH to restyle (style transfer) instead of sampling");
@@ -47,12 +49,15 @@ int main(int argc, char** argv) {
   walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));
   absl::StatusOr<std::unique_ptr<walkgen::MotionModel>> model = walkgen::MotionModel::Load(absl::GetFlag(FLAGS_model));
   if (!model.ok()) return Fail(std::string(model.status().message()));
+  if (const std::string student = walkgen::ResolveStudentPath(absl::GetFlag(FLAGS_fast_model), absl::GetFlag(FLAGS_model));
+      !student.empty())
+    if (absl::Status st = (*model)->AttachStudentFile(student); !st.ok()) return Fail(std::string(st.message()));
   const walkgen::ModelInfo& info = (*model)->info();
   const int style = Resolve(info.styles, absl::GetFlag(FLAGS_style));
   if (style < 0) return Fail("--style: unknown style '" + absl::GetFlag(FLAGS_style) + "'");
-  const std::string sampler_name = absl::GetFlag(FLAGS_sampler);
-  if (sampler_name != "ddpm" && sampler_name != "ddim") return Fail("--sampler: must be ddpm or ddim");
-  const auto sampler = sampler_name == "ddim" ? walkgen::SamplerKind::kDdim : walkgen::SamplerKind::kDdpm;
+  walkgen::SamplerKind sampler;
+  if (!walkgen::ParseSamplerName(absl::GetFlag(FLAGS_sampler), &sampler))
+    return Fail("--sampler: must be ddpm, ddim or fast");
 
   // Whether a flag was on the command line, where its default alone cannot tell.
   auto given = [&](const std::string& flag) {

@@ -751,6 +751,34 @@ TEST_F(SchedulerTest, ReportsPassStats) {
   for (const auto& stat : s) EXPECT_GE(stat.latency, absl::ZeroDuration());
 }
 
+// The sinks' time (decoding, in the server) is reported once per pass, after the sinks ran:
+// a sink that takes 20 ms shows up in its pass and not in the others.
+TEST_F(SchedulerTest, ReportsTheSinkCallbacksTimeOfEveryPass) {
+  struct SlowSink : RequestSink {
+    void OnPreview(const DenoiseJob&) override {}
+    void OnFinal(const DenoiseJob&) override { absl::SleepFor(absl::Milliseconds(20)); }
+    void OnError(const absl::Status&) override {}
+  };
+  absl::Mutex mu;
+  std::vector<absl::Duration> callbacks;
+  options_.on_callbacks = [&](absl::Duration d) {
+    absl::MutexLock lock(&mu);
+    callbacks.push_back(d);
+  };
+  Start();
+  ScheduleRequest request;
+  request.job = std::make_unique<FakeJob>(1, 3, std::make_shared<JobLog>());
+  request.sink = std::make_shared<SlowSink>();
+  request.cancelled = std::make_shared<std::atomic<bool>>(false);
+  ASSERT_OK(scheduler_->Submit(std::move(request)));
+  scheduler_->Shutdown();
+  absl::MutexLock lock(&mu);
+  ASSERT_EQ(callbacks.size(), 3u);
+  EXPECT_LT(callbacks[0], absl::Milliseconds(15));
+  EXPECT_LT(callbacks[1], absl::Milliseconds(15));
+  EXPECT_GE(callbacks[2], absl::Milliseconds(20));
+}
+
 TEST_F(SchedulerTest, DestructorDrains) {
   Start();
   std::vector<Client> clients(5);

@@ -42,6 +42,7 @@ TEST(ScrapeTest, ReadPassCounters) {
   EXPECT_DOUBLE_EQ(c->passes, 7);
   EXPECT_DOUBLE_EQ(c->jobs, 42.5);
   EXPECT_DOUBLE_EQ(c->seconds, 0.125);
+  EXPECT_TRUE(std::isnan(c->callback_seconds)) << "a server without the callbacks histogram";
   EXPECT_STATUS(ReadPassCounters("walkgen_batch_size_sum 1\n"), absl::StatusCode::kNotFound,
                 "walkgen_batch_size_count");
 }
@@ -50,6 +51,7 @@ TEST(ScrapeTest, FetchFromTheServersEndpoint) {
   ServerMetrics metrics;
   metrics.ObservePass(4, absl::Milliseconds(20));
   metrics.ObservePass(2, absl::Milliseconds(10));
+  metrics.ObservePassCallbacks(absl::Milliseconds(4));
   MetricsHttpServer::Handlers h;
   h.metrics = [&] { return metrics.Render(); };
   absl::StatusOr<std::unique_ptr<MetricsHttpServer>> server = MetricsHttpServer::Start("127.0.0.1", 0, h);
@@ -61,6 +63,7 @@ TEST(ScrapeTest, FetchFromTheServersEndpoint) {
   EXPECT_DOUBLE_EQ(c->passes, 2);
   EXPECT_DOUBLE_EQ(c->jobs, 6);
   EXPECT_NEAR(c->seconds, 0.030, 1e-9);
+  EXPECT_NEAR(c->callback_seconds, 0.004, 1e-9);
 }
 
 TEST(ScrapeTest, FetchErrors) {

@@ -125,6 +125,105 @@ TEST_F(MotionModelTest, StepCountsFollowTheSampler) {
   EXPECT_EQ((*ddim)->steps_done(), 0);
 }
 
+// A student for the fixture's model: same architecture, skeleton and normalisation, other
+// weights (so its samples differ from the teacher's network's).
+std::unique_ptr<MotionModel> MakeStudent(uint64_t seed) {
+  const Skeleton sk = SyntheticSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  if (!spec.ok()) return nullptr;
+  absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::CreateRandom(TinyConfig(), sk, UnitStats(spec->Dim()), seed);
+  return m.ok() ? std::move(*m) : nullptr;
+}
+
+TEST_F(MotionModelTest, FastSamplerNeedsAStudentAndValidatesSteps) {
+  SampleSpec s = Spec(16, 1);
+  s.sampler = SamplerKind::kFast;
+  s.steps = 0;
+  EXPECT_FALSE(model_->info().HasFastSampler());
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "sampler");
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  EXPECT_TRUE(model_->info().HasFastSampler());
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> job = model_->NewJob(s);
+  ASSERT_OK(job);
+  EXPECT_EQ((*job)->total_steps(), model_->info().sampling.default_fast_steps);
+  for (int steps : {1, 4, model_->info().sampling.max_fast_steps}) {
+    s.steps = steps;
+    job = model_->NewJob(s);
+    ASSERT_OK(job);
+    EXPECT_EQ((*job)->total_steps(), steps);
+  }
+  s.steps = model_->info().sampling.max_fast_steps + 1;
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "steps");
+}
+
+TEST_F(MotionModelTest, AStudentOfAnotherModelIsRefusedNamingTheDifference) {
+  EXPECT_STATUS(model_->AttachStudent(nullptr), absl::StatusCode::kInvalidArgument, "student");
+  const Skeleton sk = SyntheticSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  ModelConfig wider = TinyConfig();
+  wider.base_channels = 32;
+  absl::StatusOr<std::unique_ptr<MotionModel>> other = MotionModel::CreateRandom(wider, sk, UnitStats(spec->Dim()), 1);
+  ASSERT_OK(other);
+  EXPECT_STATUS(model_->AttachStudent(std::move(*other)), absl::StatusCode::kInvalidArgument, "architecture");
+  NormStats shifted = UnitStats(spec->Dim());
+  shifted.mean[0] = 90.0f;
+  other = MotionModel::CreateRandom(TinyConfig(), sk, shifted, 1);
+  ASSERT_OK(other);
+  EXPECT_STATUS(model_->AttachStudent(std::move(*other)), absl::StatusCode::kInvalidArgument, "normalisation");
+  EXPECT_FALSE(model_->info().HasFastSampler());
+  EXPECT_STATUS(model_->AttachStudentFile(::testing::TempDir() + "/no-student.pt"), absl::StatusCode::kNotFound,
+                "few-step student");
+}
+
+// The student's jobs run through the student's network, the others through the model's,
+// even in one pass: each job's result is what it would be alone.
+TEST_F(MotionModelTest, FastAndDdimJobsShareAPassWithoutMixingNetworks) {
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  SampleSpec fast = Spec(40, 5);
+  fast.sampler = SamplerKind::kFast;
+  fast.steps = 2;
+  SampleSpec ddim = Spec(40, 5);
+  ddim.steps = 2;
+  absl::StatusOr<GeneratedMotion> fast_alone = model_->Generate(fast);
+  absl::StatusOr<GeneratedMotion> ddim_alone = model_->Generate(ddim);
+  ASSERT_OK(fast_alone);
+  ASSERT_OK(ddim_alone);
+  // Same seed, same step count: only the network (and the fast sampler's steps, 99 and 49
+  // against DDIM's 99 and 0) differ.
+  EXPECT_GT(MaxTranslationDiff(*fast_alone, *ddim_alone), 1e-2);
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  for (const SampleSpec& s : {fast, ddim}) {
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
+    ASSERT_OK(j);
+    jobs.push_back(std::move(*j));
+  }
+  RunTogether({jobs[0].get(), jobs[1].get()});
+  absl::StatusOr<GeneratedMotion> fast_batched = model_->Decode(*jobs[0]);
+  absl::StatusOr<GeneratedMotion> ddim_batched = model_->Decode(*jobs[1]);
+  ASSERT_OK(fast_batched);
+  ASSERT_OK(ddim_batched);
+  EXPECT_LT(MaxTranslationDiff(*fast_alone, *fast_batched), 1e-4);
+  EXPECT_LT(MaxTranslationDiff(*ddim_alone, *ddim_batched), 1e-4);
+  EXPECT_EQ(fast_batched->total_steps, 2);
+}
+
+TEST(StudentPath, AutoFindsTheFileNextToTheModel) {
+  const std::string dir = ::testing::TempDir() + "/student-path";
+  std::filesystem::create_directories(dir);
+  std::filesystem::remove(dir + "/walkgen-fast.pt");
+  EXPECT_EQ(ResolveStudentPath("auto", dir + "/walkgen.pt"), "");
+  std::ofstream(dir + "/walkgen-fast.pt") << "x";
+  EXPECT_EQ(ResolveStudentPath("auto", dir + "/walkgen.pt"), dir + "/walkgen-fast.pt");
+  EXPECT_EQ(ResolveStudentPath("none", dir + "/walkgen.pt"), "");
+  EXPECT_EQ(ResolveStudentPath("/x/s.pt", dir + "/walkgen.pt"), "/x/s.pt");
+  SamplerKind k;
+  EXPECT_TRUE(ParseSamplerName("fast", &k));
+  EXPECT_EQ(k, SamplerKind::kFast);
+  EXPECT_FALSE(ParseSamplerName("FAST", &k));
+  EXPECT_STREQ(SamplerName(SamplerKind::kFast), "FAST");
+}
+
 TEST_F(MotionModelTest, SameSeedSameMotionDifferentSeedDifferent) {
   absl::StatusOr<GeneratedMotion> a = model_->Generate(Spec(40, 7));
   absl::StatusOr<GeneratedMotion> b = model_->Generate(Spec(40, 7));
@@ -427,6 +526,25 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "input");
   t.input.Resize(40, 5);
   EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "joints");
+}
+
+TEST_F(MotionModelTest, TransferWithTheFastSampler) {
+  const Skeleton sk = SyntheticSkeleton();
+  TransferSpec t;
+  t.input = Travel(sk, {0, 0, 2}, 0, 48);
+  t.style = 3;
+  t.strength = 0.7f;
+  t.sampler = SamplerKind::kFast;
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "sampler");
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewTransferJob(t);
+  ASSERT_OK(j);
+  EXPECT_EQ((*j)->total_steps(), model_->info().sampling.default_fast_steps);
+  DenoiseJob* p = j->get();
+  while (!p->done()) ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
+  absl::StatusOr<GeneratedMotion> out = model_->Decode(*p);
+  ASSERT_OK(out);
+  EXPECT_EQ(out->motion.num_frames, 48);
 }
 
 TEST(MotionModelCreate, RejectsMismatchedStats) {

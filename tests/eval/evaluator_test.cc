@@ -113,7 +113,7 @@ TEST(EvalToolTest, ClearMessagesAndExitCodeOne) {
   EXPECT_NE(out.find("walkgen-eval: model file '/nonexistent/model.pt' cannot be opened"), std::string::npos) << out;
   out.clear();
   EXPECT_EQ(RunTool("--sampler euler", &out), 1);
-  EXPECT_NE(out.find("--sampler: 'euler' is not ddpm or ddim"), std::string::npos) << out;
+  EXPECT_NE(out.find("--sampler: 'euler' is not ddpm, ddim or fast"), std::string::npos) << out;
   out.clear();
   EXPECT_EQ(RunTool("--sampler ddpm,ddim --steps 100,20,5", &out), 1);
   EXPECT_NE(out.find("--steps"), std::string::npos) << out;

@@ -25,6 +25,12 @@ walkgen_test(NAME server_reliability_test LABEL integration TIMEOUT 600
   LIBS walkgen::service gRPC::grpc++ absl::strings absl::synchronization)
 add_dependencies(server_reliability_test walkgen-server)
 
+# PoseFormat.include_glb: Final.glb read back with tinygltf.
+find_package(TinyGLTF REQUIRED)
+walkgen_test(NAME server_glb_test LABEL integration
+  SOURCES glb_test.cc
+  LIBS walkgen::service TinyGLTF::TinyGLTF gRPC::grpc++)
+
 # Deterministic mutation fuzzing of the BVH parser and the request validation.
 walkgen_test(NAME server_fuzz_test LABEL unit
   SOURCES fuzz_test.cc

@@ -63,6 +63,7 @@ TEST(ServerMetrics, RendersEveryFamily) {
   m.ObserveRequestLatency("Synthesize", absl::Milliseconds(300));
   m.ObservePass(4, absl::Milliseconds(3));
   m.ObservePass(16, absl::Milliseconds(20));
+  m.ObservePassCallbacks(absl::Milliseconds(7));
   m.CountFramesGenerated(120);
   m.SetGauges([] { return 7; }, [] { return 3; });
   EXPECT_EQ(m.requests("Synthesize"), 2u);
@@ -87,7 +88,9 @@ TEST(ServerMetrics, RendersEveryFamily) {
         "# TYPE walkgen_pass_latency_seconds histogram\n", "walkgen_pass_latency_seconds_bucket{le=\"0.001\"} 0\n",
         "walkgen_pass_latency_seconds_bucket{le=\"0.0025\"} 0\n", "walkgen_pass_latency_seconds_bucket{le=\"0.005\"} 1\n",
         "walkgen_pass_latency_seconds_bucket{le=\"0.025\"} 2\n", "walkgen_pass_latency_seconds_bucket{le=\"60\"} 2\n",
-        "walkgen_pass_latency_seconds_count 2\n", "# TYPE walkgen_request_latency_seconds histogram\n",
+        "walkgen_pass_latency_seconds_count 2\n", "# TYPE walkgen_pass_callbacks_seconds histogram\n",
+        "walkgen_pass_callbacks_seconds_bucket{le=\"0.005\"} 0\n", "walkgen_pass_callbacks_seconds_bucket{le=\"0.01\"} 1\n",
+        "walkgen_pass_callbacks_seconds_count 1\n", "# TYPE walkgen_request_latency_seconds histogram\n",
         "walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\",le=\"0.25\"} 0\n",
         "walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\",le=\"0.5\"} 1\n",
         "walkgen_request_latency_seconds_sum{rpc=\"Synthesize\"} 0.3\n",

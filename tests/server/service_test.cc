@@ -646,6 +646,59 @@ TEST_F(ServerTest, StartFailsCleanly) {
   EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kUnavailable, "cannot listen");
 }
 
+// SAMPLER_FAST: refused naming the sampler on a server without a student; with one (a file
+// given at start), served with its default steps, listed in the catalog, and its steps
+// bounded. A student that does not fit the model stops the start with a clear error.
+TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
+  StartServer(TestOptions(Model()));
+  v1::SynthesizeRequest r = Request("walk", "normal", 3, 40);
+  r.set_sampler(v1::SAMPLER_FAST);
+  StreamResult none = Synthesize(r);
+  EXPECT_EQ(none.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(none.status.error_message(), "sampler: SAMPLER_FAST")) << none.status.error_message();
+  server_.reset();
+
+  absl::StatusOr<std::shared_ptr<MotionModel>> teacher = MakeTestModel({100, 1});
+  absl::StatusOr<std::shared_ptr<MotionModel>> student = MakeTestModel({100, 7});
+  ASSERT_OK(teacher);
+  ASSERT_OK(student);
+  const std::string student_path = ::testing::TempDir() + "/service-student.pt";
+  ASSERT_OK((*student)->Save(student_path));
+  ServerOptions o = TestOptions(*teacher);
+  o.student_path = student_path;
+  StartServer(o);
+  grpc::ClientContext cctx;
+  v1::Catalog catalog;
+  ASSERT_TRUE(stub_->GetCatalog(&cctx, v1::GetCatalogRequest(), &catalog).ok());
+  absl::StatusOr<std::unique_ptr<MotionModel>> saved = MotionModel::Load(student_path);
+  ASSERT_OK(saved);
+  EXPECT_EQ(catalog.fast_sampler(), (*saved)->info().version);
+  EXPECT_EQ(catalog.limits().default_fast_steps(), 2u);
+  EXPECT_EQ(catalog.limits().max_fast_steps(), 8u);
+  r.set_preview_every(1);
+  StreamResult fast = Synthesize(r);
+  ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
+  EXPECT_EQ(fast.header()->sampler(), v1::SAMPLER_FAST);
+  EXPECT_EQ(fast.header()->steps(), 2u);
+  ASSERT_NE(fast.final(), nullptr);
+  EXPECT_EQ(fast.final()->poses_size(), 40);
+  r.set_steps(9);
+  StreamResult too_many = Synthesize(r);
+  EXPECT_EQ(too_many.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(too_many.status.error_message(), "steps: SAMPLER_FAST needs 1 to 8 steps, got 9"))
+      << too_many.status.error_message();
+  server_.reset();
+
+  absl::StatusOr<std::shared_ptr<MotionModel>> other = MakeTestModel({50, 1});
+  ASSERT_OK(other);
+  const std::string other_path = ::testing::TempDir() + "/service-other-student.pt";
+  ASSERT_OK((*other)->Save(other_path));
+  o.student_path = other_path;
+  EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kInvalidArgument, "architecture");
+  o.student_path = ::testing::TempDir() + "/no-such-student.pt";
+  EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kNotFound, "few-step student");
+}
+
 // The shipped model end to end (skips until it has been trained and committed).
 TEST_F(ServerTest, ShippedModelServesAWalk) {
   const std::string path = WALKGEN_SOURCE_DIR "/models/walkgen.pt";
