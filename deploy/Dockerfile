@@ -3,15 +3,23 @@
 #   docker build -f deploy/Dockerfile -t walkgen:latest .
 #   podman build -f deploy/Dockerfile -t walkgen:latest .
 # The shipped model (models/walkgen.pt) must be in the context; see deploy/README.md.
+# deploy/build-image.sh builds it with buildah, checks it as the image's user and exports it.
+#
+# The base images; pin them by digest for a reproducible build, e.g.
+#   --build-arg BUILD_IMAGE=debian:bookworm@sha256:... --build-arg RUNTIME_IMAGE=debian:bookworm-slim@sha256:...
+# (deploy/build-image.sh pins whatever it finds or imports; see deploy/README.md).
+ARG BUILD_IMAGE=debian:bookworm
+ARG RUNTIME_IMAGE=debian:bookworm-slim
 
 # --- builder: Debian's -dev packages, Release build, tests off ------------------------
-FROM debian:bookworm AS build
+FROM ${BUILD_IMAGE} AS build
 ARG BUILD_JOBS=""
 # The CMake targets the runtime image needs.
 ARG WALKGEN_TARGETS="walkgen-server walkgen"
 
 COPY scripts/install-deps.sh /src/scripts/install-deps.sh
-RUN /src/scripts/install-deps.sh && rm -rf /var/lib/apt/lists/*
+# --no-test-tools: no chromium, GoogleTest, benchmark or nginx (the tests are not built here).
+RUN /src/scripts/install-deps.sh --no-test-tools && rm -rf /var/lib/apt/lists/*
 
 COPY . /src
 RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DWALKGEN_BUILD_TESTS=OFF \
@@ -35,12 +43,21 @@ RUN set -eu; \
     wc -l < /build/runtime-packages.txt
 
 # --- runtime: only the shared libraries, the two binaries and the model ----------------
-FROM debian:bookworm-slim AS runtime
+FROM ${RUNTIME_IMAGE} AS runtime
 COPY --from=build /build/runtime-packages.txt /tmp/runtime-packages.txt
-RUN apt-get update -qq \
+# No documentation, manual pages or translations (as Docker's debian:*-slim; kept here for a
+# base that lacks it), copyright files kept. Then no apt lists, logs or backup files, and the
+# user's password-change date left empty, so that the layer does not depend on the build day.
+RUN printf '%s\n' 'path-exclude=/usr/share/doc/*' 'path-include=/usr/share/doc/*/copyright' \
+      'path-exclude=/usr/share/man/*' 'path-exclude=/usr/share/groff/*' 'path-exclude=/usr/share/info/*' \
+      'path-exclude=/usr/share/lintian/*' 'path-exclude=/usr/share/linda/*' 'path-exclude=/usr/share/locale/*' \
+      > /etc/dpkg/dpkg.cfg.d/walkgen-slim \
+ && apt-get update -qq \
  && xargs -a /tmp/runtime-packages.txt apt-get install -y -qq --no-install-recommends \
- && rm -rf /var/lib/apt/lists/* /tmp/runtime-packages.txt \
- && useradd --system --uid 10001 --user-group --home-dir /nonexistent --shell /usr/sbin/nologin walkgen
+ && useradd --system --uid 10001 --user-group --home-dir /nonexistent --shell /usr/sbin/nologin walkgen \
+ && sed -i 's/^\(walkgen:[^:]*\):[0-9]*:/\1::/' /etc/shadow \
+ && rm -rf /var/lib/apt/lists/* /tmp/runtime-packages.txt /var/cache/apt/*.bin /var/log/apt /var/log/dpkg.log \
+      /var/log/alternatives.log /var/cache/debconf/*-old /var/lib/dpkg/*-old /var/cache/ldconfig/aux-cache /etc/*-
 
 COPY --from=build /build/server/walkgen-server /build/client/walkgen /usr/local/bin/
 COPY deploy/docker-entrypoint.sh /usr/local/bin/walkgen-entrypoint

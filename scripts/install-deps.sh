@@ -4,19 +4,28 @@
 # glTF export: libtinygltf-dev, nlohmann-json3-dev; the viewer embeds libjs-three (three.js);
 # chromium runs the viewer test headless. Blender (optional, heavy) is not installed: its
 # import test skips without it.
+#
+#   --no-test-tools (or WALKGEN_NO_TEST_TOOLS=1): only what building the binaries needs, without
+#   the test-only tools (GoogleTest, benchmark, nginx, chromium); deploy/Dockerfile uses it.
 set -euo pipefail
 
 PACKAGES=(
   build-essential cmake pkg-config
   libtorch-dev libopenblas0-pthread
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
-  libabsl-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev libbenchmark-dev
+  libabsl-dev libspdlog-dev libfmt-dev
   libcairo2-dev
   prometheus-cpp-dev libmicrohttpd-dev
-  nginx-light
   libtinygltf-dev nlohmann-json3-dev libjs-three
+)
+# Only the tests use these.
+TEST_TOOLS=(
+  libgtest-dev libgmock-dev libbenchmark-dev
+  nginx-light
   chromium
 )
+if [ "${1:-}" = "--no-test-tools" ]; then WALKGEN_NO_TEST_TOOLS=1; fi
+if [ "${WALKGEN_NO_TEST_TOOLS:-0}" != 1 ]; then PACKAGES+=("${TEST_TOOLS[@]}"); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do
