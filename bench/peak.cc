@@ -38,4 +38,7 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
   return p;
 }
 
+int TorchThreads() { return at::get_num_threads(); }
+void SetTorchThreads(int threads) { at::set_num_threads(threads); }
+
 }  // namespace walkgen

@@ -55,6 +55,11 @@ using StyleMix = std::vector<std::pair<int, float>>;
 // The sampling rules, in one place: the model enforces them, the server validates requests
 // against them and publishes them in the catalog, and the CLI and walkgen-eval read them.
 struct SamplingLimits {
+  // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED). DDIM 20,
+  // decided by measurement (models/EVAL.md, issue 12; same seeds, walkgen-eval's scale): FD
+  // 327 against DDPM 100's 649 at a fifth of the passes, and the few-step student's 368-455
+  // at 1-4 passes. Quality first, then cost. DDPM (the paper's sampler) stays available.
+  SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
   int default_fast_steps = 2;   // the few-step student's steps when a request leaves them at 0
@@ -166,6 +171,9 @@ void SetComputeThreads(int threads);
 // -1 elsewhere. SetBlasThreads returns false where it cannot be set. For measurements that
 // want BLAS on every core (the bench's matrix-product peak); the denoiser wants 1.
 int BlasThreads();
+// Whether the denoiser skips masking for batches without padding (on by default; results
+// equal within float rounding). Off only to measure what it saves (walkgen-bench --peak).
+void SetUnpaddedFastPath(bool on);
 bool SetBlasThreads(int threads);
 
 // The few-step student a --fast_model flag names: "none" -> "", "auto" -> walkgen-fast.pt in

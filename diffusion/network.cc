@@ -1,5 +1,6 @@
 #include "diffusion/network.h"
 
+#include <atomic>
 #include <cmath>
 #include <mutex>
 #include <utility>
@@ -9,12 +10,23 @@
 namespace walkgen {
 namespace F = torch::nn::functional;
 
+namespace {
+std::atomic<bool> g_unpadded_fast_path{true};
+
+// h with padded frames zeroed; an undefined mask means the batch has no padding.
+torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
+}  // namespace
+
+void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
+
 MaskedGroupNormImpl::MaskedGroupNormImpl(int g, int channels) : groups(g) {
   weight = register_parameter("weight", torch::ones({channels}));
   bias = register_parameter("bias", torch::zeros({channels}));
 }
 
 torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::Tensor& mask) {
+  // Nothing to mask: the fused kernel, one op instead of eleven.
+  if (!mask.defined()) return F::group_norm(x, F::GroupNormFuncOptions(groups).weight(weight).bias(bias).eps(1e-5));
   const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
   auto xg = x.view({B, groups, C / groups, L});
   auto m = mask.view({B, 1, 1, L});
@@ -49,12 +61,12 @@ ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
 }
 
 torch::Tensor ResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask) {
-  auto h = conv1(torch::silu(norm1(x, mask))) * mask;
+  auto h = Masked(conv1(torch::silu(norm1(x, mask))), mask);
   auto ss = film(cond).unsqueeze(-1).chunk(2, 1);
-  h = (norm2(h, mask) * (1 + ss[0]) + ss[1]) * mask;  // the FiLM shift must not reach padding
-  h = conv2(torch::silu(h)) * mask;
+  h = Masked(norm2(h, mask) * (1 + ss[0]) + ss[1], mask);  // the FiLM shift must not reach padding
+  h = Masked(conv2(torch::silu(h)), mask);
   auto s = skip ? skip(x) : x;
-  return (s + h) * mask;
+  return Masked(s + h, mask);
 }
 
 UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
@@ -127,9 +139,13 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
   auto cond = cond_mlp->forward(torch::cat({TimestepEmbedding(t, config.embed_dim), content_embed(content), s}, 1));
   cond = torch::silu(cond);
 
-  std::vector<torch::Tensor> masks = {mask};
+  // A batch without padding (every batch of one, and batches of equal lengths) needs no
+  // masking at all: the undefined mask skips several hundred small elementwise ops per pass and lets
+  // the group norms use the fused kernel (bench/README.md, "Single-request efficiency").
+  const bool unpadded = g_unpadded_fast_path.load(std::memory_order_relaxed) && mask.min().item<float>() > 0.5f;
+  std::vector<torch::Tensor> masks = {unpadded ? torch::Tensor() : mask};
   std::vector<torch::Tensor> skips;
-  auto h = in_conv(x) * mask;
+  auto h = Masked(in_conv(x), masks[0]);
   size_t bi = 0;
   const size_t levels = widths.size();
   for (size_t level = 0; level < levels; ++level) {
@@ -139,9 +155,10 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
     if (level + 1 < levels) {
       h = downsamples[level]->as<torch::nn::Conv1d>()->forward(h);
       // Frame j of the coarser level covers frames 2j and 2j+1; it is valid if 2j is.
-      masks.push_back(masks[level].index({torch::indexing::Slice(), torch::indexing::Slice(),
-                                          torch::indexing::Slice(0, torch::indexing::None, 2)}));
-      h = h * masks.back();
+      masks.push_back(unpadded ? torch::Tensor()
+                               : masks[level].index({torch::indexing::Slice(), torch::indexing::Slice(),
+                                                     torch::indexing::Slice(0, torch::indexing::None, 2)}));
+      h = Masked(h, masks.back());
     }
   }
   h = mid1(h, cond, masks.back());
@@ -157,11 +174,11 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
     if (level > 0) {
       const auto& finer = masks[level - 1];
       h = F::interpolate(h, F::InterpolateFuncOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest));
-      h = h.narrow(2, 0, finer.size(2));
-      h = upsamples[ui++]->as<torch::nn::Conv1d>()->forward(h) * finer;
+      h = h.narrow(2, 0, skips[level - 1].size(2));
+      h = Masked(upsamples[ui++]->as<torch::nn::Conv1d>()->forward(h), finer);
     }
   }
-  return out_conv(torch::silu(out_norm(h, mask))) * mask;
+  return Masked(out_conv(torch::silu(out_norm(h, masks[0]))), masks[0]);
 }
 
 NoiseSchedule::NoiseSchedule(int steps) : T(steps) {

@@ -283,9 +283,10 @@ absl::Status Trainer::CreateNetworks() {
     auto dst = model_->impl()->net->parameters();
     for (size_t i = 0; i < src.size(); ++i) dst[i].copy_(src[i]);
   }
+  // A student starts from its teacher, or from an earlier student given as --init.
+  if (distilling() && o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.teacher_path));
   if (!o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.init_path));
   if (distilling()) {
-    RETURN_IF_ERROR(InitFrom(o_.teacher_path));
     ASSIGN_OR_RETURN(teacher_, MotionModel::Load(o_.teacher_path));
     model_->impl()->info.distilled_from = absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps);
   }
@@ -658,8 +659,6 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (!(o.lr > 0)) return absl::InvalidArgumentError("lr: must be > 0");
   if (o.resume && !o.init_path.empty())
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
-  if (!o.teacher_path.empty() && !o.init_path.empty())
-    return absl::InvalidArgumentError("teacher: a distilled student starts from its teacher; --init cannot be given too");
   if (!o.teacher_path.empty() && (o.teacher_steps < 1 || o.distill_pairs < 1))
     return absl::InvalidArgumentError("teacher_steps and distill_pairs must be >= 1");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)

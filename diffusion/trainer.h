@@ -46,7 +46,8 @@ struct TrainOptions {
   int threads = 2;
   // Distillation (issue 12): instead of learning the data, teach a few-step student to
   // reproduce this teacher model file's DDIM samples (`teacher_steps` steps). The student
-  // starts from the teacher's weights (same architecture, data and normalisation); its
+  // starts from the teacher's weights, or from init_path's (an earlier student: same
+  // architecture, data and normalisation); its
   // pairs (the teacher's starting noise and its sample, `distill_pairs` of them, conditions
   // drawn like the training windows', some left null for guidance) are generated first and
   // kept next to the checkpoint, so --resume does not redo them. The discriminator still

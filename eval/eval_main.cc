@@ -22,7 +22,7 @@ ABSL_FLAG(bool, retrain, false, "retrain the classifier even if --classifier exi
 ABSL_FLAG(int, classifier_steps, 1500, "classifier training steps");
 ABSL_FLAG(int, classifier_batch, 32, "classifier training batch");
 ABSL_FLAG(int, n, 10, "samples per (content, style) condition");
-ABSL_FLAG(std::string, sampler, "ddpm", "ddpm, ddim or fast, or a comma list (one report column each)");
+ABSL_FLAG(std::string, sampler, "ddim", "ddim, ddpm or fast, or a comma list (one report column each)");
 ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for --sampler fast: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(std::string, steps, "0", "denoising steps per sampler, comma list matching --sampler (0: default)");

@@ -139,9 +139,10 @@ absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view valu
   return FieldError(field, absl::StrCat("unknown ", field, " ", Quote(value), "; known: ", known));
 }
 
-absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler) {
+absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler, const ModelInfo& info) {
   switch (sampler) {
     case v1::SAMPLER_UNSPECIFIED:
+      return info.sampling.default_sampler;
     case v1::SAMPLER_DDPM:
       return SamplerKind::kDdpm;
     case v1::SAMPLER_DDIM:
@@ -286,7 +287,7 @@ absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest
   } else {
     ASSIGN_OR_RETURN(s.frames, ResolveFrames(r, info));
   }
-  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
+  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
   ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info));
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kSynthesizeDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
@@ -341,7 +342,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
       return FieldError("strength", absl::StrCat("must be in (0, 1], got ", Exact(r.strength())));
     s.strength = r.strength();
   }  // else TransferSpec's default
-  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler()));
+  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
   RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kTransferDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
@@ -514,6 +515,7 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_bvh_bytes(limits.max_bvh_bytes);
   l->set_max_guidance(info.sampling.max_guidance);
   l->set_default_ddim_steps(info.DefaultDdimSteps());
+  l->set_default_sampler(ToProto(info.sampling.default_sampler));
   l->set_default_fast_steps(info.sampling.default_fast_steps);
   l->set_max_fast_steps(info.sampling.max_fast_steps);
   l->set_max_history_frames(info.max_history_frames);

@@ -497,6 +497,36 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
   EXPECT_TRUE(absl::StrContains(text, "\"strength\": 0.7")) << text.substr(0, 400);
 }
 
+// glTF by extension, the viewer page from the outputs (no server), their errors, and the
+// few-step sampler refused by a server without a student.
+TEST_F(CliTest, GlbOutputViewPageAndFastSamplerRefusal) {
+  const CliRun glb = Cli(Synth(Path("walk.glb"), 40, 3));
+  ASSERT_EQ(glb.exit_code, 0) << Describe(glb);
+  const std::string bytes = ReadFile(Path("walk.glb"));
+  ASSERT_GE(bytes.size(), 20u);
+  EXPECT_EQ(bytes.substr(0, 4), "glTF");
+  const CliRun json = Cli(Synth(Path("walk.json"), 40, 4));
+  ASSERT_EQ(json.exit_code, 0) << Describe(json);
+  const CliRun bvh = Cli(Synth(Path("walk.bvh"), 40, 5));
+  ASSERT_EQ(bvh.exit_code, 0) << Describe(bvh);
+
+  const CliRun view = RunCli({"view", Path("walk.json"), Path("walk.bvh"), "-o", Path("walks.html")}, dir_);
+  ASSERT_EQ(view.exit_code, 0) << Describe(view);
+  const std::string html = ReadFile(Path("walks.html"));
+  EXPECT_TRUE(absl::StrContains(html, "<canvas") || absl::StrContains(html, "THREE")) << html.substr(0, 200);
+  EXPECT_TRUE(absl::StrContains(html, "walk.json")) << "the walks are labelled by file";
+  const CliRun missing = RunCli({"view", Path("nope.bvh"), "-o", Path("v.html")}, dir_);
+  EXPECT_EQ(missing.exit_code, 1) << Describe(missing);
+  EXPECT_TRUE(absl::StrContains(missing.err, Path("nope.bvh"))) << missing.err;
+  EXPECT_FALSE(std::filesystem::exists(Path("v.html"))) << "no page for a failed view";
+
+  std::vector<std::string> fast = Synth(Path("fast.bvh"), 40, 3);
+  fast.insert(fast.end(), {"--sampler", "fast"});
+  const CliRun refused = Cli(fast);
+  EXPECT_EQ(refused.exit_code, 2) << Describe(refused);
+  EXPECT_TRUE(absl::StrContains(refused.err, "SAMPLER_FAST")) << refused.err;
+}
+
 TEST_F(CliTest, PreviewPngsHaveTheDocumentedSize) {
   std::vector<std::string> args = Synth(Path("walk.bvh"), 48, 9);
   args.insert(args.end(), {"--preview", Path("synth.png")});

@@ -23,9 +23,8 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.w_vel = -1;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "loss weights");
   o.w_vel = 0;
-  o.teacher_path = ::testing::TempDir() + "/teacher.pt";
-  EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher");  // with --init
   o.init_path = "";
+  o.teacher_path = ::testing::TempDir() + "/teacher.pt";
   o.teacher_steps = 0;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_steps");
   o.teacher_steps = 20;

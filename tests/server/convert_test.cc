@@ -63,8 +63,9 @@ TEST(ResolveSynthesize, ResolvesNamesAndDefaults) {
   EXPECT_EQ(r->spec.frames, 120);
   EXPECT_EQ(r->spec.seed, 42u);
   EXPECT_FALSE(r->seed_chosen);
-  EXPECT_EQ(r->spec.sampler, SamplerKind::kDdpm);
-  EXPECT_EQ(r->spec.steps, 100);
+  // An unset sampler is the measured default, DDIM 20 (issue 12).
+  EXPECT_EQ(r->spec.sampler, SamplerKind::kDdim);
+  EXPECT_EQ(r->spec.steps, 20);
   EXPECT_FLOAT_EQ(r->spec.guidance, 1.0f);
   EXPECT_EQ(r->preview_every, 0);
 }
@@ -363,14 +364,14 @@ TEST(Header, ReportsTheResolvedRequest) {
   const ModelInfo info = TestInfo();
   absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(ValidRequest(), info, {});
   ASSERT_OK(r);
-  const v1::Header h = MakeHeader(info, r->spec, 100, MotionModel::JobShape{r->spec.frames, {}});
+  const v1::Header h = MakeHeader(info, r->spec, 20, MotionModel::JobShape{r->spec.frames, {}});
   EXPECT_EQ(h.content(), "walk-turn-left");
   EXPECT_EQ(h.content_id(), 1u);
   EXPECT_EQ(h.style(), "elderly");
   EXPECT_EQ(h.seed(), 42u);
   EXPECT_EQ(h.frames(), 120u);
-  EXPECT_EQ(h.steps(), 100u);
-  EXPECT_EQ(h.sampler(), v1::SAMPLER_DDPM);
+  EXPECT_EQ(h.steps(), 20u);  // the default sampler, DDIM 20
+  EXPECT_EQ(h.sampler(), v1::SAMPLER_DDIM);
   EXPECT_EQ(h.model_version(), "test-model");
   absl::StatusOr<ResolvedTransfer> t = ResolveTransfer(ValidTransfer(), info, {});
   ASSERT_OK(t);

@@ -315,7 +315,8 @@ TEST_F(ServerTest, ValidationErrorsAreInvalidArgumentNamingTheField) {
       {"frames high", [](auto* r) { r->set_frames(601); }, "frames: 601 out of range"},
       {"seconds high", [](auto* r) { r->set_seconds(60); }, "seconds: 60 s is 1800 frames"},
       {"no length", [](auto* r) { r->clear_length(); }, "length: set frames or seconds"},
-      {"DDPM steps", [](auto* r) { r->set_steps(20); }, "steps: DDPM runs all 100 steps; got 20"},
+      {"DDPM steps", [](auto* r) { r->set_sampler(v1::SAMPLER_DDPM), r->set_steps(20); },
+       "steps: DDPM runs all 100 steps; got 20"},
       {"DDIM steps", [](auto* r) { r->set_sampler(v1::SAMPLER_DDIM), r->set_steps(101); },
        "steps: DDIM needs 1 to 100 steps, got 101"},
       {"NaN guidance", [](auto* r) { r->set_guidance(NAN); }, "guidance: must be finite in [0, 10]"},
@@ -675,6 +676,7 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_EQ(catalog.fast_sampler(), (*saved)->info().version);
   EXPECT_EQ(catalog.limits().default_fast_steps(), 2u);
   EXPECT_EQ(catalog.limits().max_fast_steps(), 8u);
+  EXPECT_EQ(catalog.limits().default_sampler(), v1::SAMPLER_DDIM);
   r.set_preview_every(1);
   StreamResult fast = Synthesize(r);
   ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
