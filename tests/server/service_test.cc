@@ -707,8 +707,27 @@ TEST_F(ServerTest, ShippedModelServesAWalk) {
   if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found (not trained yet)";
   ServerOptions o = TestOptions(nullptr);
   o.model_path = path;
+  o.student_path = ResolveStudentPath("auto", path);
   o.threads = 2;
   StartServer(o);
+  {
+    // The shipped few-step student (models/walkgen-fast.pt) walks too.
+    ASSERT_FALSE(o.student_path.empty()) << "models/walkgen-fast.pt is missing";
+    v1::SynthesizeRequest fast;
+    fast.set_content("walk");
+    fast.set_style("active");
+    fast.set_seconds(4);
+    fast.set_seed(7);
+    fast.set_sampler(v1::SAMPLER_FAST);
+    const StreamResult f = Synthesize(fast);
+    ASSERT_TRUE(f.status.ok()) << f.status.error_message();
+    EXPECT_EQ(f.header()->steps(), 2u);
+    ASSERT_NE(f.final(), nullptr);
+    ASSERT_EQ(f.final()->poses_size(), 120);
+    const auto& a = f.final()->poses(0).root_position();
+    const auto& b = f.final()->poses(119).root_position();
+    EXPECT_GT(std::hypot(b.x() - a.x(), b.z() - a.z()), 50.0) << "cm in 4 s";
+  }
   v1::SynthesizeRequest r;
   r.set_content("walk-turn-left");
   r.set_style("elderly");
