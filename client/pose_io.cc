@@ -39,15 +39,9 @@ absl::StatusOr<Skeleton> SkeletonFromCatalog(const v1::Catalog& catalog) {
     joint.offset = {in.offset().x(), in.offset().y(), in.offset().z()};
     if (!std::isfinite(joint.offset.x) || !std::isfinite(joint.offset.y) || !std::isfinite(joint.offset.z))
       return absl::InvalidArgumentError(absl::StrCat("catalog skeleton joint '", in.name(), "' has a non-finite offset"));
-    joint.channels = {Channel::kXposition, Channel::kYposition, Channel::kZposition,
-                      Channel::kZrotation, Channel::kXrotation, Channel::kYrotation};
     sk.joints.push_back(std::move(joint));
   }
-  // Leaves get an End Site at the origin, as in the dataset files, so viewers draw them.
-  std::vector<bool> has_child(sk.joints.size(), false);
-  for (const Joint& j : sk.joints)
-    if (j.parent >= 0) has_child[j.parent] = true;
-  for (size_t j = 0; j < sk.joints.size(); ++j) sk.joints[j].has_end_site = !has_child[j];
+  SetPoseChannelsAndEndSites(&sk);
   return sk;
 }
 

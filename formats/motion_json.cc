@@ -78,14 +78,9 @@ absl::StatusOr<MotionWithContacts> ParseMotionJson(absl::string_view text, const
     absl::StatusOr<Vec3> offset = Vector(in["offset"], absl::StrCat(where, ".offset"), max);
     if (!offset.ok()) return offset.status();
     joint.offset = *offset;
-    joint.channels = {Channel::kXposition, Channel::kYposition, Channel::kZposition,
-                      Channel::kZrotation, Channel::kXrotation, Channel::kYrotation};
     sk.joints.push_back(std::move(joint));
   }
-  std::vector<bool> has_child(sk.joints.size(), false);
-  for (const Joint& j : sk.joints)
-    if (j.parent >= 0) has_child[j.parent] = true;
-  for (size_t j = 0; j < sk.joints.size(); ++j) sk.joints[j].has_end_site = !has_child[j];
+  SetPoseChannelsAndEndSites(&sk);
 
   const json& frames = doc.contains("frames_data") ? doc["frames_data"] : json();
   if (!frames.is_array() || frames.empty()) return Bad("frames_data", "missing or empty: the motion has no frames");

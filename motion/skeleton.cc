@@ -83,4 +83,15 @@ std::vector<Vec3> JointPositions(const Skeleton& skeleton, const Motion& motion)
   return all;
 }
 
+void SetPoseChannelsAndEndSites(Skeleton* sk) {
+  std::vector<bool> has_child(sk->joints.size(), false);
+  for (const Joint& j : sk->joints)
+    if (j.parent >= 0) has_child[j.parent] = true;
+  for (size_t j = 0; j < sk->joints.size(); ++j) {
+    sk->joints[j].channels = {Channel::kXposition, Channel::kYposition, Channel::kZposition,
+                              Channel::kZrotation, Channel::kXrotation, Channel::kYrotation};
+    sk->joints[j].has_end_site = !has_child[j];
+  }
+}
+
 }  // namespace walkgen

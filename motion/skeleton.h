@@ -58,6 +58,11 @@ struct GlobalPose {
   std::vector<Quat> rotations;
 };
 void ForwardKinematics(const Skeleton& skeleton, const Motion& motion, int frame, GlobalPose* out);
+
+// For skeletons rebuilt from a joint list (the catalog, a JSON file): every joint gets the
+// dataset's six channels (position, then Z X Y rotation), and every leaf an End Site at its
+// origin, as in the dataset files, so BVH viewers draw the leaves.
+void SetPoseChannelsAndEndSites(Skeleton* sk);
 // Global positions of every joint for every frame, row-major frame * joints + j.
 std::vector<Vec3> JointPositions(const Skeleton& skeleton, const Motion& motion);
 

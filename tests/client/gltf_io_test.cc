@@ -16,25 +16,8 @@
 namespace walkgen {
 namespace {
 
-class TempDir {
- public:
-  TempDir() {
-    char tmpl[] = "/tmp/walkgen_gltf_io_XXXXXX";
-    path_ = mkdtemp(tmpl);
-  }
-  ~TempDir() { std::filesystem::remove_all(path_); }
-  std::string operator/(const std::string& name) const { return path_ + "/" + name; }
-
- private:
-  std::string path_;
-};
-
-std::string ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using ::walkgen::testing::ReadFile;
+using ::walkgen::testing::TempDir;
 
 ClientMotion TestMotion(int frames) {
   const v1::Catalog cat = testing::TestCatalog();

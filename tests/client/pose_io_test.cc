@@ -26,26 +26,8 @@ using ::walkgen::testing::JsonValue;
 using ::walkgen::testing::TestCatalog;
 using ::walkgen::testing::TestPoses;
 
-class TempDir {
- public:
-  TempDir() {
-    char tmpl[] = "/tmp/walkgen_pose_io_XXXXXX";
-    path_ = mkdtemp(tmpl);
-  }
-  ~TempDir() { std::filesystem::remove_all(path_); }
-  std::string operator/(const std::string& name) const { return path_ + "/" + name; }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
-
-std::string ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using ::walkgen::testing::ReadFile;
+using ::walkgen::testing::TempDir;
 
 ClientMotion TestMotion(int frames) {
   const v1::Catalog cat = TestCatalog();
