@@ -86,8 +86,12 @@ v1::SynthesizeRequest Ddim(v1::SynthesizeRequest r, int steps) {
   return r;
 }
 
-// A DDPM request on SlowModel(): 1000 passes.
-v1::SynthesizeRequest Long(uint64_t seed) { return Request("walk", "normal", seed, 600); }
+// A DDPM request on SlowModel(): 1000 passes (named: an unset sampler is DDIM 20).
+v1::SynthesizeRequest Long(uint64_t seed) {
+  v1::SynthesizeRequest r = Request("walk", "normal", seed, 600);
+  r.set_sampler(v1::SAMPLER_DDPM);
+  return r;
+}
 
 // Largest difference between two pose sequences: rotations absolutely, root positions
 // relative to their magnitude (they integrate velocities over the frames).
