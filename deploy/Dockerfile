@@ -46,8 +46,9 @@ RUN set -eu; \
 FROM ${RUNTIME_IMAGE} AS runtime
 COPY --from=build /build/runtime-packages.txt /tmp/runtime-packages.txt
 # No documentation, manual pages or translations (as Docker's debian:*-slim; kept here for a
-# base that lacks it), copyright files kept. Then no apt lists, logs or backup files, and the
-# user's password-change date left empty, so that the layer does not depend on the build day.
+# base that lacks it), copyright files kept. Then no apt lists, logs, backup files or fontconfig
+# caches (they hold build times), and the user's password-change date left empty, so that the
+# layer does not depend on when it was built (deploy/build-image.sh --reproduce checks it).
 RUN printf '%s\n' 'path-exclude=/usr/share/doc/*' 'path-include=/usr/share/doc/*/copyright' \
       'path-exclude=/usr/share/man/*' 'path-exclude=/usr/share/groff/*' 'path-exclude=/usr/share/info/*' \
       'path-exclude=/usr/share/lintian/*' 'path-exclude=/usr/share/linda/*' 'path-exclude=/usr/share/locale/*' \
@@ -57,7 +58,8 @@ RUN printf '%s\n' 'path-exclude=/usr/share/doc/*' 'path-include=/usr/share/doc/*
  && useradd --system --uid 10001 --user-group --home-dir /nonexistent --shell /usr/sbin/nologin walkgen \
  && sed -i 's/^\(walkgen:[^:]*\):[0-9]*:/\1::/' /etc/shadow \
  && rm -rf /var/lib/apt/lists/* /tmp/runtime-packages.txt /var/cache/apt/*.bin /var/log/apt /var/log/dpkg.log \
-      /var/log/alternatives.log /var/cache/debconf/*-old /var/lib/dpkg/*-old /var/cache/ldconfig/aux-cache /etc/*-
+      /var/log/alternatives.log /var/cache/debconf/*-old /var/lib/dpkg/*-old /var/cache/ldconfig/aux-cache /etc/*- \
+      /var/cache/fontconfig/*
 
 COPY --from=build /build/server/walkgen-server /build/client/walkgen /usr/local/bin/
 COPY deploy/docker-entrypoint.sh /usr/local/bin/walkgen-entrypoint
@@ -73,6 +75,8 @@ ENV WALKGEN_LISTEN=0.0.0.0:50051 \
     WALKGEN_GRACE_S=10 \
     WALKGEN_LOG_LEVEL=info
 
+LABEL org.opencontainers.image.title="walkgen" \
+      org.opencontainers.image.description="walkgen-server (walkgen.v1.WalkGen over gRPC: styled walking motion from a diffusion model on the CPU), the walkgen CLI and the shipped model"
 USER 10001:10001
 WORKDIR /opt/walkgen
 EXPOSE 50051 9090

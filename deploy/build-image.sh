@@ -5,7 +5,7 @@
 #
 #   deploy/build-image.sh [--tag NAME] [--worktree | --rev REV] [--jobs N] [--out DIR]
 #                         [--base IMAGE | --runtime-base IMAGE --build-base IMAGE]
-#                         [--no-check] [--no-export] [--check-only] [--base-only]
+#                         [--no-check] [--no-export] [--check-only] [--base-only] [--reproduce]
 #
 # Steps (each logs to OUT/<step>.log; OUT defaults to build/image/ in the repository):
 #   base    the base images, pinned by digest: debian:bookworm (builder) and
@@ -29,6 +29,8 @@
 #           `podman load -i`), skopeo inspect of the archive (entrypoint, user, ports,
 #           healthcheck, stop signal must be as documented), and a load back into storage
 #           whose image id must equal the built one.
+#   reproduce (--reproduce) builds twice with --no-cache (same bases, context and
+#           timestamp; the second into TAG-repro) and compares the two images' layers.
 # Summary: OUT/summary.txt (sizes, times, digests).
 set -euo pipefail
 
@@ -47,6 +49,7 @@ do_build=1
 do_check=1
 do_export=1
 base_only=0
+reproduce=0
 local_base="localhost/walkgen-base:bookworm"
 
 die() { echo "build-image: FAIL: $*" >&2; exit 1; }
@@ -67,6 +70,7 @@ while [ $# -gt 0 ]; do
     --no-export) do_export=0; shift ;;
     --check-only) do_build=0; shift ;;
     --base-only) base_only=1; shift ;;
+    --reproduce) reproduce=1; shift ;;
     -h|--help) usage; exit 0 ;;
     *) usage >&2; exit 2 ;;
   esac
@@ -190,22 +194,40 @@ if [ "$do_build" = 1 ]; then
   # --- build ------------------------------------------------------------------------------
   args=(--isolation chroot --network host --layers --format docker --timestamp "$epoch"
         --build-arg "BUILD_IMAGE=${build_base}" --build-arg "RUNTIME_IMAGE=${runtime_base}"
-        -f "${repo}/deploy/Dockerfile" -t "$tag")
+        -f "${repo}/deploy/Dockerfile")
   if [ -n "$jobs" ]; then args+=(--build-arg "BUILD_JOBS=${jobs}"); fi
-  log "build: buildah bud ${args[*]} ${ctx} (log: ${out}/build.log)"
+  log "build: buildah bud ${args[*]} -t ${tag} ${ctx} (log: ${out}/build.log)"
   t0="$(now)"
-  if ! buildah bud "${args[@]}" "$ctx" >"${out}/build.log" 2>&1; then
+  if [ "$reproduce" = 1 ]; then args+=(--no-cache); fi
+  if ! buildah bud "${args[@]}" -t "$tag" "$ctx" >"${out}/build.log" 2>&1; then
     tail -n 40 "${out}/build.log" >&2
     die "buildah bud failed (${out}/build.log)"
   fi
   note "build: $(( $(now) - t0 )) s (cached layers reused: $(grep -c 'Using cache' "${out}/build.log" || true))"
+
+  if [ "$reproduce" = 1 ]; then
+    log "reproduce: buildah bud --no-cache ... -t ${tag}-repro (log: ${out}/build-repro.log)"
+    t0="$(now)"
+    if ! buildah bud "${args[@]}" -t "${tag}-repro" "$ctx" >"${out}/build-repro.log" 2>&1; then
+      tail -n 40 "${out}/build-repro.log" >&2
+      die "the second build failed (${out}/build-repro.log)"
+    fi
+    diff_ids() { buildah inspect --type image "$1" | jq -r '.Docker.rootfs.diff_ids[]'; }
+    diff_ids "$tag" >"${scratch}/a"
+    diff_ids "${tag}-repro" >"${scratch}/b"
+    same="$(paste "${scratch}/a" "${scratch}/b" | awk '$1 == $2' | wc -l)"
+    note "reproduce: second build from scratch $(( $(now) - t0 )) s; ${same} of $(wc -l <"${scratch}/a") layers identical"
+    paste "${scratch}/a" "${scratch}/b" | awk '{print ($1 == $2 ? "same     " : "DIFFERENT"), $1, $2}' >"${out}/reproduce.txt"
+    buildah inspect --type image "$tag" | jq -r '.Docker.history[] | select(.empty_layer != true) | .created_by[0:100]' \
+      | paste "${out}/reproduce.txt" - >"${scratch}/r" && mv "${scratch}/r" "${out}/reproduce.txt"
+  fi
 fi
 
 have_image "$tag" || die "no image ${tag}"
 image_id="$(buildah images -q --no-trunc "$tag" | head -n1)"
 note "image: ${tag} id ${image_id}"
 note "image: size $(buildah images --format '{{.Size}}' "$tag" | head -n1)"
-buildah inspect --type image --format '{{json .Docker.Config}}' "$tag" >"${out}/config.json"
+buildah inspect --type image "$tag" | jq '.Docker.config' >"${out}/config.json"
 
 # --- check ------------------------------------------------------------------------------
 if [ "$do_check" = 1 ]; then
@@ -232,13 +254,14 @@ if [ "$do_check" = 1 ]; then
   t0="$(now)"
   # The server's metrics endpoint is checked from outside, over the shared loopback.
   (
-    for _ in $(seq 1 240); do
+    for _ in $(seq 1 1500); do
+      # /healthz answers 503 until the model is warm, then 200 "ok".
       if curl -fsS "http://127.0.0.1:${metrics_port}/metrics" -o "${scratch}/metrics.txt" 2>/dev/null \
-         && grep -q '^walkgen_' "${scratch}/metrics.txt"; then
-        curl -fsS "http://127.0.0.1:${metrics_port}/healthz" -o "${scratch}/healthz.txt" 2>/dev/null || true
+         && grep -q '^walkgen_' "${scratch}/metrics.txt" \
+         && curl -fsS "http://127.0.0.1:${metrics_port}/healthz" -o "${scratch}/healthz.txt" 2>/dev/null; then
         exit 0
       fi
-      sleep 0.5
+      sleep 0.2
     done
     exit 1
   ) &
@@ -249,13 +272,14 @@ if [ "$do_check" = 1 ]; then
     "$ctr" -- /usr/local/libexec/walkgen-image-check "${#entrypoint[@]}" "${entrypoint[@]}" "${health_cmd[@]}" \
     >"${out}/check.log" 2>&1
   rc=$?
+  if [ "$rc" != 0 ]; then kill "$metrics_pid" 2>/dev/null || true; fi
   wait "$metrics_pid"
   mrc=$?
   set -e
   cat "${out}/check.log" >&2
   [ "$rc" = 0 ] || die "image check failed (exit ${rc}, ${out}/check.log)"
-  [ "$mrc" = 0 ] || die "GET /metrics on 127.0.0.1:${metrics_port} did not answer with walkgen_ metrics"
-  note "check: GET /metrics answered ($(grep -c '^walkgen_' "${scratch}/metrics.txt") walkgen_ samples), /healthz: $(head -c 60 "${scratch}/healthz.txt" 2>/dev/null | tr -d '\n')"
+  [ "$mrc" = 0 ] || die "GET /metrics + /healthz on 127.0.0.1:${metrics_port} did not answer (walkgen_ metrics, 200)"
+  note "check: GET /metrics answered ($(grep -c '^walkgen_' "${scratch}/metrics.txt") walkgen_ samples), GET /healthz: 200 $(head -c 60 "${scratch}/healthz.txt" | tr -d '\n')"
   grep '^RESULT' "${out}/check.log" | sed 's/^RESULT /check: /' | tee -a "$summary" >&2
   note "check: $(( $(now) - t0 )) s"
   buildah rm "$ctr" >/dev/null; ctr=""
@@ -269,7 +293,7 @@ if [ "$do_export" = 1 ]; then
   buildah push --quiet "$tag" "docker-archive:${archive}:walkgen:latest" >"${out}/export.log" 2>&1 \
     || { cat "${out}/export.log" >&2; die "buildah push to ${archive} failed"; }
   note "export: ${archive} $(du -h "$archive" | cut -f1) ($(stat -c %s "$archive") bytes, $(( $(now) - t0 )) s)"
-  skopeo inspect --config "docker-archive:${archive}" >"${out}/archive-config.json" \
+  skopeo inspect --config --raw "docker-archive:${archive}" >"${out}/archive-config.json" \
     || die "skopeo cannot read ${archive}"
   skopeo inspect "docker-archive:${archive}" >"${out}/archive-inspect.json"
   cfg=".config"

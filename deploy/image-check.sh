@@ -49,7 +49,10 @@ for t in gcc g++ cc c++ clang cmake make ld as protoc; do
 done
 dev="$(dpkg-query -W -f='${Package}\n' | grep -E -- '-dev(:|$)' || true)"
 [ -z "$dev" ] || fail "-dev packages in the image: $(echo "$dev" | tr '\n' ' ')"
-echo "RESULT packages: $(dpkg-query -W -f='${Package}\n' | wc -l) installed, no -dev package, no compiler"
+echo "RESULT packages: $(dpkg-query -W -f='${Package}\n' | wc -l) installed, $(dpkg-query -W -f='${Installed-Size}\n' | awk '{s += $1} END {printf "%.0f", s / 1024}') MiB by dpkg, no -dev package, no compiler"
+echo "largest packages (MiB):"
+dpkg-query -W -f='${Installed-Size} ${Package}\n' | sort -rn | head -n 12 | awk '{printf "  %6.1f %s\n", $1 / 1024, $2}'
+echo "on disk: $(du -sh /usr/lib /usr/share /usr/local/bin /opt/walkgen 2>/dev/null | awk '{printf "%s %s  ", $2, $1}')"
 
 echo "== walkgen-server --help"
 # absl's --help exits 1 by design; the text is what matters.
@@ -77,12 +80,13 @@ t0=$(ms)
 $entrypoint >"$work/server.log" 2>&1 &
 server_pid=$!
 healthy=""
-for _ in $(seq 1 600); do
+deadline=$(( $(date +%s) + 180 ))
+while [ "$(date +%s)" -lt "$deadline" ]; do
   kill -0 "$server_pid" 2>/dev/null || { cat "$work/server.log" >&2; fail "the server exited during start-up"; }
   if $health; then healthy=1; break; fi
   sleep 0.2
 done
-[ -n "$healthy" ] || { cat "$work/server.log" >&2; fail "the HEALTHCHECK did not pass within 120 s"; }
+[ -n "$healthy" ] || { cat "$work/server.log" >&2; fail "the HEALTHCHECK did not pass within 180 s"; }
 t_healthy=$(( $(ms) - t0 ))
 cat "$work/server.log"
 grep -qi 'model' "$work/server.log" || fail "the server log does not mention the model"
@@ -114,6 +118,8 @@ else
   echo "RESULT synth: --sampler fast not tried: no $fast_model in the image"
 fi
 
+# deploy/build-image.sh scrapes /metrics and /healthz from the host meanwhile (no curl here).
+sleep 2
 echo "== SIGTERM: drain and exit 0"
 t0=$(ms)
 kill -TERM "$server_pid"
