@@ -80,8 +80,6 @@ std::vector<int> Timesteps(SamplerKind sampler, int start, int steps) {
 }
 }  // namespace
 
-// One request's sampling state. Every random draw comes from `gen`, seeded from the
-// request's seed, so a sample depends only on (model, spec), never on its batch mates.
 const char* SamplerName(SamplerKind s) {
   switch (s) {
     case SamplerKind::kDdim:
@@ -102,6 +100,14 @@ bool ParseSamplerName(const std::string& name, SamplerKind* out) {
   return true;
 }
 
+bool SameArchitecture(const ModelConfig& a, const ModelConfig& b) {
+  return a.feature_dim == b.feature_dim && a.num_contents == b.num_contents && a.num_styles == b.num_styles &&
+         a.base_channels == b.base_channels && a.blocks_per_level == b.blocks_per_level && a.embed_dim == b.embed_dim &&
+         a.diffusion_steps == b.diffusion_steps;
+}
+
+// One request's sampling state. Every random draw comes from `gen`, seeded from the
+// request's seed, so a sample depends only on (model, spec), never on its batch mates.
 class SampleJob : public DenoiseJob {
  public:
   int total_steps() const override { return static_cast<int>(timesteps.size()); }
@@ -403,7 +409,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
     steps = T;
   } else if (s.sampler == SamplerKind::kFast) {
     const int max = info.sampling.max_fast_steps;
-    if (steps == 0) steps = std::min(info.sampling.default_fast_steps, max);
+    if (steps == 0) steps = info.DefaultFastSteps();
     if (steps < 1 || steps > max)
       return absl::InvalidArgumentError(absl::StrCat("steps: the few-step sampler needs 1 to ", max, ", got ", steps));
   } else {
@@ -660,7 +666,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   // DDIM keeps its step density over the shorter path; the student's few steps are already
   // the least it needs from any start.
   const int steps = s.sampler == SamplerKind::kFast
-                        ? std::min(info.sampling.default_fast_steps, info.sampling.max_fast_steps)
+                        ? info.DefaultFastSteps()
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
   job->timesteps = Timesteps(s.sampler, start, steps);
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
@@ -954,12 +960,8 @@ absl::Status MotionModel::AttachStudent(std::unique_ptr<MotionModel> student) {
   if (!student) return absl::InvalidArgumentError("student: none given");
   const Impl& a = *impl_;
   const Impl& b = *student->impl_;
-  const ModelConfig &ca = a.config, &cb = b.config;
   std::vector<std::string> differs;
-  if (ca.feature_dim != cb.feature_dim || ca.base_channels != cb.base_channels ||
-      ca.blocks_per_level != cb.blocks_per_level || ca.embed_dim != cb.embed_dim ||
-      ca.diffusion_steps != cb.diffusion_steps)
-    differs.push_back("architecture");
+  if (!SameArchitecture(a.config, b.config)) differs.push_back("architecture");
   if (a.info.contents != b.info.contents || a.info.styles != b.info.styles) differs.push_back("contents or styles");
   if (a.stats.mean != b.stats.mean || a.stats.std != b.stats.std) differs.push_back("feature normalisation");
   if (WriteBvhHierarchy(a.info.skeleton) != WriteBvhHierarchy(b.info.skeleton)) differs.push_back("skeleton");

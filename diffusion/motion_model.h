@@ -70,6 +70,8 @@ struct ModelInfo {
   SamplingLimits sampling;
   // DDIM steps for a request that leaves them at 0.
   int DefaultDdimSteps() const { return std::min(sampling.default_ddim_steps, diffusion_steps); }
+  // The few-step sampler's steps for a request that leaves them at 0.
+  int DefaultFastSteps() const { return std::min(sampling.default_fast_steps, sampling.max_fast_steps); }
   // The attached few-step student's version ("" without one: SamplerKind::kFast is refused).
   std::string student_version;
   bool HasFastSampler() const { return !student_version.empty(); }
@@ -158,6 +160,9 @@ struct GeneratedMotion {
   int content = 0, style = 0;
   int step = 0, total_steps = 0;
 };
+
+// Equal network shapes and label counts: weights of one fit the other.
+bool SameArchitecture(const ModelConfig& a, const ModelConfig& b);
 
 // Sets LibTorch's intra-op thread count (0 keeps the default) once per process; later
 // calls do nothing (inter-op threads may only be set once). It also makes the BLAS library

@@ -82,6 +82,11 @@ struct PairGroup {
   torch::Tensor eps, x0, content, style;  // (B, D, L), (B, D, L), (B), (B)
 };
 
+// The group's samples as a training batch (every frame valid).
+Batch AsBatch(const PairGroup& g) {
+  return Batch{g.x0, torch::ones({g.x0.size(0), 1, g.x0.size(2)}), g.content, g.style};
+}
+
 // A fixed batch with fixed steps and noise, scored before, during and after training.
 struct FixedBatches {
   Batch train, val;  // val empty without validation clips
@@ -121,6 +126,8 @@ class Trainer {
   void SaveCheckpoint(int step);
   absl::StatusOr<int> LoadCheckpoint();
   absl::Status InitFrom(const std::string& path);
+  // The network and its EMA copy take `init`'s weights (read from `path`).
+  absl::Status InitFrom(MotionModel& init, const std::string& path);
 
   TrainOptions o_;
   LoadedDataset ds_;
@@ -216,11 +223,12 @@ absl::StatusOr<int> Trainer::LoadCheckpoint() {
 
 absl::Status Trainer::InitFrom(const std::string& path) {
   ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> init, MotionModel::Load(path));
-  const ModelConfig& a = init->config();
-  const ModelConfig& b = model_->config();
-  if (a.feature_dim != b.feature_dim || a.num_contents != b.num_contents || a.num_styles != b.num_styles ||
-      a.base_channels != b.base_channels || a.blocks_per_level != b.blocks_per_level || a.embed_dim != b.embed_dim ||
-      a.diffusion_steps != b.diffusion_steps)
+  return InitFrom(*init, path);
+}
+
+absl::Status Trainer::InitFrom(MotionModel& init_model, const std::string& path) {
+  MotionModel* init = &init_model;
+  if (!SameArchitecture(init->config(), model_->config()))
     return absl::InvalidArgumentError(absl::StrCat("--init: ", path, " has another architecture than the one asked for"));
   const NormStats& s = init->impl()->stats;
   const NormStats& d = model_->impl()->stats;
@@ -283,13 +291,13 @@ absl::Status Trainer::CreateNetworks() {
     auto dst = model_->impl()->net->parameters();
     for (size_t i = 0; i < src.size(); ++i) dst[i].copy_(src[i]);
   }
-  // A student starts from its teacher, or from an earlier student given as --init.
-  if (distilling() && o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.teacher_path));
-  if (!o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.init_path));
   if (distilling()) {
     ASSIGN_OR_RETURN(teacher_, MotionModel::Load(o_.teacher_path));
     model_->impl()->info.distilled_from = absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps);
+    // A student starts from its teacher, or from an earlier student given as --init.
+    if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
+  if (!o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(o_.init_path));
   disc_ = Discriminator(cfg_.feature_dim);
   opt_ = std::make_unique<torch::optim::Adam>(net_->parameters(), torch::optim::AdamOptions(o_.lr));
   dopt_ = std::make_unique<torch::optim::Adam>(disc_->parameters(),
@@ -316,11 +324,8 @@ FixedBatches Trainer::MakeFixedBatches() {
   if (distilling()) {
     // The student's one-step error against the teacher, on a trained-on group and on the
     // held-out one (both start from x_T, where a one-step sampler starts).
-    auto as_batch = [](const PairGroup& g) {
-      return Batch{g.x0, torch::ones({g.x0.size(0), 1, g.x0.size(2)}), g.content, g.style};
-    };
-    f.train = as_batch(pairs_[0]);
-    f.val = as_batch(held_out_);
+    f.train = AsBatch(pairs_[0]);
+    f.val = AsBatch(held_out_);
     f.t = torch::full({f.train.x0.size(0)}, cfg_.diffusion_steps - 1, torch::kInt64);
     f.noise = pairs_[0].eps;
     f.val_noise = held_out_.eps;
@@ -360,12 +365,12 @@ StepLosses Trainer::TrainStep(int step, double* lr) {
     // DDIM steps; x_T itself, where every few-step sample starts, gets 30% of the rows.
     const PairGroup& g = pairs_[std::uniform_int_distribution<size_t>(0, pairs_.size() - 1)(rng)];
     const int T = cfg_.diffusion_steps;
-    b = Batch{g.x0, torch::ones({g.x0.size(0), 1, g.x0.size(2)}), g.content, g.style};
+    b = AsBatch(g);
     t = torch::where(torch::rand({o_.batch}) < 0.3, torch::full({o_.batch}, T - 1, torch::kInt64),
                      torch::randint(0, T - 1, {o_.batch}, torch::kInt64));
     noise = g.eps;
     l = Losses(b, t, noise, /*cond_drop=*/0.0);  // the pairs' conditions already include the null ones
-    real = MakeBatch(train_, o_.batch, static_cast<int>(g.x0.size(2)), &rng);
+    if (o_.w_adv > 0) real = MakeBatch(train_, o_.batch, static_cast<int>(g.x0.size(2)), &rng);
   } else {
     const int L = PaddedLength(len_dist(rng));
     b = MakeBatch(train_, o_.batch, L, &rng);

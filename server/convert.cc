@@ -82,7 +82,7 @@ absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const Mode
     if (!info.HasFastSampler())
       return FieldError("sampler", "SAMPLER_FAST: this server has no few-step student (Catalog.fast_sampler is empty)");
     const uint32_t max = static_cast<uint32_t>(info.sampling.max_fast_steps);
-    if (steps == 0) return std::min(info.sampling.default_fast_steps, info.sampling.max_fast_steps);
+    if (steps == 0) return info.DefaultFastSteps();
     if (steps > max) return FieldError("steps", absl::StrCat("SAMPLER_FAST needs 1 to ", max, " steps, got ", steps));
     return static_cast<int>(steps);
   }
