@@ -693,6 +693,17 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_EQ(too_many.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_TRUE(absl::StrContains(too_many.status.error_message(), "steps: SAMPLER_FAST needs 1 to 8 steps, got 9"))
       << too_many.status.error_message();
+  r.set_steps(UINT32_MAX);
+  StreamResult huge = Synthesize(r);
+  EXPECT_EQ(huge.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(huge.status.error_message(), "steps: SAMPLER_FAST needs 1 to 8 steps"))
+      << huge.status.error_message();
+  // The replica keeps serving the few-step sampler after the refusals.
+  r.set_steps(1);
+  StreamResult after = Synthesize(r);
+  ASSERT_TRUE(after.status.ok()) << after.status.error_message();
+  EXPECT_EQ(after.header()->steps(), 1u);
+  EXPECT_EQ(after.final()->poses_size(), 40);
   server_.reset();
 
   absl::StatusOr<std::shared_ptr<MotionModel>> other = MakeTestModel({50, 1});
