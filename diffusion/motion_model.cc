@@ -140,6 +140,7 @@ class SampleJob : public DenoiseJob {
 MotionModel::MotionModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 MotionModel::~MotionModel() = default;
 const ModelInfo& MotionModel::info() const { return impl_->info; }
+const NormStats& MotionModel::normalisation() const { return impl_->stats; }
 const ModelConfig& MotionModel::config() const { return impl_->config; }
 
 namespace {

@@ -257,6 +257,10 @@ class MotionModel : public DenoiseEngine {
   // Loads the student file and attaches it; errors say it was the student that failed.
   absl::Status AttachStudentFile(const std::string& path);
 
+  // The per-feature normalisation the weights were learned for (a new model for the same
+  // data, e.g. an older one grown by a style, needs the same).
+  const NormStats& normalisation() const;
+
   struct Impl;  // public so the trainer (same library) can reach the network
 
   Impl* impl() { return impl_.get(); }

@@ -93,10 +93,31 @@ struct FixedBatches {
   torch::Tensor t, noise, val_noise;
 };
 
+// The style embedding of a model with `from` styles, laid out for `to` (which starts with
+// `from`): the shared styles keep their rows, the null row (always the last) moves to its new
+// index, and each new style starts from the row of the style it used to be merged into
+// (FormerStyle), or from the null row when it had none.
+torch::Tensor GrowStyleRows(const torch::Tensor& rows, const std::vector<std::string>& from,
+                            const std::vector<std::string>& to) {
+  const int64_t old_null = static_cast<int64_t>(from.size());
+  torch::Tensor out = torch::empty({static_cast<int64_t>(to.size()) + 1, rows.size(1)}, rows.options());
+  out.narrow(0, 0, old_null).copy_(rows.narrow(0, 0, old_null));
+  out[static_cast<int64_t>(to.size())].copy_(rows[old_null]);
+  for (size_t s = from.size(); s < to.size(); ++s) {
+    const auto it = std::find(from.begin(), from.end(), std::string(FormerStyle(to[s])));
+    out[static_cast<int64_t>(s)].copy_(it == from.end() ? rows[old_null] : rows[it - from.begin()]);
+  }
+  return out;
+}
+
 class Trainer {
  public:
   Trainer(const TrainOptions& o, LoadedDataset ds, std::vector<int> train, std::vector<int> val)
-      : o_(o), ds_(std::move(ds)), train_(std::move(train)), val_(std::move(val)) {}
+      : o_(o),
+        ds_(std::move(ds)),
+        train_(std::move(train)),
+        val_(std::move(val)),
+        train_windows_(ds_.clips, train_, o.style_balance) {}
 
   absl::StatusOr<TrainReport> Run();
 
@@ -119,7 +140,7 @@ class Trainer {
   void ShowProgressBar(const Pace& p, const StepLosses& l) const;
   void LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* log, LossSums* sums, TrainReport* report);
 
-  Batch MakeBatch(const std::vector<int>& pool, int batch, int length, std::mt19937_64* rng) const;
+  Batch MakeBatch(const WindowSampler& windows, int batch, int length, std::mt19937_64* rng) const;
   // Root positions (B, L, 2) in metres from denormalised velocity channels.
   torch::Tensor RootPath(const torch::Tensor& x_norm, const torch::Tensor& mask) const;
   double FixedLoss(const Batch& b, const torch::Tensor& t, const torch::Tensor& noise);
@@ -132,6 +153,7 @@ class Trainer {
   TrainOptions o_;
   LoadedDataset ds_;
   std::vector<int> train_, val_;
+  WindowSampler train_windows_;  // by --style_balance
   ModelConfig cfg_;                          // model_'s, with the feature size filled in
   NormStats stats_;                          // of the training clips
   std::vector<torch::Tensor> clip_tensors_;  // normalised (D, frames) per clip
@@ -145,7 +167,7 @@ class Trainer {
   PairGroup held_out_;
 };
 
-Batch Trainer::MakeBatch(const std::vector<int>& pool, int batch, int length, std::mt19937_64* rng) const {
+Batch Trainer::MakeBatch(const WindowSampler& windows, int batch, int length, std::mt19937_64* rng) const {
   const int D = model_->config().feature_dim;
   Batch b;
   b.x0 = torch::zeros({batch, D, length});
@@ -153,7 +175,7 @@ Batch Trainer::MakeBatch(const std::vector<int>& pool, int batch, int length, st
   b.content = torch::empty({batch}, torch::kInt64);
   b.style = torch::empty({batch}, torch::kInt64);
   for (int i = 0; i < batch; ++i) {
-    const Window w = SampleWindow(ds_.clips, pool, length, rng);
+    const Window w = windows.Sample(length, rng);
     b.x0[i].narrow(1, 0, w.valid_frames).copy_(clip_tensors_[w.clip].narrow(1, w.start, w.valid_frames));
     b.mask[i].narrow(1, 0, w.valid_frames).fill_(1.0f);
     b.content[i] = ds_.clips[w.clip].info.content;
@@ -228,7 +250,15 @@ absl::Status Trainer::InitFrom(const std::string& path) {
 
 absl::Status Trainer::InitFrom(MotionModel& init_model, const std::string& path) {
   MotionModel* init = &init_model;
-  if (!SameArchitecture(init->config(), model_->config()))
+  // A model from before a style was added (issue 18) is still a valid start: its styles are
+  // a prefix of ours, and everything else must match.
+  ModelConfig grown = init->config();
+  const std::vector<std::string>& init_styles = init->info().styles;
+  const std::vector<std::string>& our_styles = model_->info().styles;
+  const bool prefix = init_styles.size() <= our_styles.size() &&
+                      std::equal(init_styles.begin(), init_styles.end(), our_styles.begin());
+  if (prefix) grown.num_styles = model_->config().num_styles;
+  if (!SameArchitecture(grown, model_->config()))
     return absl::InvalidArgumentError(absl::StrCat("--init: ", path, " has another architecture than the one asked for"));
   const NormStats& s = init->impl()->stats;
   const NormStats& d = model_->impl()->stats;
@@ -239,15 +269,21 @@ absl::Status Trainer::InitFrom(MotionModel& init_model, const std::string& path)
           absl::StrCat("--init: ", path, " was trained on other data (feature ", i, "'s normalisation differs)"));
   }
   torch::NoGradGuard ng;
-  auto src = init->impl()->net->parameters();
-  auto dst = net_->parameters();
-  auto ema = model_->impl()->net->parameters();
+  auto src = init->impl()->net->named_parameters();
+  auto dst = net_->named_parameters();
+  auto ema = model_->impl()->net->named_parameters();
   if (src.size() != dst.size()) return absl::InternalError("--init: parameter lists differ");
-  for (size_t i = 0; i < src.size(); ++i) {
-    dst[i].copy_(src[i]);
-    ema[i].copy_(src[i]);
+  for (const auto& item : src) {
+    torch::Tensor from = item.value();
+    if (item.key() == "style_embed.weight" && from.size(0) != dst[item.key()].size(0))
+      from = GrowStyleRows(from, init_styles, our_styles);
+    dst[item.key()].copy_(from);
+    ema[item.key()].copy_(from);
   }
-  std::fprintf(stderr, "initialised from %s (%s)\n", path.c_str(), init->info().version.c_str());
+  std::fprintf(stderr, "initialised from %s (%s)%s\n", path.c_str(), init->info().version.c_str(),
+               init_styles.size() < our_styles.size()
+                   ? absl::StrCat(", ", our_styles.size() - init_styles.size(), " new styles").c_str()
+                   : "");
   return absl::OkStatus();
 }
 
@@ -331,10 +367,12 @@ FixedBatches Trainer::MakeFixedBatches() {
     f.val_noise = held_out_.eps;
     return f;
   }
-  f.train = MakeBatch(train_, fixed_n, 120, &fixed_rng);
+  // By length, whatever --style_balance says, so the fixed columns compare across runs.
+  const WindowSampler by_length(ds_.clips, train_, 0.0), val_by_length(ds_.clips, val_, 0.0);
+  f.train = MakeBatch(by_length, fixed_n, 120, &fixed_rng);
   f.t = torch::randint(0, cfg_.diffusion_steps, {fixed_n}, torch::kInt64);
   f.noise = torch::randn_like(f.train.x0);
-  if (!val_.empty()) f.val = MakeBatch(val_, fixed_n, 120, &fixed_rng);
+  if (!val_.empty()) f.val = MakeBatch(val_by_length, fixed_n, 120, &fixed_rng);
   f.val_noise = f.noise;
   return f;
 }
@@ -370,10 +408,10 @@ StepLosses Trainer::TrainStep(int step, double* lr) {
                      torch::randint(0, T - 1, {o_.batch}, torch::kInt64));
     noise = g.eps;
     l = Losses(b, t, noise, /*cond_drop=*/0.0);  // the pairs' conditions already include the null ones
-    if (o_.w_adv > 0) real = MakeBatch(train_, o_.batch, static_cast<int>(g.x0.size(2)), &rng);
+    if (o_.w_adv > 0) real = MakeBatch(train_windows_, o_.batch, static_cast<int>(g.x0.size(2)), &rng);
   } else {
     const int L = PaddedLength(len_dist(rng));
-    b = MakeBatch(train_, o_.batch, L, &rng);
+    b = MakeBatch(train_windows_, o_.batch, L, &rng);
     t = torch::randint(0, cfg_.diffusion_steps, {o_.batch}, torch::kInt64);
     noise = torch::randn_like(b.x0) * b.mask;
     l = Losses(b, t, noise, o_.cond_drop);
@@ -464,7 +502,7 @@ void Trainer::UpdateDiscriminator(const Batch& real, const torch::Tensor& fake_m
 // service composes pairs the data lacks), each dropped to null at --cond_drop.
 PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
   const int B = o_.batch, T = cfg_.diffusion_steps;
-  Batch w = MakeBatch(train_, B, length, rng);
+  Batch w = MakeBatch(train_windows_, B, length, rng);
   PairGroup g;
   g.content = w.content.clone();
   g.style = w.style.clone();
@@ -614,6 +652,15 @@ absl::StatusOr<TrainReport> Trainer::Run() {
   CacheTensors();
   RETURN_IF_ERROR(CreateNetworks());
   ASSIGN_OR_RETURN(int step, StartStep());
+  if (o_.progress && o_.style_balance > 0) {
+    double lo = 1, hi = 0;
+    for (int st = 0; st < cfg_.num_styles; ++st) {
+      const double share = train_windows_.StyleShare(st);
+      if (share > 0) lo = std::min(lo, share), hi = std::max(hi, share);
+    }
+    std::fprintf(stderr, "style balance %.2f: each style gets %.1f%% to %.1f%% of the windows\n", o_.style_balance,
+                 100 * lo, 100 * hi);
+  }
   if (distilling()) RETURN_IF_ERROR(PreparePairs());
   const FixedBatches fixed = MakeFixedBatches();
 
@@ -662,6 +709,8 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (o.window_min < 16 || o.window_max < o.window_min || o.window_max > 600)
     return absl::InvalidArgumentError("window: need 16 <= window_min <= window_max <= 600");
   if (!(o.lr > 0)) return absl::InvalidArgumentError("lr: must be > 0");
+  if (!(o.style_balance >= 0 && o.style_balance <= 1))
+    return absl::InvalidArgumentError("style_balance: must be in [0, 1]");
   if (o.resume && !o.init_path.empty())
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
   if (!o.teacher_path.empty() && (o.teacher_steps < 1 || o.distill_pairs < 1))

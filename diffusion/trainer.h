@@ -43,6 +43,9 @@ struct TrainOptions {
   double w_eps = 1.0, w_x0 = 1.0, w_contact = 1.0, w_root = 1.0, w_adv = 0.05, w_vel = 0.0;
   uint64_t seed = 1;
   int max_clips = 0;  // > 0: use only that many clips (smoke tests)
+  // How evenly the training windows cover the styles (WindowSampler): 0 by clip length, as
+  // before issue 18; 1 every style equally often.
+  double style_balance = 0.0;
   int threads = 2;
   // Distillation (issue 12): instead of learning the data, teach a few-step student to
   // reproduce this teacher model file's DDIM samples (`teacher_steps` steps). The student

@@ -1,6 +1,7 @@
 #include "motion/dataset.h"
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <map>
 #include <tuple>
@@ -21,7 +22,10 @@ const std::vector<std::string>& ContentNames() {
 const std::vector<std::string>& StyleNames() {
   static const std::vector<std::string> k = {
       "normal", "active", "elderly", "exhausted", "feminine", "masculine", "youthful",  // both
-      "happy", "sad", "angry", "proud", "not-confident", "childish", "musical", "giant", "chimpira"};
+      "happy", "sad", "angry", "proud", "not-confident", "childish", "musical", "giant", "chimpira",
+      // dataset-1's own performances of three dataset-2 manners (issue 18): appended, so the
+      // first sixteen ids keep their meaning for older model files and clients.
+      "old", "tired", "masculinity"};
   return k;
 }
 
@@ -32,12 +36,6 @@ int IndexOf(const std::vector<std::string>& v, absl::string_view s) {
   return -1;
 }
 
-absl::string_view MergeStyle(absl::string_view s) {
-  if (s == "masculinity") return "masculine";
-  if (s == "old") return "elderly";
-  if (s == "tired") return "exhausted";
-  return s;
-}
 
 // FNV-1a: stable across platforms and standard libraries, unlike std::hash.
 uint64_t StableHash(absl::string_view s) {
@@ -98,6 +96,13 @@ Skeleton BandaiNamcoSkeleton() {
 int ContentId(absl::string_view name) { return IndexOf(ContentNames(), name); }
 int StyleId(absl::string_view name) { return IndexOf(StyleNames(), name); }
 
+absl::string_view FormerStyle(absl::string_view style) {
+  if (style == "masculinity") return "masculine";
+  if (style == "old") return "elderly";
+  if (style == "tired") return "exhausted";
+  return "";
+}
+
 absl::StatusOr<ClipInfo> ParseClipName(absl::string_view stem) {
   ClipInfo info;
   info.name = std::string(stem);
@@ -124,7 +129,7 @@ absl::StatusOr<ClipInfo> ParseClipName(absl::string_view stem) {
   const size_t take = rest.rfind('_');
   if (take == absl::string_view::npos) return absl::InvalidArgumentError(absl::StrCat("clip '", stem, "': no take number"));
   info.source_style = std::string(rest.substr(0, take));
-  info.style = StyleId(MergeStyle(info.source_style));
+  info.style = StyleId(info.source_style);
   if (info.style < 0) return absl::InvalidArgumentError(absl::StrCat("clip '", stem, "': unknown style '", info.source_style, "'"));
   return info;
 }
@@ -209,6 +214,24 @@ absl::StatusOr<LoadedDataset> LoadDataset(const std::vector<ClipInfo>& clips, in
   return ds;
 }
 
+namespace {
+// `length` frames at a random start of clip `clip`, or the whole clip when it is shorter.
+Window PlaceWindow(const std::vector<ClipFeatures>& clips, int clip, int length, std::mt19937_64* rng) {
+  Window w;
+  w.clip = clip;
+  const int frames = clips[clip].features.num_frames;
+  if (frames <= length) {
+    w.start = 0;
+    w.valid_frames = frames;
+  } else {
+    std::uniform_int_distribution<int> s(0, frames - length);
+    w.start = s(*rng);
+    w.valid_frames = length;
+  }
+  return w;
+}
+}  // namespace
+
 Window SampleWindow(const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int length,
                     std::mt19937_64* rng) {
   if (pool.empty()) return Window{};  // nothing to draw from: clip stays -1
@@ -226,16 +249,36 @@ Window SampleWindow(const std::vector<ClipFeatures>& clips, const std::vector<in
     r -= n;
   }
   if (w.clip < 0) w.clip = pool.back();
-  const int frames = clips[w.clip].features.num_frames;
-  if (frames <= length) {
-    w.start = 0;
-    w.valid_frames = frames;
-  } else {
-    std::uniform_int_distribution<int> s(0, frames - length);
-    w.start = s(*rng);
-    w.valid_frames = length;
+  return PlaceWindow(clips, w.clip, length, rng);
+}
+
+WindowSampler::WindowSampler(const std::vector<ClipFeatures>& clips, std::vector<int> pool, double style_balance)
+    : clips_(&clips), pool_(std::move(pool)) {
+  std::map<int, double> style_frames;
+  for (int i : pool_) style_frames[clips[i].info.style] += clips[i].features.num_frames;
+  double sum = 0;
+  for (int i : pool_) {
+    const double frames = clips[i].features.num_frames;
+    sum += frames * std::pow(style_frames[clips[i].info.style], -style_balance);
+    cumulative_.push_back(sum);
   }
-  return w;
+}
+
+Window WindowSampler::Sample(int length, std::mt19937_64* rng) const {
+  if (pool_.empty()) return Window{};
+  const double r = std::uniform_real_distribution<double>(0, cumulative_.back())(*rng);
+  const size_t k = std::min<size_t>(std::upper_bound(cumulative_.begin(), cumulative_.end(), r) - cumulative_.begin(),
+                                    pool_.size() - 1);
+  return PlaceWindow(*clips_, pool_[k], length, rng);
+}
+
+double WindowSampler::StyleShare(int style) const {
+  double prev = 0, share = 0;
+  for (size_t k = 0; k < pool_.size(); ++k) {
+    if ((*clips_)[pool_[k]].info.style == style) share += cumulative_[k] - prev;
+    prev = cumulative_[k];
+  }
+  return pool_.empty() ? 0 : share / cumulative_.back();
 }
 
 }  // namespace walkgen

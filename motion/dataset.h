@@ -1,10 +1,11 @@
 // The Bandai-Namco walking dataset: label vocabulary, clip index, train/validation split,
 // loading into feature arrays and random training windows.
 //
-// Styles: the two datasets' style lists are merged where they name the same manner of
-// walking: identical names (normal, feminine, active) and three clear synonyms
-// (dataset-1 masculinity -> masculine, old -> elderly, tired -> exhausted). That gives
-// 16 styles; the other nine dataset-1 styles stay separate.
+// Styles: the two datasets' style lists are merged where they use the same name (normal,
+// feminine, active), 19 styles in all. Dataset-1's masculinity, old and tired were once merged
+// into dataset-2's masculine, elderly and exhausted; they are their own styles (ids 16-18)
+// since issue 18, because the two datasets' performers walk those manners differently (a
+// merged style served dataset-2's manner only) and the first sixteen ids keep their meaning.
 #pragma once
 
 #include <cstdint>
@@ -27,6 +28,9 @@ const std::vector<std::string>& StyleNames();
 // Index in ContentNames()/StyleNames(), or -1.
 int ContentId(absl::string_view name);
 int StyleId(absl::string_view name);
+// The style a dataset-1 manner was merged into before it became a style of its own
+// ("tired" -> "exhausted"), or "" for every other name.
+absl::string_view FormerStyle(absl::string_view style);
 
 // The skeleton of the dataset's files: 22 joints (joint_Root, Hips, a spine to the head, two
 // arms, two legs to the toes), every one with the files' six channels (Xposition Yposition
@@ -89,5 +93,25 @@ struct Window {
 };
 Window SampleWindow(const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int length,
                     std::mt19937_64* rng);
+
+// Windows for training, drawn from `pool` with each style's share of the draws proportional
+// to (its frames)^(1 - style_balance): 0 is SampleWindow's by-length draw (a style's share is
+// its share of the frames), 1 gives every style the same share. Within a style, clips still
+// count by length. Dataset-1's styles have about a tenth of the frames of dataset-2's
+// (five clips each), so by length the model sees each of them in 1% of its windows.
+class WindowSampler {
+ public:
+  // `clips` must outlive the sampler.
+  WindowSampler(const std::vector<ClipFeatures>& clips, std::vector<int> pool, double style_balance);
+  Window Sample(int length, std::mt19937_64* rng) const;  // clip -1 for an empty pool
+  // The expected fraction of draws from `style` (for logs and tests).
+  double StyleShare(int style) const;
+  const std::vector<int>& pool() const { return pool_; }
+
+ private:
+  const std::vector<ClipFeatures>* clips_;
+  std::vector<int> pool_;
+  std::vector<double> cumulative_;  // running sum of the pool's weights
+};
 
 }  // namespace walkgen

@@ -37,6 +37,9 @@ ABSL_FLAG(double, w_adv, 0.05, "weight of the LSGAN generator loss (0 disables t
 ABSL_FLAG(double, w_vel, 0.0, "weight of the frame-to-frame difference MSE on x0' (0: off; see models/EVAL.md)");
 ABSL_FLAG(uint64_t, seed, 1, "random seed (the run is deterministic given it)");
 ABSL_FLAG(int, max_clips, 0, "use only this many clips (0 = all)");
+ABSL_FLAG(double, style_balance, 0.0,
+          "0: training windows by clip length; 1: every style equally often (in between: a style's share "
+          "is proportional to its frames^(1 - balance))");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(int, log_every, 25, "steps per log line / loss-curve row");
 ABSL_FLAG(int, checkpoint_every, 500, "steps per checkpoint");
@@ -74,6 +77,7 @@ int main(int argc, char** argv) {
   o.w_vel = absl::GetFlag(FLAGS_w_vel);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.max_clips = absl::GetFlag(FLAGS_max_clips);
+  o.style_balance = absl::GetFlag(FLAGS_style_balance);
   o.threads = absl::GetFlag(FLAGS_threads);
   o.log_every = absl::GetFlag(FLAGS_log_every);
   o.checkpoint_every = absl::GetFlag(FLAGS_checkpoint_every);

@@ -1,5 +1,6 @@
 #include "diffusion/trainer.h"
 
+#include "motion/dataset.h"
 #include "tests/testing/test_util.h"
 
 namespace walkgen {
@@ -91,6 +92,86 @@ TEST(TrainerTest, SmokeRunLowersTheLoss) {
   tune.model.base_channels = 32;
   tune.init_path = ::testing::TempDir() + "/missing.pt";
   EXPECT_STATUS(Train(tune), absl::StatusCode::kNotFound, "missing.pt");
+}
+
+// Issue 18: a model from before the three dataset-1 styles were added still fine-tunes. The
+// shared styles keep their embedding, each new style starts as the style it was merged into,
+// and the null style moves to the end; a (near-)zero learning rate leaves the weights as
+// they were, so the grown model's "old" walks as the older model's "elderly", guidance (which
+// uses the null row) included.
+TEST(TrainerTest, FineTuningGrowsAnOlderModelsStyles) {
+  SKIP_WITHOUT_DATA();
+  TrainOptions o;
+  o.data_dir = testing::DataDir();
+  o.out_path = ::testing::TempDir() + "/grow-base.pt";
+  o.steps = 1;
+  o.batch = 4;
+  o.window_min = 32;
+  o.window_max = 32;
+  o.lr = 1e-12;
+  o.warmup = 1;
+  o.max_clips = 10;
+  o.progress = false;
+  o.w_adv = 0;
+  o.model.base_channels = 32;
+  o.model.embed_dim = 32;
+  o.model.blocks_per_level = 1;
+  ASSERT_OK(Train(o));  // only for the data's normalisation and skeleton
+  absl::StatusOr<std::unique_ptr<MotionModel>> base = MotionModel::Load(o.out_path);
+  ASSERT_OK(base);
+  ModelConfig cfg16 = (*base)->config();
+  cfg16.num_styles = 16;
+  absl::StatusOr<std::unique_ptr<MotionModel>> old_model =
+      MotionModel::CreateRandom(cfg16, (*base)->info().skeleton, (*base)->normalisation(), 11);
+  ASSERT_OK(old_model);
+  const std::string old_path = ::testing::TempDir() + "/grow-16.pt";
+  ASSERT_OK((*old_model)->Save(old_path));
+
+  TrainOptions tune = o;
+  tune.init_path = old_path;
+  tune.out_path = ::testing::TempDir() + "/grow-19.pt";
+  ASSERT_OK(Train(tune));
+  absl::StatusOr<std::unique_ptr<MotionModel>> grown = MotionModel::Load(tune.out_path);
+  ASSERT_OK(grown);
+  ASSERT_EQ((*grown)->info().styles, StyleNames());
+  ASSERT_EQ((*old_model)->info().styles.size(), 16u);
+
+  const auto walk = [](MotionModel& m, int style) {
+    SampleSpec s;
+    s.frames = 32;
+    s.seed = 5;
+    s.sampler = SamplerKind::kDdim;
+    s.steps = 4;
+    s.guidance = 2.0f;
+    s.content = 0;
+    s.style = style;
+    return m.Generate(s);
+  };
+  for (const char* added : {"old", "tired", "masculinity"}) {
+    absl::StatusOr<GeneratedMotion> a = walk(**grown, StyleId(added));
+    absl::StatusOr<GeneratedMotion> b = walk(**old_model, StyleId(FormerStyle(added)));
+    ASSERT_OK(a);
+    ASSERT_OK(b);
+    double worst = 0;
+    for (size_t i = 0; i < a->motion.translations.size(); ++i)
+      worst = std::max(worst, (a->motion.translations[i] - b->motion.translations[i]).Norm());
+    EXPECT_LT(worst, 0.01) << added;  // cm
+  }
+  // A kept style is the same style.
+  absl::StatusOr<GeneratedMotion> a = walk(**grown, StyleId("sad"));
+  absl::StatusOr<GeneratedMotion> b = walk(**old_model, StyleId("sad"));
+  ASSERT_OK(a);
+  ASSERT_OK(b);
+  EXPECT_LT((a->motion.translations.back() - b->motion.translations.back()).Norm(), 0.01);
+
+  // Labels that are not a prefix of ours are another architecture.
+  ModelConfig cfg20 = cfg16;
+  cfg20.num_styles = 20;
+  absl::StatusOr<std::unique_ptr<MotionModel>> bigger =
+      MotionModel::CreateRandom(cfg20, (*base)->info().skeleton, (*base)->normalisation(), 11);
+  ASSERT_OK(bigger);
+  ASSERT_OK((*bigger)->Save(old_path));
+  EXPECT_STATUS(Train(tune), absl::StatusCode::kInvalidArgument, "architecture");
 }
 
 // Distillation (issue 12): a student of a smoke-trained teacher learns to land on the

@@ -28,15 +28,23 @@ using ::walkgen::testing::RestMotion;
 TEST(Vocabulary, ContentsAndStyles) {
   EXPECT_EQ(ContentNames(), (std::vector<std::string>{"walk", "walk-turn-left", "walk-turn-right", "walk-back",
                                                       "walk-left", "walk-right"}));
-  EXPECT_EQ(StyleNames().size(), 16u);
+  EXPECT_EQ(StyleNames().size(), 19u);
   EXPECT_EQ(ContentId("walk-back"), 3);
   EXPECT_EQ(ContentId("run"), -1);
   EXPECT_EQ(StyleId("normal"), 0);
   EXPECT_GE(StyleId("not-confident"), 0);
-  // The merged-away dataset-1 names are not styles of their own.
-  EXPECT_EQ(StyleId("masculinity"), -1);
-  EXPECT_EQ(StyleId("old"), -1);
-  EXPECT_EQ(StyleId("tired"), -1);
+  // Dataset-1's own manners of three dataset-2 styles come last (issue 18), so the first
+  // sixteen ids mean what they meant before.
+  EXPECT_EQ(StyleId("chimpira"), 15);
+  EXPECT_EQ(StyleId("old"), 16);
+  EXPECT_EQ(StyleId("tired"), 17);
+  EXPECT_EQ(StyleId("masculinity"), 18);
+  EXPECT_EQ(StyleId("Old"), -1);
+  EXPECT_EQ(FormerStyle("tired"), "exhausted");
+  EXPECT_EQ(FormerStyle("old"), "elderly");
+  EXPECT_EQ(FormerStyle("masculinity"), "masculine");
+  EXPECT_EQ(FormerStyle("exhausted"), "");
+  EXPECT_EQ(FormerStyle("sad"), "");
   EXPECT_EQ(std::set<std::string>(StyleNames().begin(), StyleNames().end()).size(), StyleNames().size());
 }
 
@@ -64,19 +72,21 @@ TEST(ParseClipName, Labels) {
   EXPECT_EQ(c->source_style, "not-confident");
 }
 
-TEST(ParseClipName, MergesSynonymStyles) {
-  const std::pair<const char*, const char*> merges[] = {
-      {"masculinity", "masculine"}, {"old", "elderly"}, {"tired", "exhausted"}};
-  for (const auto& [from, to] : merges) {
-    absl::StatusOr<ClipInfo> c = ParseClipName(std::string("dataset-1_walk-back_") + from + "_001");
+TEST(ParseClipName, SharedNamesMergeAndDatasetOneMannersStayApart) {
+  for (const char* own : {"masculinity", "old", "tired"}) {
+    absl::StatusOr<ClipInfo> c = ParseClipName(std::string("dataset-1_walk-back_") + own + "_001");
     ASSERT_OK(c);
-    EXPECT_EQ(c->style, StyleId(to)) << from;
-    EXPECT_EQ(c->source_style, from);
+    EXPECT_EQ(c->style, StyleId(own)) << own;
+    EXPECT_NE(c->style, StyleId(FormerStyle(own))) << own;
+    EXPECT_EQ(c->source_style, own);
   }
-  // dataset-2's own names map to the same ids.
-  absl::StatusOr<ClipInfo> d = ParseClipName("dataset-2_walk_masculine_003");
-  ASSERT_OK(d);
-  EXPECT_EQ(d->style, StyleId("masculine"));
+  // A name both datasets use is one style.
+  absl::StatusOr<ClipInfo> d1 = ParseClipName("dataset-1_walk_feminine_001");
+  absl::StatusOr<ClipInfo> d2 = ParseClipName("dataset-2_walk_feminine_003");
+  ASSERT_OK(d1);
+  ASSERT_OK(d2);
+  EXPECT_EQ(d1->style, d2->style);
+  EXPECT_EQ(d1->style, StyleId("feminine"));
 }
 
 TEST(ParseClipName, Errors) {
@@ -152,7 +162,7 @@ TEST(IndexDataset, SyntheticFolderLabelsAndSplit) {
     if (c.split == Split::kValidation) ++val[c.source_style];
     if (c.source_style == "old") {
       EXPECT_EQ(c.dataset, 1);
-      EXPECT_EQ(c.style, StyleId("elderly"));
+      EXPECT_EQ(c.style, StyleId("old"));
       EXPECT_EQ(c.content, ContentId("walk-back"));
     }
   }
@@ -292,6 +302,50 @@ TEST(SampleWindow, StaysInBoundsAndFollowsClipLength) {
     EXPECT_EQ(wa.clip, wb.clip);
     EXPECT_EQ(wa.start, wb.start);
   }
+}
+
+std::vector<ClipFeatures> ClipsOfStyles(const std::vector<std::pair<int, int>>& style_and_length) {
+  std::vector<ClipFeatures> clips(style_and_length.size());
+  for (size_t i = 0; i < clips.size(); ++i) {
+    clips[i].info.style = style_and_length[i].first;
+    clips[i].features.num_frames = style_and_length[i].second;
+  }
+  return clips;
+}
+
+TEST(WindowSampler, StyleBalanceMovesDrawsToRareStyles) {
+  // Style 0: 900 frames in two clips; style 1: 100 frames in one; clip 3 is not in the pool.
+  const std::vector<ClipFeatures> clips = ClipsOfStyles({{0, 600}, {0, 300}, {1, 100}, {1, 5000}});
+  const std::vector<int> pool = {0, 1, 2};
+  const WindowSampler by_length(clips, pool, 0.0), half(clips, pool, 0.5), even(clips, pool, 1.0);
+  EXPECT_NEAR(by_length.StyleShare(1), 0.1, 1e-9);
+  EXPECT_NEAR(half.StyleShare(1), 10 / 40.0, 1e-9);  // sqrt(100) / (sqrt(900) + sqrt(100))
+  EXPECT_NEAR(even.StyleShare(1), 0.5, 1e-9);
+  EXPECT_NEAR(even.StyleShare(0) + even.StyleShare(1), 1.0, 1e-9);
+  EXPECT_EQ(even.StyleShare(7), 0.0);
+
+  std::mt19937_64 rng(3);
+  std::map<int, int> picks;
+  const int kDraws = 20000;
+  for (int i = 0; i < kDraws; ++i) {
+    const Window w = even.Sample(64, &rng);
+    ASSERT_GE(w.clip, 0);
+    ASSERT_LE(w.clip, 2);
+    ASSERT_EQ(w.valid_frames, std::min(clips[w.clip].features.num_frames, 64));
+    ASSERT_LE(w.start + w.valid_frames, clips[w.clip].features.num_frames);
+    ++picks[w.clip];
+  }
+  // Half the draws for each style; within style 0, clips still by length (2:1).
+  EXPECT_NEAR(picks[2] / double(kDraws), 0.5, 0.02);
+  EXPECT_NEAR(picks[0] / double(kDraws), 1 / 3.0, 0.02);
+  EXPECT_NEAR(picks[1] / double(kDraws), 1 / 6.0, 0.02);
+
+  // Deterministic for a seed, and an empty pool draws nothing.
+  std::mt19937_64 a(9), b(9);
+  for (int i = 0; i < 50; ++i) EXPECT_EQ(half.Sample(32, &a).start, half.Sample(32, &b).start);
+  const WindowSampler none(clips, {}, 1.0);
+  EXPECT_EQ(none.Sample(64, &rng).clip, -1);
+  EXPECT_EQ(none.StyleShare(0), 0.0);
 }
 
 TEST(SampleWindow, EmptyPoolGivesNoClip) {
