@@ -59,6 +59,7 @@ TORCH_MODULE(ClassifierNet);
 
 struct MotionClassifier::Impl {
   int dim = 0, contents = 0, styles = 0, steps = 0;
+  std::string key;
   NormStats stats;
   ClassifierNet net{nullptr};
 
@@ -89,27 +90,52 @@ int MotionClassifier::feature_dim() const { return impl_->dim; }
 int MotionClassifier::num_contents() const { return impl_->contents; }
 int MotionClassifier::num_styles() const { return impl_->styles; }
 int MotionClassifier::trained_steps() const { return impl_->steps; }
+const std::string& MotionClassifier::key() const { return impl_->key; }
 
 absl::StatusOr<std::unique_ptr<MotionClassifier>> MotionClassifier::Train(
     const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int num_contents, int num_styles,
     const ClassifierOptions& o, const std::function<void(int, double)>& progress) {
+  Labels labels;
+  for (int i : pool) {
+    if (i < 0 || i >= static_cast<int>(clips.size())) return absl::InvalidArgumentError("classifier: pool index out of range");
+    labels.content.push_back(clips[i].info.content);
+    labels.style.push_back(clips[i].info.style);
+  }
+  return Train(clips, pool, labels, num_contents, num_styles, o, progress);
+}
+
+absl::StatusOr<std::unique_ptr<MotionClassifier>> MotionClassifier::Train(
+    const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, const Labels& labels, int num_contents,
+    int num_styles, const ClassifierOptions& o, const std::function<void(int, double)>& progress) {
   if (pool.empty()) return absl::InvalidArgumentError("classifier: no training clips");
+  if (labels.content.size() != pool.size() || labels.style.size() != pool.size())
+    return absl::InvalidArgumentError("classifier: one content and one style label per pool clip");
   if (num_contents < 1 || num_styles < 1) return absl::InvalidArgumentError("classifier: need at least one class per head");
   if (o.steps < 1 || o.batch < 1 || o.window_min < 1 || o.window_max < o.window_min || !(o.lr > 0))
     return absl::InvalidArgumentError("classifier: steps, batch, lr must be positive and window_min <= window_max");
   // Clips grouped by style: each window first draws a style uniformly, so the nine styles
   // that only dataset-1 has (5 clips each, against ~90 per dataset-2 style) are learnt too.
   std::map<int, std::vector<int>> by_style;
+  std::map<int, std::pair<int, int>> label_of;  // clip -> (content, style)
+  for (int i : pool)
+    if (i < 0 || i >= static_cast<int>(clips.size())) return absl::InvalidArgumentError("classifier: pool index out of range");
   const int dim = clips[pool[0]].features.dim;
   std::vector<const Features*> feats;
-  for (int i : pool) {
-    if (i < 0 || i >= static_cast<int>(clips.size())) return absl::InvalidArgumentError("classifier: pool index out of range");
+  for (size_t k = 0; k < pool.size(); ++k) {
+    const int i = pool[k];
     const ClipInfo& info = clips[i].info;
-    if (info.content < 0 || info.content >= num_contents || info.style < 0 || info.style >= num_styles)
+    const int content = labels.content[k], style = labels.style[k];
+    if (content < 0 || content >= num_contents || style < 0 || style >= num_styles)
       return absl::InvalidArgumentError(absl::StrCat("classifier: clip ", info.name, " has labels out of range"));
     if (clips[i].features.dim != dim || clips[i].features.num_frames < 1)
       return absl::InvalidArgumentError(absl::StrCat("classifier: clip ", info.name, " has a different feature size"));
-    by_style[info.style].push_back(i);
+    const auto [it, inserted] = label_of.emplace(i, std::make_pair(content, style));
+    if (!inserted) {
+      if (it->second != std::make_pair(content, style))
+        return absl::InvalidArgumentError(absl::StrCat("classifier: clip ", info.name, " is given two labels"));
+      continue;
+    }
+    by_style[style].push_back(i);
     feats.push_back(&clips[i].features);
   }
   std::vector<int> styles;
@@ -146,8 +172,9 @@ absl::StatusOr<std::unique_ptr<MotionClassifier>> MotionClassifier::Train(
         motions.push_back(&clips[w.clip].features);
         starts.push_back(w.start);
         lengths.push_back(w.valid_frames);
-        c_labels.push_back(clips[w.clip].info.content);
-        s_labels.push_back(clips[w.clip].info.style);
+        const std::pair<int, int>& label = label_of.at(w.clip);
+        c_labels.push_back(label.first);
+        s_labels.push_back(label.second);
       }
       torch::Tensor x, mask;
       impl->Pack(motions, starts, lengths, &x, &mask);
@@ -173,11 +200,13 @@ absl::StatusOr<std::unique_ptr<MotionClassifier>> MotionClassifier::Train(
   return std::unique_ptr<MotionClassifier>(new MotionClassifier(std::move(impl)));
 }
 
-absl::Status MotionClassifier::Save(const std::string& path) const {
+absl::Status MotionClassifier::Save(const std::string& path, const std::string& key) const {
   try {
     torch::serialize::OutputArchive ar;
     ar.write("format", c10::IValue(std::string(kFormat)));
     ar.write("format_version", c10::IValue(kFormatVersion));
+    // Optional (files without it read as ""), so version 1 files stay readable.
+    if (!key.empty()) ar.write("key", c10::IValue(key));
     ar.write("shape", torch::tensor(std::vector<int64_t>{impl_->dim, impl_->contents, impl_->styles, kEmbeddingDim,
                                                          kWidth, impl_->steps}));
     ar.write("mean", torch::tensor(impl_->stats.mean));
@@ -211,6 +240,7 @@ absl::StatusOr<std::unique_ptr<MotionClassifier>> MotionClassifier::Load(const s
       return absl::InvalidArgumentError(absl::StrCat("'", path, "' is not a walkgen classifier file"));
     if (!ar.try_read("format_version", v) || !v.isInt() || v.toInt() != kFormatVersion)
       return absl::InvalidArgumentError(absl::StrCat("'", path, "': unsupported classifier format version"));
+    if (ar.try_read("key", v) && v.isString()) impl->key = v.toStringRef();
     torch::Tensor shape, mean, std;
     ar.read("shape", shape);
     if (shape.numel() != 6) return absl::InvalidArgumentError(absl::StrCat("'", path, "': bad shape record"));

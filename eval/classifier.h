@@ -49,11 +49,23 @@ class MotionClassifier {
   static absl::StatusOr<std::unique_ptr<MotionClassifier>> Train(
       const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, int num_contents, int num_styles,
       const ClassifierOptions& options, const std::function<void(int, double)>& progress = nullptr);
+  // The same with labels of the caller's own (e.g. dataset-1's 15 source styles rather than
+  // the merged catalogue ids): clips[pool[i]] is labelled (labels.content[i], labels.style[i]).
+  // InvalidArgument also when the label lists do not match the pool, or one clip appears
+  // twice with different labels.
+  struct Labels {
+    std::vector<int> content, style;  // parallel to the pool
+  };
+  static absl::StatusOr<std::unique_ptr<MotionClassifier>> Train(
+      const std::vector<ClipFeatures>& clips, const std::vector<int>& pool, const Labels& labels, int num_contents,
+      int num_styles, const ClassifierOptions& options, const std::function<void(int, double)>& progress = nullptr);
   // NotFound when the file is missing; InvalidArgument when it is not a classifier file.
   static absl::StatusOr<std::unique_ptr<MotionClassifier>> Load(const std::string& path);
   ~MotionClassifier();
 
-  absl::Status Save(const std::string& path) const;
+  // `key` (optional) is stored in the file and returned by key() after Load: what the
+  // classifier was trained on and how, so a cache can tell a stale file from a current one.
+  absl::Status Save(const std::string& path, const std::string& key = "") const;
 
   // Classifies motions given as raw (not normalised) features of dimension feature_dim(),
   // each at least 1 frame, in batches. InvalidArgument on a dimension mismatch.
@@ -63,6 +75,7 @@ class MotionClassifier {
   int num_contents() const;
   int num_styles() const;
   int trained_steps() const;
+  const std::string& key() const;  // "" for a file saved without one
 
   struct Impl;
 

@@ -134,6 +134,47 @@ TEST(ClassifierTest, PaddingDoesNotChangeTheResult) {
     EXPECT_NEAR((*alone)[0].embedding[k], (*padded)[1].embedding[k], 1e-4);
 }
 
+TEST(ClassifierTest, TrainsOnTheCallersLabels) {
+  // Labels of the caller's own, not the clips' ClipInfo ones: the style head learns the
+  // reversed style order, and a cached key comes back from the file.
+  const std::vector<ClipFeatures> train = SyntheticClips(6, 1), test = SyntheticClips(4, 2);
+  const std::vector<int> pool = Pool(train);
+  MotionClassifier::Labels labels;
+  for (int i : pool) {
+    labels.content.push_back(train[i].info.content);
+    labels.style.push_back(2 - train[i].info.style);
+  }
+  auto clf = MotionClassifier::Train(train, pool, labels, 2, 3, Quick());
+  ASSERT_OK(clf);
+  std::vector<const Features*> ptrs;
+  for (const ClipFeatures& c : test) ptrs.push_back(&c.features);
+  auto out = (*clf)->Classify(ptrs);
+  ASSERT_OK(out);
+  int reversed = 0;
+  for (size_t i = 0; i < test.size(); ++i) reversed += (*out)[i].style == 2 - test[i].info.style;
+  EXPECT_GE(reversed, static_cast<int>(test.size()) * 8 / 10);
+
+  const std::string path = (std::filesystem::temp_directory_path() / "walkgen_eval_classifier_key_test.pt").string();
+  ASSERT_OK((*clf)->Save(path, "dataset-1 fold 2/5; clips a b c"));
+  auto loaded = MotionClassifier::Load(path);
+  ASSERT_OK(loaded);
+  EXPECT_EQ((*loaded)->key(), "dataset-1 fold 2/5; clips a b c");
+  ASSERT_OK((*clf)->Save(path));
+  loaded = MotionClassifier::Load(path);
+  ASSERT_OK(loaded);
+  EXPECT_EQ((*loaded)->key(), "");
+  std::filesystem::remove(path);
+
+  MotionClassifier::Labels short_labels = labels;
+  short_labels.style.pop_back();
+  EXPECT_STATUS(MotionClassifier::Train(train, pool, short_labels, 2, 3, Quick()), absl::StatusCode::kInvalidArgument,
+                "one content and one style label per pool clip");
+  // The same clip twice with two labels.
+  MotionClassifier::Labels twice{{train[0].info.content, train[0].info.content}, {0, 1}};
+  EXPECT_STATUS(MotionClassifier::Train(train, {0, 0}, twice, 2, 3, Quick()), absl::StatusCode::kInvalidArgument,
+                "two labels");
+}
+
 TEST(ClassifierTest, BadInput) {
   const std::vector<ClipFeatures> train = SyntheticClips(1, 5);
   EXPECT_STATUS(MotionClassifier::Train(train, {}, 2, 3, Quick()), absl::StatusCode::kInvalidArgument, "no training");
