@@ -34,7 +34,7 @@ endif()
 
 # Components land one folder at a time; each folder is one library target (plus thin tools),
 # declared with walkgen_component() so that it sees only the folders it links.
-foreach(component base libtorch motion formats batching diffusion eval proto server client tools bench)
+foreach(component base libtorch motion retarget formats batching diffusion eval proto server client tools bench)
   if(EXISTS ${CMAKE_SOURCE_DIR}/${component}/CMakeLists.txt)
     add_subdirectory(${component})
   endif()

@@ -22,7 +22,7 @@ add_library(walkgen_service
 add_library(walkgen::service ALIAS walkgen_service)
 walkgen_component(walkgen_service server)
 target_link_libraries(walkgen_service
-  PUBLIC walkgen::proto walkgen::diffusion walkgen::batching walkgen::motion walkgen::metrics
+  PUBLIC walkgen::proto walkgen::diffusion walkgen::batching walkgen::motion walkgen::retarget walkgen::metrics
          gRPC::grpc++ absl::status absl::statusor absl::synchronization absl::time
   PRIVATE walkgen::base walkgen::formats gRPC::grpc++_reflection spdlog::spdlog absl::strings absl::str_format)
 
