@@ -486,13 +486,15 @@ absl::StatusOr<SkeletonMap> Mapper::Run(const Skeleton& model) {
   }
   for (int s = 0; s < 2; ++s) {
     const Part parts[3] = {Part::kUpperLeg, Part::kLowerLeg, Part::kFoot};
+    std::vector<std::string> missing;
     for (int k = 0; k < 3; ++k)
-      if (leg[s][k] < 0)
-        errors_.push_back(absl::StrCat("no ", DescribePart(parts[k], kSides[s]),
-                                       " (no joint is named like one, e.g. ",
-                                       s == 0 ? "LeftUpLeg/LeftLeg/LeftFoot, Thigh_L/Calf_L/Foot_L"
-                                              : "RightUpLeg/RightLeg/RightFoot, Thigh_R/Calf_R/Foot_R",
-                                       ", and the rest pose shows no leg ending low)"));
+      if (leg[s][k] < 0) missing.push_back(DescribePart(parts[k], Side::kNone));
+    if (!missing.empty())
+      errors_.push_back(absl::StrCat("no ", kSideName[s], " ", absl::StrJoin(missing, ", "),
+                                     " (no joint is named like one, e.g. ",
+                                     s == 0 ? "LeftUpLeg/LeftLeg/LeftFoot or Thigh_L/Calf_L/Foot_L"
+                                            : "RightUpLeg/RightLeg/RightFoot or Thigh_R/Calf_R/Foot_R",
+                                     ", and the rest pose shows no leg ending low)"));
     for (int k = 0; k + 1 < 4; ++k)
       if (leg[s][k] >= 0 && leg[s][k + 1] >= 0 && !Above(leg[s][k], leg[s][k + 1]))
         errors_.push_back(absl::StrCat(Name(leg[s][k + 1]), " (", kSideName[s], " ",
@@ -542,12 +544,15 @@ absl::StatusOr<SkeletonMap> Mapper::Run(const Skeleton& model) {
   }
   for (int s = 0; s < 2; ++s) {
     const Part parts[4] = {Part::kShoulder, Part::kUpperArm, Part::kLowerArm, Part::kHand};
+    std::vector<std::string> missing;
     for (int k = 1; k < 3; ++k)
-      if (arm[s][k] < 0)
-        errors_.push_back(absl::StrCat("no ", DescribePart(parts[k], kSides[s]), " (no joint is named like one, e.g. ",
-                                       s == 0 ? "LeftArm/LeftForeArm, UpperArm_L/LowerArm_L"
-                                              : "RightArm/RightForeArm, UpperArm_R/LowerArm_R",
-                                       ", and the rest pose shows no arm reaching out from the spine)"));
+      if (arm[s][k] < 0) missing.push_back(DescribePart(parts[k], Side::kNone));
+    if (!missing.empty())
+      errors_.push_back(absl::StrCat("no ", kSideName[s], " ", absl::StrJoin(missing, ", "),
+                                     " (no joint is named like one, e.g. ",
+                                     s == 0 ? "LeftArm/LeftForeArm or UpperArm_L/LowerArm_L"
+                                            : "RightArm/RightForeArm or UpperArm_R/LowerArm_R",
+                                     ", and the rest pose shows no arm reaching out from the spine)"));
     for (int k = 0; k < 4; ++k) {
       if (arm[s][k] < 0) continue;
       if (!Above(hips, arm[s][k]) || in_leg(arm[s][k]))

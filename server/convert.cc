@@ -98,6 +98,7 @@ PoseOptions ToOptions(const v1::PoseFormat& f) {
   o.include_joint_positions = f.include_joint_positions();
   o.raw_feet = f.raw_feet();
   o.include_glb = f.include_glb();
+  o.include_model_bvh = f.include_model_bvh();
   return o;
 }
 
@@ -323,11 +324,51 @@ absl::Status CheckSkeleton(const Skeleton& input, const Skeleton& model) {
   return absl::OkStatus();
 }
 
+namespace {
+
+// A Transfer input on another skeleton or frame rate, onto the model skeleton at its fps.
+absl::StatusOr<Motion> RetargetInput(BvhClip clip, const ModelInfo& info, PoseOptions* format) {
+  const double frame_time = clip.motion.frame_time;
+  const double fps = 1.0 / frame_time;
+  if (!(fps >= kMinBvhFps * (1 - 1e-6) && fps <= kMaxBvhFps * (1 + 1e-6)))
+    return FieldError("bvh", absl::StrFormat("frame time %g s (%.4g fps); give %g to %g fps (the model runs at %g)",
+                                             frame_time, fps, kMinBvhFps, kMaxBvhFps, info.fps));
+  absl::StatusOr<retarget::Retargeter> r = retarget::Retargeter::Create(clip.skeleton, info.skeleton);
+  if (!r.ok()) {
+    if (r.status().code() != absl::StatusCode::kInvalidArgument) return r.status();
+    return FieldError("bvh", absl::StrCat("cannot map the skeleton (", clip.skeleton.NumJoints(),
+                                          " joints) onto the model's: ", r.status().message(),
+                                          " (Catalog.transfer_skeletons says what is needed)"));
+  }
+  // Units from centimetres to kilometres pass; beyond that the legs are not legs.
+  if (!(r->scale() >= 1e-5 && r->scale() <= 1e5))
+    return FieldError("bvh", absl::StrFormat("the legs measure %g units from hip to ankle, so a unit would be %g cm; "
+                                             "the model's legs are about 80 cm",
+                                             80 / r->scale(), r->scale()));
+  const int frames = retarget::ResampledFrames(clip.motion.num_frames, frame_time, info.fps);
+  if (frames < info.min_frames || frames > info.max_frames)
+    return FieldError("bvh", absl::StrFormat("%d frames at %.4g fps are %d frames at %g fps; the model needs %d to %d",
+                                             clip.motion.num_frames, fps, frames, info.fps, info.min_frames,
+                                             info.max_frames));
+  Motion input = r->ToModel(clip.motion, frames, 1.0 / info.fps);
+  const int hips = info.skeleton.Find("Hips");
+  for (int f = 0; f < input.num_frames; ++f) {
+    const Vec3& p = input.T(f, hips);
+    if (!(std::abs(p.x) <= kMaxWorldCm && std::abs(p.y) <= kMaxWorldCm && std::abs(p.z) <= kMaxWorldCm))
+      return FieldError("bvh", absl::StrFormat("frame %d: the root is %g cm from the origin at the model's size; "
+                                               "at most 1e8 cm", f, p.Norm()));
+  }
+  format->source = std::make_shared<SourceRig>(SourceRig{*std::move(r), std::move(clip.motion)});
+  return input;
+}
+
+}  // namespace
+
 absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, const ModelInfo& info,
                                                  const RequestLimits& limits) {
   ResolvedTransfer out;
   TransferSpec& s = out.spec;
-  if (r.bvh().empty()) return FieldError("bvh", "required: BVH text on the model skeleton (see GetCatalog)");
+  if (r.bvh().empty()) return FieldError("bvh", "required: BVH text of a humanoid motion (see GetCatalog)");
   if (r.bvh().size() > limits.max_bvh_bytes)
     return FieldError("bvh", absl::StrCat(r.bvh().size(), " bytes exceeds the limit of ", limits.max_bvh_bytes, " bytes"));
   RETURN_IF_ERROR(ResolveStyles(r.style(), r.style_mix(), info, &s.style, &s.style_mix));
@@ -350,23 +391,26 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
 
   BvhLimits bvh_limits;
   bvh_limits.max_bytes = limits.max_bvh_bytes;
-  bvh_limits.max_frames = info.max_frames;
+  // At the highest rate accepted, the model's longest input (resampled) has this many frames.
+  bvh_limits.max_frames = static_cast<int>(std::ceil(info.max_frames * kMaxBvhFps / info.fps));
   absl::StatusOr<BvhClip> clip = ParseBvh(r.bvh(), bvh_limits);
   if (!clip.ok()) return FieldError("bvh", clip.status().message());
-  RETURN_IF_ERROR(CheckSkeleton(clip->skeleton, info.skeleton));
-  const int frames = clip->motion.num_frames;
-  if (frames < info.min_frames || frames > info.max_frames)
-    return FieldError("bvh", absl::StrCat(frames, " frames; the model needs ", info.min_frames, " to ", info.max_frames));
-  // The model only knows motion at its own rate; resampling silently would change timing.
   const double want = 1.0 / info.fps;
-  if (!(std::abs(clip->motion.frame_time - want) <= 0.01 * want))
-    return FieldError("bvh", absl::StrFormat("frame time %g s (%.1f fps); the model runs at %g fps",
-                                             clip->motion.frame_time, 1.0 / clip->motion.frame_time, info.fps));
+  const double frame_time = clip->motion.frame_time;
+  if (CheckSkeleton(clip->skeleton, info.skeleton).ok() && std::abs(frame_time - want) <= 0.01 * want) {
+    // The model's own skeleton and rate: restyled exactly as it is.
+    const int frames = clip->motion.num_frames;
+    if (frames < info.min_frames || frames > info.max_frames)
+      return FieldError("bvh",
+                        absl::StrCat(frames, " frames; the model needs ", info.min_frames, " to ", info.max_frames));
+    s.input = std::move(clip->motion);
+  } else {
+    ASSIGN_OR_RETURN(s.input, RetargetInput(*std::move(clip), info, &out.format));
+  }
   // The features are what the model sees: a value that fits a double but not a float
   // (1e38 cm) is refused here, naming its frame, not met as an infinity in the sampler.
-  if (absl::StatusOr<Features> f = Encode(info.spec, info.skeleton, clip->motion); !f.ok())
+  if (absl::StatusOr<Features> f = Encode(info.spec, info.skeleton, s.input); !f.ok())
     return FieldError("bvh", f.status().message());
-  s.input = std::move(clip->motion);
   out.seed_chosen = !r.has_seed();
   s.seed = r.has_seed() ? r.seed() : RandomSeed();
   return out;
@@ -404,7 +448,8 @@ v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_s
   return h;
 }
 
-v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps) {
+v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps,
+                              const SourceRig* source) {
   v1::Header h;
   h.set_content_id(content);
   h.set_content(info.contents.at(content));
@@ -424,6 +469,22 @@ v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, i
   h.set_guidance(spec.guidance);
   h.set_model_version(info.version);
   h.set_strength(spec.strength);
+  if (source != nullptr) {
+    const retarget::Retargeter& rt = source->retargeter;
+    v1::Retarget* rh = h.mutable_retarget();
+    rh->set_source_joints(rt.source().NumJoints());
+    rh->set_mapped_joints(rt.map().MappedCount() - (rt.is_model_skeleton() ? 1 : 0));
+    rh->set_scale(static_cast<float>(rt.scale()));
+    rh->set_source_fps(static_cast<float>(1.0 / source->input.frame_time));
+    rh->set_source_frames(source->input.num_frames);
+    for (int j = 0; j < rt.model().NumJoints(); ++j) {
+      const int s = rt.map().source_of[j];
+      if (s < 0 || (rt.is_model_skeleton() && j == 0)) continue;
+      v1::JointPair* pair = rh->add_joints();
+      pair->set_model_joint(rt.model().joints[j].name);
+      pair->set_source_joint(rt.source().joints[s].name);
+    }
+  }
   return h;
 }
 
@@ -469,11 +530,20 @@ v1::Final MakeFinal(const GeneratedMotion& gm, const ModelInfo& info, const Pose
   v1::Final f;
   f.set_total_steps(gm.total_steps);
   AppendPoses(gm, info, format.include_joint_positions, f.mutable_poses());
-  if (format.include_bvh) {
+  if (format.include_bvh || format.include_model_bvh) {
     BvhClip clip;
     clip.skeleton = info.skeleton;
     clip.motion = gm.motion;
-    f.set_bvh(WriteBvh(clip));
+    std::string model_bvh = WriteBvh(clip);
+    if (format.include_bvh && format.source != nullptr) {
+      BvhClip theirs;
+      theirs.skeleton = format.source->retargeter.source();
+      theirs.motion = format.source->retargeter.ToSource(gm.motion, format.source->input);
+      f.set_bvh(WriteBvh(theirs));
+    } else if (format.include_bvh) {
+      f.set_bvh(model_bvh);
+    }
+    if (format.include_model_bvh) f.set_model_bvh(std::move(model_bvh));
   }
   return f;
 }
@@ -487,6 +557,18 @@ absl::Status AddGlb(const GeneratedMotion& gm, const ModelInfo& info, v1::Final*
   final->set_glb(*std::move(glb));
   return absl::OkStatus();
 }
+
+const char kTransferSkeletons[] =
+    "Transfer takes BVH on `skeleton` or on another humanoid skeleton. A foreign skeleton needs one root and, "
+    "found by joint names (any case; prefixes such as 'mixamorig:', 'Bip01 ', 'DEF-'; sides as Left/Right, L_/_L, "
+    ".L, a leading l/r; aliases such as Thigh/UpLeg/UpperLeg, Shin/Leg/Calf/Knee, Foot/Ankle, ToeBase/Toes, "
+    "Clavicle/Shoulder/Collar, Arm/UpperArm, ForeArm/LowerArm/Elbow, Hand/Wrist, Hips/Pelvis) or, where names "
+    "say nothing, by shape: two legs (upper leg, lower leg, foot; toes optional) meeting at the hips, and two arms "
+    "(upper arm, lower arm; shoulder and hand optional) meeting on a spine above the hips; neck and head optional. "
+    "Its rest pose (every rotation zero) must stand upright (legs below the hips; T-pose or A-pose arms), and the "
+    "hips or a joint above them must have position channels. Units are read from the leg length, any frame rate "
+    "from min_bvh_fps to max_bvh_fps is resampled. Other joints (fingers, twist bones, extra spine joints) are "
+    "not used and come back with their input rotations.";
 
 v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   v1::Catalog c;
@@ -524,6 +606,9 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_style_mix(static_cast<uint32_t>(info.styles.size()));
   c.set_model_version(info.version);
   c.set_fast_sampler(info.student_version);
+  l->set_min_bvh_fps(static_cast<float>(kMinBvhFps));
+  l->set_max_bvh_fps(static_cast<float>(kMaxBvhFps));
+  c.set_transfer_skeletons(kTransferSkeletons);
   return c;
 }
 

@@ -7,12 +7,14 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "diffusion/motion_model.h"
+#include "retarget/retarget.h"
 #include "walkgen/v1/walkgen.pb.h"
 
 namespace walkgen {
@@ -24,12 +26,26 @@ struct RequestLimits {
   int max_batch = 16;               // only reported in the catalog
 };
 
+// A Transfer input that was not the model skeleton at the model's fps: the caller's
+// skeleton and motion as uploaded, and how to bring the result back onto them.
+struct SourceRig {
+  retarget::Retargeter retargeter;
+  Motion input;  // at the input's own frame rate
+};
+
 struct PoseOptions {
   bool include_bvh = false;
   bool include_joint_positions = false;
   bool raw_feet = false;  // decode without foot locking
   bool include_glb = false;
+  bool include_model_bvh = false;
+  // Set for a retargeted Transfer: Final.bvh is written on this rig.
+  std::shared_ptr<const SourceRig> source;
 };
+
+// The frame rates a Transfer's BVH may have; it is resampled to the model's.
+inline constexpr double kMinBvhFps = 10;
+inline constexpr double kMaxBvhFps = 240;
 
 struct ResolvedSynthesize {
   SampleSpec spec;  // steps resolved (never 0)
@@ -61,8 +77,9 @@ v1::Sampler ToProto(SamplerKind sampler);
 
 absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest& request, const ModelInfo& info,
                                                      const RequestLimits& limits);
-// Parses the BVH (size checked first, then walkgen::ParseBvh with limits) and checks it
-// against the model skeleton and fps.
+// Parses the BVH (size checked first, then walkgen::ParseBvh with limits). On the model
+// skeleton at the model's fps it is the input as it is; otherwise it is retargeted and
+// resampled (retarget/retarget.h) and format.source keeps the caller's rig.
 absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& request, const ModelInfo& info,
                                                  const RequestLimits& limits);
 
@@ -74,7 +91,9 @@ absl::Status CheckSkeleton(const Skeleton& input, const Skeleton& model);
 v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps,
                       const MotionModel::JobShape& shape);
 // `content` is the resolved (or inferred) content id.
-v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps);
+// `source` is the resolved format's (null when the input was the model skeleton at its fps).
+v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps,
+                              const SourceRig* source = nullptr);
 
 // One Pose per frame: root (the FeatureSpec root, Hips) global position, every joint's local
 // rotation in skeleton order, the four contact probabilities, and optionally the global
@@ -86,6 +105,9 @@ v1::Final MakeFinal(const GeneratedMotion& motion, const ModelInfo& info, const 
 // Final.glb for format.include_glb: the motion on the model skeleton as binary glTF. INTERNAL
 // if the writer refuses it (a decoded motion is finite, so this is a bug, not bad input).
 absl::Status AddGlb(const GeneratedMotion& motion, const ModelInfo& info, v1::Final* final);
+
+// What a Transfer needs of a foreign skeleton (Catalog.transfer_skeletons).
+extern const char kTransferSkeletons[];
 
 v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits);
 

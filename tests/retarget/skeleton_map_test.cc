@@ -157,7 +157,7 @@ TEST(MapSkeleton, RefusesWithoutLegsNamingWhatIsMissing) {
   }());
   const absl::StatusOr<SkeletonMap> map = MapSkeleton(sk, BandaiNamcoSkeleton());
   EXPECT_STATUS(map, absl::StatusCode::kInvalidArgument, "no left upper leg");
-  EXPECT_STATUS(map, absl::StatusCode::kInvalidArgument, "no right foot");
+  EXPECT_STATUS(map, absl::StatusCode::kInvalidArgument, "no right upper leg, lower leg, foot");
 }
 
 TEST(MapSkeleton, RefusesLegsThatDoNotMeetAtHips) {

@@ -3,11 +3,11 @@
 # small random models (integration).
 walkgen_test(NAME server_convert_test LABEL unit
   SOURCES convert_test.cc
-  LIBS walkgen::service absl::strings)
+  LIBS walkgen::service walkgen::retarget absl::strings)
 
 walkgen_test(NAME server_status_util_test LABEL unit
   SOURCES status_util_test.cc
-  LIBS walkgen::service absl::strings)
+  LIBS walkgen::service walkgen::retarget absl::strings)
 
 # Metrics and their HTTP endpoint only: no gRPC, no model.
 walkgen_test(NAME server_metrics_test LABEL unit
@@ -34,7 +34,7 @@ walkgen_test(NAME server_glb_test LABEL integration
 # Deterministic mutation fuzzing of the BVH parser and the request validation.
 walkgen_test(NAME server_fuzz_test LABEL unit
   SOURCES fuzz_test.cc
-  LIBS walkgen::service absl::strings)
+  LIBS walkgen::service walkgen::retarget absl::strings)
 
 # Issue 11: placement, paths, continuation and style mixes through the service, batched.
 walkgen_test(NAME server_steering_test LABEL integration TIMEOUT 600

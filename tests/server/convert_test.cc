@@ -3,10 +3,13 @@
 #include <cmath>
 #include <limits>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_replace.h"
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
 #include "motion/dataset.h"
+#include "tests/testing/foreign_skeletons.h"
+#include "tests/testing/motions.h"
 #include "tests/testing/random_model.h"
 #include "tests/testing/test_util.h"
 
@@ -223,17 +226,22 @@ TEST(ResolveTransfer, BvhErrors) {
   req.set_bvh("HIERARCHY\nROOT joint_Root\n{\n  OFFSET 0 0 zero\n}\n");
   EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: BVH line 4: OFFSET z is not a finite number: 'zero'");
 
-  // Wrong joint name.
+  // Another name makes it a foreign skeleton, retargeted from its rest pose, and the
+  // dataset's rest pose lies flat.
   Skeleton renamed = BandaiNamcoSkeleton();
   renamed.joints[5].name = "Skull";
   req.set_bvh(TestBvh(renamed, 40));
-  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: joint 5 is 'Skull' but the model skeleton has 'Head'");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid,
+                "bvh: cannot map the skeleton (22 joints) onto the model's: the rest pose (every rotation zero) must "
+                "stand upright, but the left leg 'UpperLeg_L' to 'Foot_L' does not point down");
 
-  // Missing joints.
+  // No legs: what is missing is listed.
   Skeleton fewer = BandaiNamcoSkeleton();
   fewer.joints.resize(14);
   req.set_bvh(TestBvh(fewer, 40));
-  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: the skeleton has 14 joints; the model skeleton has 22");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid,
+                "bvh: cannot map the skeleton (14 joints) onto the model's: no left upper leg");
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "no right upper leg, lower leg, foot");
 
   // Same names, different hierarchy (a BVH lists joints depth-first, so check directly).
   Skeleton reparented = BandaiNamcoSkeleton();
@@ -250,7 +258,145 @@ TEST(ResolveTransfer, BvhErrors) {
   ASSERT_NE(at, std::string::npos);
   fast.replace(at, fast.find('\n', at) - at, "Frame Time: 0.008333");
   req.set_bvh(fast);
-  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: frame time 0.008333 s (120.0 fps)");
+  // Resampled to the model's 30 fps, 40 frames at 120 fps are 10: too short.
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid,
+                "bvh: 40 frames at 120 fps are 10 frames at 30 fps; the model needs 16 to 600");
+  fast.replace(at, fast.find('\n', at) - at, "Frame Time: 0.5");
+  req.set_bvh(fast);
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: frame time 0.5 s (2 fps); give 10 to 240 fps");
+}
+
+// Worst global joint distance between two motions on one skeleton, in its units.
+double WorstJoint(const Skeleton& sk, const Motion& a, const Motion& b) {
+  const std::vector<Vec3> pa = JointPositions(sk, a), pb = JointPositions(sk, b);
+  double worst = pa.size() == pb.size() ? 0 : 1e300;
+  for (size_t i = 0; i < std::min(pa.size(), pb.size()); ++i) worst = std::max(worst, (pa[i] - pb[i]).Norm());
+  return worst;
+}
+
+TEST(ResolveTransfer, ModelSkeletonAtTheModelRateIsTakenAsItIs) {
+  const v1::TransferRequest req = ValidTransfer();
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->format.source, nullptr);
+  const BvhClip parsed = ParseBvh(req.bvh()).value();
+  ASSERT_EQ(r->spec.input.rotations.size(), parsed.motion.rotations.size());
+  for (size_t i = 0; i < parsed.motion.rotations.size(); ++i) {
+    ASSERT_EQ(r->spec.input.rotations[i].x, parsed.motion.rotations[i].x);  // bit for bit
+    ASSERT_EQ(r->spec.input.translations[i].z, parsed.motion.translations[i].z);
+  }
+  EXPECT_FALSE(MakeTransferHeader(TestInfo(), r->spec, 0, 10, nullptr).has_retarget());
+}
+
+TEST(ResolveTransfer, ForeignSkeletonIsRetargetedAndComesBackOnIt) {
+  const ModelInfo info = TestInfo();
+  const BvhClip clip{BandaiNamcoSkeleton(), testing::CurvedWalk(BandaiNamcoSkeleton(), 40)};
+  testing::ForeignRig rig;  // Mixamo names, inches, an A-pose rest, fingers, 60 fps
+  rig.units_per_cm = 1 / 2.54;
+  rig.a_pose = true;
+  rig.fingers = true;
+  rig.fps = 60;
+  const BvhClip foreign = ParseBvh(WriteBvh(MakeForeignClip(clip, rig))).value();
+  v1::TransferRequest req = ValidTransfer();
+  req.set_bvh(WriteBvh(foreign));
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  ASSERT_NE(r->format.source, nullptr);
+  // On the model skeleton at 30 fps, where the clip was (the BVH text rounds to 1e-6).
+  ASSERT_EQ(r->spec.input.num_frames, 40);
+  EXPECT_NEAR(r->spec.input.frame_time, 1.0 / 30, 1e-12);
+  EXPECT_LT(WorstJoint(info.skeleton, clip.motion, r->spec.input), 1e-3);
+
+  const v1::Header h = MakeTransferHeader(info, r->spec, 0, 10, r->format.source.get());
+  ASSERT_TRUE(h.has_retarget());
+  EXPECT_EQ(h.retarget().source_joints(), static_cast<uint32_t>(foreign.skeleton.NumJoints()));
+  EXPECT_EQ(h.retarget().mapped_joints(), 21u);
+  EXPECT_NEAR(h.retarget().scale(), 2.54, 1e-4);
+  EXPECT_NEAR(h.retarget().source_fps(), 60, 1e-3);
+  EXPECT_EQ(h.retarget().source_frames(), 80u);
+  EXPECT_EQ(h.frames(), 40u);
+  bool found = false;
+  for (const v1::JointPair& p : h.retarget().joints())
+    found = found || (p.model_joint() == "UpperLeg_L" && p.source_joint() == "mixamorig:LeftUpLeg");
+  EXPECT_TRUE(found);
+
+  // The final: Final.bvh on the caller's rig (names, order, channels, rate, units), the model
+  // BVH on request, poses on the model skeleton.
+  GeneratedMotion gm;
+  gm.motion = r->spec.input;
+  PoseOptions format = r->format;
+  format.include_bvh = true;
+  format.include_model_bvh = true;
+  const v1::Final f = MakeFinal(gm, info, format);
+  EXPECT_EQ(f.poses_size(), 40);
+  EXPECT_EQ(f.poses(0).local_rotations_size(), 22);
+  absl::StatusOr<BvhClip> theirs = ParseBvh(f.bvh());
+  ASSERT_OK(theirs);
+  ASSERT_EQ(theirs->skeleton.NumJoints(), foreign.skeleton.NumJoints());
+  for (int j = 0; j < foreign.skeleton.NumJoints(); ++j) {
+    EXPECT_EQ(theirs->skeleton.joints[j].name, foreign.skeleton.joints[j].name);
+    EXPECT_EQ(theirs->skeleton.joints[j].parent, foreign.skeleton.joints[j].parent);
+    EXPECT_EQ(theirs->skeleton.joints[j].channels, foreign.skeleton.joints[j].channels);
+  }
+  EXPECT_EQ(theirs->motion.num_frames, 80);
+  EXPECT_NEAR(theirs->motion.frame_time, 1.0 / 60, 1e-6);
+  // The model motion was the input's, so the caller's motion comes back (every other frame
+  // interpolated at 60 fps: within a few mm on this fast synthetic walk).
+  const double worst_in = WorstJoint(foreign.skeleton, foreign.motion, theirs->motion);
+  EXPECT_LT(worst_in * 2.54, 1.0) << worst_in << " in";
+  absl::StatusOr<BvhClip> model_clip = ParseBvh(f.model_bvh());
+  ASSERT_OK(model_clip);
+  EXPECT_OK(CheckSkeleton(model_clip->skeleton, info.skeleton));
+  EXPECT_EQ(model_clip->motion.num_frames, 40);
+}
+
+TEST(ResolveTransfer, ModelSkeletonAtAnotherRateIsResampledBothWays) {
+  const ModelInfo info = TestInfo();
+  const BvhClip clip{BandaiNamcoSkeleton(), testing::CurvedWalk(BandaiNamcoSkeleton(), 40)};
+  BvhClip at60 = clip;
+  at60.motion = retarget::Resample(clip.motion, 80, 1.0 / 60);
+  v1::TransferRequest req = ValidTransfer();
+  req.set_bvh(WriteBvh(at60));
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  ASSERT_NE(r->format.source, nullptr);
+  EXPECT_TRUE(r->format.source->retargeter.is_model_skeleton());
+  EXPECT_LT(WorstJoint(info.skeleton, clip.motion, r->spec.input), 1e-3);
+  GeneratedMotion gm;
+  gm.motion = r->spec.input;
+  PoseOptions format = r->format;
+  format.include_bvh = true;
+  const BvhClip back = ParseBvh(MakeFinal(gm, info, format).bvh()).value();
+  EXPECT_EQ(back.motion.num_frames, 80);
+  EXPECT_NEAR(back.motion.frame_time, 1.0 / 60, 1e-6);
+}
+
+TEST(ResolveTransfer, ForeignSkeletonLimits) {
+  const ModelInfo info = TestInfo();
+  testing::ForeignRig rig;
+  rig.fps = 120;
+  // 601 model frames' worth at 120 fps: within the parser's frame limit, over the model's.
+  const BvhClip clip{BandaiNamcoSkeleton(), testing::CurvedWalk(BandaiNamcoSkeleton(), 601)};
+  v1::TransferRequest req = ValidTransfer();
+  req.set_bvh(WriteBvh(MakeForeignClip(clip, rig)));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid,
+                "bvh: 2404 frames at 120 fps are 601 frames at 30 fps; the model needs 16 to 600");
+  // 24 fps: upsampled; 12 frames at 24 fps are 15 model frames, one short.
+  rig.fps = 24;
+  const BvhClip short_clip{BandaiNamcoSkeleton(), testing::CurvedWalk(BandaiNamcoSkeleton(), 15)};
+  req.set_bvh(WriteBvh(MakeForeignClip(short_clip, rig)));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh: 12 frames at 24 fps are 15 frames at 30 fps");
+  const BvhClip ok_clip{BandaiNamcoSkeleton(), testing::CurvedWalk(BandaiNamcoSkeleton(), 20)};
+  req.set_bvh(WriteBvh(MakeForeignClip(ok_clip, rig)));
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_EQ(r->spec.input.num_frames, 20);
+  // Legs a thousandth of a millimetre long: no unit makes that a person.
+  BvhClip tiny = MakeForeignClip(ok_clip, rig);
+  for (Joint& j : tiny.skeleton.joints) j.offset = j.offset * 1e-8;
+  for (Vec3& t : tiny.motion.translations) t = t * 1e-8;
+  req.set_bvh(WriteBvh(tiny));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "bvh:");
 }
 
 TEST(ResolveTransfer, OtherFields) {
@@ -343,7 +489,7 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   ASSERT_EQ(c.contents_size(), 6);
   EXPECT_EQ(c.contents(1).name(), "walk-turn-left");
   EXPECT_EQ(c.contents(1).id(), 1u);
-  ASSERT_EQ(c.styles_size(), 16);
+  ASSERT_EQ(c.styles_size(), static_cast<int>(TestInfo().styles.size()));
   EXPECT_EQ(c.styles(2).name(), "elderly");
   ASSERT_EQ(c.skeleton_size(), 22);
   EXPECT_EQ(c.skeleton(0).parent(), -1);
@@ -351,6 +497,10 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   EXPECT_EQ(c.skeleton(5).parent(), 4);
   EXPECT_NEAR(c.skeleton(1).offset().y(), 91.4895, 1e-4);
   EXPECT_FLOAT_EQ(c.fps(), 30);
+  EXPECT_FLOAT_EQ(c.limits().min_bvh_fps(), 10);
+  EXPECT_FLOAT_EQ(c.limits().max_bvh_fps(), 240);
+  EXPECT_TRUE(absl::StrContains(c.transfer_skeletons(), "two legs (upper leg, lower leg, foot"));
+  EXPECT_TRUE(absl::StrContains(c.transfer_skeletons(), "must stand upright"));
   EXPECT_EQ(c.limits().min_frames(), 16u);
   EXPECT_EQ(c.limits().max_frames(), 600u);
   EXPECT_EQ(c.limits().max_steps(), 100u);

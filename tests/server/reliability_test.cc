@@ -199,13 +199,15 @@ TEST_F(ReliabilityTest, FarButInRangeInputGivesFinitePoses) {
 TEST_F(ReliabilityTest, Latin1AndEscapeBytesGetFieldErrorsPrintably) {
   Start(Options());
   std::string bvh = WalkBvh(32);
-  bvh.replace(bvh.find("JOINT Head"), 10, "JOINT H\xe9" "ad");
+  // A renamed joint makes it a foreign skeleton; its (flat) rest pose is refused, naming the
+  // joint escaped.
+  bvh.replace(bvh.find("JOINT UpperLeg_L"), 16, "JOINT UpperLeg_\xe9L");
   v1::TransferRequest t;
   t.set_bvh(bvh);
   t.set_style("elderly");
   Outcome o = Transfer(t);
   EXPECT_EQ(o.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_TRUE(absl::StrContains(o.status.error_message(), R"(bvh: joint 5 is 'H\xe9ad' but the model skeleton has 'Head')"))
+  EXPECT_TRUE(absl::StrContains(o.status.error_message(), R"(the left leg 'UpperLeg_\xe9L' to 'Foot_L')"))
       << o.status.error_message();
 
   t.set_bvh("HIERARCHY\nROOT \x1b]0;owned\x07\x1b[2J\n{\n  OFFSET 0 0 \x1b[31m\n}\n");

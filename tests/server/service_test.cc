@@ -19,7 +19,12 @@
 #include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
+#include "motion/bvh.h"
+#include "retarget/retarget.h"
 #include "server/server.h"
+#include "tests/testing/foreign_skeletons.h"
+#include "tests/testing/motions.h"
+#include "tests/testing/skeletons.h"
 #include "tests/testing/http_exchange.h"
 #include "tests/testing/random_model.h"
 #include "tests/testing/test_server.h"
@@ -377,7 +382,7 @@ TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
       {"oversize", std::string((4u << 20) + 1, ' '), "bvh: 4194305 bytes exceeds the limit of 4194304 bytes"},
       {"malformed", "HIERARCHY\nROOT joint_Root\n{\n  OFFSET 0 0 zero\n}\n", "bvh: BVH line 4:"},
       {"truncated", cut, "bvh: BVH line"},
-      {"wrong skeleton", renamed, "bvh: joint 5 is 'Skull' but the model skeleton has 'Head'"},
+      {"wrong skeleton", renamed, "bvh: cannot map the skeleton (22 joints) onto the model's: the rest pose"},
       {"empty", "", "bvh: required"},
   };
   for (const Case& c : cases) {
@@ -391,6 +396,120 @@ TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
   v1::TransferRequest bad = t;
   bad.set_strength(0);
   EXPECT_TRUE(absl::StrContains(Transfer(bad).status.error_message(), "strength: must be in (0, 1]"));
+}
+
+// Worst global joint distance (cm) between two model-skeleton motions.
+double WorstJointCm(const Skeleton& sk, const Motion& a, const Motion& b) {
+  const std::vector<Vec3> pa = JointPositions(sk, a), pb = JointPositions(sk, b);
+  if (pa.size() != pb.size()) return 1e300;
+  double worst = 0;
+  for (size_t i = 0; i < pa.size(); ++i) worst = std::max(worst, (pa[i] - pb[i]).Norm());
+  return worst;
+}
+
+// Issue 16: a Transfer through a foreign rig (built from the same clip) returns the motion on
+// that rig, and read back onto the model skeleton it is the model-skeleton Transfer of the
+// clip with the same seed: within 0.01 cm where the rig's rate is a multiple of 30 (only the
+// BVH text's rounding differs; measured 0.0004 cm at 60 fps, 0.0007 cm at 120). At 24 fps
+// the rig's copy of the clip has lost detail, and this test's random model answers the
+// slightly different input with a different, jerky motion: the model-skeleton result is
+// checked within 20 cm (measured 11 cm), and the rig's own, which interpolates that jerky
+// motion to 24 fps and back, is only checked for shape (the library's tests bound the
+// interpolation on smooth motion).
+TEST_F(ServerTest, TransferOnAForeignSkeletonMatchesTheModelSkeletonTransfer) {
+  StartServer(TestOptions(Model()));
+  v1::SynthesizeRequest src = Ddim(Request("walk", "normal", 5, 60), 5);
+  src.mutable_format()->set_include_bvh(true);
+  const StreamResult walk = Synthesize(src);
+  ASSERT_TRUE(walk.status.ok());
+  const BvhClip clip = ParseBvh(walk.final()->bvh()).value();
+
+  v1::TransferRequest t;
+  t.set_bvh(walk.final()->bvh());
+  t.set_style("elderly");
+  t.set_content("walk");
+  t.set_strength(0.5f);
+  t.set_seed(9);
+  t.set_sampler(v1::SAMPLER_DDIM);
+  t.mutable_format()->set_include_bvh(true);
+  const StreamResult direct = Transfer(t);
+  ASSERT_TRUE(direct.status.ok()) << direct.status.error_message();
+  EXPECT_FALSE(direct.header()->has_retarget());
+  const BvhClip want = ParseBvh(direct.final()->bvh()).value();
+
+  std::vector<testing::ForeignRig> rigs(3);
+  rigs[0].units_per_cm = 1 / 2.54;  // Mixamo names, inches, A-pose, fingers, 60 fps
+  rigs[0].a_pose = rigs[0].fingers = true;
+  rigs[0].fps = 60;
+  rigs[1].names = testing::RigNames::kBiped;  // metres, a root carrying the path, 120 fps
+  rigs[1].units_per_cm = 0.01;
+  rigs[1].root_above_hips = true;
+  rigs[1].fps = 120;
+  rigs[2].names = testing::RigNames::kBlender;  // three spine joints, 24 fps
+  rigs[2].extra_spine = true;
+  rigs[2].fps = 24;
+  for (const testing::ForeignRig& rig : rigs) {
+    SCOPED_TRACE(rig.fps);
+    const BvhClip foreign = ParseBvh(WriteBvh(testing::MakeForeignClip(clip, rig))).value();
+    v1::TransferRequest ft = t;
+    ft.set_bvh(WriteBvh(foreign));
+    ft.mutable_format()->set_include_model_bvh(true);
+    const StreamResult out = Transfer(ft);
+    ASSERT_TRUE(out.status.ok()) << out.status.error_message();
+    const v1::Header& h = *out.header();
+    ASSERT_TRUE(h.has_retarget());
+    EXPECT_EQ(h.retarget().mapped_joints(), 21u);
+    EXPECT_EQ(h.retarget().source_frames(), static_cast<uint32_t>(foreign.motion.num_frames));
+    EXPECT_NEAR(h.retarget().source_fps(), rig.fps, 1e-3 * rig.fps);
+    EXPECT_EQ(h.frames(), 60u);
+    EXPECT_EQ(out.final()->poses_size(), 60);  // poses stay on the model skeleton
+
+    // Final.bvh: the caller's rig, joint for joint, at its rate.
+    const BvhClip theirs = ParseBvh(out.final()->bvh()).value();
+    ASSERT_EQ(theirs.skeleton.NumJoints(), foreign.skeleton.NumJoints());
+    for (int j = 0; j < foreign.skeleton.NumJoints(); ++j) {
+      ASSERT_EQ(theirs.skeleton.joints[j].name, foreign.skeleton.joints[j].name);
+      ASSERT_EQ(theirs.skeleton.joints[j].channels, foreign.skeleton.joints[j].channels);
+    }
+    EXPECT_EQ(theirs.motion.num_frames, foreign.motion.num_frames);
+    EXPECT_NEAR(theirs.motion.frame_time, foreign.motion.frame_time, 1e-6);
+
+    // Back onto the model skeleton: the model-skeleton transfer.
+    absl::StatusOr<retarget::Retargeter> r = retarget::Retargeter::Create(foreign.skeleton, clip.skeleton);
+    ASSERT_TRUE(r.ok()) << r.status();
+    const Motion back = r->ToModel(theirs.motion, 60, 1.0 / 30);
+    const double err = WorstJointCm(clip.skeleton, want.motion, back);
+    const double model_err =
+        WorstJointCm(clip.skeleton, want.motion, ParseBvh(out.final()->model_bvh()).value().motion);
+    std::cout << "  " << rig.fps << " fps rig: worst joint vs the model-skeleton transfer " << err
+              << " cm (Final.model_bvh: " << model_err << " cm)\n";
+    if (std::fmod(rig.fps, 30) == 0) {
+      EXPECT_LT(err, 0.01);
+      EXPECT_LT(model_err, 0.01);
+    } else {
+      EXPECT_LT(model_err, 20.0);
+    }
+  }
+
+  // An unmappable rig is refused naming what is missing; the server then serves on.
+  {
+    const BvhClip foreign = testing::MakeForeignClip(clip, testing::ForeignRig{});
+    std::vector<std::string> keep;
+    for (const Joint& j : foreign.skeleton.joints)
+      if (!absl::StrContains(j.name, "Leg") && !absl::StrContains(j.name, "Foot") && !absl::StrContains(j.name, "Toe"))
+        keep.push_back(j.name);
+    BvhClip cut;
+    cut.skeleton = testing::KeepJoints(foreign.skeleton, keep);
+    cut.motion = testing::RestMotion(cut.skeleton, 40);
+    v1::TransferRequest bad = t;
+    bad.set_bvh(WriteBvh(cut));
+    const StreamResult refused = Transfer(bad);
+    EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(absl::StrContains(refused.status.error_message(), "bvh: cannot map the skeleton"))
+        << refused.status.error_message();
+    EXPECT_TRUE(absl::StrContains(refused.status.error_message(), "no left upper leg"));
+  }
+  EXPECT_TRUE(Transfer(t).status.ok());
 }
 
 TEST_F(ServerTest, CancellationFreesTheSlot) {

@@ -55,7 +55,8 @@ inline std::string ForeignJointName(RigNames names, const std::string& model_nam
           {"Head", "Head"},         {"Shoulder", "Clavicle"}, {"UpperArm", "UpperArm"}, {"LowerArm", "Forearm"},
           {"Hand", "Hand"},         {"UpperLeg", "Thigh"},  {"LowerLeg", "Calf"},   {"Foot", "Foot"},
           {"Toes", "Toe0"}};
-      return absl::StrCat("Bip01 ", side.empty() ? "" : (left ? "L " : "R "), kMap.at(base));
+      // Underscores: a BVH reader takes a JOINT line's first word as the name.
+      return absl::StrCat("Bip01_", side.empty() ? "" : (left ? "L_" : "R_"), kMap.at(base));
     }
     case RigNames::kBlender: {
       static const std::map<std::string, std::string> kMap = {
@@ -136,7 +137,7 @@ inline BvhClip MakeForeignClip(const BvhClip& clip, const ForeignRig& rig, std::
     Vec3 offset = (rest_pos[j] - rest_pos[mj.parent]) * u;
     if (mj.name == "Chest" && rig.extra_spine) {
       const std::string mid = rig.names == RigNames::kMixamo   ? "mixamorig:Spine1"
-                              : rig.names == RigNames::kBiped  ? "Bip01 Spine1"
+                              : rig.names == RigNames::kBiped  ? "Bip01_Spine1"
                               : rig.names == RigNames::kBlender ? "DEF-spine.001"
                               : rig.names == RigNames::kCmu    ? "upperback"
                                                                : absl::StrCat("j", sk.NumJoints());
@@ -145,7 +146,7 @@ inline BvhClip MakeForeignClip(const BvhClip& clip, const ForeignRig& rig, std::
     }
     foreign_of[j] = add(ForeignJointName(rig.names, mj.name, sk.NumJoints()), parent, offset, j, 0);
   }
-  if (foreign_of_out != nullptr) *foreign_of_out = foreign_of;
+
   // End Sites where the rig's leaves point: up from the head, out of the hands, ahead of the toes.
   for (int j = 1; j < MJ; ++j) {
     const std::string& n = msk.joints[j].name;
@@ -211,7 +212,36 @@ inline BvhClip MakeForeignClip(const BvhClip& clip, const ForeignRig& rig, std::
       fm.T(f, foreign_of[msk.Find("Hips")]) = hips;
     }
   }
-  return out;
+  // Depth-first order, as a BVH file lists its joints (the fingers were appended last).
+  std::vector<int> order;
+  std::vector<int> stack = {0};
+  while (!stack.empty()) {
+    const int j = stack.back();
+    stack.pop_back();
+    order.push_back(j);
+    for (int c = sk.NumJoints() - 1; c >= 0; --c)
+      if (sk.joints[c].parent == j) stack.push_back(c);
+  }
+  std::vector<int> new_index(sk.joints.size());
+  for (size_t i = 0; i < order.size(); ++i) new_index[order[i]] = static_cast<int>(i);
+  BvhClip sorted;
+  sorted.motion.frame_time = fm.frame_time;
+  sorted.motion.Resize(fm.num_frames, fm.num_joints);
+  for (int i = 0; i < sk.NumJoints(); ++i) {
+    Joint j = sk.joints[order[i]];
+    if (j.parent >= 0) j.parent = new_index[j.parent];
+    sorted.skeleton.joints.push_back(j);
+    for (int f = 0; f < fm.num_frames; ++f) {
+      sorted.motion.R(f, i) = fm.R(f, order[i]);
+      sorted.motion.T(f, i) = fm.T(f, order[i]);
+    }
+  }
+  if (foreign_of_out != nullptr) {
+    *foreign_of_out = foreign_of;
+    for (int& j : *foreign_of_out)
+      if (j >= 0) j = new_index[j];
+  }
+  return sorted;
 }
 
 }  // namespace walkgen::testing
