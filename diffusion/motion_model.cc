@@ -112,10 +112,16 @@ class SampleJob : public DenoiseJob {
  public:
   int total_steps() const override { return static_cast<int>(timesteps.size()); }
   int steps_done() const override { return done_steps; }
+  // Whether this step's pass needs the extra (unconditional) row.
+  bool GuidedNow() const { return guidance != 1.0f && timesteps[done_steps] >= guidance_min_t; }
 
   int frames = 0;
   int content = 0, style = 0;
   float guidance = 1.0f;
+  // Guidance applies only while t >= guidance_min_t, and its unconditional branch keeps the
+  // content when guide_style_only (TransferSpec explains both).
+  int guidance_min_t = 0;
+  bool guide_style_only = false;
   SamplerKind sampler = SamplerKind::kDdpm;
   std::vector<int> timesteps;
   int done_steps = 0;
@@ -639,6 +645,8 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   RETURN_IF_ERROR(ValidateCommon(info, s.style, s.guidance, s.sampler));
   if (!std::isfinite(s.strength) || s.strength <= 0 || s.strength > 1)
     return absl::InvalidArgumentError(absl::StrCat("strength: must be in (0, 1], got ", s.strength));
+  if (!std::isfinite(s.guidance_from) || s.guidance_from < 0 || s.guidance_from > 1)
+    return absl::InvalidArgumentError(absl::StrCat("guidance_from: must be in [0, 1], got ", s.guidance_from));
   if (s.input.num_joints != info.skeleton.NumJoints())
     return absl::InvalidArgumentError(absl::StrCat("input: motion has ", s.input.num_joints, " joints; the model skeleton has ",
                                                    info.skeleton.NumJoints()));
@@ -663,6 +671,8 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   job->content = content;
   job->style = s.style;
   job->guidance = s.guidance;
+  job->guidance_min_t = static_cast<int>(std::lround(s.guidance_from * T));
+  job->guide_style_only = s.guide_style_only;
   job->sampler = s.sampler;
   // DDIM keeps its step density over the shorter path; the student's few steps are already
   // the least it needs from any start.
@@ -777,7 +787,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
   for (DenoiseJob* j : jobs) {
     auto* job = static_cast<SampleJob*>(j);
     if (job->done()) return absl::InternalError("Step called with a finished job");
-    if (job->guidance != 1.0f) ++rows;
+    if (job->GuidedNow()) ++rows;
     lmax = std::max(lmax, job->frames);
   }
   const int L = PaddedLength(lmax);
@@ -806,14 +816,15 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     const int t = job->timesteps[job->done_steps];
     const bool last = job->done_steps + 1 == job->total_steps();
     const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
-    if (job->guidance != 1.0f) guided.emplace_back(i, n + static_cast<int>(guided.size()));
-    for (int r : {i, job->guidance != 1.0f ? guided.back().second : -1}) {
+    const bool guide = job->GuidedNow();
+    if (guide) guided.emplace_back(i, n + static_cast<int>(guided.size()));
+    for (int r : {i, guide ? guided.back().second : -1}) {
       if (r < 0) continue;
       x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
       mask[r].narrow(1, 0, job->frames).fill_(1.0f);
       t_acc[r] = t;
       // The extra row is the unconditional branch of classifier-free guidance.
-      c_acc[r] = r == i ? job->content : config.num_contents;
+      c_acc[r] = r == i || job->guide_style_only ? job->content : config.num_contents;
       s_acc[r] = r == i ? job->style : config.num_styles;
     }
     const double ab = schedule.alpha_bar[t];

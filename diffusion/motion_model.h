@@ -150,6 +150,13 @@ struct TransferSpec {
   // below 1 (target style recognised in 0-2.5% of transfers at 0.3-0.7); with 3 it takes the
   // target style from about 0.7 (69%, 42 cm of root-path change; models/MODEL_CARD.md).
   float guidance = 3.0f;
+  // Guidance only while t >= round(guidance_from * T) (a guidance interval, Kynkaanniemi et
+  // al. 2024): the low-noise steps only refine detail, and guided there they amplify it into
+  // jitter. Those steps run conditional-only, and without the extra row, so they cost half.
+  float guidance_from = 0.0f;
+  // Guide away from (content, null style) instead of (null, null): the content is kept, and
+  // only the style is pushed towards the target.
+  bool guide_style_only = false;
 };
 
 // A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:
