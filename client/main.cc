@@ -124,7 +124,10 @@ constexpr char kChainHelp[] = R"(usage: walkgen chain --content C --styles S1,S2
 
 constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --style S [options] -o OUT
 
-  --input FILE.bvh        motion on the model skeleton (e.g. a synth output or a dataset clip)
+  --input FILE.bvh        a humanoid motion: on the model skeleton (a synth output, a dataset clip)
+                          or on another skeleton (Mixamo, CMU, Biped, Blender, ...) at 10-240 fps;
+                          a .bvh output is then on the input's own skeleton, units and fps
+                          (.json/.csv/.glb outputs are on the model skeleton)
   --style NAME|ID         target style
   --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.7)
   --guidance G            classifier-free guidance in [0, 10] (default: the server's, 3 for transfer)
@@ -426,6 +429,9 @@ const char* SamplerLabel(v1::Sampler s) {
 
 struct Job {
   std::string output, preview;
+  // A transfer writing BVH: when the server retargeted the input, its Final.bvh (on the
+  // input's own skeleton) is the output, not the model-skeleton poses.
+  bool bvh_on_input_skeleton = false;
   std::function<absl::Status(const StreamCallbacks&, CancelToken*)> run;
   SynthesisResult result;
   absl::Status status;
@@ -492,6 +498,29 @@ int RunJobs(Context& ctx, const v1::Catalog& catalog, std::vector<Job>& jobs, Ou
   for (Job& job : jobs) {
     const double fps = job.result.header.fps() > 0 ? job.result.header.fps() : catalog.fps();
     absl::StatusOr<ClientMotion> motion = MotionFromPoses(*skeleton, job.result.final.poses(), fps);
+    const v1::Header& header = job.result.header;
+    if (job.bvh_on_input_skeleton && header.has_retarget() && format == OutputFormat::kBvh) {
+      if (!motion.ok()) return Fail(kExitServer, absl::StrCat("server sent bad poses: ", motion.status().message()));
+      const std::string& text = job.result.final.bvh();
+      if (absl::StatusOr<BvhClip> check = ParseBvh(text); !check.ok())
+        return Fail(kExitServer, absl::StrCat("server sent a bad BVH: ", check.status().message()));
+      std::ofstream out(job.output, std::ios::binary | std::ios::trunc);
+      out << text;
+      out.close();
+      if (!out) return Fail(kExitFile, absl::StrCat("cannot write ", job.output, ": ", std::strerror(errno)));
+      if (!job.preview.empty())
+        if (absl::Status st = RenderPreviewPng(*motion, job.preview); !st.ok()) return Fail(kExitFile, st.message());
+      if (!ctx.quiet) {
+        const v1::Retarget& rt = header.retarget();
+        std::cout << absl::StrFormat("wrote %s: %s / %s, seed %u, on the input's skeleton (%u joints, %u mapped to the "
+                                     "model's, scale %.4g cm per unit) at %.4g fps, %u frames, %s %u steps, %.1f s\n",
+                                     job.output, header.content(), header.style(), header.seed(), rt.source_joints(),
+                                     rt.mapped_joints(), rt.scale(), rt.source_fps(), rt.source_frames(),
+                                     SamplerLabel(header.sampler()), header.steps(), job.seconds);
+        if (!job.preview.empty()) std::cout << "wrote " << job.preview << "\n";
+      }
+      continue;
+    }
     if (int rc = WriteOutputs(motion, job, job.result.header, format); rc != kExitOk) return rc;
     if (!ctx.quiet) {
       const v1::Header& h = job.result.header;
@@ -660,6 +689,10 @@ int RunTransfer(Context& ctx) {
   std::vector<Job> jobs;
   OutputFormat format = OutputFormat::kBvh;
   if (int rc = PrepareOutputs(a, opt, 1, &jobs, &format); rc != kExitOk) return rc;
+  if (format == OutputFormat::kBvh) {
+    r.mutable_format()->set_include_bvh(true);
+    jobs[0].bvh_on_input_skeleton = true;
+  }
 
   const std::string input = a.Get("input");
   std::ifstream in(input, std::ios::binary);

@@ -335,7 +335,9 @@ absl::StatusOr<Motion> RetargetInput(BvhClip clip, const ModelInfo& info, PoseOp
                                              frame_time, fps, kMinBvhFps, kMaxBvhFps, info.fps));
   absl::StatusOr<retarget::Retargeter> r = retarget::Retargeter::Create(clip.skeleton, info.skeleton);
   if (!r.ok()) {
-    if (r.status().code() != absl::StatusCode::kInvalidArgument) return r.status();
+    if (r.status().code() != absl::StatusCode::kInvalidArgument)
+      return absl::FailedPreconditionError(
+          absl::StrCat("bvh: this server's model cannot take other skeletons: ", r.status().message()));
     return FieldError("bvh", absl::StrCat("cannot map the skeleton (", clip.skeleton.NumJoints(),
                                           " joints) onto the model's: ", r.status().message(),
                                           " (Catalog.transfer_skeletons says what is needed)"));

@@ -26,6 +26,7 @@
 #include "client/pose_io.h"
 #include "diffusion/motion_model.h"
 #include "gtest/gtest.h"
+#include "tests/testing/foreign_skeletons.h"
 #include "motion/bvh.h"
 #include "base/status_macros.h"
 #include "server/server.h"
@@ -495,6 +496,56 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
   std::ifstream json(Path("out.json"));
   const std::string text((std::istreambuf_iterator<char>(json)), std::istreambuf_iterator<char>());
   EXPECT_TRUE(absl::StrContains(text, "\"strength\": 0.7")) << text.substr(0, 400);
+}
+
+// Issue 16: `walkgen transfer` on a file of another skeleton (Mixamo names, inches, an A-pose
+// rest, fingers, 60 fps, built from a synth output) writes the result on that skeleton.
+TEST_F(CliTest, TransferOnAnotherSkeletonWritesThatSkeleton) {
+  // The suite's model has a reduced skeleton; retargeting needs the dataset's 22 joints.
+  std::shared_ptr<MotionModel> model = testing::SharedTestModel(10, 3);
+  ASSERT_NE(model, nullptr);
+  absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(CliServerOptions(model));
+  ASSERT_OK(server);
+  const std::string target = absl::StrCat("127.0.0.1:", (*server)->port());
+  const auto Cli = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), {"--server", target});
+    return RunCli(args, dir_);
+  };
+  const std::string style = model->info().styles[2];
+  ASSERT_EQ(Cli({"synth", "--content", "walk", "--style", "normal", "--frames", "40", "--seed", "2", "-o",
+                 Path("in.bvh")}).exit_code, 0);
+  testing::ForeignRig rig;
+  rig.units_per_cm = 1 / 2.54;
+  rig.a_pose = rig.fingers = true;
+  rig.fps = 60;
+  const BvhClip theirs = testing::MakeForeignClip(ReadBvhFile(Path("in.bvh")).value(), rig);
+  ASSERT_OK(WriteBvhFile(Path("their.bvh"), theirs));
+  const CliRun r = Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "--seed", "3", "-o",
+                        Path("out.bvh"), "--preview", Path("out.png")});
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  EXPECT_TRUE(absl::StrContains(r.out, "on the input's skeleton (33 joints, 21 mapped")) << r.out;
+  absl::StatusOr<BvhClip> out = ReadBvhFile(Path("out.bvh"));
+  ASSERT_OK(out);
+  ASSERT_EQ(out->skeleton.NumJoints(), theirs.skeleton.NumJoints());
+  for (int j = 0; j < theirs.skeleton.NumJoints(); ++j) {
+    EXPECT_EQ(out->skeleton.joints[j].name, theirs.skeleton.joints[j].name);
+    EXPECT_EQ(out->skeleton.joints[j].channels, theirs.skeleton.joints[j].channels);
+  }
+  EXPECT_EQ(out->motion.num_frames, 80);
+  EXPECT_NEAR(out->motion.frame_time, 1.0 / 60, 1e-6);
+  EXPECT_TRUE(ReadPngSize(Path("out.png")).ok);
+  // Other formats carry the model skeleton's poses, as the catalog describes them.
+  const CliRun json = Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "-o", Path("out.json")});
+  ASSERT_EQ(json.exit_code, 0) << Describe(json);
+  // A file the server cannot map: the server's field error, exit 2 (invalid argument).
+  BvhClip legless = theirs;
+  for (Joint& j : legless.skeleton.joints)
+    if (absl::StrContains(j.name, "Leg")) j.name = absl::StrCat("x", &j - &legless.skeleton.joints[0]);
+  for (Joint& j : legless.skeleton.joints) j.offset = j.offset * 0.0 + Vec3{0, 1, 0} * (j.parent < 0 ? 0 : 3);
+  ASSERT_OK(WriteBvhFile(Path("bad.bvh"), legless));
+  const CliRun bad = Cli({"transfer", "--input", Path("bad.bvh"), "--style", style, "-o", Path("bad_out.bvh")});
+  EXPECT_NE(bad.exit_code, 0) << Describe(bad);
+  EXPECT_TRUE(absl::StrContains(bad.err, "bvh: cannot map the skeleton")) << Describe(bad);
 }
 
 // glTF by extension, the viewer page from the outputs (no server), their errors, and the

@@ -3,6 +3,7 @@
 #include "retarget/retarget.h"
 
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 
@@ -397,6 +398,29 @@ TEST(RetargeterData, RigAxesMatchTheWalks) {
     const double cosine = sum.Dot(local_axis) / sum.Norm();
     EXPECT_GT(cosine, std::cos(testing::Rad(35))) << joint << ": " << std::acos(cosine) * 180 / M_PI << " deg";
   }
+}
+
+}  // namespace
+}  // namespace walkgen::retarget
+
+namespace walkgen::retarget {
+namespace {
+
+// Not a check: writes an example file on another skeleton for the README's
+// `walkgen transfer` walk-through. WALKGEN_FOREIGN_IN names a model-skeleton BVH (a
+// `walkgen synth` output), WALKGEN_FOREIGN_OUT the file to write: the same motion on a
+// Mixamo-named rig in inches, A-pose rest, two fingers per hand, at 60 fps.
+TEST(ForeignRig, WriteFile) {
+  const char* in = std::getenv("WALKGEN_FOREIGN_IN");
+  const char* out = std::getenv("WALKGEN_FOREIGN_OUT");
+  if (in == nullptr || out == nullptr) GTEST_SKIP() << "set WALKGEN_FOREIGN_IN and WALKGEN_FOREIGN_OUT to write one";
+  absl::StatusOr<BvhClip> clip = ReadBvhFile(in);
+  ASSERT_OK(clip);
+  ForeignRig rig;
+  rig.units_per_cm = 1 / 2.54;
+  rig.a_pose = rig.fingers = true;
+  rig.fps = 60;
+  ASSERT_OK(WriteBvhFile(out, MakeForeignClip(*clip, rig)));
 }
 
 }  // namespace
