@@ -3,7 +3,9 @@
 add_library(walkgen_eval
   classifier.cc
   control.cc
+  dataset1.cc
   evaluator.cc
+  jobs.cc
   metrics.cc
 )
 add_library(walkgen::eval ALIAS walkgen_eval)

@@ -49,6 +49,16 @@ ABSL_FLAG(std::string, transfer_sampler, "ddim",
 ABSL_FLAG(int, transfer_seeds, 2, "seeds per style transfer (2+: the report gives the spread between them)");
 ABSL_FLAG(double, transfer_guidance, walkgen::TransferSpec{}.guidance,
           "guidance for style transfer (default: the service's default for Transfer)");
+ABSL_FLAG(bool, dataset1, false,
+          "also measure the 15 dataset-1 styles x 4 contents with a dataset-1 classifier (clip-grouped CV for real)");
+ABSL_FLAG(bool, dataset1_only, false, "the dataset-1 section alone (no validation-set report)");
+ABSL_FLAG(int, dataset1_n, walkgen::eval::Dataset1Options{}.samples, "dataset-1: samples per (content, style)");
+ABSL_FLAG(int, dataset1_folds, walkgen::eval::Dataset1Options{}.folds, "dataset-1: cross-validation folds");
+ABSL_FLAG(std::string, dataset1_classifier, walkgen::eval::Dataset1Options{}.classifier_path,
+          "dataset-1 classifier cache (fold classifiers beside it, e.g. classifier-d1.fold1of5.pt)");
+ABSL_FLAG(int, dataset1_classifier_steps, walkgen::eval::Dataset1Options{}.classifier.steps,
+          "dataset-1 classifier training steps (batch: --classifier_batch)");
+ABSL_FLAG(int, dataset1_max_clips, 0, "dataset-1: only this many clips, spread over the styles and contents (0: all; smoke runs)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(std::string, out, "", "also write the Markdown report to this file");
 ABSL_FLAG(bool, control, false,
@@ -96,6 +106,16 @@ int main(int argc, char** argv) {
   o.transfer_seeds = absl::GetFlag(FLAGS_transfer_seeds);
   o.transfer_clips = absl::GetFlag(FLAGS_transfer_clips);
   o.transfer_guidance = static_cast<float>(absl::GetFlag(FLAGS_transfer_guidance));
+  o.dataset1.enabled = absl::GetFlag(FLAGS_dataset1);
+  o.dataset1.only = absl::GetFlag(FLAGS_dataset1_only);
+  o.dataset1.samples = absl::GetFlag(FLAGS_dataset1_n);
+  o.dataset1.folds = absl::GetFlag(FLAGS_dataset1_folds);
+  o.dataset1.classifier_path = absl::GetFlag(FLAGS_dataset1_classifier);
+  o.dataset1.retrain = absl::GetFlag(FLAGS_retrain);
+  o.dataset1.classifier.steps = absl::GetFlag(FLAGS_dataset1_classifier_steps);
+  o.dataset1.classifier.batch = absl::GetFlag(FLAGS_classifier_batch);
+  o.dataset1.classifier.seed = absl::GetFlag(FLAGS_seed);
+  o.dataset1.max_clips = absl::GetFlag(FLAGS_dataset1_max_clips);
 
   const std::vector<std::string> samplers = absl::StrSplit(absl::GetFlag(FLAGS_sampler), ',');
   const std::vector<std::string> steps = absl::StrSplit(absl::GetFlag(FLAGS_steps), ',');

@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "eval/jobs.h"
 #include "eval/metrics.h"
 #include "motion/dataset.h"
 #include "base/status_macros.h"
@@ -63,21 +64,6 @@ struct SetMetrics {
   double skate_speed = 0, skate_share = 0, contact_share = 0, jitter = 0, knee_range = 0;
   double frechet = -1;  // against real validation; -1 when not computed
 };
-
-Features SliceFeatures(const Features& f, int start, int length) {
-  Features out;
-  out.dim = f.dim;
-  out.num_frames = length;
-  out.data.assign(f.data.begin() + static_cast<size_t>(start) * f.dim,
-                  f.data.begin() + static_cast<size_t>(start + length) * f.dim);
-  return out;
-}
-
-// The middle `frames` frames of a clip (all of it when shorter).
-Features CenterWindow(const Features& f, int frames) {
-  const int len = std::min(frames, f.num_frames);
-  return SliceFeatures(f, (f.num_frames - len) / 2, len);
-}
 
 // Decodes features back to poses, starting at the origin facing +Z; the height comes from
 // the features, so foot heights are the real ones.
@@ -148,58 +134,6 @@ absl::Status ClassifySet(const MotionClassifier& clf, MotionSet* s) {
   return absl::OkStatus();
 }
 
-// Runs jobs to completion, at most `batch` per denoising pass; a finished job is decoded
-// (as the server decodes it unless the options say otherwise),
-// handed to `on_done` with its index and freed, and its slot refilled.
-absl::Status RunJobs(MotionModel* model, std::vector<std::unique_ptr<DenoiseJob>> jobs, int batch,
-                     const MotionModel::DecodeOptions& decode,
-                     const std::function<absl::Status(size_t, const GeneratedMotion&)>& on_done,
-                     const std::function<void(size_t, size_t)>& progress) {
-  std::vector<size_t> active;
-  size_t next = 0, finished = 0;
-  while (finished < jobs.size()) {
-    while (static_cast<int>(active.size()) < batch && next < jobs.size()) active.push_back(next++);
-    std::vector<DenoiseJob*> ptrs;
-    for (size_t i : active) ptrs.push_back(jobs[i].get());
-    RETURN_IF_ERROR(model->Step(absl::MakeSpan(ptrs)));
-    std::vector<size_t> still;
-    for (size_t i : active) {
-      if (!jobs[i]->done()) {
-        still.push_back(i);
-        continue;
-      }
-      ASSIGN_OR_RETURN(GeneratedMotion g, model->Decode(*jobs[i], decode));
-      RETURN_IF_ERROR(on_done(i, g));
-      jobs[i].reset();
-      ++finished;
-      if (progress) progress(finished, jobs.size());
-    }
-    active = std::move(still);
-  }
-  return absl::OkStatus();
-}
-
-// Logs at most every few seconds, and always the last line.
-class Progress {
- public:
-  Progress(const EvalOptions& o, std::string what) : o_(o), what_(std::move(what)), start_(Clock::now()) {}
-  void operator()(size_t done, size_t total) {
-    if (!o_.log) return;
-    const double t = Seconds(start_);
-    if (done != total && t - last_ < 5.0) return;
-    last_ = t;
-    const double rate = done / std::max(t, 1e-9);
-    o_.log(absl::StrFormat("%s: %d/%d (%.2f/s, %.0f s elapsed, ETA %.0f s)", what_, done, total, rate, t,
-                           (total - done) / std::max(rate, 1e-9)));
-  }
-
- private:
-  const EvalOptions& o_;
-  std::string what_;
-  Clock::time_point start_;
-  double last_ = -1e9;
-};
-
 std::string Pct(double x) { return absl::StrFormat("%.1f%%", x); }
 std::string Num(double x) { return absl::StrFormat("%.3g", x); }
 std::string Verdict(bool ok) { return ok ? "PASS" : "MISS"; }
@@ -215,6 +149,11 @@ absl::Status CheckOptions(const EvalOptions& o) {
     return absl::InvalidArgumentError("transfer_seeds: must be in [1, 16]");
   for (float s : o.strengths)
     if (!(s > 0 && s <= 1)) return absl::InvalidArgumentError(absl::StrCat("strengths: ", s, " is not in (0, 1]"));
+  if (o.dataset1.enabled || o.dataset1.only) {
+    if (o.dataset1.samples < 1) return absl::InvalidArgumentError("dataset1_n: need at least 1 sample per condition");
+    if (o.dataset1.folds < 2) return absl::InvalidArgumentError("dataset1_folds: need at least 2 folds");
+    if (o.dataset1.max_clips < 0) return absl::InvalidArgumentError("dataset1_max_clips: must not be negative");
+  }
   // Before minutes of data loading and sampling, not at the first decode.
   if (o.decode.lock_feet) return ValidateFootLockOptions(o.decode.foot_lock);
   return absl::OkStatus();
@@ -273,7 +212,7 @@ class Evaluation {
   const Skeleton& skeleton() const { return ds_.skeleton; }
 
   absl::Status LoadModel();
-  absl::Status LoadRealClips();
+  absl::Status LoadRealClips(bool dataset1_only);
   void MapLabels();
   absl::Status GetClassifier();
   absl::Status BuildRealSets();
@@ -281,6 +220,10 @@ class Evaluation {
   absl::StatusOr<GeneratedSet> Generate(const SamplerSetting& setting);
   absl::Status MeasureGenerated(GeneratedSet* g) const;
 
+  std::string ModelLine() const {
+    return absl::StrCat("- model: `", o_.model_path, "` (", info().version, ", ", info().parameters, " parameters, ",
+                        info().styles.size(), " styles)\n");
+  }
   std::string ReportHeader() const;
   std::string ComparisonTable() const;
   std::string StyleTable() const;
@@ -330,9 +273,15 @@ absl::Status Evaluation::LoadModel() {
   return absl::OkStatus();
 }
 
-// The real clips, on the model's skeleton (same joints in the same order), split.
-absl::Status Evaluation::LoadRealClips() {
+// The real clips (with `dataset1_only` dataset-1's alone), on the model's skeleton (same
+// joints in the same order), split.
+absl::Status Evaluation::LoadRealClips(bool dataset1_only) {
   ASSIGN_OR_RETURN(std::vector<ClipInfo> index, IndexDataset(o_.data_dir));
+  if (dataset1_only) {
+    index.erase(std::remove_if(index.begin(), index.end(), [](const ClipInfo& c) { return c.dataset != 1; }),
+                index.end());
+    if (index.empty()) return absl::NotFoundError(absl::StrCat("data folder '", o_.data_dir, "' has no dataset-1 clips"));
+  }
   Log(absl::StrCat("loading ", index.size(), " clips from ", o_.data_dir));
   ASSIGN_OR_RETURN(ds_, LoadDataset(index));
   const Skeleton& model_sk = info().skeleton;
@@ -345,6 +294,7 @@ absl::Status Evaluation::LoadRealClips() {
                                                      "'; the data's is '", ds_.skeleton.joints[j].name, "'"));
   for (size_t i = 0; i < ds_.clips.size(); ++i)
     (ds_.clips[i].info.split == Split::kTrain ? train_pool_ : val_pool_).push_back(static_cast<int>(i));
+  if (dataset1_only) return absl::OkStatus();
   if (train_pool_.empty() || val_pool_.empty())
     return absl::InvalidArgumentError(absl::StrCat("data folder '", o_.data_dir, "' has ", train_pool_.size(),
                                                    " training and ", val_pool_.size(), " validation clips; need both"));
@@ -448,17 +398,11 @@ absl::StatusOr<GeneratedSet> Evaluation::Generate(const SamplerSetting& setting)
   std::vector<std::unique_ptr<DenoiseJob>> jobs;
   for (const Condition& c : conditions_) {
     for (int k = 0; k < o_.samples_per_condition; ++k) {
-      SampleSpec s;
-      s.content = model_content_[c.content];
-      s.style = model_style_[c.style];
       // The seed depends only on (--seed, condition, k): a sample is the same whatever
       // else is evaluated.
-      s.seed = (o_.seed << 32) ^ (static_cast<uint64_t>(c.content) << 24) ^ (static_cast<uint64_t>(c.style) << 16) ^
-               static_cast<uint64_t>(k);
-      s.frames = o_.frames;
-      s.sampler = setting.sampler;
-      s.steps = setting.steps;
-      s.guidance = o_.guidance;
+      const SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
+                                      SampleSeed(o_.seed, c.content, c.style, k), o_.frames, setting.sampler,
+                                      setting.steps, o_.guidance);
       ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
       jobs.push_back(std::move(job));
       gen.labels.push_back(c);
@@ -469,7 +413,7 @@ absl::StatusOr<GeneratedSet> Evaluation::Generate(const SamplerSetting& setting)
                       jobs.size(), conditions_.size(), o_.samples_per_condition, out.label, o_.guidance, o_.frames,
                       o_.batch));
   const auto tg = Clock::now();
-  Progress progress(o_, "  " + out.label);
+  ProgressLog progress(o_.log, "  " + out.label);
   const double fps = info().fps;
   RETURN_IF_ERROR(RunJobs(
       model_.get(), std::move(jobs), o_.batch, o_.decode,
@@ -503,8 +447,7 @@ absl::Status Evaluation::MeasureGenerated(GeneratedSet* g) const {
 std::string Evaluation::ReportHeader() const {
   const SetMetrics& real = real_.val_metrics;
   std::string md;
-  absl::StrAppend(&md, "# walkgen-eval report\n\n");
-  absl::StrAppend(&md, "- model: `", o_.model_path, "` (", info().version, ", ", info().parameters, " parameters)\n");
+  absl::StrAppend(&md, "# walkgen-eval report\n\n", ModelLine());
   absl::StrAppend(&md, "- data: ", train_pool_.size(), " training / ", val_pool_.size(), " validation clips\n");
   absl::StrAppend(&md, absl::StrFormat("- classifier: `%s`, %d steps; on real validation (centre %d-frame windows): "
                                        "style %.1f%%, content %.1f%%; on real training windows of the same conditions: "
@@ -739,7 +682,7 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
                       jobs.size(), clips.size(), o_.strengths.size(), o_.transfer_seeds));
   std::vector<Features> out_features(jobs.size());
   std::vector<double> deviation(jobs.size());
-  Progress progress(o_, "  transfer");
+  ProgressLog progress(o_.log, "  transfer");
   RETURN_IF_ERROR(RunJobs(
       model_.get(), std::move(jobs), o_.batch, o_.decode,
       [&](size_t i, const GeneratedMotion& g) -> absl::Status {
@@ -765,7 +708,14 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
 
 absl::StatusOr<std::string> Evaluation::Run() {
   RETURN_IF_ERROR(LoadModel());
-  RETURN_IF_ERROR(LoadRealClips());
+  if (o_.dataset1.only) {
+    RETURN_IF_ERROR(LoadRealClips(/*dataset1_only=*/true));
+    std::string md = absl::StrCat("# walkgen-eval report\n\n", ModelLine());
+    ASSIGN_OR_RETURN(std::string section, Dataset1Section(o_, model_.get(), ds_));
+    absl::StrAppend(&md, section, absl::StrFormat("\nTotal evaluation time: %.0f s.\n", Seconds(t0_)));
+    return md;
+  }
+  RETURN_IF_ERROR(LoadRealClips(/*dataset1_only=*/false));
   MapLabels();
   RETURN_IF_ERROR(GetClassifier());
   RETURN_IF_ERROR(BuildRealSets());
@@ -782,6 +732,10 @@ absl::StatusOr<std::string> Evaluation::Run() {
   if (o_.transfer) {
     ASSIGN_OR_RETURN(std::string transfer, TransferSection());
     absl::StrAppend(&md, transfer);
+  }
+  if (o_.dataset1.enabled) {
+    ASSIGN_OR_RETURN(std::string section, Dataset1Section(o_, model_.get(), ds_));
+    absl::StrAppend(&md, section);
   }
   absl::StrAppend(&md, absl::StrFormat("\nTotal evaluation time: %.0f s.\n", Seconds(t0_)));
   return md;

@@ -18,6 +18,7 @@
 #include "absl/status/statusor.h"
 #include "diffusion/motion_model.h"
 #include "eval/classifier.h"
+#include "eval/dataset1.h"
 
 namespace walkgen::eval {
 
@@ -58,6 +59,11 @@ struct EvalOptions {
   // between a transfer's seeds: what a deterministic transfer method, which has one answer
   // per (input, style), cannot offer (the paper's diversity claim, measured).
   int transfer_seeds = 2;
+
+  // The dataset-1 section (eval/dataset1.h): with dataset1.enabled appended to the report,
+  // with dataset1.only the report is that section alone. It uses `samplers`, `frames`,
+  // `guidance`, `seed`, `batch` and `decode` above.
+  Dataset1Options dataset1;
 
   // Progress lines (stderr in the tool); may be empty.
   std::function<void(const std::string&)> log;

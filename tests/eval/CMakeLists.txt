@@ -3,6 +3,7 @@
 walkgen_test(NAME eval_test LABEL unit
   SOURCES
     classifier_test.cc
+    dataset1_test.cc
     evaluator_test.cc
     metrics_test.cc
   LIBS walkgen::eval walkgen::diffusion walkgen::motion absl::strings)
@@ -10,7 +11,8 @@ if(TARGET walkgen-eval)
   add_dependencies(eval_test walkgen-eval)
 endif()
 
-# The pipeline end to end on the real clips (skips without them); about 10-30 s.
+# The pipeline end to end on the real clips (skips without them), the validation-set report
+# and the dataset-1 section; about 10-60 s.
 walkgen_test(NAME eval_data_test LABEL integration
-  SOURCES evaluator_data_test.cc
+  SOURCES evaluator_data_test.cc dataset1_data_test.cc
   LIBS walkgen::eval walkgen::diffusion walkgen::motion)

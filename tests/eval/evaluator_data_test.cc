@@ -5,10 +5,8 @@
 #include <string>
 
 #include "eval/evaluator.h"
+#include "tests/eval/data_model.h"
 #include "gtest/gtest.h"
-#include "motion/bvh.h"
-#include "motion/dataset.h"
-#include "tests/testing/random_model.h"
 #include "tests/testing/test_util.h"
 
 namespace walkgen::eval {
@@ -19,19 +17,10 @@ namespace fs = std::filesystem;
 TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
   SKIP_WITHOUT_DATA();
   const std::string data = walkgen::testing::DataDir();
-  absl::StatusOr<std::vector<ClipInfo>> index = IndexDataset(data);
-  ASSERT_OK(index);
-  absl::StatusOr<BvhClip> first = ReadBvhFile(index->front().path);
-  ASSERT_OK(first);
-  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(first->skeleton);
-  ASSERT_OK(spec);
-  auto model = MotionModel::CreateRandom(walkgen::testing::TinyConfig(), first->skeleton,
-                                         walkgen::testing::UnitStats(spec->Dim()), 3);
-  ASSERT_OK(model);
   const fs::path dir = fs::temp_directory_path() / ("walkgen_eval_data_test_" + std::to_string(::getpid()));
   fs::create_directories(dir);
   const std::string model_path = (dir / "model.pt").string();
-  ASSERT_OK((*model)->Save(model_path));
+  ASSERT_OK(SaveRandomModelOnDataSkeleton(data, 3, model_path));
 
   EvalOptions o;
   o.data_dir = data;
