@@ -75,6 +75,26 @@ TEST(Dataset1DataTest, SmallRunMeasuresTheSourceStylesAndCachesItsClassifiers) {
   auto tables = [](const std::string& s) { return s.substr(s.find("### Accuracy"), s.find("Total evaluation") - s.find("### Accuracy")); };
   EXPECT_EQ(tables(*report), tables(*again));
 
+  // A model with every name of the data index's catalogue (19 once old, tired and
+  // masculinity are styles of their own; 16 before): each source style is asked by its own
+  // name when that model has it, else by the merged one; the cached classifiers serve it too.
+  const std::string wide_path = dir / "wide.pt";
+  ASSERT_OK(SaveRandomModelOnDataSkeleton(data, 4, wide_path, static_cast<int>(StyleNames().size())));
+  absl::StatusOr<std::unique_ptr<MotionModel>> wide = MotionModel::Load(wide_path);
+  ASSERT_OK(wide);
+  EvalOptions w = o;
+  w.model_path = wide_path;
+  absl::StatusOr<std::string> wide_report = RunEvaluation(w);
+  ASSERT_OK(wide_report);
+  EXPECT_NE(wide_report->find("0 trained, 6 loaded"), std::string::npos) << *wide_report;
+  const std::vector<std::string>& wide_styles = (*wide)->info().styles;
+  for (const auto& [source, merged] : std::vector<std::pair<std::string, std::string>>{
+           {"old", "elderly"}, {"tired", "exhausted"}, {"masculinity", "masculine"}}) {
+    const bool own = std::find(wide_styles.begin(), wide_styles.end(), source) != wide_styles.end();
+    EXPECT_NE(wide_report->find(absl::StrCat("| ", source, " | ", own ? source : merged, " |")), std::string::npos)
+        << *wide_report;
+  }
+
   // Other training settings: the cached files are stale and retrained.
   o.dataset1.classifier.steps = 5;
   absl::StatusOr<std::string> retrained = RunEvaluation(o);
