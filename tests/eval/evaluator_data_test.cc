@@ -35,13 +35,21 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
   o.transfer = true;
   o.transfer_clips = 1;
   o.strengths = {0.3f};
+  // The dataset-1 section after the validation-set report (its own test is dataset1_data_test.cc).
+  o.dataset1.enabled = true;
+  o.dataset1.classifier_path = (dir / "classifier-d1.pt").string();
+  o.dataset1.classifier.steps = 3;
+  o.dataset1.classifier.batch = 4;
+  o.dataset1.samples = 1;
+  o.dataset1.max_clips = 15;
   absl::StatusOr<std::string> report = RunEvaluation(o);
   ASSERT_OK(report);
   for (const char* needle :
        {"| Style accuracy | ", "| Content accuracy | ", "| Fréchet distance", "| Diversity | ", "| Multimodality | ",
         "| Foot skating: contact frames > 10 cm/s | ", "| Jitter (cm/s^3) | ", "Generated ddim-2", "Generated ddim-1",
         "conditions evaluated (2): walk/normal, walk/active", "## Style transfer (1 validation clips",
-        "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | "})
+        "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | ",
+        "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |"})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
   {
     // Two seeds of the same transfer differ: the strength row's last cell is a positive spread.
@@ -64,7 +72,8 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
       size_t end = s.find('\n', pos);
       if (end == std::string::npos) end = s.size();
       const std::string line = s.substr(pos, end - pos);
-      if (line.find(" samples in ") == std::string::npos && line.find("evaluation time") == std::string::npos)
+      if (line.find(" samples in ") == std::string::npos && line.find("evaluation time") == std::string::npos &&
+          line.find(" loaded from cache, ") == std::string::npos)
         out += line + "\n";
       pos = end + 1;
     }
