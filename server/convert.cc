@@ -333,6 +333,14 @@ absl::StatusOr<Motion> RetargetInput(BvhClip clip, const ModelInfo& info, PoseOp
   if (!(fps >= kMinBvhFps * (1 - 1e-6) && fps <= kMaxBvhFps * (1 + 1e-6)))
     return FieldError("bvh", absl::StrFormat("frame time %g s (%.4g fps); give %g to %g fps (the model runs at %g)",
                                              frame_time, fps, kMinBvhFps, kMaxBvhFps, info.fps));
+  // The parsed input stays with the call until its final is written back onto it; bound it
+  // (a 4 MiB file of many short numbers would parse to ~40 MB). 20 s at 120 fps of an
+  // 80-joint rig fit.
+  const int64_t joint_frames = int64_t{clip.motion.num_frames} * clip.skeleton.NumJoints();
+  if (joint_frames > kMaxBvhJointFrames)
+    return FieldError("bvh", absl::StrCat(clip.motion.num_frames, " frames of ", clip.skeleton.NumJoints(),
+                                          " joints on another skeleton or frame rate are ", joint_frames,
+                                          " joint-frames; at most ", kMaxBvhJointFrames));
   absl::StatusOr<retarget::Retargeter> r = retarget::Retargeter::Create(clip.skeleton, info.skeleton);
   if (!r.ok()) {
     if (r.status().code() != absl::StatusCode::kInvalidArgument)

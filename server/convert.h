@@ -46,6 +46,8 @@ struct PoseOptions {
 // The frame rates a Transfer's BVH may have; it is resampled to the model's.
 inline constexpr double kMinBvhFps = 10;
 inline constexpr double kMaxBvhFps = 240;
+// Frames x joints of a retargeted Transfer input, which the call keeps until its final.
+inline constexpr int64_t kMaxBvhJointFrames = 200000;
 
 struct ResolvedSynthesize {
   SampleSpec spec;  // steps resolved (never 0)

@@ -391,6 +391,39 @@ TEST(ResolveTransfer, ForeignSkeletonLimits) {
   absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
   ASSERT_OK(r);
   EXPECT_EQ(r->spec.input.num_frames, 20);
+  // Frames x joints bounded: 200,000 joint-frames (the fingers make this rig 33 joints).
+  {
+    testing::ForeignRig big;
+    big.fingers = true;
+    big.fps = 240;
+    const BvhClip long_clip{BandaiNamcoSkeleton(), testing::CurvedWalk(BandaiNamcoSkeleton(), 600)};
+    BvhClip rig = MakeForeignClip(long_clip, big);
+    // 20 more joints, a chain under the last one (so the file's depth-first order holds).
+    Motion m;
+    m.frame_time = rig.motion.frame_time;
+    m.Resize(rig.motion.num_frames, rig.skeleton.NumJoints() + 20);
+    rig.skeleton.joints.back().has_end_site = false;
+    for (int k = 0; k < 20; ++k) {
+      Joint extra;
+      extra.name = absl::StrCat("extra", k);
+      extra.parent = rig.skeleton.NumJoints() - 1;
+      extra.offset = {0, 0, 1};
+      extra.channels = {Channel::kZrotation, Channel::kXrotation, Channel::kYrotation};
+      rig.skeleton.joints.push_back(extra);
+    }
+    for (int f = 0; f < m.num_frames; ++f)
+      for (int j = 0; j < m.num_joints; ++j) {
+        m.R(f, j) = j < rig.motion.num_joints ? rig.motion.R(f, j) : Quat{};
+        m.T(f, j) = j < rig.motion.num_joints ? rig.motion.T(f, j) : rig.skeleton.joints[j].offset;
+      }
+    rig.motion = m;
+    req.set_bvh(WriteBvh(rig));
+    RequestLimits roomy;
+    roomy.max_bvh_bytes = 64u << 20;
+    EXPECT_STATUS(ResolveTransfer(req, info, roomy), kInvalid,
+                  "bvh: 4800 frames of 53 joints on another skeleton or frame rate are 254400 joint-frames; at most "
+                  "200000");
+  }
   // Legs a thousandth of a millimetre long: no unit makes that a person.
   BvhClip tiny = MakeForeignClip(ok_clip, rig);
   for (Joint& j : tiny.skeleton.joints) j.offset = j.offset * 1e-8;
