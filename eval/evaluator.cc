@@ -246,6 +246,7 @@ class Evaluation {
   std::unique_ptr<MotionClassifier> clf_;
   RealSets real_;
   std::vector<Condition> conditions_;
+  std::vector<std::string> not_in_model_;  // --all_pairs pairs the model has no name for
   std::vector<GeneratedSet> gens_;
 };
 
@@ -378,9 +379,20 @@ absl::Status Evaluation::BuildRealSets() {
 // --max_conditions; each must be in the model's catalogue.
 absl::Status Evaluation::ChooseConditions() {
   conditions_.assign(real_.val_conditions.begin(), real_.val_conditions.end());
+  // --all_pairs: the training-only pairs the model can be asked for. A data index with styles
+  // a model predates (dataset-1's old, tired, masculinity for the 16-style model) leaves
+  // those out, named in the report; the dataset-1 section asks for them by their merged names.
   if (o_.all_pairs)
-    for (const Condition& c : real_.train_conditions)
-      if (!real_.val_conditions.count(c)) conditions_.push_back(c);
+    for (const Condition& c : real_.train_conditions) {
+      if (real_.val_conditions.count(c)) continue;
+      if (model_content_[c.content] < 0 || model_style_[c.style] < 0) {
+        not_in_model_.push_back(absl::StrCat(ContentNames()[c.content], "/", StyleNames()[c.style]));
+        continue;
+      }
+      conditions_.push_back(c);
+    }
+  if (!not_in_model_.empty())
+    Log(absl::StrCat("--all_pairs: not in the model's catalogue, skipped: ", absl::StrJoin(not_in_model_, ", ")));
   if (o_.max_conditions > 0 && static_cast<int>(conditions_.size()) > o_.max_conditions)
     conditions_.resize(o_.max_conditions);
   for (const Condition& c : conditions_)
@@ -568,6 +580,9 @@ std::string Evaluation::OtherPairsTable() const {
   std::string md = "\n## Conditions without validation clips (dataset-1 only)\n\n";
   absl::StrAppend(&md, "No real counterpart: the classifier was trained on these very clips (1-2 per cell), so the "
                        "accuracies say whether a sample resembles them.\n\n");
+  if (!not_in_model_.empty())
+    absl::StrAppend(&md, "Not in the model's catalogue, so not generated: ", absl::StrJoin(not_in_model_, ", "),
+                    ".\n\n");
   absl::StrAppend(&md, TableHead("Metric", {}, "", gens_, ""));
   auto row = [&](const char* name, const std::function<std::string(const SetMetrics&)>& cell) {
     absl::StrAppend(&md, "| ", name, " |");

@@ -7,6 +7,7 @@
 #include "eval/evaluator.h"
 #include "tests/eval/data_model.h"
 #include "gtest/gtest.h"
+#include "motion/dataset.h"
 #include "tests/testing/test_util.h"
 
 namespace walkgen::eval {
@@ -81,6 +82,33 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
   };
   EXPECT_EQ(strip(*report), strip(*again));
   fs::remove_all(dir);
+}
+
+
+TEST(EvaluatorDataTest, AllPairsLeavesOutStylesTheModelHasNoNameFor) {
+  // The 16-style random model against a data index that may name more styles (old, tired,
+  // masculinity of their own): --all_pairs generates what the model has and names the rest.
+  SKIP_WITHOUT_DATA();
+  const std::string data = walkgen::testing::DataDir();
+  walkgen::testing::TempDir dir;
+  ASSERT_OK(SaveRandomModelOnDataSkeleton(data, 5, dir / "model.pt", 16));
+  EvalOptions o;
+  o.data_dir = data;
+  o.model_path = dir / "model.pt";
+  o.classifier_path = dir / "classifier.pt";
+  o.classifier.steps = 3;
+  o.classifier.batch = 4;
+  o.samples_per_condition = 1;
+  o.samplers = {SamplerSetting{SamplerKind::kDdim, 1}};
+  o.frames = 32;
+  o.all_pairs = true;
+  absl::StatusOr<std::string> report = RunEvaluation(o);
+  ASSERT_OK(report);
+  EXPECT_NE(report->find("## Conditions without validation clips"), std::string::npos) << *report;
+  const bool more_styles = StyleNames().size() > 16;
+  EXPECT_EQ(report->find("Not in the model's catalogue, so not generated: ") != std::string::npos, more_styles)
+      << *report;
+  if (more_styles) EXPECT_NE(report->find("walk/old"), std::string::npos) << *report;
 }
 
 }  // namespace
