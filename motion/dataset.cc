@@ -21,7 +21,7 @@ const std::vector<std::string>& ContentNames() {
 
 const std::vector<std::string>& StyleNames() {
   static const std::vector<std::string> k = {
-      "normal", "active", "elderly", "exhausted", "feminine", "masculine", "youthful",  // both
+      "normal", "active", "elderly", "exhausted", "feminine", "masculine", "youthful",  // dataset-2 (and dataset-1)
       "happy", "sad", "angry", "proud", "not-confident", "childish", "musical", "giant", "chimpira",
       // dataset-1's own performances of three dataset-2 manners (issue 18): appended, so the
       // first sixteen ids keep their meaning for older model files and clients.
@@ -95,6 +95,45 @@ Skeleton BandaiNamcoSkeleton() {
 
 int ContentId(absl::string_view name) { return IndexOf(ContentNames(), name); }
 int StyleId(absl::string_view name) { return IndexOf(StyleNames(), name); }
+
+absl::string_view StyleDescription(absl::string_view style) {
+  static const std::map<std::string, std::string, std::less<>> k = {
+      {"normal", "both datasets (90 clips, 85 of them dataset-2)"},
+      {"active", "both datasets (108 clips, 103 of them dataset-2)"},
+      {"feminine", "both datasets (86 clips, 81 of them dataset-2)"},
+      {"elderly", "dataset-2's performers (71 clips); dataset-1's manner is 'old'"},
+      {"exhausted", "dataset-2's performers (91 clips); dataset-1's manner is 'tired'"},
+      {"masculine", "dataset-2's performers (77 clips); dataset-1's manner is 'masculinity'"},
+      {"youthful", "dataset-2 (79 clips)"},
+      {"old", "dataset-1's performer (5 clips), stooped and slow; dataset-2's manner is 'elderly'"},
+      {"tired", "dataset-1's performer (5 clips); dataset-2's manner is 'exhausted'"},
+      {"masculinity", "dataset-1's performer (5 clips); dataset-2's manner is 'masculine'"},
+      {"happy", "dataset-1 (5 clips)"},
+      {"sad", "dataset-1 (5 clips)"},
+      {"angry", "dataset-1 (5 clips)"},
+      {"proud", "dataset-1 (5 clips)"},
+      {"not-confident", "dataset-1 (5 clips)"},
+      {"childish", "dataset-1 (5 clips)"},
+      {"musical", "dataset-1 (5 clips), a dance-like walk"},
+      {"giant", "dataset-1 (5 clips), heavy wide steps"},
+      {"chimpira", "dataset-1 (5 clips), a swaggering thug's walk (Japanese 'chinpira')"},
+  };
+  const auto it = k.find(style);
+  return it == k.end() ? absl::string_view() : absl::string_view(it->second);
+}
+
+absl::string_view ContentDescription(absl::string_view content) {
+  static const std::map<std::string, std::string, std::less<>> k = {
+      {"walk", "straight ahead; both datasets"},
+      {"walk-turn-left", "a curve to the left; dataset-2"},
+      {"walk-turn-right", "a curve to the right; dataset-2"},
+      {"walk-back", "walking backwards; dataset-1 (1 clip per style)"},
+      {"walk-left", "side-stepping to the left; dataset-1 (1 clip per style)"},
+      {"walk-right", "side-stepping to the right; dataset-1 (1 clip per style)"},
+  };
+  const auto it = k.find(content);
+  return it == k.end() ? absl::string_view() : absl::string_view(it->second);
+}
 
 absl::string_view FormerStyle(absl::string_view style) {
   if (style == "masculinity") return "masculine";

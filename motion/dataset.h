@@ -31,6 +31,10 @@ int StyleId(absl::string_view name);
 // The style a dataset-1 manner was merged into before it became a style of its own
 // ("tired" -> "exhausted"), or "" for every other name.
 absl::string_view FormerStyle(absl::string_view style);
+// One line on where a label's training motion comes from (which dataset, how many clips,
+// what it is easily confused with), for the catalog; "" for names not in the lists above.
+absl::string_view StyleDescription(absl::string_view style);
+absl::string_view ContentDescription(absl::string_view content);
 
 // The skeleton of the dataset's files: 22 joints (joint_Root, Hips, a spine to the head, two
 // arms, two legs to the toes), every one with the files' six channels (Xposition Yposition

@@ -11,6 +11,7 @@
 #include "absl/strings/str_join.h"
 #include "formats/gltf.h"
 #include "motion/bvh.h"
+#include "motion/dataset.h"
 #include "base/status_macros.h"
 #include "base/text.h"
 
@@ -586,11 +587,13 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
     v1::Label* l = c.add_contents();
     l->set_id(static_cast<uint32_t>(i));
     l->set_name(info.contents[i]);
+    l->set_description(std::string(ContentDescription(info.contents[i])));
   }
   for (size_t i = 0; i < info.styles.size(); ++i) {
     v1::Label* l = c.add_styles();
     l->set_id(static_cast<uint32_t>(i));
     l->set_name(info.styles[i]);
+    l->set_description(std::string(StyleDescription(info.styles[i])));
   }
   for (const Joint& j : info.skeleton.joints) {
     v1::SkeletonJoint* sj = c.add_skeleton();

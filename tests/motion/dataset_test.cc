@@ -11,6 +11,7 @@
 #include <tuple>
 #include <vector>
 
+#include "absl/strings/match.h"
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
 #include "tests/testing/motions.h"
@@ -46,6 +47,14 @@ TEST(Vocabulary, ContentsAndStyles) {
   EXPECT_EQ(FormerStyle("exhausted"), "");
   EXPECT_EQ(FormerStyle("sad"), "");
   EXPECT_EQ(std::set<std::string>(StyleNames().begin(), StyleNames().end()).size(), StyleNames().size());
+}
+
+TEST(Vocabulary, EveryLabelSaysWhereItsMotionComesFrom) {
+  for (const std::string& s : StyleNames()) EXPECT_FALSE(StyleDescription(s).empty()) << s;
+  for (const std::string& c : ContentNames()) EXPECT_FALSE(ContentDescription(c).empty()) << c;
+  EXPECT_TRUE(absl::StrContains(StyleDescription("tired"), "'exhausted'"));
+  EXPECT_EQ(StyleDescription("style-19"), "");
+  EXPECT_EQ(ContentDescription("run"), "");
 }
 
 TEST(ParseClipName, Labels) {

@@ -524,6 +524,8 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   EXPECT_EQ(c.contents(1).id(), 1u);
   ASSERT_EQ(c.styles_size(), static_cast<int>(TestInfo().styles.size()));
   EXPECT_EQ(c.styles(2).name(), "elderly");
+  EXPECT_TRUE(absl::StrContains(c.styles(2).description(), "dataset-1's manner is 'old'")) << c.styles(2).description();
+  EXPECT_TRUE(absl::StrContains(c.contents(3).description(), "backwards")) << c.contents(3).description();
   ASSERT_EQ(c.skeleton_size(), 22);
   EXPECT_EQ(c.skeleton(0).parent(), -1);
   EXPECT_EQ(c.skeleton(5).name(), "Head");
