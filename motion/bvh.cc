@@ -56,6 +56,20 @@ class Lexer {
     }
     return true;
   }
+  // A joint name: the rest of the line, so names with spaces (3ds Max's "Bip01 L Thigh")
+  // stay whole, up to an opening brace on the same line. A name on the next line (not seen
+  // in files, but the reader always took it) is still read as one token.
+  bool NextName(Token* tok) {
+    while (pos_ < text_.size() && (text_[pos_] == ' ' || text_[pos_] == '\t')) ++pos_;
+    if (pos_ >= text_.size() || text_[pos_] == '\n' || text_[pos_] == '\r') return Next(tok);
+    const size_t start = pos_;
+    size_t end = start;
+    while (end < text_.size() && text_[end] != '\n' && text_[end] != '{') ++end;
+    pos_ = end;  // the brace, if any, is the next token
+    while (end > start && IsSpace(text_[end - 1])) --end;
+    *tok = {text_.substr(start, end - start), line_};
+    return end > start || Next(tok);
+  }
   // Skips to the start of the next line if only whitespace remains on this one.
   void FinishLine() {
     while (pos_ < text_.size() && text_[pos_] != '\n' && IsSpace(text_[pos_])) ++pos_;
@@ -193,7 +207,7 @@ absl::Status ParseJointBody(Lexer* lx, int open_line, Skeleton* sk, int self, in
       saw_channels = true;
     } else if (t.text == "JOINT") {
       Token name;
-      if (!lx->Next(&name)) return ErrorAt(lx->line(), "file ends after JOINT");
+      if (!lx->NextName(&name)) return ErrorAt(lx->line(), "file ends after JOINT");
       if (sk->NumJoints() >= limits.max_joints)
         return ErrorAt(t.line, absl::StrCat("more than ", limits.max_joints, " joints"));
       if (sk->Find(name.text) >= 0)
@@ -266,7 +280,7 @@ absl::StatusOr<BvhClip> ParseBvh(absl::string_view text, const BvhLimits& limits
   if (t.text != "HIERARCHY") return ErrorAt(t.line, absl::StrCat("expected 'HIERARCHY', got ", Quote(t.text)));
   if (!lx.Next(&t) || t.text != "ROOT") return ErrorAt(lx.line(), "expected 'ROOT' after HIERARCHY");
   Token name;
-  if (!lx.Next(&name)) return ErrorAt(lx.line(), "file ends after ROOT");
+  if (!lx.NextName(&name)) return ErrorAt(lx.line(), "file ends after ROOT");
   Joint root;
   root.name = std::string(name.text);
   sk.joints.push_back(std::move(root));

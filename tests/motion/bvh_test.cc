@@ -324,6 +324,30 @@ TEST(BvhParse, CrlfTabsSpacesAndNoFinalNewline) {
                 absl::StatusCode::kInvalidArgument, "line 9:");
 }
 
+// 3ds Max Biped and other exporters name joints with spaces ("Bip01 L Thigh"); the name is
+// the rest of the line, up to a brace on the same line, and writing it back keeps it.
+TEST(BvhParse, JointNamesWithSpaces) {
+  const std::string text =
+      "HIERARCHY\nROOT Bip01 Pelvis\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
+      "Xrotation Yrotation\n  JOINT Bip01 L Thigh  \r\n  {\n    OFFSET 10 0 0\n    CHANNELS 3 Zrotation Xrotation "
+      "Yrotation\n    JOINT Bip01 L Calf {\n      OFFSET 0 -40 0\n      CHANNELS 3 Zrotation Xrotation Yrotation\n"
+      "      End Site\n      {\n        OFFSET 0 -40 0\n      }\n    }\n  }\n}\nMOTION\nFrames: 1\n"
+      "Frame Time: 0.0333333\n0 90 0 0 0 0 10 0 0 20 0 0\n";
+  absl::StatusOr<BvhClip> clip = ParseBvh(text);
+  ASSERT_OK(clip);
+  ASSERT_EQ(clip->skeleton.NumJoints(), 3);
+  EXPECT_EQ(clip->skeleton.joints[0].name, "Bip01 Pelvis");
+  EXPECT_EQ(clip->skeleton.joints[1].name, "Bip01 L Thigh");
+  EXPECT_EQ(clip->skeleton.joints[2].name, "Bip01 L Calf");
+  EXPECT_EQ(clip->skeleton.joints[2].parent, 1);
+  EXPECT_NEAR(clip->skeleton.joints[2].offset.y, -40, 1e-9);
+  absl::StatusOr<BvhClip> again = ParseBvh(WriteBvh(*clip));
+  ASSERT_OK(again);
+  ExpectSameClip(*clip, *again);
+  // A name of spaces only is no name.
+  EXPECT_STATUS(ParseBvh("HIERARCHY\nROOT   \n"), absl::StatusCode::kInvalidArgument, "file ends after ROOT");
+}
+
 TEST(BvhParse, ZeroFrames) {
   absl::StatusOr<BvhClip> clip = ParseBvh(FirstLines(16) + "Frames: 0\nFrame Time: 0.0333333\n");
   ASSERT_OK(clip);
