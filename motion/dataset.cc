@@ -96,6 +96,13 @@ Skeleton BandaiNamcoSkeleton() {
 int ContentId(absl::string_view name) { return IndexOf(ContentNames(), name); }
 int StyleId(absl::string_view name) { return IndexOf(StyleNames(), name); }
 
+namespace {
+absl::string_view Lookup(const std::map<std::string, std::string, std::less<>>& table, absl::string_view key) {
+  const auto it = table.find(key);
+  return it == table.end() ? absl::string_view() : absl::string_view(it->second);
+}
+}  // namespace
+
 absl::string_view StyleDescription(absl::string_view style) {
   static const std::map<std::string, std::string, std::less<>> k = {
       {"normal", "both datasets (90 clips, 85 of them dataset-2)"},
@@ -118,8 +125,7 @@ absl::string_view StyleDescription(absl::string_view style) {
       {"giant", "dataset-1 (5 clips), heavy wide steps"},
       {"chimpira", "dataset-1 (5 clips), a swaggering thug's walk (Japanese 'chinpira')"},
   };
-  const auto it = k.find(style);
-  return it == k.end() ? absl::string_view() : absl::string_view(it->second);
+  return Lookup(k, style);
 }
 
 absl::string_view ContentDescription(absl::string_view content) {
@@ -131,8 +137,7 @@ absl::string_view ContentDescription(absl::string_view content) {
       {"walk-left", "side-stepping to the left; dataset-1 (1 clip per style)"},
       {"walk-right", "side-stepping to the right; dataset-1 (1 clip per style)"},
   };
-  const auto it = k.find(content);
-  return it == k.end() ? absl::string_view() : absl::string_view(it->second);
+  return Lookup(k, content);
 }
 
 absl::string_view FormerStyle(absl::string_view style) {

@@ -318,6 +318,9 @@ class Mapper {
   void FindLegsByShape(int leg[2][4]);
   void FindArmsByShape(int hips, int arm[2][4]);
   Side SideByShape(int a, int b, bool* ok) const;
+  // The side of the limb chain from `top` down to `end`: a side named anywhere on it wins
+  // over the geometry (SideByShape of the two limbs' first joints `a` and `b`).
+  Side ChainSide(int top, int end, int a, int b, bool* ok) const;
 
   const Skeleton& sk_;
   std::vector<Vec3> rest_;
@@ -332,6 +335,15 @@ class Mapper {
 
 // Which of two limbs is the left one, from the rest pose: the character faces where its
 // feet point (toes ahead of ankles), and left is up x forward.
+Side Mapper::ChainSide(int top, int end, int a, int b, bool* ok) const {
+  Side side = Side::kNone;
+  for (int j : PathDown(top, end))
+    if (names_[j].side != Side::kNone) side = names_[j].side;
+  if (side == Side::kNone) return SideByShape(a, b, ok);
+  *ok = true;
+  return side;
+}
+
 Side Mapper::SideByShape(int a, int b, bool* ok) const {
   const Vec3 left = up_.Cross(forward_);
   const double d = (rest_[a] - rest_[b]).Dot(left);
@@ -375,12 +387,7 @@ void Mapper::FindLegsByShape(int leg[2][4]) {
   if (fwd.Norm() > 1e-9 * std::max(extent_, 1e-12)) forward_ = fwd * (1.0 / fwd.Norm());
   if (parts[0][0] < 0 || parts[1][0] < 0) return;
   bool ok = false;
-  // A side named anywhere on the leg wins over the geometry.
-  Side side0 = Side::kNone;
-  for (int j : PathDown(hips, ends[0]))
-    if (names_[j].side != Side::kNone) side0 = names_[j].side;
-  if (side0 == Side::kNone) side0 = SideByShape(parts[0][0], parts[1][0], &ok);
-  else ok = true;
+  const Side side0 = ChainSide(hips, ends[0], parts[0][0], parts[1][0], &ok);
   if (!ok) return;
   for (int s = 0; s < 2; ++s) {
     const int index = (s == 0) == (side0 == Side::kLeft) ? 0 : 1;
@@ -427,11 +434,7 @@ void Mapper::FindArmsByShape(int hips, int arm[2][4]) {
   for (int s = 0; s < 2; ++s) parts[s] = LongPair(PathDown(chest, ends[s]));
   if (parts[0][0] < 0 || parts[1][0] < 0) return;
   bool ok = false;
-  Side side0 = Side::kNone;
-  for (int j : PathDown(chest, ends[0]))
-    if (names_[j].side != Side::kNone) side0 = names_[j].side;
-  if (side0 == Side::kNone) side0 = SideByShape(parts[0][0], parts[1][0], &ok);
-  else ok = true;
+  const Side side0 = ChainSide(chest, ends[0], parts[0][0], parts[1][0], &ok);
   if (!ok) return;
   for (int s = 0; s < 2; ++s) {
     const int index = (s == 0) == (side0 == Side::kLeft) ? 0 : 1;
