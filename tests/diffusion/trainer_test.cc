@@ -6,6 +6,26 @@
 namespace walkgen {
 namespace {
 
+// A few steps of a small network on a handful of real clips: the runs below only need a
+// model trained on the data's normalisation, not a good one.
+TrainOptions SmallRun(const std::string& out_name, int steps) {
+  TrainOptions o;
+  o.data_dir = testing::DataDir();
+  o.out_path = ::testing::TempDir() + "/" + out_name;
+  o.steps = steps;
+  o.batch = 8;
+  o.window_min = 32;
+  o.window_max = 48;
+  o.lr = 2e-3;
+  o.warmup = 1;
+  o.max_clips = 10;
+  o.progress = false;
+  o.model.base_channels = 32;
+  o.model.embed_dim = 32;
+  o.model.blocks_per_level = 1;
+  return o;
+}
+
 TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   TrainOptions o;
   o.out_path = ::testing::TempDir() + "/never.pt";
@@ -38,23 +58,10 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
 // loss on a fixed batch, with every loss term switched on, and the written model loads.
 TEST(TrainerTest, SmokeRunLowersTheLoss) {
   SKIP_WITHOUT_DATA();
-  TrainOptions o;
-  o.data_dir = testing::DataDir();
-  o.out_path = ::testing::TempDir() + "/smoke.pt";
+  TrainOptions o = SmallRun("smoke.pt", 30);
   o.loss_log = ::testing::TempDir() + "/smoke.csv";
-  o.steps = 30;
-  o.batch = 8;
-  o.window_min = 32;
-  o.window_max = 48;
-  o.lr = 2e-3;
-  o.warmup = 1;
-  o.max_clips = 10;
   o.log_every = 10;
   o.checkpoint_every = 20;
-  o.progress = false;
-  o.model.base_channels = 32;
-  o.model.embed_dim = 32;
-  o.model.blocks_per_level = 1;
   o.w_vel = 1;
   absl::StatusOr<TrainReport> r = Train(o);
   ASSERT_OK(r);
@@ -101,21 +108,10 @@ TEST(TrainerTest, SmokeRunLowersTheLoss) {
 // uses the null row) included.
 TEST(TrainerTest, FineTuningGrowsAnOlderModelsStyles) {
   SKIP_WITHOUT_DATA();
-  TrainOptions o;
-  o.data_dir = testing::DataDir();
-  o.out_path = ::testing::TempDir() + "/grow-base.pt";
-  o.steps = 1;
+  TrainOptions o = SmallRun("grow-base.pt", 1);
   o.batch = 4;
-  o.window_min = 32;
-  o.window_max = 32;
   o.lr = 1e-12;
-  o.warmup = 1;
-  o.max_clips = 10;
-  o.progress = false;
   o.w_adv = 0;
-  o.model.base_channels = 32;
-  o.model.embed_dim = 32;
-  o.model.blocks_per_level = 1;
   ASSERT_OK(Train(o));  // only for the data's normalisation and skeleton
   absl::StatusOr<std::unique_ptr<MotionModel>> base = MotionModel::Load(o.out_path);
   ASSERT_OK(base);
@@ -179,20 +175,7 @@ TEST(TrainerTest, FineTuningGrowsAnOlderModelsStyles) {
 // file names its teacher, and it attaches to the teacher as the fast sampler.
 TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
   SKIP_WITHOUT_DATA();
-  TrainOptions t;
-  t.data_dir = testing::DataDir();
-  t.out_path = ::testing::TempDir() + "/distill-teacher.pt";
-  t.steps = 5;
-  t.batch = 8;
-  t.window_min = 32;
-  t.window_max = 48;
-  t.lr = 2e-3;
-  t.warmup = 1;
-  t.max_clips = 10;
-  t.progress = false;
-  t.model.base_channels = 32;
-  t.model.embed_dim = 32;
-  t.model.blocks_per_level = 1;
+  TrainOptions t = SmallRun("distill-teacher.pt", 5);
   ASSERT_OK(Train(t));
 
   TrainOptions d = t;
