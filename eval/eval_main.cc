@@ -49,6 +49,10 @@ ABSL_FLAG(std::string, transfer_sampler, "ddim",
 ABSL_FLAG(int, transfer_seeds, 2, "seeds per style transfer (2+: the report gives the spread between them)");
 ABSL_FLAG(double, transfer_guidance, walkgen::TransferSpec{}.guidance,
           "guidance for style transfer (default: the service's default for Transfer)");
+ABSL_FLAG(double, transfer_guidance_from, walkgen::TransferSpec{}.guidance_from,
+          "style transfer: guidance only while t >= this fraction of T (default: the service's)");
+ABSL_FLAG(bool, transfer_style_only, walkgen::TransferSpec{}.guide_style_only,
+          "style transfer: the unconditional branch keeps the content (default: the service's)");
 ABSL_FLAG(bool, dataset1, false,
           "also measure the 15 dataset-1 styles x 4 contents with a dataset-1 classifier (clip-grouped CV for real)");
 ABSL_FLAG(bool, dataset1_only, false, "the dataset-1 section alone (no validation-set report)");
@@ -106,6 +110,8 @@ int main(int argc, char** argv) {
   o.transfer_seeds = absl::GetFlag(FLAGS_transfer_seeds);
   o.transfer_clips = absl::GetFlag(FLAGS_transfer_clips);
   o.transfer_guidance = static_cast<float>(absl::GetFlag(FLAGS_transfer_guidance));
+  o.transfer_guidance_from = static_cast<float>(absl::GetFlag(FLAGS_transfer_guidance_from));
+  o.transfer_style_only = absl::GetFlag(FLAGS_transfer_style_only);
   o.dataset1.enabled = absl::GetFlag(FLAGS_dataset1);
   o.dataset1.only = absl::GetFlag(FLAGS_dataset1_only);
   o.dataset1.samples = absl::GetFlag(FLAGS_dataset1_n);

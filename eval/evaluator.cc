@@ -195,6 +195,10 @@ struct TransferMeta {
 struct TransferCell {
   double deviation = 0;
   int count = 0, target = 0, source = 0, content = 0;
+  // Realism of the transfers (issue 16): their centre windows against the real validation
+  // clips, measured like the generated sets; -1 / empty for the input row.
+  double frechet = -1;
+  SetMetrics metrics;
 };
 
 // The pipeline's steps, in the order Run takes them; each reads what the earlier ones left.
@@ -236,6 +240,9 @@ class Evaluation {
   std::vector<double> SeedSpread(const std::vector<Classification>& cls, const std::vector<TransferMeta>& meta) const;
   std::string TransferTable(size_t clips, const std::vector<TransferCell>& cells,
                             const std::vector<double>& spread) const;
+  // Fréchet distance, jitter, sliding and knees of each strength's transfers.
+  absl::Status MeasureTransferRealism(const MotionSet& out, const std::vector<TransferMeta>& meta,
+                                      std::vector<TransferCell>* cells) const;
 
   const EvalOptions& o_;
   const Clock::time_point t0_;
@@ -620,6 +627,8 @@ absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> Evaluation::TransferJob
                    (static_cast<uint64_t>(st) << 4) ^ si;
           t.sampler = o_.transfer_sampler;
           t.guidance = o_.transfer_guidance;
+          t.guidance_from = o_.transfer_guidance_from;
+          t.guide_style_only = o_.transfer_style_only;
           ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewTransferJob(t));
           jobs.push_back(std::move(job));
           meta->push_back({k, st, static_cast<int>(si)});
@@ -659,17 +668,24 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
   std::string md;
   absl::StrAppend(&md, "\n## Style transfer (", clips, " validation clips x every other validation style x ",
                   o_.transfer_seeds, o_.transfer_seeds == 1 ? " seed, " : " seeds, ",
-                  SamplerName(o_.transfer_sampler),
-                  absl::StrFormat(", guidance %.2f)\n\n", o_.transfer_guidance));
+                  SamplerName(o_.transfer_sampler), absl::StrFormat(", guidance %.2f", o_.transfer_guidance),
+                  o_.transfer_guidance_from > 0 ? absl::StrFormat(" for t >= %.2f T", o_.transfer_guidance_from) : "",
+                  o_.transfer_style_only ? ", style-only guidance" : "", ")\n\n");
   if (o_.transfer_seeds > 1)
     absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o_.transfer_seeds,
                     " seeds of one (clip, target style) transfer. A deterministic transfer method gives one "
                     "answer per input and style, a spread of 0; for scale, the spread between real clips of "
                     "one condition (Multimodality above) is ",
                     Num(real_.val_metrics.multimodality), ".\n\n");
+  const double plain_fd = gens_.empty() ? -1 : gens_.front().comparable.frechet;
+  absl::StrAppend(&md, "Realism: the transfers' centre ", o_.frames,
+                  "-frame windows against the real validation clips, as the samples above are measured",
+                  plain_fd > 0 ? absl::StrCat(" (the first sampler's plain samples: FD ", Num(plain_fd), ")") : "",
+                  "; the input row is the validation clips themselves.\n\n");
   absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Target style recognised | "
-                       "Source style still recognised | Content recognised | Seed spread |\n"
-                       "|---|---|---|---|---|---|---|\n");
+                       "Source style still recognised | Content recognised | Seed spread | FD | FD / plain | "
+                       "Jitter (cm/s^3) | Sliding contact frames | Knee range (deg) |\n"
+                       "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
   for (size_t si = 0; si <= o_.strengths.size(); ++si) {
     const TransferCell& c = cells[si];
@@ -678,7 +694,11 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
     absl::StrAppend(&md, "| ", name, " | ", c.count, " | ",
                     !input_row && c.count ? absl::StrFormat("%.1f", c.deviation / c.count) : "0", " | ",
                     pct(c.target, c.count), " | ", pct(c.source, c.count), " | ", pct(c.content, c.count), " | ",
-                    !input_row && o_.transfer_seeds > 1 ? Num(spread[si]) : "-", " |\n");
+                    !input_row && o_.transfer_seeds > 1 ? Num(spread[si]) : "-", " | ",
+                    c.frechet >= 0 ? Num(c.frechet) : "-", " | ",
+                    c.frechet >= 0 && plain_fd > 0 ? absl::StrFormat("%.2fx", c.frechet / plain_fd) : "-", " | ",
+                    absl::StrFormat("%.0f", c.metrics.jitter), " | ", Pct(c.metrics.skate_share), " | ",
+                    absl::StrFormat("%.1f", c.metrics.knee_range), " |\n");
   }
   return md;
 }
@@ -697,12 +717,19 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
                       jobs.size(), clips.size(), o_.strengths.size(), o_.transfer_seeds));
   std::vector<Features> out_features(jobs.size());
   std::vector<double> deviation(jobs.size());
+  MotionSet windows;  // each transfer's centre window, for the realism columns
+  windows.Resize(jobs.size());
+  windows.labels.resize(jobs.size());
+  const double fps = info().fps;
   ProgressLog progress(o_.log, "  transfer");
   RETURN_IF_ERROR(RunJobs(
       model_.get(), std::move(jobs), o_.batch, o_.decode,
       [&](size_t i, const GeneratedMotion& g) -> absl::Status {
         ASSIGN_OR_RETURN(out_features[i], Encode(spec(), skeleton(), g.motion));
         deviation[i] = RootTrajectoryDeviation(spec(), skeleton(), val.motions[meta[i].clip], g.motion);
+        windows.features[i] = CenterWindow(out_features[i], o_.frames);
+        windows.labels[i] = {val.labels[meta[i].clip].content, meta[i].target};
+        windows.MeasurePoses(i, spec(), skeleton(), ToMotion(spec(), skeleton(), windows.features[i], fps), fps);
         return absl::OkStatus();
       },
       std::ref(progress)));
@@ -718,7 +745,26 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
     c.source += cls[i].style == src.style;
     c.content += cls[i].content == src.content;
   }
+  RETURN_IF_ERROR(MeasureTransferRealism(windows, meta, &cells));
   return TransferTable(clips.size(), cells, SeedSpread(cls, meta));
+}
+
+absl::Status Evaluation::MeasureTransferRealism(const MotionSet& out, const std::vector<TransferMeta>& meta,
+                                                std::vector<TransferCell>* cells) const {
+  MotionSet scored = out;
+  RETURN_IF_ERROR(ClassifySet(*clf_, &scored));
+  for (size_t si = 0; si < o_.strengths.size(); ++si) {
+    std::vector<int> idx;
+    for (size_t i = 0; i < meta.size(); ++i)
+      if (meta[i].strength == static_cast<int>(si)) idx.push_back(static_cast<int>(i));
+    TransferCell& c = (*cells)[si];
+    c.metrics = Measure(scored, idx, o_, o_.seed);
+    if (idx.size() >= 2) {
+      ASSIGN_OR_RETURN(c.frechet, Frechet(scored, idx, real_.val, AllIndices(real_.val)));
+    }
+  }
+  cells->back().metrics = real_.val_metrics;  // the inputs: the real clips' own numbers
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::string> Evaluation::Run() {

@@ -55,6 +55,8 @@ struct EvalOptions {
   // round(100 x strength), which keeps 20 clips x 6 styles x 4 strengths affordable on CPU.
   SamplerKind transfer_sampler = SamplerKind::kDdim;
   float transfer_guidance = TransferSpec{}.guidance;  // the served default
+  float transfer_guidance_from = TransferSpec{}.guidance_from;  // likewise
+  bool transfer_style_only = TransferSpec{}.guide_style_only;
   // Seeds per (clip, target style, strength). With 2 or more the report gives the spread
   // between a transfer's seeds: what a deterministic transfer method, which has one answer
   // per (input, style), cannot offer (the paper's diversity claim, measured).
