@@ -3,7 +3,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <string>
+#include <vector>
 
+#include "absl/strings/match.h"
+#include "absl/strings/str_split.h"
 #include "eval/evaluator.h"
 #include "tests/eval/data_model.h"
 #include "gtest/gtest.h"
@@ -53,13 +56,18 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |"})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
   {
-    // Two seeds of the same transfer differ: the strength row's last cell is a positive spread.
+    // Two seeds of the same transfer differ: the seed-spread cell is positive. The realism
+    // cells follow: an FD, its ratio to the plain samples', and the jitter, all measured.
     const size_t row = report->find("| 0.30 | ");
     ASSERT_NE(row, std::string::npos) << *report;
     const std::string line = report->substr(row, report->find('\n', row) - row);
-    const size_t last = line.rfind(" | ", line.size() - 3);
-    const double spread = std::atof(line.substr(last + 3).c_str());
-    EXPECT_GT(spread, 0.0) << line;
+    const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
+    ASSERT_EQ(cells.size(), 12u) << line;
+    EXPECT_GT(std::atof(cells[6].c_str()), 0.0) << "seed spread: " << line;
+    EXPECT_GT(std::atof(cells[7].c_str()), 0.0) << "FD: " << line;
+    EXPECT_TRUE(absl::EndsWith(cells[8], "x")) << "FD / plain: " << line;
+    EXPECT_GT(std::atof(cells[9].c_str()), 0.0) << "jitter: " << line;
+    EXPECT_NE(report->find("| FD | FD / plain | Jitter (cm/s^3) |"), std::string::npos) << *report;
   }
   EXPECT_TRUE(fs::exists(o.classifier_path));
 
