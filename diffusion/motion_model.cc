@@ -681,6 +681,26 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
   job->timesteps = Timesteps(s.sampler, start, steps);
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
+  if (s.keep_path) {
+    // The input's own ground path, as untimed waypoints every 10 frames, steered like a
+    // Synthesize path: the body is restyled, and walks the path at the new style's pace.
+    // Steering runs in the input's frame; placement below only moves where decoding starts.
+    const std::vector<Vec3> joints = JointPositions(info.skeleton, s.input);
+    const int J = info.skeleton.NumJoints(), n = s.input.num_frames;
+    std::vector<Waypoint> path;
+    for (int f = 10; f < n; f += 10) path.push_back({joints[static_cast<size_t>(f) * J + info.spec.root].x,
+                                                   joints[static_cast<size_t>(f) * J + info.spec.root].z, -1});
+    const Vec3& end = joints[static_cast<size_t>(n - 1) * J + info.spec.root];
+    path.push_back({end.x, end.z, -1});
+    job->steer_start = job->start;
+    ASSIGN_OR_RETURN(SteeringPlan plan, MakeSteeringPlan(job->start.position.x, job->start.position.z, path,
+                                                         std::nullopt, n, /*reach_end=*/false));
+    job->plan = std::move(plan);
+    job->steer_scratch.Reserve(n);
+    job->lat.assign(n, 0.0f);
+    job->fwd.assign(n, 0.0f);
+    job->turn.assign(n, 0.0f);
+  }
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   // The features are relative to the start, so placing the result is choosing where
   // decoding begins: the whole motion moves and turns rigidly with it.

@@ -157,6 +157,9 @@ struct TransferSpec {
   // Guide away from (content, null style) instead of (null, null): the content is kept, and
   // only the style is pushed towards the target.
   bool guide_style_only = false;
+  // Steer the result along the input's own ground path (as Synthesize's `path`, untimed),
+  // so a high strength restyles the whole body without losing where the input walked.
+  bool keep_path = false;
 };
 
 // A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:

@@ -572,3 +572,64 @@ TEST(ComputeThreads, BlasIsSingleThreadedAfterSetup) {
 
 }  // namespace
 }  // namespace walkgen
+
+namespace walkgen {
+namespace {
+
+// Issue 16: TransferSpec::keep_path steers a transfer along its input's ground path, so even
+// at strength 1 (nothing of the input's motion kept) the restyled walk goes where the input
+// went. Needs a trained model: a random one does not walk.
+TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
+  const std::string path = WALKGEN_SOURCE_DIR "/models/walkgen.pt";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found";
+  absl::StatusOr<std::unique_ptr<MotionModel>> model = MotionModel::Load(path);
+  ASSERT_OK(model);
+  const ModelInfo& info = (*model)->info();
+  SampleSpec s;
+  s.content = ContentId("walk-turn-left");
+  s.style = StyleId("normal");
+  s.seed = 3;
+  s.frames = 120;
+  s.sampler = SamplerKind::kDdim;
+  s.steps = 10;
+  absl::StatusOr<GeneratedMotion> input = (*model)->Generate(s);
+  ASSERT_OK(input);
+  const int J = info.skeleton.NumJoints(), root = info.spec.root;
+  const auto ground = [&](const Motion& m) {
+    const std::vector<Vec3> p = JointPositions(info.skeleton, m);
+    std::vector<std::pair<double, double>> xz;
+    for (int f = 0; f < m.num_frames; ++f) xz.emplace_back(p[f * J + root].x, p[f * J + root].z);
+    return xz;
+  };
+  const Polyline input_path(ground(input->motion));
+  ASSERT_GT(input_path.length(), 150.0);  // cm: it walks
+
+  const auto mean_distance = [&](bool keep) {
+    TransferSpec t;
+    t.input = input->motion;
+    t.style = StyleId("elderly");
+    t.content = s.content;
+    t.strength = 1.0f;
+    t.seed = 11;
+    t.sampler = SamplerKind::kDdim;
+    t.keep_path = keep;
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> job = (*model)->NewTransferJob(t);
+    EXPECT_OK(job);
+    if (!job.ok()) return 1e9;
+    DenoiseJob* p = job->get();
+    while (!p->done()) EXPECT_OK((*model)->Step(absl::MakeSpan(&p, 1)));
+    absl::StatusOr<GeneratedMotion> out = (*model)->Decode(*p);
+    EXPECT_OK(out);
+    if (!out.ok()) return 1e9;
+    double sum = 0;
+    const auto xz = ground(out->motion);
+    for (const auto& [x, z] : xz) sum += input_path.Distance(x, z);
+    return sum / xz.size();
+  };
+  const double kept = mean_distance(true), free = mean_distance(false);
+  EXPECT_LT(kept, 10.0) << "cm from the input's path";
+  EXPECT_LT(kept, 0.5 * free) << kept << " cm with keep_path, " << free << " without";
+}
+
+}  // namespace
+}  // namespace walkgen
