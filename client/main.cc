@@ -130,6 +130,10 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
                           (.json/.csv/.glb outputs are on the model skeleton)
   --style NAME|ID         target style
   --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.7)
+  --path free|follow|timed
+                          the result's ground path: free (default), the input's at the new
+                          style's pace, or the input's with its timing; with follow, strength 1
+                          and guidance 2 restyle the whole body (models/EVAL.md, Transfer realism)
   --guidance G            classifier-free guidance in [0, 10] (default: the server's, 3 for transfer)
   --content NAME|ID       content; default infers it from the input's root path
   --style A=W,B=W         a mixture of target styles
@@ -175,7 +179,7 @@ const CliSpec& Spec() {
         "output", "format", "preview", "raw-feet"}},
       {"transfer",
        {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview",
-        "raw-feet", "start"}},
+        "raw-feet", "start", "path"}},
       {"preview", {"output", "figures"}},
       {"view", {"output", "title"}},
       }};
@@ -680,6 +684,13 @@ int RunTransfer(Context& ctx) {
   // Unset: the server's default (0.7, where the shipped model starts to show the new style).
   constexpr float kServerDefaultStrength = 0.7f;
   if (a.Has("strength")) r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, kServerDefaultStrength));
+  if (a.Has("path")) {
+    const std::string p = a.Get("path");
+    if (p == "free") r.set_path(v1::TRANSFER_PATH_FREE);
+    else if (p == "follow") r.set_path(v1::TRANSFER_PATH_FOLLOW);
+    else if (p == "timed") r.set_path(v1::TRANSFER_PATH_FOLLOW_TIMED);
+    else opt.Error(absl::StrCat("--path: '", p, "' is not free, follow or timed"));
+  }
   if (a.Has("content")) r.set_content(a.Get("content"));
   if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
   r.set_sampler(ParseSampler(opt));

@@ -682,16 +682,18 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   job->timesteps = Timesteps(s.sampler, start, steps);
   job->start = InitialRoot(info.spec, info.skeleton, s.input);
   if (s.keep_path) {
-    // The input's own ground path, as untimed waypoints every 10 frames, steered like a
-    // Synthesize path: the body is restyled, and walks the path at the new style's pace.
+    // The input's own ground path, as waypoints every 10 frames, steered like a Synthesize
+    // path: the body is restyled, and walks the path at the new style's pace, or at the
+    // input's when the waypoints are timed (keep_timing).
     // Steering runs in the input's frame; placement below only moves where decoding starts.
     const std::vector<Vec3> joints = JointPositions(info.skeleton, s.input);
     const int J = info.skeleton.NumJoints(), n = s.input.num_frames;
     std::vector<Waypoint> path;
     for (int f = 10; f < n; f += 10) path.push_back({joints[static_cast<size_t>(f) * J + info.spec.root].x,
-                                                   joints[static_cast<size_t>(f) * J + info.spec.root].z, -1});
+                                                   joints[static_cast<size_t>(f) * J + info.spec.root].z,
+                                                   s.keep_timing ? f : -1});
     const Vec3& end = joints[static_cast<size_t>(n - 1) * J + info.spec.root];
-    path.push_back({end.x, end.z, -1});
+    path.push_back({end.x, end.z, s.keep_timing ? n - 1 : -1});
     job->steer_start = job->start;
     ASSIGN_OR_RETURN(SteeringPlan plan, MakeSteeringPlan(job->start.position.x, job->start.position.z, path,
                                                          std::nullopt, n, /*reach_end=*/false));

@@ -160,6 +160,9 @@ struct TransferSpec {
   // Steer the result along the input's own ground path (as Synthesize's `path`, untimed),
   // so a high strength restyles the whole body without losing where the input walked.
   bool keep_path = false;
+  // With keep_path: time the waypoints at the input's frames, so the result is where the
+  // input was at every moment (at the input's pace, not the new style's).
+  bool keep_timing = false;
 };
 
 // A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:

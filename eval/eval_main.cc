@@ -55,6 +55,8 @@ ABSL_FLAG(bool, transfer_style_only, walkgen::TransferSpec{}.guide_style_only,
           "style transfer: the unconditional branch keeps the content (default: the service's)");
 ABSL_FLAG(bool, transfer_keep_path, walkgen::TransferSpec{}.keep_path,
           "style transfer: steer the result along the input's ground path (default: the service's)");
+ABSL_FLAG(bool, transfer_keep_timing, walkgen::TransferSpec{}.keep_timing,
+          "style transfer with --transfer_keep_path: at the input's timing too (default: the service's)");
 ABSL_FLAG(bool, dataset1, false,
           "also measure the 15 dataset-1 styles x 4 contents with a dataset-1 classifier (clip-grouped CV for real)");
 ABSL_FLAG(bool, dataset1_only, false, "the dataset-1 section alone (no validation-set report)");
@@ -115,6 +117,7 @@ int main(int argc, char** argv) {
   o.transfer_guidance_from = static_cast<float>(absl::GetFlag(FLAGS_transfer_guidance_from));
   o.transfer_style_only = absl::GetFlag(FLAGS_transfer_style_only);
   o.transfer_keep_path = absl::GetFlag(FLAGS_transfer_keep_path);
+  o.transfer_keep_timing = absl::GetFlag(FLAGS_transfer_keep_timing);
   o.dataset1.enabled = absl::GetFlag(FLAGS_dataset1);
   o.dataset1.only = absl::GetFlag(FLAGS_dataset1_only);
   o.dataset1.samples = absl::GetFlag(FLAGS_dataset1_n);

@@ -630,6 +630,7 @@ absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> Evaluation::TransferJob
           t.guidance_from = o_.transfer_guidance_from;
           t.guide_style_only = o_.transfer_style_only;
           t.keep_path = o_.transfer_keep_path;
+          t.keep_timing = o_.transfer_keep_timing;
           ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewTransferJob(t));
           jobs.push_back(std::move(job));
           meta->push_back({k, st, static_cast<int>(si)});
@@ -672,7 +673,8 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
                   SamplerName(o_.transfer_sampler), absl::StrFormat(", guidance %.2f", o_.transfer_guidance),
                   o_.transfer_guidance_from > 0 ? absl::StrFormat(" for t >= %.2f T", o_.transfer_guidance_from) : "",
                   o_.transfer_style_only ? ", style-only guidance" : "",
-                  o_.transfer_keep_path ? ", along the input's path" : "", ")\n\n");
+                  o_.transfer_keep_path ? ", along the input's path" : "",
+                  o_.transfer_keep_path && o_.transfer_keep_timing ? " and timing" : "", ")\n\n");
   if (o_.transfer_seeds > 1)
     absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o_.transfer_seeds,
                     " seeds of one (clip, target style) transfer. A deterministic transfer method gives one "

@@ -397,6 +397,17 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
   RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kTransferDefaultGuidance));
+  switch (r.path()) {
+    case v1::TRANSFER_PATH_FREE: break;
+    case v1::TRANSFER_PATH_FOLLOW_TIMED: s.keep_timing = true; [[fallthrough]];
+    case v1::TRANSFER_PATH_FOLLOW:
+      s.keep_path = true;
+      s.guide_style_only = true;  // measured best with the path held (models/EVAL.md)
+      break;
+    default:
+      return FieldError("path", absl::StrCat("unknown value ", static_cast<int>(r.path()),
+                                             "; TRANSFER_PATH_FREE, _FOLLOW or _FOLLOW_TIMED"));
+  }
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
 

@@ -498,6 +498,20 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
   EXPECT_TRUE(absl::StrContains(text, "\"strength\": 0.7")) << text.substr(0, 400);
 }
 
+TEST_F(CliTest, TransferAlongTheInputsPath) {
+  ASSERT_EQ(Cli(Synth(Path("in.bvh"), 36, 2)).exit_code, 0);
+  const CliRun r = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--strength", "1", "--path",
+                        "follow", "--seed", "4", "-o", Path("followed.bvh")});
+  ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  absl::StatusOr<BvhClip> out = ReadBvhFile(Path("followed.bvh"));
+  ASSERT_OK(out);
+  EXPECT_EQ(out->motion.num_frames, 36);
+  const CliRun bad = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "sideways", "-o",
+                          Path("never.bvh")});
+  EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
+  EXPECT_TRUE(absl::StrContains(bad.err, "--path: 'sideways' is not free, follow or timed")) << bad.err;
+}
+
 // Issue 16: `walkgen transfer` on a file of another skeleton (Mixamo names, inches, an A-pose
 // rest, fingers, 60 fps, built from a synth output) writes the result on that skeleton.
 TEST_F(CliTest, TransferOnAnotherSkeletonWritesThatSkeleton) {

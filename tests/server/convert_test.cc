@@ -461,6 +461,28 @@ TEST(ResolveTransfer, OtherFields) {
   EXPECT_FLOAT_EQ(r->spec.guidance, 1.0f);
 }
 
+TEST(ResolveTransfer, PathModes) {
+  const ModelInfo info = TestInfo();
+  v1::TransferRequest req = ValidTransfer();
+  absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FALSE(r->spec.keep_path);  // unset: free, as before
+  EXPECT_FALSE(r->spec.guide_style_only);
+  req.set_path(v1::TRANSFER_PATH_FOLLOW);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_TRUE(r->spec.keep_path);
+  EXPECT_FALSE(r->spec.keep_timing);
+  EXPECT_TRUE(r->spec.guide_style_only);
+  req.set_path(v1::TRANSFER_PATH_FOLLOW_TIMED);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_TRUE(r->spec.keep_path);
+  EXPECT_TRUE(r->spec.keep_timing);
+  req.set_path(static_cast<v1::TransferPath>(7));
+  EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "path: unknown value 7");
+}
+
 TEST(Poses, RootRotationsContactsAndJointPositions) {
   const ModelInfo info = TestInfo();
   GeneratedMotion gm;
