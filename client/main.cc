@@ -129,12 +129,14 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
                           a .bvh output is then on the input's own skeleton, units and fps
                           (.json/.csv/.glb outputs are on the model skeleton)
   --style NAME|ID         target style
-  --strength X            (0, 1], how far the input is noised; higher follows it less (default 0.7)
-  --path free|follow|timed
-                          the result's ground path: free (default), the input's at the new
-                          style's pace, or the input's with its timing; with follow, strength 1
-                          and guidance 2 restyle the whole body (models/EVAL.md, Transfer realism)
-  --guidance G            classifier-free guidance in [0, 10] (default: the server's, 3 for transfer)
+  --path follow|timed|free
+                          the result's ground path: the input's at the new style's pace
+                          (default), the input's with its timing, or free (the input partly
+                          noised, as before 2026-12-16; models/EVAL.md, Transfer realism)
+  --strength X            (0, 1], how far the input is noised; higher keeps less of its motion
+                          (default: the server's, 1 when following the path, 0.7 when free)
+  --guidance G            classifier-free guidance in [0, 10] (default: the server's, 2 when
+                          following the path, 3 when free)
   --content NAME|ID       content; default infers it from the input's root path
   --style A=W,B=W         a mixture of target styles
   --start X,Z,YAW         where the restyled motion starts (cm, cm, degrees)
@@ -681,9 +683,6 @@ int RunTransfer(Context& ctx) {
   v1::TransferRequest r;
   SetStyle(opt, a.Get("style"), &r);
   SetStart(opt, &r);
-  // Unset: the server's default (0.7, where the shipped model starts to show the new style).
-  constexpr float kServerDefaultStrength = 0.7f;
-  if (a.Has("strength")) r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, kServerDefaultStrength));
   if (a.Has("path")) {
     const std::string p = a.Get("path");
     if (p == "free") r.set_path(v1::TRANSFER_PATH_FREE);
@@ -691,6 +690,9 @@ int RunTransfer(Context& ctx) {
     else if (p == "timed") r.set_path(v1::TRANSFER_PATH_FOLLOW_TIMED);
     else opt.Error(absl::StrCat("--path: '", p, "' is not free, follow or timed"));
   }
+  // Unset: the server's default, 1 when following the path (the default), 0.7 when free.
+  const float kServerDefaultStrength = r.path() == v1::TRANSFER_PATH_FREE ? 0.7f : 1.0f;
+  if (a.Has("strength")) r.set_strength(opt.Number<float>("strength", -1e6f, 1e6f, kServerDefaultStrength));
   if (a.Has("content")) r.set_content(a.Get("content"));
   if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
   r.set_sampler(ParseSampler(opt));

@@ -48,15 +48,17 @@ ABSL_FLAG(std::string, transfer_sampler, "ddim",
           "sampler for style transfer: ddim (round(20 x strength) steps), ddpm (round(100 x strength)) or fast");
 ABSL_FLAG(int, transfer_seeds, 2, "seeds per style transfer (2+: the report gives the spread between them)");
 ABSL_FLAG(double, transfer_guidance, walkgen::TransferSpec{}.guidance,
-          "guidance for style transfer (default: the service's default for Transfer)");
+          "guidance for style transfer (default: the service's default for a free path)");
 ABSL_FLAG(double, transfer_guidance_from, walkgen::TransferSpec{}.guidance_from,
-          "style transfer: guidance only while t >= this fraction of T (default: the service's)");
+          "style transfer: guidance only while t >= this fraction of T (default: TransferSpec's, none)");
 ABSL_FLAG(bool, transfer_style_only, walkgen::TransferSpec{}.guide_style_only,
-          "style transfer: the unconditional branch keeps the content (default: the service's)");
+          "style transfer: the unconditional branch keeps the content (default off; the service "
+          "turns it on when it follows the path)");
 ABSL_FLAG(bool, transfer_keep_path, walkgen::TransferSpec{}.keep_path,
-          "style transfer: steer the result along the input's ground path (default: the service's)");
+          "style transfer: steer the result along the input's ground path, as the service does by "
+          "default (the evaluator's default is the free path)");
 ABSL_FLAG(bool, transfer_keep_timing, walkgen::TransferSpec{}.keep_timing,
-          "style transfer with --transfer_keep_path: at the input's timing too (default: the service's)");
+          "style transfer with --transfer_keep_path: at the input's timing too");
 ABSL_FLAG(bool, dataset1, false,
           "also measure the 15 dataset-1 styles x 4 contents with a dataset-1 classifier (clip-grouped CV for real)");
 ABSL_FLAG(bool, dataset1_only, false, "the dataset-1 section alone (no validation-set report)");

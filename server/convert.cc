@@ -28,6 +28,8 @@ constexpr double kMaxWorldCm = 1e8;
 // Unset guidance takes the model library's defaults (see TransferSpec for why they differ).
 const float kSynthesizeDefaultGuidance = SampleSpec{}.guidance;
 const float kTransferDefaultGuidance = TransferSpec{}.guidance;
+const float kFollowDefaultStrength = 1.0f;
+const float kFollowDefaultGuidance = 2.0f;
 
 // As many digits as it takes to tell the value apart: 10.000001 must not read "got 10" next
 // to "at most 10", and 0.5 should still read 0.5.
@@ -389,25 +391,31 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   } else {
     s.content = -1;
   }
-  if (r.has_strength()) {
-    if (!std::isfinite(r.strength()) || r.strength() <= 0.0f || r.strength() > 1.0f)
-      return FieldError("strength", absl::StrCat("must be in (0, 1], got ", Exact(r.strength())));
-    s.strength = r.strength();
-  }  // else TransferSpec's default
-  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
-  RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
-  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kTransferDefaultGuidance));
   switch (r.path()) {
     case v1::TRANSFER_PATH_FREE: break;
     case v1::TRANSFER_PATH_FOLLOW_TIMED: s.keep_timing = true; [[fallthrough]];
+    case v1::TRANSFER_PATH_UNSPECIFIED:
     case v1::TRANSFER_PATH_FOLLOW:
       s.keep_path = true;
       s.guide_style_only = true;  // measured best with the path held (models/EVAL.md)
       break;
     default:
       return FieldError("path", absl::StrCat("unknown value ", static_cast<int>(r.path()),
-                                             "; TRANSFER_PATH_FREE, _FOLLOW or _FOLLOW_TIMED"));
+                                             "; TRANSFER_PATH_FOLLOW, _FOLLOW_TIMED or _FREE"));
   }
+  // The defaults follow the path mode: a followed path frees the whole body to restyle
+  // (strength 1, guidance 2: 100% target style at 1.5x a plain sample's FD); a free one
+  // must keep some of the input (0.7, guidance 3). Measured in models/EVAL.md.
+  s.strength = s.keep_path ? kFollowDefaultStrength : TransferSpec{}.strength;
+  if (r.has_strength()) {
+    if (!std::isfinite(r.strength()) || r.strength() <= 0.0f || r.strength() > 1.0f)
+      return FieldError("strength", absl::StrCat("must be in (0, 1], got ", Exact(r.strength())));
+    s.strength = r.strength();
+  }
+  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
+  RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
+  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info,
+                                               s.keep_path ? kFollowDefaultGuidance : kTransferDefaultGuidance));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
 

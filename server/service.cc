@@ -456,9 +456,9 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Transfer(grpc:
   const int total = (*job)->total_steps();
   const SourceRig* rig = resolved->format.source.get();
   const std::string summary = absl::StrFormat(
-      "content=%s style=%s seed=%d%s frames=%d strength=%g %s/%d guidance=%g%s", info.contents[s.content],
+      "content=%s style=%s seed=%d%s frames=%d strength=%g %s/%d guidance=%g path=%s%s", info.contents[s.content],
       info.styles[s.style], s.seed, resolved->seed_chosen ? "(picked)" : "", s.input.num_frames, s.strength,
-      SamplerName(s.sampler), total, s.guidance,
+      SamplerName(s.sampler), total, s.guidance, !s.keep_path ? "free" : s.keep_timing ? "timed" : "follow",
       rig == nullptr ? ""
                      : absl::StrFormat(" retargeted from %d joints (%d mapped) at %.4g fps, scale %.4g",
                                        rig->retargeter.source().NumJoints(), rig->retargeter.map().MappedCount(),

@@ -490,8 +490,9 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
                        Path("out2.bvh")});
   EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
   EXPECT_TRUE(absl::StrContains(bad.err, "strength")) << bad.err;
-  // Without --strength the server's default applies, and the header reports it.
-  const CliRun dflt = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "-o", Path("out.json")});
+  // Without --strength the server's default applies (free path: 0.7), and the header reports it.
+  const CliRun dflt =
+      Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "free", "-o", Path("out.json")});
   ASSERT_EQ(dflt.exit_code, 0) << Describe(dflt);
   std::ifstream json(Path("out.json"));
   const std::string text((std::istreambuf_iterator<char>(json)), std::istreambuf_iterator<char>());
@@ -500,9 +501,16 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
 
 TEST_F(CliTest, TransferAlongTheInputsPath) {
   ASSERT_EQ(Cli(Synth(Path("in.bvh"), 36, 2)).exit_code, 0);
-  const CliRun r = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--strength", "1", "--path",
-                        "follow", "--seed", "4", "-o", Path("followed.bvh")});
+  const CliRun r = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "follow", "--seed", "4",
+                        "-o", Path("followed.json")});
   ASSERT_EQ(r.exit_code, 0) << Describe(r);
+  std::ifstream json(Path("followed.json"));
+  const std::string text((std::istreambuf_iterator<char>(json)), std::istreambuf_iterator<char>());
+  EXPECT_TRUE(absl::StrContains(text, "\"strength\": 1")) << text.substr(0, 400);  // following: strength 1
+  ASSERT_EQ(Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "timed", "--seed", "4", "-o",
+                 Path("followed.bvh")})
+                .exit_code,
+            0);
   absl::StatusOr<BvhClip> out = ReadBvhFile(Path("followed.bvh"));
   ASSERT_OK(out);
   EXPECT_EQ(out->motion.num_frames, 36);

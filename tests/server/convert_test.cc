@@ -203,11 +203,15 @@ TEST(ResolveTransfer, ParsesAValidBvh) {
   v1::TransferRequest req = ValidTransfer();
   req.set_content("walk-back");
   EXPECT_EQ(ResolveTransfer(req, TestInfo(), {})->spec.content, 3);
-  // Unset strength: the served default, where the shipped model shows the new style.
+  // Unset strength: the served default, 1 with the path followed (the default mode), and
+  // TransferSpec's 0.7 with a free path.
   req.clear_strength();
   r = ResolveTransfer(req, TestInfo(), {});
   ASSERT_OK(r);
-  EXPECT_FLOAT_EQ(r->spec.strength, 0.7f);
+  EXPECT_FLOAT_EQ(r->spec.strength, 1.0f);
+  req.set_path(v1::TRANSFER_PATH_FREE);
+  r = ResolveTransfer(req, TestInfo(), {});
+  ASSERT_OK(r);
   EXPECT_FLOAT_EQ(r->spec.strength, TransferSpec{}.strength);
 }
 
@@ -449,8 +453,9 @@ TEST(ResolveTransfer, OtherFields) {
   req.set_guidance(std::numeric_limits<float>::infinity());
   EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "guidance:");
 
-  // Unset guidance is 3 for a transfer (1 for a synthesis); an explicit value is kept.
+  // Unset guidance is 3 for a free transfer (1 for a synthesis); an explicit value is kept.
   req = ValidTransfer();
+  req.set_path(v1::TRANSFER_PATH_FREE);
   req.clear_guidance();
   absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
   ASSERT_OK(r);
@@ -464,16 +469,36 @@ TEST(ResolveTransfer, OtherFields) {
 TEST(ResolveTransfer, PathModes) {
   const ModelInfo info = TestInfo();
   v1::TransferRequest req = ValidTransfer();
+  req.clear_strength();
+  req.clear_guidance();
+  // Unset: the path is followed, the whole body restyled (strength 1, guidance 2).
   absl::StatusOr<ResolvedTransfer> r = ResolveTransfer(req, info, {});
-  ASSERT_OK(r);
-  EXPECT_FALSE(r->spec.keep_path);  // unset: free, as before
-  EXPECT_FALSE(r->spec.guide_style_only);
-  req.set_path(v1::TRANSFER_PATH_FOLLOW);
-  r = ResolveTransfer(req, info, {});
   ASSERT_OK(r);
   EXPECT_TRUE(r->spec.keep_path);
   EXPECT_FALSE(r->spec.keep_timing);
   EXPECT_TRUE(r->spec.guide_style_only);
+  EXPECT_FLOAT_EQ(r->spec.strength, 1.0f);
+  EXPECT_FLOAT_EQ(r->spec.guidance, 2.0f);
+  req.set_path(v1::TRANSFER_PATH_FOLLOW);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_TRUE(r->spec.keep_path);
+  EXPECT_FLOAT_EQ(r->spec.strength, 1.0f);
+  // A free path keeps part of the input: strength 0.7, guidance 3, both branches guided.
+  req.set_path(v1::TRANSFER_PATH_FREE);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FALSE(r->spec.keep_path);
+  EXPECT_FALSE(r->spec.guide_style_only);
+  EXPECT_FLOAT_EQ(r->spec.strength, 0.7f);
+  EXPECT_FLOAT_EQ(r->spec.guidance, 3.0f);
+  // Given values win in either mode.
+  req.set_strength(0.4f);
+  req.set_guidance(1.5f);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FLOAT_EQ(r->spec.strength, 0.4f);
+  EXPECT_FLOAT_EQ(r->spec.guidance, 1.5f);
   req.set_path(v1::TRANSFER_PATH_FOLLOW_TIMED);
   r = ResolveTransfer(req, info, {});
   ASSERT_OK(r);

@@ -428,6 +428,9 @@ TEST_F(ServerTest, TransferOnAForeignSkeletonMatchesTheModelSkeletonTransfer) {
   t.set_bvh(walk.final()->bvh());
   t.set_style("elderly");
   t.set_content("walk");
+  // The partly noised input, not the path follower: this compares retargeting, and a
+  // followed path would add the resampled path's small differences to the comparison.
+  t.set_path(v1::TRANSFER_PATH_FREE);
   t.set_strength(0.5f);
   t.set_seed(9);
   t.set_sampler(v1::SAMPLER_DDIM);
