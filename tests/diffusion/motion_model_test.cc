@@ -528,6 +528,31 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "joints");
 }
 
+// An input that stands still, or walks in place, has no path to follow: keep_path must still
+// give a motion of the input's length, not an error about a path the caller never sent.
+TEST_F(MotionModelTest, TransferKeepingThePathOfAStandingInput) {
+  const Skeleton sk = SyntheticSkeleton();
+  for (bool timed : {false, true}) {
+    TransferSpec t;
+    t.input = Travel(sk, {0, 0, 0}, 0, 48);
+    t.style = 2;
+    t.strength = 1.0f;
+    t.keep_path = true;
+    t.keep_timing = timed;
+    t.guide_style_only = true;
+    t.guidance = 2.0f;
+    t.sampler = SamplerKind::kDdim;
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewTransferJob(t);
+    ASSERT_OK(j);
+    DenoiseJob* p = j->get();
+    while (!p->done()) ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
+    absl::StatusOr<GeneratedMotion> out = model_->Decode(*p);
+    ASSERT_OK(out);
+    EXPECT_EQ(out->motion.num_frames, 48);
+    for (const Vec3& v : out->motion.translations) ASSERT_TRUE(std::isfinite(v.x) && std::isfinite(v.z));
+  }
+}
+
 TEST_F(MotionModelTest, TransferWithTheFastSampler) {
   const Skeleton sk = SyntheticSkeleton();
   TransferSpec t;
