@@ -241,7 +241,7 @@ class Evaluation {
   std::string TransferTable(size_t clips, const std::vector<TransferCell>& cells,
                             const std::vector<double>& spread) const;
   // Fréchet distance, jitter, sliding and knees of each strength's transfers.
-  absl::Status MeasureTransferRealism(const MotionSet& out, const std::vector<TransferMeta>& meta,
+  absl::Status MeasureTransferRealism(MotionSet* windows, const std::vector<TransferMeta>& meta,
                                       std::vector<TransferCell>* cells) const;
 
   const EvalOptions& o_;
@@ -749,14 +749,14 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
     c.source += cls[i].style == src.style;
     c.content += cls[i].content == src.content;
   }
-  RETURN_IF_ERROR(MeasureTransferRealism(windows, meta, &cells));
+  RETURN_IF_ERROR(MeasureTransferRealism(&windows, meta, &cells));
   return TransferTable(clips.size(), cells, SeedSpread(cls, meta));
 }
 
-absl::Status Evaluation::MeasureTransferRealism(const MotionSet& out, const std::vector<TransferMeta>& meta,
+absl::Status Evaluation::MeasureTransferRealism(MotionSet* windows, const std::vector<TransferMeta>& meta,
                                                 std::vector<TransferCell>* cells) const {
-  MotionSet scored = out;
-  RETURN_IF_ERROR(ClassifySet(*clf_, &scored));
+  RETURN_IF_ERROR(ClassifySet(*clf_, windows));
+  const MotionSet& scored = *windows;
   for (size_t si = 0; si < o_.strengths.size(); ++si) {
     std::vector<int> idx;
     for (size_t i = 0; i < meta.size(); ++i)

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "base/status_macros.h"
 #include "motion/dataset.h"
 #include "motion/features.h"
 #include "tests/testing/random_model.h"
@@ -18,6 +19,12 @@ namespace {
 using ::walkgen::testing::SyntheticSkeleton;
 using ::walkgen::testing::TinyConfig;
 using ::walkgen::testing::UnitStats;
+
+// Steps a job alone until it is done, then decodes it.
+absl::StatusOr<GeneratedMotion> RunToEnd(MotionModel& model, DenoiseJob* job) {
+  while (!job->done()) RETURN_IF_ERROR(model.Step(absl::MakeSpan(&job, 1)));
+  return model.Decode(*job);
+}
 
 class MotionModelTest : public ::testing::Test {
  protected:
@@ -509,9 +516,7 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewTransferJob(t);
   ASSERT_OK(j);
   EXPECT_EQ((*j)->total_steps(), 30);  // round(0.3 * 100) DDPM steps
-  DenoiseJob* p = j->get();
-  while (!p->done()) ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
-  absl::StatusOr<GeneratedMotion> out = model_->Decode(*p);
+  absl::StatusOr<GeneratedMotion> out = RunToEnd(*model_, j->get());
   ASSERT_OK(out);
   EXPECT_EQ(out->motion.num_frames, 48);
   EXPECT_EQ(out->style, 3);
@@ -544,9 +549,7 @@ TEST_F(MotionModelTest, TransferKeepingThePathOfAStandingInput) {
     t.sampler = SamplerKind::kDdim;
     absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewTransferJob(t);
     ASSERT_OK(j);
-    DenoiseJob* p = j->get();
-    while (!p->done()) ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
-    absl::StatusOr<GeneratedMotion> out = model_->Decode(*p);
+    absl::StatusOr<GeneratedMotion> out = RunToEnd(*model_, j->get());
     ASSERT_OK(out);
     EXPECT_EQ(out->motion.num_frames, 48);
     for (const Vec3& v : out->motion.translations) ASSERT_TRUE(std::isfinite(v.x) && std::isfinite(v.z));
@@ -565,9 +568,7 @@ TEST_F(MotionModelTest, TransferWithTheFastSampler) {
   absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewTransferJob(t);
   ASSERT_OK(j);
   EXPECT_EQ((*j)->total_steps(), model_->info().sampling.default_fast_steps);
-  DenoiseJob* p = j->get();
-  while (!p->done()) ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
-  absl::StatusOr<GeneratedMotion> out = model_->Decode(*p);
+  absl::StatusOr<GeneratedMotion> out = RunToEnd(*model_, j->get());
   ASSERT_OK(out);
   EXPECT_EQ(out->motion.num_frames, 48);
 }
@@ -594,12 +595,6 @@ TEST(ComputeThreads, BlasIsSingleThreadedAfterSetup) {
   ASSERT_TRUE(SetBlasThreads(1));
   EXPECT_EQ(BlasThreads(), 1);
 }
-
-}  // namespace
-}  // namespace walkgen
-
-namespace walkgen {
-namespace {
 
 // Issue 16: TransferSpec::keep_path steers a transfer along its input's ground path, so even
 // at strength 1 (nothing of the input's motion kept) the restyled walk goes where the input
@@ -641,9 +636,7 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
     absl::StatusOr<std::unique_ptr<DenoiseJob>> job = (*model)->NewTransferJob(t);
     EXPECT_OK(job);
     if (!job.ok()) return 1e9;
-    DenoiseJob* p = job->get();
-    while (!p->done()) EXPECT_OK((*model)->Step(absl::MakeSpan(&p, 1)));
-    absl::StatusOr<GeneratedMotion> out = (*model)->Decode(*p);
+    absl::StatusOr<GeneratedMotion> out = RunToEnd(**model, job->get());
     EXPECT_OK(out);
     if (!out.ok()) return 1e9;
     double sum = 0;
