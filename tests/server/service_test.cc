@@ -396,6 +396,21 @@ TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
   v1::TransferRequest bad = t;
   bad.set_strength(0);
   EXPECT_TRUE(absl::StrContains(Transfer(bad).status.error_message(), "strength: must be in (0, 1]"));
+  bad = t;
+  bad.set_path(static_cast<v1::TransferPath>(99));
+  const StreamResult unknown_path = Transfer(bad);
+  EXPECT_EQ(unknown_path.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(unknown_path.status.error_message(), "path: unknown value 99"))
+      << unknown_path.status.error_message();
+  // After the refusals the replica still restyles, in every path mode.
+  for (v1::TransferPath mode : {v1::TRANSFER_PATH_FOLLOW, v1::TRANSFER_PATH_FOLLOW_TIMED, v1::TRANSFER_PATH_FREE}) {
+    v1::TransferRequest ok = t;
+    ok.set_path(mode);
+    const StreamResult again = Transfer(ok);
+    ASSERT_TRUE(again.status.ok()) << mode << ": " << again.status.error_message();
+    ASSERT_NE(again.final(), nullptr);
+    EXPECT_EQ(again.final()->poses_size(), 64);
+  }
 }
 
 // Worst global joint distance (cm) between two model-skeleton motions.
