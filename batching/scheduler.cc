@@ -81,6 +81,7 @@ class BatchScheduler::Impl {
       : options_(options),
         engine_(engine),
         now_(options.now ? options.now : [] { return absl::Now(); }),
+        finals_thread_(options.finals_thread ? std::thread([this] { RunFinals(); }) : std::thread()),
         thread_([this] { Run(); }) {}
 
   ~Impl() { Shutdown(/*drain=*/true); }
@@ -120,6 +121,12 @@ class BatchScheduler::Impl {
     if (current_scheduler == this) return;  // called from a sink: the loop ends on its own
     absl::MutexLock lock(&join_mu_);
     if (thread_.joinable()) thread_.join();
+    // The pass loop has ended, so no final is added any more: deliver the last ones.
+    {
+      absl::MutexLock finals_lock(&finals_mu_);
+      finals_stop_ = true;
+    }
+    if (finals_thread_.joinable()) finals_thread_.join();
   }
 
   int queue_depth() const {
@@ -131,9 +138,12 @@ class BatchScheduler::Impl {
     return static_cast<int>(active_.size());
   }
   absl::Duration busy_for() const {
-    const int64_t since = busy_since_ns_.load(std::memory_order_acquire);
-    if (since == 0) return absl::ZeroDuration();
-    return std::max(absl::ZeroDuration(), absl::Now() - absl::FromUnixNanos(since));
+    const absl::Time now = absl::Now();
+    auto since = [&](const std::atomic<int64_t>& ns) {
+      const int64_t v = ns.load(std::memory_order_acquire);
+      return v == 0 ? absl::ZeroDuration() : std::max(absl::ZeroDuration(), now - absl::FromUnixNanos(v));
+    };
+    return std::max(since(busy_since_ns_), since(final_since_ns_));
   }
 
  private:
@@ -142,6 +152,31 @@ class BatchScheduler::Impl {
   }
   bool BatchFullOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     return stopping_ || static_cast<int>(queue_.size()) >= options_.max_batch;
+  }
+  bool FinalsDueOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(finals_mu_) {
+    return finals_stop_ || !finals_.empty();
+  }
+  bool FinalsHaveRoom() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(finals_mu_) {
+    return static_cast<int>(finals_.size()) <= options_.max_batch;
+  }
+
+  // The finals thread: delivers finished requests in the order they finished.
+  void RunFinals() {
+    current_scheduler = this;
+    for (;;) {
+      std::unique_ptr<Entry> entry;
+      {
+        absl::MutexLock lock(&finals_mu_);
+        finals_mu_.Await(absl::Condition(this, &Impl::FinalsDueOrStopping));
+        if (finals_.empty()) return;  // stopping, and every final delivered
+        entry = std::move(finals_.front());
+        finals_.pop_front();
+      }
+      final_since_ns_.store(absl::ToUnixNanos(absl::Now()), std::memory_order_release);
+      entry->Finish();
+      entry.reset();
+      final_since_ns_.store(0, std::memory_order_release);
+    }
   }
 
   // Moves cancelled and expired requests (active and queued) into `dropped`.
@@ -247,10 +282,16 @@ class BatchScheduler::Impl {
       if (!status.ok()) {
         entry->Fail(status);
       } else if (entry->leaving) {
-        entry->Finish();
+        if (!options_.finals_thread) entry->Finish();
       } else if (entry->PreviewDue()) {
         entry->Preview();
       }
+    }
+    if (options_.finals_thread && status.ok() && !leaving.empty()) {
+      absl::MutexLock lock(&finals_mu_);
+      for (auto& entry : leaving) finals_.push_back(std::move(entry));
+      // Waiting for room here is time in which no pass runs, so it counts as callbacks.
+      finals_mu_.Await(absl::Condition(this, &Impl::FinalsHaveRoom));
     }
     leaving.clear();
     if (options_.on_callbacks) options_.on_callbacks(absl::Now() - callbacks);
@@ -270,7 +311,15 @@ class BatchScheduler::Impl {
 
   std::atomic<int64_t> busy_since_ns_{0};  // Unix ns when the running pass began; 0 when idle
   absl::Mutex join_mu_;  // concurrent Shutdown calls: one joins, the others wait for it
-  // Last member: starts after everything above is initialised.
+
+  // Finished requests waiting for the finals thread (Options::finals_thread).
+  mutable absl::Mutex finals_mu_;
+  std::deque<std::unique_ptr<Entry>> finals_ ABSL_GUARDED_BY(finals_mu_);
+  bool finals_stop_ ABSL_GUARDED_BY(finals_mu_) = false;  // set once the pass loop has ended
+  std::atomic<int64_t> final_since_ns_{0};  // Unix ns when the final being delivered began; 0 when idle
+
+  // Last members: they start after everything above is initialised.
+  std::thread finals_thread_;
   std::thread thread_;
 };
 

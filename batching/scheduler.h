@@ -11,8 +11,9 @@
 // `max_wait` for company before the first pass (or less, if max_batch fill up sooner).
 //
 // Thread-safety: Submit, Shutdown, queue_depth, active and busy_for may be called from any thread. Sink callbacks
-// run on the scheduler thread, one at a time; they must not block for long and must not
-// call back into the scheduler.
+// run on the scheduler thread, one at a time, except OnFinal with `finals_thread` (below),
+// which runs on a second thread, one at a time; they must not block for long and must not
+// call back into the scheduler. A sink's previews always come before its final.
 #pragma once
 
 #include <atomic>
@@ -71,6 +72,13 @@ class BatchScheduler {
     // Called on the scheduler thread after a pass's sink callbacks (decoding and encoding
     // the previews and finals), with how long they took: time in which no pass runs.
     std::function<void(absl::Duration)> on_callbacks;
+    // Deliver finals (OnFinal: for the service, decoding, foot locking and encoding the whole
+    // walk) on a second thread, so the next pass starts as soon as its jobs' states are
+    // known. A finished job is touched by no pass again, so it needs no copy. Few-step
+    // samplers finish jobs on most passes, which made this the scheduler's largest cost after
+    // the denoiser (bench/README.md). At most max_batch finals wait for that thread; past
+    // that the next pass waits, so memory stays bounded when decoding cannot keep up.
+    bool finals_thread = false;
     // Injected for tests; defaults to absl::Now.
     std::function<absl::Time()> now;
   };
@@ -95,8 +103,9 @@ class BatchScheduler {
   int queue_depth() const;
   int active() const;
   // How long the scheduler thread has been inside the current pass (the denoiser step and
-  // the sink callbacks that follow it, i.e. decoding); zero between passes. A watchdog
-  // reads this: a pass that never ends must not look like a healthy, idle scheduler.
+  // the sink callbacks that follow it, i.e. decoding), or the finals thread inside one
+  // OnFinal, whichever is longer; zero when both are idle. A watchdog reads this: a pass
+  // (or a final) that never ends must not look like a healthy, idle scheduler.
   absl::Duration busy_for() const;
 
  private:

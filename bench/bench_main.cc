@@ -59,6 +59,9 @@ ABSL_FLAG(bool, random_model, false,
           "use a randomly initialised model of the default architecture (also the fallback when --model is missing)");
 ABSL_FLAG(bool, tiny, false, "with a random model: a tiny U-Net (16 channels, one block per level) for smoke runs");
 ABSL_FLAG(std::string, max_batch_list, "1,16", "in-process: one fresh server per max_batch");
+ABSL_FLAG(std::string, finals_thread_list, "1",
+          "in-process: 0 and/or 1, whether finals are decoded on the scheduler's finals thread (one server per entry "
+          "and max_batch)");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
 ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
 ABSL_FLAG(std::string, fast_model, "auto",
@@ -191,6 +194,7 @@ struct PassTally {
 
 struct Row {
   int max_batch = 0;
+  int finals_thread = -1;  // in-process: 0 or 1; -1: a --target's own setting
   int clients = 0;
   std::string sampler;
   int requested = 0, completed = 0, cancelled = 0, failed = 0;
@@ -263,10 +267,11 @@ void AddPassMeans(const absl::StatusOr<PassCounters>& before, const CounterSourc
   }
 }
 
-Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, int clients,
+Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, int finals_thread, int clients,
               const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
   Row row;
   row.max_batch = max_batch;
+  row.finals_thread = finals_thread;
   row.clients = clients;
   const int steps = sampler.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps()) : sampler.steps;
   row.sampler = absl::StrCat(sampler.sampler == v1::SAMPLER_DDPM ? "ddpm" : sampler.sampler == v1::SAMPLER_FAST ? "fast" : "ddim",
@@ -304,16 +309,17 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
 }
 
 std::string TableHeader() {
-  return "| max_batch | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
+  return "| max_batch | finals thread | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
          "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | note |\n"
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
 std::string TableRow(const Row& r) {
   std::string note;
   if (r.partial()) note = absl::StrCat("partial: ", r.cancelled, " cancelled at the time budget");
   if (r.failed > 0) absl::StrAppend(&note, note.empty() ? "" : "; ", r.failed, " failed");
-  return absl::StrCat("| ", r.max_batch, " | ", r.clients, " | ", r.sampler, " | ", r.completed, "/", r.requested, " | ",
+  return absl::StrCat("| ", r.max_batch, " | ", r.finals_thread < 0 ? "-" : r.finals_thread ? "on" : "off", " | ",
+                      r.clients, " | ", r.sampler, " | ", r.completed, "/", r.requested, " | ",
                       Fmt(r.completed / r.wall_s, "%.2f"), " | ", Fmt(r.frames / r.wall_s, "%.0f"), " | ",
                       Fmt(Percentile(r.latency_s, 50)), " | ", Fmt(Percentile(r.latency_s, 95)), " | ",
                       Fmt(Percentile(r.latency_s, 99)), " | ", Fmt(Percentile(r.first_preview_s, 50)), " | ",
@@ -445,7 +451,7 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
 struct BenchPlan {
   std::string target;  // empty: in-process servers
   bool in_process = true;
-  std::vector<int> clients_list, batch_list;
+  std::vector<int> clients_list, batch_list, finals_list;
   std::vector<SamplerChoice> samplers;
   int threads = 0;
 };
@@ -457,8 +463,12 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   absl::StatusOr<std::vector<int>> clients_list = ParseIntList("clients_list", absl::GetFlag(FLAGS_clients_list));
   absl::StatusOr<std::vector<int>> batch_list = ParseIntList("max_batch_list", absl::GetFlag(FLAGS_max_batch_list));
   absl::StatusOr<std::vector<SamplerChoice>> samplers = ParseSamplers(absl::GetFlag(FLAGS_samplers));
-  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status()})
+  absl::StatusOr<std::vector<int>> finals_list = ParseIntList("finals_thread_list", absl::GetFlag(FLAGS_finals_thread_list));
+  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status()})
     if (!s.ok()) return s;
+  for (int f : *finals_list)
+    if (f != 0 && f != 1) return absl::InvalidArgumentError("--finals_thread_list: each entry is 0 or 1");
+  plan.finals_list = *std::move(finals_list);
   plan.clients_list = *std::move(clients_list);
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
@@ -507,7 +517,8 @@ absl::Status WarmUp(WalkGenClient& client, const v1::Catalog& catalog) {
 
 // Every (sampler, clients) configuration against the server at `address`; `max_batch_label`
 // 0 takes the server's own max_batch from its catalog. Returns the exit status.
-int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, const CounterSource& counters) {
+int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, int finals_thread,
+               const CounterSource& counters) {
   WalkGenClient::Options co;
   co.target = address;
   co.timeout = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config)) + absl::Seconds(60);
@@ -527,7 +538,7 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, co
       std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s%s ...\n", max_batch, c,
                    s.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim:",
                    s.sampler == v1::SAMPLER_DDPM ? "" : std::to_string(s.steps).c_str());
-      Row row = RunConfig(**client, *catalog, max_batch, c, s, counters, &run->next_seed);
+      Row row = RunConfig(**client, *catalog, max_batch, finals_thread, c, s, counters, &run->next_seed);
       if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
       std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
       run->rows.push_back(std::move(row));
@@ -536,10 +547,10 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, co
   return 0;
 }
 
-// One fresh in-process server per --max_batch_list entry, its pass counters from the
-// scheduler's on_pass hook. Returns the exit status.
+// One fresh in-process server per --max_batch_list and --finals_thread_list entry, its pass
+// counters from the scheduler's on_pass hook. Returns the exit status.
 int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
-  for (int max_batch : run->plan.batch_list) {
+  for (int max_batch : run->plan.batch_list) for (int finals_thread : run->plan.finals_list) {
     auto tally = std::make_shared<PassTally>();
     ServerOptions so;
     so.listen = "127.0.0.1:0";
@@ -548,12 +559,13 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.max_batch = max_batch;
     so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
     so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
+    so.batching.finals_thread = finals_thread == 1;
     so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
     so.batching.on_callbacks = [tally](absl::Duration d) { tally->AddCallbacks(d); };
     so.grace = absl::Seconds(1);
     absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
     if (!server.ok()) return Fail(1, absl::StrCat("server: ", server.status().ToString()));
-    const int rc = RunAgainst(run, absl::StrCat("127.0.0.1:", (*server)->port()), max_batch,
+    const int rc = RunAgainst(run, absl::StrCat("127.0.0.1:", (*server)->port()), max_batch, finals_thread,
                               [tally]() -> absl::StatusOr<PassCounters> { return tally->Snapshot(); });
     (*server)->Shutdown();
     if (rc != 0) return rc;
@@ -573,7 +585,7 @@ int RunAgainstTarget(LoadRun* run) {
     if (absl::StatusOr<PassCounters> probe = counters(); !probe.ok())
       std::fprintf(stderr, "walkgen-bench: %s (the batch column stays empty)\n", probe.status().ToString().c_str());
   }
-  return RunAgainst(run, run->plan.target, 0, counters);
+  return RunAgainst(run, run->plan.target, 0, -1, counters);
 }
 
 void PrintLoadTable(const std::vector<Row>& rows, int frames) {
@@ -590,9 +602,28 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
   for (const Row& r : rows) {
     if (r.max_batch == base) continue;
     for (const Row& b : rows) {
-      if (b.max_batch == base && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 && r.completed > 0) {
-        std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s%s\n", r.max_batch, r.clients, r.sampler.c_str(),
+      if (b.max_batch == base && b.finals_thread == r.finals_thread && b.clients == r.clients &&
+          b.sampler == r.sampler && b.completed > 0 && r.completed > 0) {
+        std::printf("- max_batch=%d, finals thread %s, %d clients, %s: %.2fx walks/s%s\n", r.max_batch,
+                    r.finals_thread ? "on" : "off", r.clients, r.sampler.c_str(),
                     (r.completed / r.wall_s) / (b.completed / b.wall_s),
+                    r.partial() || b.partial() ? " (a partial row is involved)" : "");
+      }
+    }
+  }
+}
+
+// The finals thread: each row with it against the same row without.
+void PrintFinalsThreadSpeedup(const std::vector<Row>& rows) {
+  std::printf("\n### Throughput with the finals thread vs without\n\n");
+  for (const Row& r : rows) {
+    if (r.finals_thread != 1) continue;
+    for (const Row& b : rows) {
+      if (b.finals_thread == 0 && b.max_batch == r.max_batch && b.clients == r.clients && b.sampler == r.sampler &&
+          b.completed > 0 && r.completed > 0) {
+        std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s, latency p50 %.2fx%s\n", r.max_batch, r.clients,
+                    r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
+                    Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50),
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
       }
     }
@@ -631,6 +662,7 @@ int Run() {
   if (rc != 0) return rc;
   PrintLoadTable(run.rows, frames);
   if (plan->in_process && plan->batch_list.size() > 1) PrintBatchingSpeedup(run.rows, plan->batch_list);
+  if (plan->in_process && plan->finals_list.size() > 1) PrintFinalsThreadSpeedup(run.rows);
   if (absl::GetFlag(FLAGS_peak)) {
     // After the in-process servers have stopped, so nothing else competes for the cores, and
     // so that the peak measurement's BLAS threads cannot disturb the load rows.

@@ -39,6 +39,8 @@ ABSL_FLAG(double, stall_timeout_s, 30,
 ABSL_FLAG(int, max_batch, 16, "requests per denoiser pass");
 ABSL_FLAG(int, max_queue, 256, "requests waiting for a slot before RESOURCE_EXHAUSTED");
 ABSL_FLAG(int, max_wait_ms, 5, "how long a lone request waits for company before its first pass");
+ABSL_FLAG(bool, finals_thread, walkgen::BatchScheduler::Options{}.finals_thread,
+          "decode and send finished walks on a second thread, so the next denoiser pass need not wait for them");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain; with --tls_key enables TLS");
 ABSL_FLAG(std::string, tls_key, "", "PEM private key");
@@ -124,6 +126,7 @@ int main(int argc, char** argv) {
   options.batching.max_batch = absl::GetFlag(FLAGS_max_batch);
   options.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
   options.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
+  options.batching.finals_thread = absl::GetFlag(FLAGS_finals_thread);
   options.threads = absl::GetFlag(FLAGS_threads);
   options.tls_cert_path = absl::GetFlag(FLAGS_tls_cert);
   options.tls_key_path = absl::GetFlag(FLAGS_tls_key);

@@ -790,9 +790,110 @@ TEST_F(SchedulerTest, DestructorDrains) {
   }
 }
 
+// A sink whose OnFinal blocks until the test opens its gate, and which records the thread
+// it ran on and the order finals arrived in.
+class GatedFinalSink : public RequestSink {
+ public:
+  GatedFinalSink(int id, absl::Mutex* mu, bool* open, std::vector<int>* order, std::thread::id* thread)
+      : id_(id), mu_(mu), open_(open), order_(order), thread_(thread) {}
+  void OnPreview(const DenoiseJob&) override {}
+  void OnFinal(const DenoiseJob&) override {
+    absl::MutexLock lock(mu_);
+    mu_->Await(absl::Condition(open_));
+    order_->push_back(id_);
+    *thread_ = std::this_thread::get_id();
+  }
+  void OnError(const absl::Status&) override {}
+
+ private:
+  const int id_;
+  absl::Mutex* mu_;
+  bool* open_;
+  std::vector<int>* order_;
+  std::thread::id* thread_;
+};
+
+// With finals_thread, a final that takes long does not hold up the next pass, and it is
+// delivered on another thread than the passes.
+TEST_F(SchedulerTest, FinalsThreadLetsPassesRunWhileAFinalIsDelivered) {
+  options_.finals_thread = true;
+  Start();
+  absl::Mutex mu;
+  bool open = false;
+  std::vector<int> order;
+  std::thread::id final_thread;
+  ScheduleRequest quick;
+  quick.job = std::make_unique<FakeJob>(1, 1, std::make_shared<JobLog>());
+  quick.sink = std::make_shared<GatedFinalSink>(1, &mu, &open, &order, &final_thread);
+  quick.cancelled = std::make_shared<std::atomic<bool>>(false);
+  Client slow;
+  ASSERT_OK(scheduler_->Submit(std::move(quick)));
+  ASSERT_OK(Submit(&slow, 2, 5));
+  // All five passes of the long job run while the short job's final is still held (the
+  // long job's own final then waits behind it: finals arrive in the order they finished).
+  ASSERT_TRUE(engine_.WaitForPass(5));
+  const absl::Time give_up = absl::Now() + kTimeout;
+  while (slow.log->steps < 5 && absl::Now() < give_up) absl::SleepFor(absl::Milliseconds(1));
+  EXPECT_EQ(slow.log->steps, 5);
+  EXPECT_EQ(slow.sink->terminal(), 0);
+  // The finals thread picks the held final up on its own time; once it has, it is busy.
+  while (scheduler_->busy_for() == absl::ZeroDuration() && absl::Now() < give_up) absl::SleepFor(absl::Milliseconds(1));
+  EXPECT_GT(scheduler_->busy_for(), absl::ZeroDuration()) << "a final in progress counts as busy";
+  {
+    absl::MutexLock lock(&mu);
+    EXPECT_TRUE(order.empty());
+    open = true;
+  }
+  scheduler_->Shutdown();
+  EXPECT_EQ(slow.sink->finals(), 1);
+  absl::MutexLock lock(&mu);
+  EXPECT_THAT(order, ElementsAre(1));
+  EXPECT_NE(final_thread, std::thread::id());
+  EXPECT_NE(final_thread, std::this_thread::get_id());
+  EXPECT_EQ(scheduler_->busy_for(), absl::ZeroDuration());
+}
+
+// Finals that cannot be delivered as fast as passes make them stop the passes once
+// max_batch of them are waiting (bounded memory), and all arrive, in order, on Shutdown.
+TEST_F(SchedulerTest, FinalsThreadBacklogIsBoundedAndDrainedByShutdown) {
+  options_.finals_thread = true;
+  options_.max_batch = 1;
+  Start();
+  absl::Mutex mu;
+  bool open = false;
+  std::vector<int> order;
+  std::thread::id final_thread;
+  constexpr int kJobs = 6;
+  for (int i = 0; i < kJobs; ++i) {
+    ScheduleRequest r;
+    r.job = std::make_unique<FakeJob>(i, 1, std::make_shared<JobLog>());
+    r.sink = std::make_shared<GatedFinalSink>(i, &mu, &open, &order, &final_thread);
+    r.cancelled = std::make_shared<std::atomic<bool>>(false);
+    ASSERT_OK(scheduler_->Submit(std::move(r)));
+  }
+  // Pass 1's final is being delivered (held), pass 2's waits, pass 3's is one too many.
+  ASSERT_TRUE(engine_.WaitForPass(3));
+  absl::SleepFor(absl::Milliseconds(50));
+  EXPECT_EQ(engine_.passes().size(), 3u);
+  std::thread shutdown([&] { scheduler_->Shutdown(); });
+  absl::SleepFor(absl::Milliseconds(20));
+  {
+    absl::MutexLock lock(&mu);
+    EXPECT_TRUE(order.empty()) << "Shutdown returned no final yet";
+    open = true;
+  }
+  shutdown.join();
+  absl::MutexLock lock(&mu);
+  EXPECT_THAT(order, ElementsAre(0, 1, 2, 3, 4, 5));
+  EXPECT_EQ(engine_.passes().size(), static_cast<size_t>(kJobs));
+}
+
 // Many threads, random lengths, cancellations and expired deadlines: every accepted request
 // hears exactly one terminal callback and the engine never sees a finished job.
-TEST_F(SchedulerTest, EveryAcceptedRequestCompletesExactlyOnce) {
+class EveryRequestTest : public SchedulerTest, public ::testing::WithParamInterface<bool> {};
+
+TEST_P(EveryRequestTest, EveryAcceptedRequestCompletesExactlyOnce) {
+  options_.finals_thread = GetParam();
   options_.max_batch = 8;
   options_.max_queue = 1000;
   options_.max_wait = absl::Milliseconds(1);
@@ -845,6 +946,8 @@ TEST_F(SchedulerTest, EveryAcceptedRequestCompletesExactlyOnce) {
     }()) << "a job appeared twice in one pass";
   }
 }
+
+INSTANTIATE_TEST_SUITE_P(FinalsOnPassThreadAndOnFinalsThread, EveryRequestTest, ::testing::Bool());
 
 }  // namespace
 }  // namespace walkgen
