@@ -647,6 +647,8 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
     return absl::InvalidArgumentError(absl::StrCat("strength: must be in (0, 1], got ", s.strength));
   if (!std::isfinite(s.guidance_from) || s.guidance_from < 0 || s.guidance_from > 1)
     return absl::InvalidArgumentError(absl::StrCat("guidance_from: must be in [0, 1], got ", s.guidance_from));
+  if (!std::isfinite(s.pace_bound) || (s.pace_bound != 0 && (s.pace_bound < 1 || s.pace_bound > 4)))
+    return absl::InvalidArgumentError(absl::StrCat("pace_bound: must be 0 or in [1, 4], got ", s.pace_bound));
   if (s.input.num_joints != info.skeleton.NumJoints())
     return absl::InvalidArgumentError(absl::StrCat("input: motion has ", s.input.num_joints, " joints; the model skeleton has ",
                                                    info.skeleton.NumJoints()));
@@ -660,6 +662,36 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   absl::StatusOr<Features> encoded = Encode(info.spec, info.skeleton, s.input);
   if (!encoded.ok()) return absl::InvalidArgumentError(absl::StrCat("input: ", encoded.status().message()));
   Features feat = std::move(encoded).value();
+
+  // The input's own ground path, as waypoints every 10 frames, steered like a Synthesize
+  // path: the body is restyled, and walks the path at the new style's pace, or at the
+  // input's when the waypoints are timed (keep_timing). Steering runs in the input's frame;
+  // placement below only moves where decoding starts.
+  const RootStart input_start = InitialRoot(info.spec, info.skeleton, s.input);
+  std::vector<Waypoint> path;
+  int frames = s.input.num_frames;
+  if (s.keep_path) {
+    const std::vector<Vec3> joints = JointPositions(info.skeleton, s.input);
+    const int J = info.skeleton.NumJoints(), n = s.input.num_frames;
+    for (int f = 10; f < n; f += 10) path.push_back({joints[static_cast<size_t>(f) * J + info.spec.root].x,
+                                                   joints[static_cast<size_t>(f) * J + info.spec.root].z,
+                                                   s.keep_timing ? f : -1});
+    const Vec3& end = joints[static_cast<size_t>(n - 1) * J + info.spec.root];
+    path.push_back({end.x, end.z, s.keep_timing ? n - 1 : -1});
+    if (s.own_pace && !s.keep_timing) {
+      ASSIGN_OR_RETURN(SteeringPlan probe, MakeSteeringPlan(input_start.position.x, input_start.position.z, path,
+                                                            std::nullopt, n, /*reach_end=*/false));
+      const double at_pace = probe.path.length() / info.WalkSpeed(content, s.style, s.style_mix);
+      // An input that barely travels (standing, turning on the spot) keeps its length: its
+      // path says nothing about how long the new style should take.
+      if (at_pace >= 0.25 * n)
+        frames = std::clamp(static_cast<int>(std::lround(at_pace)), std::max(info.min_frames, (n + 1) / 2),
+                            std::max(std::min(info.max_frames, 2 * n), n));
+    }
+  }
+  // A walk at another pace: the input retimed to the new length, so a partial noising starts
+  // from the same motion, slowed or sped up (a strength of 1 keeps none of it anyway).
+  if (frames != feat.num_frames) feat = Retimed(feat, frames);
   impl_->stats.Normalize(&feat);
   // Finite but absurd inputs (a 1e7 cm jump) would feed the network values it never saw and
   // can overflow inside it; clip them like the sampler clips its own predictions.
@@ -667,7 +699,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
 
   const int start = std::clamp(static_cast<int>(std::lround(s.strength * T)), 1, T) - 1;
   auto job = std::make_unique<SampleJob>();
-  job->frames = s.input.num_frames;
+  job->frames = frames;
   job->content = content;
   job->style = s.style;
   job->guidance = s.guidance;
@@ -680,23 +712,17 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
                         ? info.DefaultFastSteps()
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
   job->timesteps = Timesteps(s.sampler, start, steps);
-  job->start = InitialRoot(info.spec, info.skeleton, s.input);
+  job->start = input_start;
   if (s.keep_path) {
-    // The input's own ground path, as waypoints every 10 frames, steered like a Synthesize
-    // path: the body is restyled, and walks the path at the new style's pace, or at the
-    // input's when the waypoints are timed (keep_timing).
-    // Steering runs in the input's frame; placement below only moves where decoding starts.
-    const std::vector<Vec3> joints = JointPositions(info.skeleton, s.input);
-    const int J = info.skeleton.NumJoints(), n = s.input.num_frames;
-    std::vector<Waypoint> path;
-    for (int f = 10; f < n; f += 10) path.push_back({joints[static_cast<size_t>(f) * J + info.spec.root].x,
-                                                   joints[static_cast<size_t>(f) * J + info.spec.root].z,
-                                                   s.keep_timing ? f : -1});
-    const Vec3& end = joints[static_cast<size_t>(n - 1) * J + info.spec.root];
-    path.push_back({end.x, end.z, s.keep_timing ? n - 1 : -1});
+    const int n = frames;
     job->steer_start = job->start;
+    const bool arrive = !s.keep_timing && (s.own_pace || s.pace_bound >= 1);
     ASSIGN_OR_RETURN(SteeringPlan plan, MakeSteeringPlan(job->start.position.x, job->start.position.z, path,
-                                                         std::nullopt, n, /*reach_end=*/false));
+                                                         std::nullopt, n, /*reach_end=*/arrive));
+    if (arrive && s.pace_bound >= 1) {
+      plan.speed_scale_min = 1.0 / s.pace_bound;
+      plan.speed_scale_max = s.pace_bound;
+    }
     job->plan = std::move(plan);
     job->steer_scratch.Reserve(n);
     job->lat.assign(n, 0.0f);

@@ -163,6 +163,16 @@ struct TransferSpec {
   // With keep_path: time the waypoints at the input's frames, so the result is where the
   // input was at every moment (at the input's pace, not the new style's).
   bool keep_timing = false;
+  // With keep_path, untimed: the result lasts as long as the new style takes to walk the
+  // input's path at its own pace (ModelInfo::WalkSpeed; half to twice the input's length,
+  // within the model's frame limits) and ends where the input ends. Without it the result
+  // has the input's length and ends wherever the style's pace takes it.
+  bool own_pace = false;
+  // With keep_path, untimed: >= 1 makes the result arrive where the input ends, at its last
+  // frame, with the style's pace rescaled by at most this factor either way (a slower style
+  // strides out, a faster one holds back); 0: 0.5 to 2 with own_pace, no arrival without.
+  // Measured in models/EVAL.md ("Transfer realism"): every bound costs realism.
+  float pace_bound = 0.0f;
 };
 
 // A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:

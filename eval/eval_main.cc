@@ -59,6 +59,12 @@ ABSL_FLAG(bool, transfer_keep_path, walkgen::TransferSpec{}.keep_path,
           "default (the evaluator's default is the free path)");
 ABSL_FLAG(bool, transfer_keep_timing, walkgen::TransferSpec{}.keep_timing,
           "style transfer with --transfer_keep_path: at the input's timing too");
+ABSL_FLAG(bool, transfer_own_pace, walkgen::TransferSpec{}.own_pace,
+          "style transfer with --transfer_keep_path, untimed: the result lasts as long as the new style takes to "
+          "walk the input's path");
+ABSL_FLAG(double, transfer_pace_bound, walkgen::TransferSpec{}.pace_bound,
+          "style transfer with --transfer_keep_path, untimed: > 1 arrives at the input's end, the style's pace "
+          "rescaled by at most this factor");
 ABSL_FLAG(bool, dataset1, false,
           "also measure the 15 dataset-1 styles x 4 contents with a dataset-1 classifier (clip-grouped CV for real)");
 ABSL_FLAG(bool, dataset1_only, false, "the dataset-1 section alone (no validation-set report)");
@@ -120,6 +126,8 @@ int main(int argc, char** argv) {
   o.transfer_style_only = absl::GetFlag(FLAGS_transfer_style_only);
   o.transfer_keep_path = absl::GetFlag(FLAGS_transfer_keep_path);
   o.transfer_keep_timing = absl::GetFlag(FLAGS_transfer_keep_timing);
+  o.transfer_pace_bound = static_cast<float>(absl::GetFlag(FLAGS_transfer_pace_bound));
+  o.transfer_own_pace = absl::GetFlag(FLAGS_transfer_own_pace);
   o.dataset1.enabled = absl::GetFlag(FLAGS_dataset1);
   o.dataset1.only = absl::GetFlag(FLAGS_dataset1_only);
   o.dataset1.samples = absl::GetFlag(FLAGS_dataset1_n);

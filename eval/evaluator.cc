@@ -193,7 +193,9 @@ struct TransferMeta {
 // Transfer results per strength; the last cell is the untouched input, scored against the
 // same targets: the chance-level reference.
 struct TransferCell {
-  double deviation = 0;
+  double deviation = 0;       // time-aligned (sums)
+  double path_deviation = 0;  // at the same fraction of the walk
+  double length_ratio = 0;    // output frames / input frames
   int count = 0, target = 0, source = 0, content = 0;
   // Realism of the transfers (issue 16): their centre windows against the real validation
   // clips, measured like the generated sets; -1 / empty for the input row.
@@ -631,6 +633,8 @@ absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> Evaluation::TransferJob
           t.guide_style_only = o_.transfer_style_only;
           t.keep_path = o_.transfer_keep_path;
           t.keep_timing = o_.transfer_keep_timing;
+          t.pace_bound = o_.transfer_pace_bound;
+          t.own_pace = o_.transfer_own_pace;
           ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewTransferJob(t));
           jobs.push_back(std::move(job));
           meta->push_back({k, st, static_cast<int>(si)});
@@ -674,7 +678,14 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
                   o_.transfer_guidance_from > 0 ? absl::StrFormat(" for t >= %.2f T", o_.transfer_guidance_from) : "",
                   o_.transfer_style_only ? ", style-only guidance" : "",
                   o_.transfer_keep_path ? ", along the input's path" : "",
-                  o_.transfer_keep_path && o_.transfer_keep_timing ? " and timing" : "", ")\n\n");
+                  o_.transfer_keep_path && o_.transfer_keep_timing ? " and timing" : "",
+                  o_.transfer_keep_path && !o_.transfer_keep_timing && o_.transfer_own_pace
+                      ? ", lasting as long as the new style takes to walk it"
+                      : "",
+                  o_.transfer_keep_path && !o_.transfer_keep_timing && o_.transfer_pace_bound >= 1
+                      ? absl::StrFormat(", arriving at its end (pace within x%.2f)", o_.transfer_pace_bound)
+                      : "",
+                  ")\n\n");
   if (o_.transfer_seeds > 1)
     absl::StrAppend(&md, "Seed spread: mean classifier-embedding distance between the ", o_.transfer_seeds,
                     " seeds of one (clip, target style) transfer. A deterministic transfer method gives one "
@@ -686,10 +697,15 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
                   "-frame windows against the real validation clips, as the samples above are measured",
                   plain_fd > 0 ? absl::StrCat(" (the first sampler's plain samples: FD ", Num(plain_fd), ")") : "",
                   "; the input row is the validation clips themselves.\n\n");
-  absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Target style recognised | "
+  absl::StrAppend(&md, "Root-path deviation: the mean ground distance between the input's and the transfer's "
+                       "hips, time-aligned (frame by frame), and along the path (at the same fraction of each "
+                       "walk, so a transfer at another pace on the same path scores 0); length: the transfer's "
+                       "frames over the input's.\n\n");
+  absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Along the path (cm) | Length | "
+                       "Target style recognised | "
                        "Source style still recognised | Content recognised | Seed spread | FD | FD / plain | "
                        "Jitter (cm/s^3) | Sliding contact frames | Knee range (deg) |\n"
-                       "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+                       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
   for (size_t si = 0; si <= o_.strengths.size(); ++si) {
     const TransferCell& c = cells[si];
@@ -697,6 +713,8 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
     const std::string name = !input_row ? absl::StrFormat("%.2f", o_.strengths[si]) : "input (none)";
     absl::StrAppend(&md, "| ", name, " | ", c.count, " | ",
                     !input_row && c.count ? absl::StrFormat("%.1f", c.deviation / c.count) : "0", " | ",
+                    !input_row && c.count ? absl::StrFormat("%.1f", c.path_deviation / c.count) : "0", " | ",
+                    !input_row && c.count ? absl::StrFormat("%.2fx", c.length_ratio / c.count) : "1x", " | ",
                     pct(c.target, c.count), " | ", pct(c.source, c.count), " | ", pct(c.content, c.count), " | ",
                     !input_row && o_.transfer_seeds > 1 ? Num(spread[si]) : "-", " | ",
                     c.frechet >= 0 ? Num(c.frechet) : "-", " | ",
@@ -720,7 +738,7 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
   Log(absl::StrFormat("style transfer: %d jobs (%d clips x other validation styles x %d strengths x %d seeds)",
                       jobs.size(), clips.size(), o_.strengths.size(), o_.transfer_seeds));
   std::vector<Features> out_features(jobs.size());
-  std::vector<double> deviation(jobs.size());
+  std::vector<double> deviation(jobs.size()), path_deviation(jobs.size()), length_ratio(jobs.size());
   MotionSet windows;  // each transfer's centre window, for the realism columns
   windows.Resize(jobs.size());
   windows.labels.resize(jobs.size());
@@ -730,7 +748,10 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
       model_.get(), std::move(jobs), o_.batch, o_.decode,
       [&](size_t i, const GeneratedMotion& g) -> absl::Status {
         ASSIGN_OR_RETURN(out_features[i], Encode(spec(), skeleton(), g.motion));
-        deviation[i] = RootTrajectoryDeviation(spec(), skeleton(), val.motions[meta[i].clip], g.motion);
+        const Motion& input = val.motions[meta[i].clip];
+        deviation[i] = RootTrajectoryDeviation(spec(), skeleton(), input, g.motion);
+        path_deviation[i] = RootPathDeviation(spec(), skeleton(), input, g.motion);
+        length_ratio[i] = static_cast<double>(g.motion.num_frames) / input.num_frames;
         windows.features[i] = CenterWindow(out_features[i], o_.frames);
         windows.labels[i] = {val.labels[meta[i].clip].content, meta[i].target};
         windows.MeasurePoses(i, spec(), skeleton(), ToMotion(spec(), skeleton(), windows.features[i], fps), fps);
@@ -745,6 +766,8 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
     const Condition& src = val.labels[meta[i].clip];
     ++c.count;
     c.deviation += deviation[i];
+    c.path_deviation += path_deviation[i];
+    c.length_ratio += length_ratio[i];
     c.target += cls[i].style == meta[i].target;
     c.source += cls[i].style == src.style;
     c.content += cls[i].content == src.content;

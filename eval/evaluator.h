@@ -59,6 +59,8 @@ struct EvalOptions {
   bool transfer_style_only = TransferSpec{}.guide_style_only;
   bool transfer_keep_path = TransferSpec{}.keep_path;
   bool transfer_keep_timing = TransferSpec{}.keep_timing;
+  float transfer_pace_bound = TransferSpec{}.pace_bound;
+  bool transfer_own_pace = TransferSpec{}.own_pace;
   // Seeds per (clip, target style, strength). With 2 or more the report gives the spread
   // between a transfer's seeds: what a deterministic transfer method, which has one answer
   // per (input, style), cannot offer (the paper's diversity claim, measured).

@@ -250,4 +250,22 @@ double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton
   return sum / frames;
 }
 
+double RootPathDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b) {
+  if (a.num_frames <= 0 || b.num_frames <= 0) return 0.0;
+  const std::vector<Vec3> pa = JointPositions(skeleton, a), pb = JointPositions(skeleton, b);
+  const int J = skeleton.NumJoints();
+  auto root = [&](const std::vector<Vec3>& p, int f) -> const Vec3& { return p[static_cast<size_t>(f) * J + spec.root]; };
+  double sum = 0;
+  for (int f = 0; f < b.num_frames; ++f) {
+    const double u = b.num_frames == 1 ? 0.0 : static_cast<double>(f) * (a.num_frames - 1) / (b.num_frames - 1);
+    const int i = std::min(static_cast<int>(u), a.num_frames - 1), j = std::min(i + 1, a.num_frames - 1);
+    const double w = u - i;
+    const Vec3& x = root(pa, i);
+    const Vec3& x1 = root(pa, j);
+    const Vec3& y = root(pb, f);
+    sum += std::hypot(x.x + (x1.x - x.x) * w - y.x, x.z + (x1.z - x.z) * w - y.z);
+  }
+  return sum / b.num_frames;
+}
+
 }  // namespace walkgen::eval

@@ -89,5 +89,10 @@ struct KneeFlexion {
 // Mean horizontal distance (cm) between the root (Hips) paths of two motions on one
 // skeleton, over their common frames.
 double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b);
+// The same, but frame f of `b` is compared with `a` at the same fraction of its duration
+// (positions interpolated), so walking a's path at another pace costs nothing: the path
+// alone, for a transfer whose length follows the new style's pace. Equal lengths give
+// RootTrajectoryDeviation.
+double RootPathDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b);
 
 }  // namespace walkgen::eval

@@ -54,6 +54,29 @@ void RootTrack(const FeatureSpec& spec, const Skeleton& sk, const Motion& m, std
 
 }  // namespace
 
+Features Retimed(const Features& in, int frames) {
+  Features out;
+  out.num_frames = frames;
+  out.dim = in.dim;
+  out.data.assign(static_cast<size_t>(frames) * in.dim, 0.0f);
+  if (in.num_frames <= 0 || frames <= 0) return out;
+  // Input frames per output frame: each output frame covers `r` input frames of motion.
+  const double r = static_cast<double>(in.num_frames) / frames;
+  for (int f = 0; f < frames; ++f) {
+    // Frame centres map onto frame centres, so the whole clip maps onto the whole clip.
+    const double u = std::clamp((f + 0.5) * r - 0.5, 0.0, static_cast<double>(in.num_frames - 1));
+    const int i = std::min(static_cast<int>(u), in.num_frames - 1);
+    const int j = std::min(i + 1, in.num_frames - 1);
+    const float w = static_cast<float>(u - i);
+    const float* a = in.Row(i);
+    const float* b = in.Row(j);
+    float* o = out.Row(f);
+    for (int d = 0; d < in.dim; ++d) o[d] = a[d] + (b[d] - a[d]) * w;
+    for (int d = 1; d <= 3; ++d) o[d] = static_cast<float>(o[d] * r);  // per-frame root motion
+  }
+  return out;
+}
+
 RootStart InitialRoot(const FeatureSpec& spec, const Skeleton& sk, const Motion& m) {
   GlobalPose pose;
   ForwardKinematics(sk, m, 0, &pose);

@@ -69,6 +69,11 @@ std::string FeatureName(const FeatureSpec& spec, const Skeleton& skeleton, int i
 // InvalidArgument naming the first frame and joint with a non-finite translation or rotation.
 absl::Status CheckFinite(const Skeleton& skeleton, const Motion& motion);
 RootStart InitialRoot(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& motion);
+// The same motion played over `frames` frames (>= 1) at the same frame rate: slowed down or
+// sped up. Every channel is interpolated linearly in time; the per-frame root velocities and
+// heading change are rescaled so the path and the turn stay the same (6D rotations are left
+// unnormalised, as the network sees them).
+Features Retimed(const Features& in, int frames);
 // Rebuilds local rotations and the root trajectory. Joints above the root get identity
 // rotations and their offsets; non-root body joints get their skeleton offsets.
 Motion Decode(const FeatureSpec& spec, const Skeleton& skeleton, const Features& features,

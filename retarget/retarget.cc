@@ -331,7 +331,20 @@ Motion Retargeter::ToModel(const Motion& source_motion, int frames, double frame
   return out;
 }
 
-Motion Retargeter::ToSource(const Motion& model_motion, const Motion& like) const {
+Motion Retargeter::ToSource(const Motion& model_motion, const Motion& like_input) const {
+  // A transfer at the new style's own pace lasts longer or shorter than its input; the
+  // caller's own joints (fingers) then play at that pace too. Within a model frame the
+  // durations count as equal: resampling onto the model's rate rounds to whole frames.
+  const double duration = model_motion.num_frames * model_motion.frame_time;
+  const double like_duration = like_input.num_frames * like_input.frame_time;
+  Motion retimed;
+  if (std::abs(duration - like_duration) > model_motion.frame_time) {
+    retimed = like_input;
+    retimed.frame_time = like_input.frame_time * duration / like_duration;
+    retimed = Resample(retimed, ResampledFrames(like_input.num_frames, retimed.frame_time, 1.0 / like_input.frame_time),
+                       like_input.frame_time);
+  }
+  const Motion& like = retimed.num_frames > 0 ? retimed : like_input;
   Motion mdl = Resample(model_motion, like.num_frames, like.frame_time);
   if (identity_) return mdl;
   const ModelJoints& m = mj_;

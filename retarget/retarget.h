@@ -69,9 +69,11 @@ class Retargeter {
 
   // The source motion on the model skeleton, resampled to `frames` frames of `frame_time`.
   Motion ToModel(const Motion& source, int frames, double frame_time) const;
-  // A model-skeleton motion on the source skeleton, resampled to `like`'s frame count and
-  // frame time. Joints the model does not drive take `like`'s local rotations and
-  // translations frame by frame, so `like` is normally the caller's input.
+  // A model-skeleton motion on the source skeleton, at `like`'s frame time, over the model
+  // motion's duration (normally `like`'s own frame count). Joints the model does not drive
+  // take `like`'s local rotations and translations frame by frame, so `like` is normally the
+  // caller's input; when the durations differ by more than a model frame (a transfer at the
+  // new style's pace), `like` is retimed to the model motion's duration first.
   Motion ToSource(const Motion& model, const Motion& like) const;
 
  private:

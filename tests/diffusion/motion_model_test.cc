@@ -537,13 +537,14 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
 // give a motion of the input's length, not an error about a path the caller never sent.
 TEST_F(MotionModelTest, TransferKeepingThePathOfAStandingInput) {
   const Skeleton sk = SyntheticSkeleton();
-  for (bool timed : {false, true}) {
+  for (const auto& [timed, own_pace] : {std::pair{false, false}, {true, false}, {false, true}}) {
     TransferSpec t;
     t.input = Travel(sk, {0, 0, 0}, 0, 48);
     t.style = 2;
     t.strength = 1.0f;
     t.keep_path = true;
     t.keep_timing = timed;
+    t.own_pace = own_pace;
     t.guide_style_only = true;
     t.guidance = 2.0f;
     t.sampler = SamplerKind::kDdim;
@@ -647,6 +648,33 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
   const double kept = mean_distance(true), free = mean_distance(false);
   EXPECT_LT(kept, 10.0) << "cm from the input's path";
   EXPECT_LT(kept, 0.5 * free) << kept << " cm with keep_path, " << free << " without";
+
+  // At the new style's own pace the walk lasts as long as that style takes to walk the path
+  // (the elderly walk slower than this normal walk), and it still ends where the input does.
+  TransferSpec t;
+  t.input = input->motion;
+  t.style = StyleId("elderly");
+  t.content = s.content;
+  t.strength = 1.0f;
+  t.seed = 11;
+  t.sampler = SamplerKind::kDdim;
+  t.keep_path = true;
+  t.own_pace = true;
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> job = (*model)->NewTransferJob(t);
+  ASSERT_OK(job);
+  absl::StatusOr<GeneratedMotion> out = RunToEnd(**model, job->get());
+  ASSERT_OK(out);
+  const double pace = info.WalkSpeed(s.content, t.style, {});
+  ASSERT_LT(pace, info.WalkSpeed(s.content, s.style, {}));
+  const int want = static_cast<int>(std::lround(input_path.length() / pace));
+  // (The walk's own path is measured through waypoints every 10 frames, corners rounded, so a
+  // little shorter than every frame's.)
+  EXPECT_NEAR(out->motion.num_frames, std::clamp(want, 60, 240), 0.03 * want);
+  EXPECT_GT(out->motion.num_frames, 120);
+  const auto xz = ground(out->motion);
+  const auto in_end = ground(input->motion).back();
+  EXPECT_LT(std::hypot(xz.back().first - in_end.first, xz.back().second - in_end.second), 25.0)
+      << "cm from where the input ends";
 }
 
 }  // namespace

@@ -225,5 +225,22 @@ TEST(RootTrajectoryTest, MeanHorizontalOffset) {
   EXPECT_NEAR(RootTrajectoryDeviation(*spec, sk, a, a), 0.0, 1e-12);
 }
 
+// Along the path, a walk of the same path at half the pace costs nothing, where the
+// time-aligned measure counts the lag; at equal lengths the two agree.
+TEST(RootTrajectoryTest, AlongThePathIgnoresThePace) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const int hips = sk.Find("Hips");
+  Motion a = RestMotion(sk, 11), slow = RestMotion(sk, 21), off = RestMotion(sk, 11);
+  for (int f = 0; f < 11; ++f) a.T(f, hips) = Vec3{f * 2.0, 90, 0};
+  for (int f = 0; f < 21; ++f) slow.T(f, hips) = Vec3{f * 1.0, 90, 0};
+  for (int f = 0; f < 11; ++f) off.T(f, hips) = Vec3{f * 2.0, 90, 3.0};
+  EXPECT_NEAR(RootPathDeviation(*spec, sk, a, slow), 0.0, 1e-9);
+  EXPECT_GT(RootTrajectoryDeviation(*spec, sk, a, slow), 4.0);
+  EXPECT_NEAR(RootPathDeviation(*spec, sk, a, off), 3.0, 1e-9);
+  EXPECT_NEAR(RootPathDeviation(*spec, sk, a, off), RootTrajectoryDeviation(*spec, sk, a, off), 1e-12);
+}
+
 }  // namespace
 }  // namespace walkgen::eval

@@ -163,6 +163,38 @@ TEST(Features, RoundTripSynthetic) {
   }
 }
 
+// Retimed to twice (or half) the frames, a walk decodes onto nearly the same ground path,
+// ending where it ended and turning as far, and its frames keep the motion's order.
+TEST(Features, RetimedKeepsThePathAndTheTurn) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  const FeatureSpec spec = SpecFor(sk);
+  const Motion m = CurvedWalk(sk, 90);
+  absl::StatusOr<Features> f = Encode(spec, sk, m);
+  ASSERT_OK(f);
+  const RootStart start = InitialRoot(spec, sk, m);
+  const Motion orig = Decode(spec, sk, *f, start, m.frame_time);
+  const int hips = sk.Find("Hips");
+  for (int frames : {180, 45}) {
+    SCOPED_TRACE(frames);
+    const Features r = Retimed(*f, frames);
+    ASSERT_EQ(r.num_frames, frames);
+    ASSERT_EQ(r.dim, f->dim);
+    const Motion back = Decode(spec, sk, r, start, m.frame_time);
+    const Vec3 a = orig.T(orig.num_frames - 1, hips), b = back.T(frames - 1, hips);
+    const double travelled = std::hypot(a.x - start.position.x, a.z - start.position.z);
+    EXPECT_LT(std::hypot(a.x - b.x, a.z - b.z), 0.03 * travelled) << "cm from the original end";
+    double turn = 0, retimed_turn = 0;
+    for (int i = 0; i < f->num_frames; ++i) turn += f->Row(i)[3];
+    for (int i = 0; i < frames; ++i) retimed_turn += r.Row(i)[3];
+    EXPECT_NEAR(retimed_turn, turn, 0.03 * std::abs(turn) + 1e-6);
+    // Heights and rotations are interpolated, not scaled.
+    EXPECT_NEAR(r.Row(frames - 1)[0], f->Row(f->num_frames - 1)[0], 1.0);
+    EXPECT_NEAR(r.Row(0)[5], f->Row(0)[5], 0.05);
+  }
+  const Features same = Retimed(*f, 90);
+  for (size_t i = 0; i < same.data.size(); ++i) ASSERT_FLOAT_EQ(same.data[i], f->data[i]);
+}
+
 TEST(Features, MaxBodyJointErrorMeasuresTheWorstJoint) {
   const Skeleton sk = BandaiLikeSkeleton();
   const FeatureSpec spec = SpecFor(sk);

@@ -235,6 +235,25 @@ TEST(Retargeter, ModelMotionOntoTheRigAndBack) {
   }
 }
 
+// A transfer at the new style's own pace lasts longer than its input: ToSource then plays the
+// rig's input retimed over the model motion's duration, at the rig's own frame rate.
+TEST(Retargeter, AModelMotionOfAnotherDurationKeepsItsDurationOnTheRig) {
+  const BvhClip clip = SyntheticClip();
+  const Motion longer = testing::CurvedWalk(clip.skeleton, 2 * clip.motion.num_frames);
+  for (const ForeignRig& rig : Rigs()) {
+    SCOPED_TRACE(Describe(rig));
+    const BvhClip foreign = MakeForeignClip(clip, rig);
+    absl::StatusOr<Retargeter> r = Retargeter::Create(foreign.skeleton, clip.skeleton);
+    ASSERT_OK(r);
+    const Motion on_rig = r->ToSource(longer, foreign.motion);
+    EXPECT_EQ(on_rig.num_frames, ResampledFrames(longer.num_frames, longer.frame_time, 1.0 / foreign.motion.frame_time));
+    EXPECT_DOUBLE_EQ(on_rig.frame_time, foreign.motion.frame_time);
+    const Motion back = r->ToModel(on_rig, longer.num_frames, 1.0 / 30);
+    const bool exact = std::fmod(rig.fps, 30) == 0;
+    EXPECT_LT(Compare(clip.skeleton, longer, back).position_cm, exact ? 1e-6 : 3.0);
+  }
+}
+
 TEST(Retargeter, ModelSkeletonIsOnlyResampled) {
   const BvhClip clip = SyntheticClip();
   absl::StatusOr<Retargeter> r = Retargeter::Create(clip.skeleton, clip.skeleton);
