@@ -55,6 +55,22 @@ int64_t WeightsChecksum(torch::nn::Module& net) {
   return static_cast<int64_t>(h);
 }
 
+// LibTorch's CPU generator (mt19937) keeps only the low 32 bits of its seed, so seeds 1 and
+// 1 + 2^32 gave the same walk, and walkgen-eval's --seed (in the high bits) changed nothing.
+// Seeds below 2^32 keep their walks; the high bits of larger ones are folded in (the
+// SplitMix64 finaliser), so every bit of a caller's seed counts.
+at::Generator SeededGenerator(uint64_t seed) {
+  uint64_t hi = seed >> 32;
+  if (hi != 0) {
+    hi = (hi ^ (hi >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    hi = (hi ^ (hi >> 27)) * 0x94d049bb133111ebULL;
+    hi ^= hi >> 31;
+    seed = (seed & 0xffffffffULL) ^ (hi & 0xffffffffULL) ^ (hi >> 32);
+    seed &= 0xffffffffULL;
+  }
+  return at::detail::createCPUGenerator(seed);
+}
+
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
 // DDIM: `steps` indices spread evenly over [0, start]. Fast: `steps` evenly spread over
 // (0, start], without DDIM's last step at 0, which a student that lands on the path's end
@@ -433,7 +449,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   RETURN_IF_ERROR(SetUpSteering(s, job.get()));
   try {
-    job->gen = at::detail::createCPUGenerator(s.seed);
+    job->gen = SeededGenerator(s.seed);
     const int D = impl_->config.feature_dim;
     job->x = torch::randn({1, D, job->frames}, job->gen);
     job->x0_hat = torch::zeros_like(job->x);
@@ -737,7 +753,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   }
   try {
     const int D = impl_->config.feature_dim;
-    job->gen = at::detail::createCPUGenerator(s.seed);
+    job->gen = SeededGenerator(s.seed);
     // feat.data is frames x D; the network wants (1, D, frames).
     auto x0 = torch::from_blob(feat.data.data(), {1, job->frames, D}, torch::kFloat32).permute({0, 2, 1}).contiguous();
     auto eps = torch::randn({1, D, job->frames}, job->gen);

@@ -557,6 +557,34 @@ TEST_F(MotionModelTest, TransferKeepingThePathOfAStandingInput) {
   }
 }
 
+// LibTorch's generator keeps 32 bits of a seed; walkgen must not drop the rest. Seeds that
+// differ only above bit 31 give different walks, and each is still reproducible.
+TEST_F(MotionModelTest, EverySeedBitCounts) {
+  for (uint64_t high : {uint64_t{1} << 32, uint64_t{1} << 63, uint64_t{0xdeadbeef} << 32}) {
+    SCOPED_TRACE(high);
+    absl::StatusOr<GeneratedMotion> low = model_->Generate(Spec(40, 7));
+    absl::StatusOr<GeneratedMotion> a = model_->Generate(Spec(40, 7 + high));
+    absl::StatusOr<GeneratedMotion> b = model_->Generate(Spec(40, 7 + high));
+    ASSERT_OK(low);
+    ASSERT_OK(a);
+    ASSERT_OK(b);
+    EXPECT_GT(MaxRootDiff(*low, *a), 1e-3);
+    EXPECT_LT(MaxRootDiff(*a, *b), 1e-9);
+  }
+  TransferSpec t;
+  t.input = Travel(SyntheticSkeleton(), {0, 0, 2}, 0, 48);
+  t.style = 2;
+  auto transfer = [&](uint64_t seed) -> absl::StatusOr<GeneratedMotion> {
+    t.seed = seed;
+    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> j, model_->NewTransferJob(t));
+    return RunToEnd(*model_, j.get());
+  };
+  absl::StatusOr<GeneratedMotion> x = transfer(5), y = transfer(5 + (uint64_t{1} << 40));
+  ASSERT_OK(x);
+  ASSERT_OK(y);
+  EXPECT_GT(MaxRootDiff(*x, *y), 1e-3);
+}
+
 TEST_F(MotionModelTest, TransferWithTheFastSampler) {
   const Skeleton sk = SyntheticSkeleton();
   TransferSpec t;
