@@ -233,6 +233,7 @@ class Evaluation {
   std::string ReportHeader() const;
   std::string ComparisonTable() const;
   std::string StyleTable() const;
+  std::string SpreadSection() const;
   std::string OtherPairsTable() const;
 
   absl::StatusOr<std::string> TransferSection();
@@ -573,6 +574,88 @@ std::string StyleAccuracy(const MotionSet& s, int style, bool val_only, const st
 }
 
 // Per-style accuracy on the comparable set: where style recognition fails.
+// Issue 13: walkgen-eval's multimodality (classifier embeddings) put the generated walks'
+// within-condition spread 30% above real, an independent measure on joint positions 30%
+// below. The same sets are measured here both ways, with all samples and with as many per
+// condition as the real validation set has, and over two window lengths, so that the
+// disagreement can be traced to the feature space, the sample count or the window.
+std::string Evaluation::SpreadSection() const {
+  const MotionSet& real = real_.val;
+  std::map<int, int> real_count;  // condition key -> validation clips
+  for (const Condition& c : real.labels) ++real_count[c.Key()];
+  const double fps = info().fps;
+  constexpr int kAllPairs = 1 << 20;  // every pair of a condition
+  struct View {
+    FeatureRows embedding, pose, pose_short;
+    std::vector<int> cond;
+  };
+  // Only conditions with two or more real clips have a real spread to compare with.
+  auto view = [&](const MotionSet& set, const std::vector<int>& idx, int per_condition_cap) {
+    View v;
+    std::map<int, int> taken;
+    for (int i : idx) {
+      const int key = set.labels[i].Key();
+      const auto rc = real_count.find(key);
+      if (rc == real_count.end() || rc->second < 2) continue;
+      if (per_condition_cap > 0 && taken[key] >= rc->second) continue;
+      ++taken[key];
+      const Features& f = set.features[i];
+      const std::vector<Vec3> p = JointPositions(skeleton(), ToMotion(spec(), skeleton(), f, fps));
+      const int J = skeleton().NumJoints(), n = f.num_frames, half = n / 2, from = (n - half) / 2;
+      const std::vector<Vec3> centre(p.begin() + static_cast<size_t>(from) * J,
+                                     p.begin() + static_cast<size_t>(from + half) * J);
+      v.embedding.push_back(set.classes[i].embedding);
+      v.pose.push_back(PoseStatistics(spec(), skeleton(), p, n));
+      v.pose_short.push_back(PoseStatistics(spec(), skeleton(), centre, half));
+      v.cond.push_back(key);
+    }
+    return v;
+  };
+  const View real_view = view(real, AllIndices(real), 0);
+  auto spread = [&](const View& v, FeatureRows View::*rows, bool standardize) {
+    const FeatureRows r = standardize ? Standardized(v.*rows, real_view.*rows) : v.*rows;
+    return Multimodality(r, v.cond, kAllPairs, o_.seed);
+  };
+  struct Row {
+    std::string name;
+    View v;
+  };
+  std::vector<Row> rows;
+  rows.push_back({"real validation clips", real_view});
+  std::vector<int> train_val;
+  for (int i = 0; i < real_.train.size(); ++i)
+    if (real_.val_conditions.count(real_.train.labels[i])) train_val.push_back(i);
+  rows.push_back({"real training clips, same conditions", view(real_.train, train_val, 0)});
+  for (const GeneratedSet& g : gens_) {
+    std::vector<int> in_val;
+    for (int i = 0; i < g.set.size(); ++i)
+      if (real_.val_conditions.count(g.set.labels[i])) in_val.push_back(i);
+    rows.push_back({absl::StrCat("generated ", g.label), view(g.set, in_val, 0)});
+    rows.push_back({absl::StrCat("generated ", g.label, ", as many per condition as real"), view(g.set, in_val, 1)});
+  }
+  const double e0 = spread(real_view, &View::embedding, false);
+  const double p0 = spread(real_view, &View::pose, true);
+  const double s0 = spread(real_view, &View::pose_short, true);
+  std::string md = absl::StrCat(
+      "\n## Within-condition spread, two views (issue 13)\n\n"
+      "Mean distance between two windows of one condition, averaged over the conditions with two or more "
+      "real validation clips, every pair counted; the ratio is to the real validation clips. *Embedding*: the "
+      "classifier's, as Multimodality above. *Pose statistics*: per body joint, its mean position relative to "
+      "the hips in the heading frame and its standard deviation over the window, plus the hips' height and "
+      "speed, each standardised by the real clips' spread of it (no learned features); over the whole ",
+      o_.frames, "-frame window and over its centre ", o_.frames / 2, " frames.\n\n",
+      "| Set | Windows | Conditions | Embedding | Pose statistics | Pose statistics, ", o_.frames / 2,
+      " frames |\n|---|---|---|---|---|---|\n");
+  auto cell = [](double v, double ref) { return absl::StrFormat("%.2f (%.2fx)", v, ref > 0 ? v / ref : 0.0); };
+  for (const Row& r : rows) {
+    std::set<int> conds(r.v.cond.begin(), r.v.cond.end());
+    absl::StrAppend(&md, "| ", r.name, " | ", r.v.cond.size(), " | ", conds.size(), " | ",
+                    cell(spread(r.v, &View::embedding, false), e0), " | ", cell(spread(r.v, &View::pose, true), p0),
+                    " | ", cell(spread(r.v, &View::pose_short, true), s0), " |\n");
+  }
+  return md;
+}
+
 std::string Evaluation::StyleTable() const {
   std::string md = "\n### Style accuracy by style (validation conditions)\n\n";
   absl::StrAppend(&md, TableHead("Style", {"Real validation"}, "", gens_, ""));
@@ -815,7 +898,7 @@ absl::StatusOr<std::string> Evaluation::Run() {
   for (GeneratedSet& g : gens_) RETURN_IF_ERROR(MeasureGenerated(&g));
 
   std::string md = ReportHeader();
-  absl::StrAppend(&md, ComparisonTable(), StyleTable());
+  absl::StrAppend(&md, ComparisonTable(), StyleTable(), SpreadSection());
   if (o_.all_pairs) absl::StrAppend(&md, OtherPairsTable());
   if (o_.transfer) {
     ASSIGN_OR_RETURN(std::string transfer, TransferSection());

@@ -250,6 +250,58 @@ double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton
   return sum / frames;
 }
 
+std::vector<double> PoseStatistics(const FeatureSpec& spec, const Skeleton& skeleton, const std::vector<Vec3>& p,
+                                   int frames) {
+  const int J = skeleton.NumJoints();
+  std::vector<int> joints;
+  for (int j : spec.body)
+    if (j != spec.root) joints.push_back(j);
+  std::vector<double> sum(joints.size() * 3, 0.0), sq(joints.size() * 3, 0.0);
+  double height = 0, speed = 0;
+  for (int f = 0; f < frames; ++f) {
+    const Vec3* row = p.data() + static_cast<size_t>(f) * J;
+    const Vec3& hips = row[spec.root];
+    const double yaw = HeadingYaw(row[spec.left_hip], row[spec.right_hip]);
+    const double c = std::cos(yaw), s = std::sin(yaw);
+    for (size_t k = 0; k < joints.size(); ++k) {
+      const Vec3 d = row[joints[k]] - hips;
+      // Into the heading frame: x to the character's left, z forward.
+      const double v[3] = {d.x * c - d.z * s, d.y, d.x * s + d.z * c};
+      for (int a = 0; a < 3; ++a) {
+        sum[k * 3 + a] += v[a];
+        sq[k * 3 + a] += v[a] * v[a];
+      }
+    }
+    height += hips.y;
+    if (f + 1 < frames) {
+      const Vec3& next = p[static_cast<size_t>(f + 1) * J + spec.root];
+      speed += std::hypot(next.x - hips.x, next.z - hips.z);
+    }
+  }
+  std::vector<double> out;
+  const double n = std::max(frames, 1);
+  for (size_t i = 0; i < sum.size(); ++i) out.push_back(sum[i] / n);
+  for (size_t i = 0; i < sum.size(); ++i) out.push_back(std::sqrt(std::max(0.0, sq[i] / n - (sum[i] / n) * (sum[i] / n))));
+  out.push_back(height / n);
+  out.push_back(speed / std::max(frames - 1, 1));
+  return out;
+}
+
+FeatureRows Standardized(const FeatureRows& rows, const FeatureRows& reference) {
+  if (reference.empty()) return rows;
+  const size_t D = reference[0].size();
+  std::vector<double> mean(D, 0.0), sd(D, 0.0);
+  for (const auto& r : reference)
+    for (size_t d = 0; d < D; ++d) mean[d] += r[d] / reference.size();
+  for (const auto& r : reference)
+    for (size_t d = 0; d < D; ++d) sd[d] += (r[d] - mean[d]) * (r[d] - mean[d]) / reference.size();
+  FeatureRows out = rows;
+  for (auto& r : out)
+    for (size_t d = 0; d < D && d < r.size(); ++d)
+      if (sd[d] > 1e-12) r[d] /= std::sqrt(sd[d]);
+  return out;
+}
+
 double RootPathDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b) {
   if (a.num_frames <= 0 || b.num_frames <= 0) return 0.0;
   const std::vector<Vec3> pa = JointPositions(skeleton, a), pb = JointPositions(skeleton, b);

@@ -86,6 +86,19 @@ struct KneeFlexion {
   double Mean() const { return count ? range_sum / count : 0.0; }
 };
 
+// A window's pose statistics, a second feature space for spread (issue 13) that no network
+// learned: for every body joint below the hips, its position relative to the hips in the
+// heading frame, averaged over the frames and its standard deviation over them (cm), then
+// the hips' mean height and ground speed (cm/frame). Phase-free, so two walks of one
+// condition differ only where their poses or gait amplitude do. `positions` are
+// JointPositions of `frames` frames.
+std::vector<double> PoseStatistics(const FeatureSpec& spec, const Skeleton& skeleton, const std::vector<Vec3>& positions,
+                                   int frames);
+
+// Each column of `rows` divided by that column's standard deviation over `reference`
+// (columns that do not vary there are left as they are), so every statistic weighs alike.
+FeatureRows Standardized(const FeatureRows& rows, const FeatureRows& reference);
+
 // Mean horizontal distance (cm) between the root (Hips) paths of two motions on one
 // skeleton, over their common frames.
 double RootTrajectoryDeviation(const FeatureSpec& spec, const Skeleton& skeleton, const Motion& a, const Motion& b);

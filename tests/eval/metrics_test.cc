@@ -4,6 +4,7 @@
 #include <random>
 
 #include "gtest/gtest.h"
+#include "motion/geometry.h"
 #include "tests/testing/motions.h"
 #include "tests/testing/skeletons.h"
 #include "tests/testing/test_util.h"
@@ -223,6 +224,38 @@ TEST(RootTrajectoryTest, MeanHorizontalOffset) {
   }
   EXPECT_NEAR(RootTrajectoryDeviation(*spec, sk, a, b), 5.0, 1e-9);
   EXPECT_NEAR(RootTrajectoryDeviation(*spec, sk, a, a), 0.0, 1e-12);
+}
+
+// Pose statistics are in the heading frame: the same pose walked in another direction gives
+// the same numbers; a still pose has no spread over time, and the speed is the hips'.
+TEST(PoseStatisticsTest, HeadingFreeMeansSpreadsHeightAndSpeed) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const int hips = sk.Find("Hips");
+  auto walk = [&](double yaw) {
+    Motion m = RestMotion(sk, 20);
+    const Quat q = YawQuat(yaw);
+    for (int f = 0; f < 20; ++f) {
+      m.T(f, hips) = q.Rotate(Vec3{0, 0, 2.0 * f}) + Vec3{0, 90, 0};
+      m.R(f, hips) = q * m.R(f, hips);
+    }
+    return PoseStatistics(*spec, sk, JointPositions(sk, m), 20);
+  };
+  const std::vector<double> a = walk(0), b = walk(1.2);
+  ASSERT_EQ(a.size(), b.size());
+  const size_t joints = spec->body.size() - 1;
+  ASSERT_EQ(a.size(), joints * 6 + 2);
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_NEAR(a[i], b[i], 1e-6) << i;
+  for (size_t i = joints * 3; i < joints * 6; ++i) EXPECT_NEAR(a[i], 0.0, 1e-6) << "spread of a still pose";
+  EXPECT_NEAR(a[joints * 6], 90.0, 1e-6);
+  EXPECT_NEAR(a[joints * 6 + 1], 2.0, 1e-9);
+  // Standardising divides each column by its spread over the reference.
+  const FeatureRows ref = {{1, 5, 3}, {3, 5, 7}};
+  const FeatureRows z = Standardized({{2, 5, 10}}, ref);
+  EXPECT_NEAR(z[0][0], 2.0, 1e-12);   // sd 1
+  EXPECT_NEAR(z[0][1], 5.0, 1e-12);   // sd 0: left as it is
+  EXPECT_NEAR(z[0][2], 5.0, 1e-12);   // sd 2
 }
 
 // Along the path, a walk of the same path at half the pace costs nothing, where the
