@@ -89,12 +89,13 @@ struct SamplerChoice {
   std::string name;
 };
 
-absl::StatusOr<std::vector<int>> ParseIntList(const std::string& flag, const std::string& text) {
+absl::StatusOr<std::vector<int>> ParseIntList(const std::string& flag, const std::string& text, int min = 1) {
   std::vector<int> out;
   for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
     int v = 0;
-    if (!absl::SimpleAtoi(part, &v) || v < 1)
-      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": \"", part, "\" is not a positive integer"));
+    if (!absl::SimpleAtoi(part, &v) || v < min)
+      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": \"", part, "\" is not ",
+                                                     min == 1 ? "a positive integer" : absl::StrCat("an integer >= ", min)));
     out.push_back(v);
   }
   if (out.empty()) return absl::InvalidArgumentError(absl::StrCat("--", flag, ": empty list"));
@@ -463,7 +464,7 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   absl::StatusOr<std::vector<int>> clients_list = ParseIntList("clients_list", absl::GetFlag(FLAGS_clients_list));
   absl::StatusOr<std::vector<int>> batch_list = ParseIntList("max_batch_list", absl::GetFlag(FLAGS_max_batch_list));
   absl::StatusOr<std::vector<SamplerChoice>> samplers = ParseSamplers(absl::GetFlag(FLAGS_samplers));
-  absl::StatusOr<std::vector<int>> finals_list = ParseIntList("finals_thread_list", absl::GetFlag(FLAGS_finals_thread_list));
+  absl::StatusOr<std::vector<int>> finals_list = ParseIntList("finals_thread_list", absl::GetFlag(FLAGS_finals_thread_list), 0);
   for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status()})
     if (!s.ok()) return s;
   for (int f : *finals_list)

@@ -129,9 +129,10 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
                           a .bvh output is then on the input's own skeleton, units and fps
                           (.json/.csv/.glb outputs are on the model skeleton)
   --style NAME|ID         target style
-  --path follow|timed|free
-                          the result's ground path: the input's at the new style's pace
-                          (default), the input's with its timing, or free (the input partly
+  --path follow|timed|to-end|free
+                          the result's ground path: the input's at the new style's pace, as
+                          long as the input (default); with the input's timing; the whole path
+                          to its end, as long as the new style takes; or free (the input partly
                           noised, as before 2026-12-16; models/EVAL.md, Transfer realism)
   --strength X            (0, 1], how far the input is noised; higher keeps less of its motion
                           (default: the server's, 1 when following the path, 0.7 when free)
@@ -688,7 +689,8 @@ int RunTransfer(Context& ctx) {
     if (p == "free") r.set_path(v1::TRANSFER_PATH_FREE);
     else if (p == "follow") r.set_path(v1::TRANSFER_PATH_FOLLOW);
     else if (p == "timed") r.set_path(v1::TRANSFER_PATH_FOLLOW_TIMED);
-    else opt.Error(absl::StrCat("--path: '", p, "' is not free, follow or timed"));
+    else if (p == "to-end") r.set_path(v1::TRANSFER_PATH_FOLLOW_TO_END);
+    else opt.Error(absl::StrCat("--path: '", p, "' is not free, follow, timed or to-end"));
   }
   // Unset: the server's default, 1 when following the path (the default), 0.7 when free.
   const float kServerDefaultStrength = r.path() == v1::TRANSFER_PATH_FREE ? 0.7f : 1.0f;

@@ -394,6 +394,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   switch (r.path()) {
     case v1::TRANSFER_PATH_FREE: break;
     case v1::TRANSFER_PATH_FOLLOW_TIMED: s.keep_timing = true; [[fallthrough]];
+    case v1::TRANSFER_PATH_FOLLOW_TO_END: s.own_pace = r.path() == v1::TRANSFER_PATH_FOLLOW_TO_END; [[fallthrough]];
     case v1::TRANSFER_PATH_UNSPECIFIED:
     case v1::TRANSFER_PATH_FOLLOW:
       s.keep_path = true;
@@ -401,7 +402,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
       break;
     default:
       return FieldError("path", absl::StrCat("unknown value ", static_cast<int>(r.path()),
-                                             "; TRANSFER_PATH_FOLLOW, _FOLLOW_TIMED or _FREE"));
+                                             "; TRANSFER_PATH_FOLLOW, _FOLLOW_TIMED, _FOLLOW_TO_END or _FREE"));
   }
   // The defaults follow the path mode: a followed path frees the whole body to restyle
   // (strength 1, guidance 2: 100% target style at 1.5x a plain sample's FD); a free one
@@ -478,7 +479,7 @@ v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_s
   return h;
 }
 
-v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps,
+v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps, int frames,
                               const SourceRig* source) {
   v1::Header h;
   h.set_content_id(content);
@@ -488,7 +489,7 @@ v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, i
   SetMix(info, spec.style_mix, &h);
   h.set_seed(spec.seed);
   h.set_fps(static_cast<float>(info.fps));
-  h.set_frames(spec.input.num_frames);
+  h.set_frames(frames);
   if (spec.start) {
     h.mutable_start()->set_x(static_cast<float>(spec.start->x));
     h.mutable_start()->set_z(static_cast<float>(spec.start->z));

@@ -92,9 +92,10 @@ absl::Status CheckSkeleton(const Skeleton& input, const Skeleton& model);
 // `shape` is what the job generates (its frames when the path chose them, its start).
 v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_steps,
                       const MotionModel::JobShape& shape);
-// `content` is the resolved (or inferred) content id.
+// `content` is the resolved (or inferred) content id, `frames` what the job generates (the
+// input's length, or the new style's time for the whole path with own_pace).
 // `source` is the resolved format's (null when the input was the model skeleton at its fps).
-v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps,
+v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, int content, int total_steps, int frames,
                               const SourceRig* source = nullptr);
 
 // One Pose per frame: root (the FeatureSpec root, Hips) global position, every joint's local

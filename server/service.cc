@@ -454,16 +454,17 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Transfer(grpc:
   }
   const ModelInfo& info = model_->info();
   const int total = (*job)->total_steps();
+  const int frames = model_->Shape(**job).frames;
   const SourceRig* rig = resolved->format.source.get();
   const std::string summary = absl::StrFormat(
       "content=%s style=%s seed=%d%s frames=%d strength=%g %s/%d guidance=%g path=%s%s", info.contents[s.content],
-      info.styles[s.style], s.seed, resolved->seed_chosen ? "(picked)" : "", s.input.num_frames, s.strength,
-      SamplerName(s.sampler), total, s.guidance, !s.keep_path ? "free" : s.keep_timing ? "timed" : "follow",
+      info.styles[s.style], s.seed, resolved->seed_chosen ? "(picked)" : "", frames, s.strength,
+      SamplerName(s.sampler), total, s.guidance, !s.keep_path ? "free" : s.keep_timing ? "timed" : s.own_pace ? "to-end" : "follow",
       rig == nullptr ? ""
                      : absl::StrFormat(" retargeted from %d joints (%d mapped) at %.4g fps, scale %.4g",
                                        rig->retargeter.source().NumJoints(), rig->retargeter.map().MappedCount(),
                                        1.0 / rig->input.frame_time, rig->retargeter.scale()));
-  call->Begin(summary, MakeTransferHeader(info, s, s.content, total, rig), std::move(job).value(),
+  call->Begin(summary, MakeTransferHeader(info, s, s.content, total, frames, rig), std::move(job).value(),
               resolved->preview_every, resolved->format, scheduler_);
   return call.get();
 }

@@ -31,14 +31,22 @@ Result RunBench(const std::string& args) {
 
 TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   Result r = RunBench(
-      "--tiny --threads=1 --max_batch_list=1,4 --clients_list=1,4 --samplers=ddim:3 --requests_per_client=2 "
+      "--tiny --threads=1 --max_batch_list=1,4 --finals_thread_list=0,1 --clients_list=1,4 --samplers=ddim:3 "
+      "--requests_per_client=2 "
       "--seconds=1 --preview_every=1 --peak --peak_batches=1,2 --peak_steps=2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("falling back to --random_model"), std::string::npos) << r.output;
-  for (const char* row : {"| 1 | 1 | ddim/3 | 2/2 |", "| 1 | 4 | ddim/3 | 8/8 |", "| 4 | 1 | ddim/3 | 2/2 |",
-                          "| 4 | 4 | ddim/3 | 8/8 |"})
-    EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
-  EXPECT_NE(r.output.find("max_batch=4, 4 clients, ddim/3:"), std::string::npos) << r.output;
+  for (const char* finals : {"off", "on"})
+    for (const char* rest : {"1 | ddim/3 | 2/2 |", "4 | ddim/3 | 8/8 |"})
+      for (const char* max_batch : {"1", "4"}) {
+        const std::string row = absl::StrCat("| ", max_batch, " | ", finals, " | ", rest);
+        EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
+      }
+  EXPECT_NE(r.output.find("max_batch=4, finals thread on, 4 clients, ddim/3:"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("max_batch=4, finals thread off, 4 clients, ddim/3:"), std::string::npos) << r.output;
+  // The finals thread against none, row by row.
+  EXPECT_NE(r.output.find("### Throughput with the finals thread vs without"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("- max_batch=1, 4 clients, ddim/3: "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("fp32 matmul 1024x1024"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("MotionModel::Step, batch 2 x 30 frames"), std::string::npos) << r.output;
   EXPECT_EQ(r.output.find("partial"), std::string::npos) << r.output;
@@ -51,7 +59,7 @@ TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
       "--threads=1 --max_batch_list=1 --clients_list=4 --samplers=ddpm --requests_per_client=3 --seconds=4 "
       "--warmup=false --max_seconds_per_config=0.5");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("| 1 | 4 | ddpm/100 | "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("| 1 | on | 4 | ddpm/100 | "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("/12 |"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("cancelled at the time budget"), std::string::npos) << r.output;
 }
@@ -66,6 +74,9 @@ TEST(BenchCliTest, BadFlagsExitTwoNamingTheFlag) {
   r = RunBench("--tiny --samplers=ddim:x");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("DDIM step count"), std::string::npos) << r.output;
+  r = RunBench("--tiny --finals_thread_list=0,2");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--finals_thread_list"), std::string::npos) << r.output;
 }
 
 }  // namespace

@@ -517,7 +517,15 @@ TEST_F(CliTest, TransferAlongTheInputsPath) {
   const CliRun bad = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "sideways", "-o",
                           Path("never.bvh")});
   EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
-  EXPECT_TRUE(absl::StrContains(bad.err, "--path: 'sideways' is not free, follow or timed")) << bad.err;
+  EXPECT_TRUE(absl::StrContains(bad.err, "--path: 'sideways' is not free, follow, timed or to-end")) << bad.err;
+  ASSERT_EQ(Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "to-end", "--seed", "4", "-o",
+                 Path("to_end.bvh")})
+                .exit_code,
+            0);
+  absl::StatusOr<BvhClip> to_end = ReadBvhFile(Path("to_end.bvh"));
+  ASSERT_OK(to_end);
+  EXPECT_GE(to_end->motion.num_frames, 18);  // half to twice the input's 36 frames
+  EXPECT_LE(to_end->motion.num_frames, 72);
 }
 
 // Issue 16: `walkgen transfer` on a file of another skeleton (Mixamo names, inches, an A-pose

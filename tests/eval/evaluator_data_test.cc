@@ -53,7 +53,9 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         "| Foot skating: contact frames > 10 cm/s | ", "| Jitter (cm/s^3) | ", "Generated ddim-2", "Generated ddim-1",
         "conditions evaluated (2): walk/normal, walk/active", "## Style transfer (1 validation clips",
         "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | ",
-        "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |"})
+        "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |",
+        "## Within-condition spread, two views", "| real validation clips | ",
+        "| generated ddim-2, as many per condition as real | "})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
   {
     // Two seeds of the same transfer differ: the seed-spread cell is positive. The realism
@@ -62,11 +64,13 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
     ASSERT_NE(row, std::string::npos) << *report;
     const std::string line = report->substr(row, report->find('\n', row) - row);
     const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
-    ASSERT_EQ(cells.size(), 12u) << line;
-    EXPECT_GT(std::atof(cells[6].c_str()), 0.0) << "seed spread: " << line;
-    EXPECT_GT(std::atof(cells[7].c_str()), 0.0) << "FD: " << line;
-    EXPECT_TRUE(absl::EndsWith(cells[8], "x")) << "FD / plain: " << line;
-    EXPECT_GT(std::atof(cells[9].c_str()), 0.0) << "jitter: " << line;
+    ASSERT_EQ(cells.size(), 14u) << line;
+    EXPECT_GT(std::atof(cells[3].c_str()), 0.0) << "deviation along the path: " << line;
+    EXPECT_EQ(cells[4], "1.00x") << "length (the input's, without own pace): " << line;
+    EXPECT_GT(std::atof(cells[8].c_str()), 0.0) << "seed spread: " << line;
+    EXPECT_GT(std::atof(cells[9].c_str()), 0.0) << "FD: " << line;
+    EXPECT_TRUE(absl::EndsWith(cells[10], "x")) << "FD / plain: " << line;
+    EXPECT_GT(std::atof(cells[11].c_str()), 0.0) << "jitter: " << line;
     EXPECT_NE(report->find("| FD | FD / plain | Jitter (cm/s^3) |"), std::string::npos) << *report;
   }
   EXPECT_TRUE(fs::exists(o.classifier_path));

@@ -289,7 +289,7 @@ TEST(ResolveTransfer, ModelSkeletonAtTheModelRateIsTakenAsItIs) {
     ASSERT_EQ(r->spec.input.rotations[i].x, parsed.motion.rotations[i].x);  // bit for bit
     ASSERT_EQ(r->spec.input.translations[i].z, parsed.motion.translations[i].z);
   }
-  EXPECT_FALSE(MakeTransferHeader(TestInfo(), r->spec, 0, 10, nullptr).has_retarget());
+  EXPECT_FALSE(MakeTransferHeader(TestInfo(), r->spec, 0, 10, 40, nullptr).has_retarget());
 }
 
 TEST(ResolveTransfer, ForeignSkeletonIsRetargetedAndComesBackOnIt) {
@@ -311,7 +311,7 @@ TEST(ResolveTransfer, ForeignSkeletonIsRetargetedAndComesBackOnIt) {
   EXPECT_NEAR(r->spec.input.frame_time, 1.0 / 30, 1e-12);
   EXPECT_LT(WorstJoint(info.skeleton, clip.motion, r->spec.input), 1e-3);
 
-  const v1::Header h = MakeTransferHeader(info, r->spec, 0, 10, r->format.source.get());
+  const v1::Header h = MakeTransferHeader(info, r->spec, 0, 10, r->spec.input.num_frames, r->format.source.get());
   ASSERT_TRUE(h.has_retarget());
   EXPECT_EQ(h.retarget().source_joints(), static_cast<uint32_t>(foreign.skeleton.NumJoints()));
   EXPECT_EQ(h.retarget().mapped_joints(), 21u);
@@ -504,6 +504,19 @@ TEST(ResolveTransfer, PathModes) {
   ASSERT_OK(r);
   EXPECT_TRUE(r->spec.keep_path);
   EXPECT_TRUE(r->spec.keep_timing);
+  EXPECT_FALSE(r->spec.own_pace);
+  // To the end: the path, untimed, at the new style's own pace.
+  req.set_path(v1::TRANSFER_PATH_FOLLOW_TO_END);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_TRUE(r->spec.keep_path);
+  EXPECT_FALSE(r->spec.keep_timing);
+  EXPECT_TRUE(r->spec.own_pace);
+  EXPECT_TRUE(r->spec.guide_style_only);
+  req.set_path(v1::TRANSFER_PATH_FOLLOW);
+  r = ResolveTransfer(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FALSE(r->spec.own_pace);
   req.set_path(static_cast<v1::TransferPath>(7));
   EXPECT_STATUS(ResolveTransfer(req, info, {}), kInvalid, "path: unknown value 7");
 }
@@ -607,7 +620,7 @@ TEST(Header, ReportsTheResolvedRequest) {
   EXPECT_EQ(h.model_version(), "test-model");
   absl::StatusOr<ResolvedTransfer> t = ResolveTransfer(ValidTransfer(), info, {});
   ASSERT_OK(t);
-  const v1::Header th = MakeTransferHeader(info, t->spec, 4, 10);
+  const v1::Header th = MakeTransferHeader(info, t->spec, 4, 10, 40);
   EXPECT_EQ(th.content(), "walk-left");
   EXPECT_EQ(th.frames(), 40u);
   EXPECT_FLOAT_EQ(th.strength(), 0.5f);

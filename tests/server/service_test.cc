@@ -403,13 +403,21 @@ TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
   EXPECT_TRUE(absl::StrContains(unknown_path.status.error_message(), "path: unknown value 99"))
       << unknown_path.status.error_message();
   // After the refusals the replica still restyles, in every path mode.
-  for (v1::TransferPath mode : {v1::TRANSFER_PATH_FOLLOW, v1::TRANSFER_PATH_FOLLOW_TIMED, v1::TRANSFER_PATH_FREE}) {
+  for (v1::TransferPath mode : {v1::TRANSFER_PATH_FOLLOW, v1::TRANSFER_PATH_FOLLOW_TIMED, v1::TRANSFER_PATH_FOLLOW_TO_END,
+                               v1::TRANSFER_PATH_FREE}) {
     v1::TransferRequest ok = t;
     ok.set_path(mode);
     const StreamResult again = Transfer(ok);
     ASSERT_TRUE(again.status.ok()) << mode << ": " << again.status.error_message();
     ASSERT_NE(again.final(), nullptr);
-    EXPECT_EQ(again.final()->poses_size(), 64);
+    if (mode == v1::TRANSFER_PATH_FOLLOW_TO_END) {
+      // As long as the style takes to walk the path: half to twice the input's frames.
+      EXPECT_GE(again.final()->poses_size(), 32);
+      EXPECT_LE(again.final()->poses_size(), 128);
+      EXPECT_EQ(again.header()->frames(), static_cast<uint32_t>(again.final()->poses_size()));
+    } else {
+      EXPECT_EQ(again.final()->poses_size(), 64);
+    }
   }
 }
 
