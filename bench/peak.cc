@@ -39,6 +39,5 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
 }
 
 int TorchThreads() { return at::get_num_threads(); }
-void SetTorchThreads(int threads) { at::set_num_threads(threads); }
 
 }  // namespace walkgen
