@@ -35,6 +35,8 @@ ABSL_FLAG(double, lock_threshold, walkgen::FootLockOptions{}.threshold, "foot lo
 ABSL_FLAG(int, lock_blend, walkgen::FootLockOptions{}.blend_frames, "foot locking: blend frames around a contact");
 ABSL_FLAG(double, smooth_sigma, walkgen::MotionModel::DecodeOptions{}.smooth_sigma,
           "decoding: Gaussian smoothing of the joint rotations over time, standard deviation in frames (0: none)");
+ABSL_FLAG(double, lock_smooth, walkgen::FootLockOptions{}.correction_sigma,
+          "foot locking: sigma (frames) of the smoothing of each leg joint's correction over time (0: off)");
 ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,
           "foot locking: the most the leg IK may change a knee's bend, degrees (180: no bound)");
 ABSL_FLAG(bool, all_pairs, false, "also generate the conditions that have no validation clips");
@@ -111,6 +113,7 @@ int main(int argc, char** argv) {
   o.decode.foot_lock.threshold = absl::GetFlag(FLAGS_lock_threshold);
   o.decode.foot_lock.blend_frames = absl::GetFlag(FLAGS_lock_blend);
   o.decode.foot_lock.max_knee_change = absl::GetFlag(FLAGS_lock_max_knee);
+  o.decode.foot_lock.correction_sigma = absl::GetFlag(FLAGS_lock_smooth);
   o.decode.smooth_sigma = absl::GetFlag(FLAGS_smooth_sigma);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.batch = absl::GetFlag(FLAGS_batch);

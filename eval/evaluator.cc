@@ -483,9 +483,10 @@ std::string Evaluation::ReportHeader() const {
   absl::StrAppend(&md, "- conditions evaluated (", conditions_.size(), "): ", absl::StrJoin(cond_names, ", "), "\n");
   const std::string locking =
       absl::StrCat(o_.decode.lock_feet
-                       ? absl::StrFormat("on (threshold %.2f, blend %d frames, knee change <= %g deg)",
+                       ? absl::StrFormat("on (threshold %.2f, blend %d frames, knee change <= %g deg, "
+                                         "correction smoothing sigma %g frames)",
                                          o_.decode.foot_lock.threshold, o_.decode.foot_lock.blend_frames,
-                                         o_.decode.foot_lock.max_knee_change)
+                                         o_.decode.foot_lock.max_knee_change, o_.decode.foot_lock.correction_sigma)
                        : "off (raw feet)",
                    absl::StrFormat(", rotation smoothing sigma %g frames", o_.decode.smooth_sigma));
   absl::StrAppend(&md, absl::StrFormat("- %d samples per condition, %d frames, guidance %.2f, foot locking %s, seed %d; "

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "motion/steering.h"
 
 namespace walkgen {
 namespace {
@@ -157,6 +158,9 @@ void SolveTwoBoneIk(const GlobalPose& pose, int hip, int knee, int ankle, const 
 absl::Status ValidateFootLockOptions(const FootLockOptions& options) {
   if (!std::isfinite(options.threshold) || options.threshold <= 0 || options.threshold >= 1)
     return absl::InvalidArgumentError(absl::StrCat("foot lock threshold: must be in (0, 1), got ", options.threshold));
+  if (!(options.correction_sigma >= 0 && options.correction_sigma <= 10))
+    return absl::InvalidArgumentError(
+        absl::StrCat("foot lock correction_sigma: must be in [0, 10] frames, got ", options.correction_sigma));
   if (!(options.max_knee_change >= 0 && options.max_knee_change <= 180))
     return absl::InvalidArgumentError(
         absl::StrCat("foot lock max_knee_change: must be in [0, 180] degrees, got ", options.max_knee_change));
@@ -209,6 +213,7 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
   for (int c = 0; c < 4; ++c)
     pins[c] = PinsFor(c, spec.contact_joints[c], n, positions, contacts, frames, options);
 
+  const Motion before = options.correction_sigma > 0 ? *motion : Motion();
   GlobalPose pose;
   for (int f = std::max(0, options.fixed_frames); f < frames; ++f) {
     bool any = false;
@@ -241,6 +246,32 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
       motion->R(f, leg.hip) = (parent_g.Conjugate() * hip_g).Normalized();
       motion->R(f, leg.knee) = (hip_g.Conjugate() * knee_g).Normalized();
       motion->R(f, leg.heel) = (knee_g.Conjugate() * foot_g).Normalized();
+    }
+  }
+  if (options.correction_sigma > 0) {
+    // Played frames stay as they are, so only the new ones are smoothed (and the reflection
+    // at the first new frame keeps its correction where it was).
+    const int first = std::min(frames, std::max(0, options.fixed_frames));
+    const int m = frames - first;
+    std::array<std::vector<double>, 4> in, out;
+    for (auto& v : in) v.assign(m, 0.0);
+    for (auto& v : out) v.assign(m, 0.0);
+    for (const Leg& leg : legs) {
+      for (int j : {leg.hip, leg.knee, leg.heel}) {
+        Quat prev;
+        for (int i = 0; i < m; ++i) {
+          Quat c = (motion->R(first + i, j) * before.R(first + i, j).Conjugate()).Normalized();
+          // One hemisphere throughout, so that averaging neighbours cannot cancel.
+          if (c.w * prev.w + c.x * prev.x + c.y * prev.y + c.z * prev.z < 0) c = {-c.w, -c.x, -c.y, -c.z};
+          prev = c;
+          in[0][i] = c.w, in[1][i] = c.x, in[2][i] = c.y, in[3][i] = c.z;
+        }
+        for (int k = 0; k < 4; ++k) GaussianSmooth(in[k].data(), m, options.correction_sigma, out[k].data());
+        for (int i = 0; i < m; ++i) {
+          const Quat c = Quat{out[0][i], out[1][i], out[2][i], out[3][i]}.Normalized();
+          motion->R(first + i, j) = (c * before.R(first + i, j)).Normalized();
+        }
+      }
     }
   }
   return absl::OkStatus();

@@ -41,6 +41,11 @@ struct FootLockOptions {
   // 10 deg: 67.0, 347, 30.2%; 5: 64.3, 330, 30.5%; 2.5: 62.6, 323, 30.7% (raw feet: 61.2,
   // 485, 91.9%). 180: no bound.
   double max_knee_change = 2.5;
+  // Standard deviation (frames) of a Gaussian over time applied to each leg joint's
+  // correction (its new local rotation times the inverse of its old one), not to the motion:
+  // the pins' short ramps and the knee bound switch the correction on and off within a frame
+  // or two, which raised jitter (third differences) by 15% over raw feet (issue 13). 0: off.
+  double correction_sigma = 0.0;
 };
 
 // InvalidArgument naming the option that is out of range.

@@ -564,6 +564,23 @@ TEST_F(CliTest, TransferOnAnotherSkeletonWritesThatSkeleton) {
   EXPECT_EQ(out->motion.num_frames, 80);
   EXPECT_NEAR(out->motion.frame_time, 1.0 / 60, 1e-6);
   EXPECT_TRUE(ReadPngSize(Path("out.png")).ok);
+  // To the path's end at the style's pace: as long as the server generated (the JSON's
+  // frames at 30 fps), at the rig's 60 fps, still on the rig's joints.
+  ASSERT_EQ(Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "--seed", "3", "--path", "to-end", "-o",
+                 Path("to_end.json")}).exit_code, 0);
+  ASSERT_EQ(Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "--seed", "3", "--path", "to-end", "-o",
+                 Path("to_end.bvh")}).exit_code, 0);
+  absl::StatusOr<BvhClip> to_end = ReadBvhFile(Path("to_end.bvh"));
+  ASSERT_OK(to_end);
+  ASSERT_EQ(to_end->skeleton.NumJoints(), theirs.skeleton.NumJoints());
+  std::ifstream to_end_json(Path("to_end.json"));
+  const std::string json_text((std::istreambuf_iterator<char>(to_end_json)), std::istreambuf_iterator<char>());
+  const size_t at = json_text.find("\"frames\": ");
+  ASSERT_NE(at, std::string::npos) << json_text.substr(0, 300);
+  const int model_frames = std::atoi(json_text.c_str() + at + 10);
+  EXPECT_GE(model_frames, 20);
+  EXPECT_LE(model_frames, 80);
+  EXPECT_NEAR(to_end->motion.num_frames, 2 * model_frames, 1) << model_frames << " model frames";
   // Other formats carry the model skeleton's poses, as the catalog describes them.
   const CliRun json = Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "-o", Path("out.json")});
   ASSERT_EQ(json.exit_code, 0) << Describe(json);

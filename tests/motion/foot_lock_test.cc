@@ -125,6 +125,44 @@ TEST_F(FootLockTest, TwoBoneIkReachesReachableTargetsAndStretchesTowardOthers) {
   EXPECT_LT(std::abs(got.x - pose.positions[hip].x) + std::abs(got.z - pose.positions[hip].z), 1e-3);
 }
 
+// Smoothing the correction (not the motion) spreads the pin's onset over more frames: the
+// heel's largest third difference around the ramps falls, the middle of the contact still
+// holds, and played frames are still left as they are.
+TEST_F(FootLockTest, SmoothedCorrectionsEaseThePinsInAndOut) {
+  const int frames = 40;
+  const Motion raw = Skating(frames);
+  std::vector<float> contacts(frames * 4, 0.0f);
+  for (int f = 15; f < 25; ++f) contacts[f * 4 + 0] = 1.0f;
+  const int heel = spec_.contact_joints[0];
+  auto max_jerk = [&](const Motion& m) {
+    double worst = 0;
+    for (int f = 8; f + 3 < 32; ++f) {
+      const Vec3 d3 = Position(m, f + 3, heel) - Position(m, f + 2, heel) * 3.0 + Position(m, f + 1, heel) * 3.0 -
+                      Position(m, f, heel);
+      worst = std::max(worst, d3.Norm());
+    }
+    return worst;
+  };
+  FootLockOptions sharp;
+  sharp.max_knee_change = 180;
+  FootLockOptions smooth = sharp;
+  smooth.correction_sigma = 1.5;
+  Motion a = raw, b = raw;
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, sharp, &a));
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, smooth, &b));
+  EXPECT_LT(max_jerk(b), 0.7 * max_jerk(a)) << max_jerk(b) << " vs " << max_jerk(a) << " cm/frame^3";
+  EXPECT_LT(MaxStep(b, heel, 18, 22), 0.05) << "the middle of the contact stays planted";
+  // Played frames: untouched with smoothing too.
+  smooth.fixed_frames = 12;
+  Motion c = raw;
+  ASSERT_OK(LockFeet(spec_, sk_, contacts, smooth, &c));
+  for (int f = 0; f < 12; ++f)
+    for (int j = 0; j < sk_.NumJoints(); ++j) ASSERT_EQ(c.R(f, j).x, raw.R(f, j).x) << f;
+  FootLockOptions bad;
+  bad.correction_sigma = -1;
+  EXPECT_STATUS(LockFeet(spec_, sk_, contacts, bad, &c), absl::StatusCode::kInvalidArgument, "correction_sigma");
+}
+
 TEST_F(FootLockTest, RejectsBadInput) {
   Motion m = Skating(10);
   const std::vector<float> contacts(10 * 4, 1.0f);
