@@ -214,6 +214,7 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
     pins[c] = PinsFor(c, spec.contact_joints[c], n, positions, contacts, frames, options);
 
   const Motion before = options.correction_sigma > 0 ? *motion : Motion();
+  std::array<bool, 2> touched{false, false};  // legs the IK changed on some frame
   GlobalPose pose;
   for (int f = std::max(0, options.fixed_frames); f < frames; ++f) {
     bool any = false;
@@ -225,6 +226,7 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
       const Leg& leg = legs[side];
       const double wh = pins[2 * side].weight[f], wt = pins[2 * side + 1].weight[f];
       if (wh <= 0 && wt <= 0) continue;
+      touched[side] = true;
       const Vec3& heel = pose.positions[leg.heel];
       const Vec3& toe = pose.positions[leg.toe];
       // A planted heel holds the ankle; a planted toe alone (heel-off) drags it along.
@@ -256,7 +258,9 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
     std::array<std::vector<double>, 4> in, out;
     for (auto& v : in) v.assign(m, 0.0);
     for (auto& v : out) v.assign(m, 0.0);
-    for (const Leg& leg : legs) {
+    for (int side = 0; side < 2; ++side) {
+      if (!touched[side]) continue;  // an untouched leg stays bit for bit as it was
+      const Leg& leg = legs[side];
       for (int j : {leg.hip, leg.knee, leg.heel}) {
         Quat prev;
         for (int i = 0; i < m; ++i) {

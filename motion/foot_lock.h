@@ -44,8 +44,12 @@ struct FootLockOptions {
   // Standard deviation (frames) of a Gaussian over time applied to each leg joint's
   // correction (its new local rotation times the inverse of its old one), not to the motion:
   // the pins' short ramps and the knee bound switch the correction on and off within a frame
-  // or two, which raised jitter (third differences) by 15% over raw feet (issue 13). 0: off.
-  double correction_sigma = 0.0;
+  // or two, which raised jitter (third differences) by 15% over raw feet (issue 13). Measured
+  // on the shipped model (DDIM 20, 210 samples; real: jitter 13,410, sliding contact frames
+  // 42.7%): 0 (off): jitter 15,904, sliding 30.5%, FD 395; 0.5: 14,734, 32.2%, 388; 0.75:
+  // 13,940, 38.5%, 380; 1: 13,786, 47.2%, 374; 2: 13,845, 71.8%, 346. Wider ones let the
+  // planted feet slide again.
+  double correction_sigma = 0.75;
 };
 
 // InvalidArgument naming the option that is out of range.

@@ -92,6 +92,7 @@ TEST_F(FootLockTest, BlendsInAndOutAroundAContact) {
   for (int f = 15; f < 25; ++f) contacts[f * 4 + 0] = 1.0f;  // left heel planted 15..24
   FootLockOptions o;
   o.blend_frames = 4;
+  o.correction_sigma = 0;  // the ramp alone (SmoothedCorrectionsEaseThePinsInAndOut: with smoothing)
   ASSERT_OK(LockFeet(spec_, sk_, contacts, o, &m));
   const int heel = spec_.contact_joints[0];
   EXPECT_LT(MaxStep(m, heel, 15, 25), 0.01);
@@ -145,6 +146,7 @@ TEST_F(FootLockTest, SmoothedCorrectionsEaseThePinsInAndOut) {
   };
   FootLockOptions sharp;
   sharp.max_knee_change = 180;
+  sharp.correction_sigma = 0;
   FootLockOptions smooth = sharp;
   smooth.correction_sigma = 1.5;
   Motion a = raw, b = raw;
