@@ -501,27 +501,23 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
 
 TEST_F(CliTest, TransferAlongTheInputsPath) {
   ASSERT_EQ(Cli(Synth(Path("in.bvh"), 36, 2)).exit_code, 0);
-  const CliRun r = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "follow", "--seed", "4",
-                        "-o", Path("followed.json")});
+  const auto transfer = [&](const char* path, const std::string& out) {
+    return Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", path, "--seed", "4", "-o",
+                Path(out)});
+  };
+  const CliRun r = transfer("follow", "followed.json");
   ASSERT_EQ(r.exit_code, 0) << Describe(r);
   std::ifstream json(Path("followed.json"));
   const std::string text((std::istreambuf_iterator<char>(json)), std::istreambuf_iterator<char>());
   EXPECT_TRUE(absl::StrContains(text, "\"strength\": 1")) << text.substr(0, 400);  // following: strength 1
-  ASSERT_EQ(Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "timed", "--seed", "4", "-o",
-                 Path("followed.bvh")})
-                .exit_code,
-            0);
+  ASSERT_EQ(transfer("timed", "followed.bvh").exit_code, 0);
   absl::StatusOr<BvhClip> out = ReadBvhFile(Path("followed.bvh"));
   ASSERT_OK(out);
   EXPECT_EQ(out->motion.num_frames, 36);
-  const CliRun bad = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "sideways", "-o",
-                          Path("never.bvh")});
+  const CliRun bad = transfer("sideways", "never.bvh");
   EXPECT_EQ(bad.exit_code, 2) << Describe(bad);
   EXPECT_TRUE(absl::StrContains(bad.err, "--path: 'sideways' is not free, follow, timed or to-end")) << bad.err;
-  ASSERT_EQ(Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--path", "to-end", "--seed", "4", "-o",
-                 Path("to_end.bvh")})
-                .exit_code,
-            0);
+  ASSERT_EQ(transfer("to-end", "to_end.bvh").exit_code, 0);
   absl::StatusOr<BvhClip> to_end = ReadBvhFile(Path("to_end.bvh"));
   ASSERT_OK(to_end);
   EXPECT_GE(to_end->motion.num_frames, 18);  // half to twice the input's 36 frames

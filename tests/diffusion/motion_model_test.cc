@@ -653,7 +653,8 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
   const Polyline input_path(ground(input->motion));
   ASSERT_GT(input_path.length(), 150.0);  // cm: it walks
 
-  const auto mean_distance = [&](bool keep) {
+  // The input restyled elderly from pure noise.
+  const auto elderly = [&](bool keep_path) {
     TransferSpec t;
     t.input = input->motion;
     t.style = StyleId("elderly");
@@ -661,8 +662,11 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
     t.strength = 1.0f;
     t.seed = 11;
     t.sampler = SamplerKind::kDdim;
-    t.keep_path = keep;
-    absl::StatusOr<std::unique_ptr<DenoiseJob>> job = (*model)->NewTransferJob(t);
+    t.keep_path = keep_path;
+    return t;
+  };
+  const auto mean_distance = [&](bool keep) {
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> job = (*model)->NewTransferJob(elderly(keep));
     EXPECT_OK(job);
     if (!job.ok()) return 1e9;
     absl::StatusOr<GeneratedMotion> out = RunToEnd(**model, job->get());
@@ -679,14 +683,7 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
 
   // At the new style's own pace the walk lasts as long as that style takes to walk the path
   // (the elderly walk slower than this normal walk), and it still ends where the input does.
-  TransferSpec t;
-  t.input = input->motion;
-  t.style = StyleId("elderly");
-  t.content = s.content;
-  t.strength = 1.0f;
-  t.seed = 11;
-  t.sampler = SamplerKind::kDdim;
-  t.keep_path = true;
+  TransferSpec t = elderly(true);
   t.own_pace = true;
   absl::StatusOr<std::unique_ptr<DenoiseJob>> job = (*model)->NewTransferJob(t);
   ASSERT_OK(job);
