@@ -420,16 +420,16 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         "(%.1f MFLOP for one %d-frame sample)\n",
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
   // The single-request levers, each against the default in this same run: the unpadded
-  // fast path (no masking ops, fused group norm) off, and the thread split (a single row on
-  // the configured threads instead of one).
+  // fast path (no masking ops, fused group norm) off, and the thread split (1 thread).
+  const int threads = TorchThreads();
   SetUnpaddedFastPath(false);
   absl::StatusOr<double> masked = TimeStep(model, 1, frames, absl::GetFlag(FLAGS_peak_steps));
   SetUnpaddedFastPath(true);
   if (!masked.ok()) return masked.status();
-  SetSingleRowOneThread(false);
-  absl::StatusOr<double> all_threads = TimeStep(model, 1, frames, absl::GetFlag(FLAGS_peak_steps));
-  SetSingleRowOneThread(true);
-  if (!all_threads.ok()) return all_threads.status();
+  SetTorchThreads(1);
+  absl::StatusOr<double> one_thread = TimeStep(model, 1, frames, absl::GetFlag(FLAGS_peak_steps));
+  SetTorchThreads(threads);
+  if (!one_thread.ok()) return one_thread.status();
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];
     const double t = step_s[i];
@@ -439,9 +439,8 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                           "%.1f GFLOP/s achieved = %.0f%% of the measured matmul peak (%.1f GFLOP/s)\n",
                           b, frames, 1e3 * t, absl::GetFlag(FLAGS_peak_steps), gflops, 100 * gflops / peak, peak);
   }
-  for (const auto& [name, t] : {std::pair<std::string, double>{"masking every layer (unpadded fast path off)", *masked},
-                                {absl::StrCat("on all ", TorchThreads(), " LibTorch threads (one-thread single rows off)"),
-                                 *all_threads}}) {
+  for (const auto& [name, t] : {std::pair<const char*, double>{"masking every layer (unpadded fast path off)", *masked},
+                                {"1 LibTorch thread instead of the configured ones", *one_thread}}) {
     const double gflops = per_sample_step / t / 1e9;
     absl::StrAppendFormat(&out, "- MotionModel::Step, batch 1, %s: %.2f ms per step, %.0f%% of the peak\n", name, 1e3 * t,
                           100 * gflops / peak);

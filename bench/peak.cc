@@ -39,5 +39,6 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
 }
 
 int TorchThreads() { return at::get_num_threads(); }
+void SetTorchThreads(int threads) { at::set_num_threads(threads); }
 
 }  // namespace walkgen

@@ -20,7 +20,9 @@ struct MatmulPeak {
 // n < 1 or repeats < 1.
 absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats);
 
-// LibTorch's intra-op thread count now (the process's setting is SetComputeThreads').
+// LibTorch's intra-op thread count now, and a change of it (for comparing thread splits in
+// one run; the process's setting is SetComputeThreads').
 int TorchThreads();
+void SetTorchThreads(int threads);
 
 }  // namespace walkgen

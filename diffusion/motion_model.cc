@@ -844,28 +844,6 @@ void MotionModel::Impl::ApplyConstraints(SampleJob* job, float* x0, int L) {
   }
 }
 
-namespace {
-std::atomic<bool> g_single_row_one_thread{true};
-
-// Runs its scope on one LibTorch thread when asked, restoring the count after.
-class OneThreadScope {
- public:
-  explicit OneThreadScope(bool on) : saved_(on ? at::get_num_threads() : 1) {
-    if (saved_ > 1) at::set_num_threads(1);
-  }
-  ~OneThreadScope() {
-    if (saved_ > 1) at::set_num_threads(saved_);
-  }
-  OneThreadScope(const OneThreadScope&) = delete;
-  OneThreadScope& operator=(const OneThreadScope&) = delete;
-
- private:
-  const int saved_;
-};
-}  // namespace
-
-void SetSingleRowOneThread(bool on) { g_single_row_one_thread.store(on); }
-
 absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network) {
   const int D = config.feature_dim;
   const int n = static_cast<int>(jobs.size());
@@ -957,11 +935,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
       }
     }
   }
-  torch::Tensor out;
-  {
-    OneThreadScope one(rows == 1 && g_single_row_one_thread.load(std::memory_order_relaxed));
-    out = network->forward(x, ts, cs, ss, mask, weights);
-  }
+  auto out = network->forward(x, ts, cs, ss, mask, weights);
 
   x0.copy_(out.narrow(0, 0, n));
   // Guidance in x0 space equals guidance in eps space (the map between them is affine):

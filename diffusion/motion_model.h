@@ -202,10 +202,6 @@ int BlasThreads();
 // Whether the denoiser skips masking for batches without padding (on by default; results
 // equal within float rounding). Off only to measure what it saves (walkgen-bench --peak).
 void SetUnpaddedFastPath(bool on);
-// Whether a pass of a single network row (one unguided request alone) runs on one LibTorch
-// thread (on by default): its convolutions are too small to split, and on two threads they
-// ran 3-5x slower each and the step 8% slower (bench/README.md). Off only to measure it.
-void SetSingleRowOneThread(bool on);
 bool SetBlasThreads(int threads);
 
 // The few-step student a --fast_model flag names: "none" -> "", "auto" -> walkgen-fast.pt in
