@@ -59,7 +59,7 @@ ABSL_FLAG(bool, random_model, false,
           "use a randomly initialised model of the default architecture (also the fallback when --model is missing)");
 ABSL_FLAG(bool, tiny, false, "with a random model: a tiny U-Net (16 channels, one block per level) for smoke runs");
 ABSL_FLAG(std::string, max_batch_list, "1,16", "in-process: one fresh server per max_batch");
-ABSL_FLAG(std::string, finals_thread_list, "1",
+ABSL_FLAG(std::string, finals_thread_list, "0",
           "in-process: 0 and/or 1, whether finals are decoded on the scheduler's finals thread (one server per entry "
           "and max_batch)");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
