@@ -59,7 +59,7 @@ TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
       "--threads=1 --max_batch_list=1 --clients_list=4 --samplers=ddpm --requests_per_client=3 --seconds=4 "
       "--warmup=false --max_seconds_per_config=0.5");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("| 1 | on | 4 | ddpm/100 | "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("| 1 | off | 4 | ddpm/100 | "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("/12 |"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("cancelled at the time budget"), std::string::npos) << r.output;
 }
