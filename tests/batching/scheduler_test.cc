@@ -761,6 +761,7 @@ TEST_F(SchedulerTest, ReportsTheSinkCallbacksTimeOfEveryPass) {
   };
   absl::Mutex mu;
   std::vector<absl::Duration> callbacks;
+  options_.finals_thread = false;  // the final's decoding is on the pass thread, and counted there
   options_.on_callbacks = [&](absl::Duration d) {
     absl::MutexLock lock(&mu);
     callbacks.push_back(d);
