@@ -367,10 +367,17 @@ absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
 
 // Times MotionModel::Step for `batch` jobs of `frames` frames: the median of `timed` calls
 // after 2 untimed ones. Each call is one forward plus every job's sampler update.
-absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int timed) {
+// `batch` fresh DDIM jobs of `frames` frames with enough steps for `steps` calls of Step.
+struct StepJobs {
   std::vector<std::unique_ptr<DenoiseJob>> jobs;
   std::vector<DenoiseJob*> ptrs;
+};
+absl::StatusOr<StepJobs> MakeStepJobs(MotionModel& model, int batch, int frames, int steps) {
   const ModelInfo& info = model.info();
+  if (steps > info.diffusion_steps)
+    return absl::InvalidArgumentError(
+        absl::StrCat("--peak_steps: ", steps - 2, " + 2 warm-up exceed the model's ", info.diffusion_steps, " steps"));
+  StepJobs out;
   for (int b = 0; b < batch; ++b) {
     SampleSpec spec;
     spec.content = b % static_cast<int>(info.contents.size());
@@ -381,20 +388,67 @@ absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int t
     spec.steps = info.diffusion_steps;  // enough steps for every call below
     absl::StatusOr<std::unique_ptr<DenoiseJob>> job = model.NewJob(spec);
     if (!job.ok()) return job.status();
-    ptrs.push_back(job->get());
-    jobs.push_back(std::move(job).value());
+    out.ptrs.push_back(job->get());
+    out.jobs.push_back(std::move(job).value());
   }
-  if (timed + 2 > info.diffusion_steps)
-    return absl::InvalidArgumentError(
-        absl::StrCat("--peak_steps: ", timed, " + 2 warm-up exceed the model's ", info.diffusion_steps, " steps"));
+  return out;
+}
+
+// Seconds of one Step over `jobs`.
+absl::StatusOr<double> TimeOneStep(MotionModel& model, StepJobs* jobs) {
+  const absl::Time t0 = absl::Now();
+  if (absl::Status s = model.Step(absl::MakeSpan(jobs->ptrs)); !s.ok()) return s;
+  return absl::ToDoubleSeconds(absl::Now() - t0);
+}
+
+// Median time of one Step at `batch` over `timed` steps after 2 untimed.
+absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int timed) {
+  ASSIGN_OR_RETURN(StepJobs jobs, MakeStepJobs(model, batch, frames, timed + 2));
   std::vector<double> times;
   for (int i = 0; i < timed + 2; ++i) {
-    const absl::Time t0 = absl::Now();
-    absl::Status s = model.Step(absl::MakeSpan(ptrs));
-    if (!s.ok()) return s;
-    if (i >= 2) times.push_back(absl::ToDoubleSeconds(absl::Now() - t0));
+    ASSIGN_OR_RETURN(double t, TimeOneStep(model, &jobs));
+    if (i >= 2) times.push_back(t);
   }
   return Percentile(times, 50);
+}
+
+// A batch-1 lever: what to switch on before its step and back after.
+struct StepVariant {
+  std::string name;
+  std::function<void()> on, off;
+};
+
+// Median batch-1 step time of each variant, the variants taking turns in short blocks (2
+// untimed steps after each switch, then 3 timed), so that drift falls on all alike. Timed one
+// whole variant after the other, whichever ran second looked up to 20% faster; switched every
+// step, each change of the thread count cost about 10 ms (bench/README.md).
+absl::StatusOr<std::vector<double>> TimeVariants(MotionModel& model, int frames, int timed,
+                                                 const std::vector<StepVariant>& variants) {
+  constexpr int kWarm = 2, kTimed = 3;
+  const int rounds = std::max(1, (timed + kTimed - 1) / kTimed);
+  std::vector<StepJobs> jobs;
+  for (size_t v = 0; v < variants.size(); ++v) {
+    ASSIGN_OR_RETURN(StepJobs j, MakeStepJobs(model, 1, frames, rounds * (kWarm + kTimed)));
+    jobs.push_back(std::move(j));
+  }
+  std::vector<std::vector<double>> times(variants.size());
+  for (int r = 0; r < rounds; ++r) {
+    for (size_t v = 0; v < variants.size(); ++v) {
+      if (variants[v].on) variants[v].on();
+      for (int i = 0; i < kWarm + kTimed; ++i) {
+        absl::StatusOr<double> t = TimeOneStep(model, &jobs[v]);
+        if (!t.ok()) {
+          if (variants[v].off) variants[v].off();
+          return t.status();
+        }
+        if (i >= kWarm) times[v].push_back(*t);
+      }
+      if (variants[v].off) variants[v].off();
+    }
+  }
+  std::vector<double> out;
+  for (const auto& t : times) out.push_back(Percentile(t, 50));
+  return out;
 }
 
 absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
@@ -419,17 +473,16 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         "- denoiser FLOPs per step: %.3f MFLOP per frame + %.3f MFLOP per sample "
                         "(%.1f MFLOP for one %d-frame sample)\n",
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
-  // The single-request levers, each against the default in this same run: the unpadded
+  // The single-request levers against the default, taking turns step by step: the unpadded
   // fast path (no masking ops, fused group norm) off, and the thread split (1 thread).
   const int threads = TorchThreads();
-  SetUnpaddedFastPath(false);
-  absl::StatusOr<double> masked = TimeStep(model, 1, frames, absl::GetFlag(FLAGS_peak_steps));
-  SetUnpaddedFastPath(true);
-  if (!masked.ok()) return masked.status();
-  SetTorchThreads(1);
-  absl::StatusOr<double> one_thread = TimeStep(model, 1, frames, absl::GetFlag(FLAGS_peak_steps));
-  SetTorchThreads(threads);
-  if (!one_thread.ok()) return one_thread.status();
+  const std::vector<StepVariant> variants = {
+      {"the default, timed in turn with the two below", nullptr, nullptr},
+      {"masking every layer (unpadded fast path off)", [] { SetUnpaddedFastPath(false); },
+       [] { SetUnpaddedFastPath(true); }},
+      {"1 LibTorch thread instead of the configured ones", [] { SetTorchThreads(1); },
+       [threads] { SetTorchThreads(threads); }}};
+  ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, frames, absl::GetFlag(FLAGS_peak_steps), variants));
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];
     const double t = step_s[i];
@@ -439,11 +492,11 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                           "%.1f GFLOP/s achieved = %.0f%% of the measured matmul peak (%.1f GFLOP/s)\n",
                           b, frames, 1e3 * t, absl::GetFlag(FLAGS_peak_steps), gflops, 100 * gflops / peak, peak);
   }
-  for (const auto& [name, t] : {std::pair<const char*, double>{"masking every layer (unpadded fast path off)", *masked},
-                                {"1 LibTorch thread instead of the configured ones", *one_thread}}) {
+  for (size_t v = 0; v < variants.size(); ++v) {
+    const double t = variant_s[v];
     const double gflops = per_sample_step / t / 1e9;
-    absl::StrAppendFormat(&out, "- MotionModel::Step, batch 1, %s: %.2f ms per step, %.0f%% of the peak\n", name, 1e3 * t,
-                          100 * gflops / peak);
+    absl::StrAppendFormat(&out, "- MotionModel::Step, batch 1, %s: %.2f ms per step (%.2fx the default's), %.0f%% of the peak\n",
+                          variants[v].name, 1e3 * t, t / variant_s[0], 100 * gflops / peak);
   }
   return out;
 }
