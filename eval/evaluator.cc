@@ -591,15 +591,12 @@ std::string Evaluation::SpreadSection() const {
     std::vector<int> cond;
   };
   // Only conditions with two or more real clips have a real spread to compare with.
-  auto view = [&](const MotionSet& set, const std::vector<int>& idx, int per_condition_cap) {
+  auto view = [&](const MotionSet& set, const std::vector<int>& idx) {
     View v;
-    std::map<int, int> taken;
     for (int i : idx) {
       const int key = set.labels[i].Key();
       const auto rc = real_count.find(key);
       if (rc == real_count.end() || rc->second < 2) continue;
-      if (per_condition_cap > 0 && taken[key] >= rc->second) continue;
-      ++taken[key];
       const Features& f = set.features[i];
       const std::vector<Vec3> p = JointPositions(skeleton(), ToMotion(spec(), skeleton(), f, fps));
       const int J = skeleton().NumJoints(), n = f.num_frames, half = n / 2, from = (n - half) / 2;
@@ -612,7 +609,20 @@ std::string Evaluation::SpreadSection() const {
     }
     return v;
   };
-  const View real_view = view(real, AllIndices(real), 0);
+  // The first windows of each condition, as many as the real validation set has.
+  auto as_many_as_real = [&](const View& all) {
+    View v;
+    std::map<int, int> taken;
+    for (size_t i = 0; i < all.cond.size(); ++i) {
+      if (taken[all.cond[i]]++ >= real_count[all.cond[i]]) continue;
+      v.embedding.push_back(all.embedding[i]);
+      v.pose.push_back(all.pose[i]);
+      v.pose_short.push_back(all.pose_short[i]);
+      v.cond.push_back(all.cond[i]);
+    }
+    return v;
+  };
+  const View real_view = view(real, AllIndices(real));
   auto spread = [&](const View& v, FeatureRows View::*rows, bool standardize) {
     const FeatureRows r = standardize ? Standardized(v.*rows, real_view.*rows) : v.*rows;
     return Multimodality(r, v.cond, kAllPairs, o_.seed);
@@ -626,13 +636,15 @@ std::string Evaluation::SpreadSection() const {
   std::vector<int> train_val;
   for (int i = 0; i < real_.train.size(); ++i)
     if (real_.val_conditions.count(real_.train.labels[i])) train_val.push_back(i);
-  rows.push_back({"real training clips, same conditions", view(real_.train, train_val, 0)});
+  rows.push_back({"real training clips, same conditions", view(real_.train, train_val)});
   for (const GeneratedSet& g : gens_) {
     std::vector<int> in_val;
     for (int i = 0; i < g.set.size(); ++i)
       if (real_.val_conditions.count(g.set.labels[i])) in_val.push_back(i);
-    rows.push_back({absl::StrCat("generated ", g.label), view(g.set, in_val, 0)});
-    rows.push_back({absl::StrCat("generated ", g.label, ", as many per condition as real"), view(g.set, in_val, 1)});
+    View all = view(g.set, in_val);
+    View matched = as_many_as_real(all);
+    rows.push_back({absl::StrCat("generated ", g.label), std::move(all)});
+    rows.push_back({absl::StrCat("generated ", g.label, ", as many per condition as real"), std::move(matched)});
   }
   const double e0 = spread(real_view, &View::embedding, false);
   const double p0 = spread(real_view, &View::pose, true);

@@ -213,7 +213,12 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
   for (int c = 0; c < 4; ++c)
     pins[c] = PinsFor(c, spec.contact_joints[c], n, positions, contacts, frames, options);
 
-  const Motion before = options.correction_sigma > 0 ? *motion : Motion();
+  // The legs' joints as given (hip, knee, foot per side, frame-major), for the smoothing.
+  std::vector<Quat> before;
+  if (options.correction_sigma > 0)
+    for (int f = 0; f < frames; ++f)
+      for (const Leg& leg : legs)
+        for (int j : {leg.hip, leg.knee, leg.heel}) before.push_back(motion->R(f, j));
   std::array<bool, 2> touched{false, false};  // legs the IK changed on some frame
   GlobalPose pose;
   for (int f = std::max(0, options.fixed_frames); f < frames; ++f) {
@@ -261,19 +266,22 @@ absl::Status LockFeet(const FeatureSpec& spec, const Skeleton& skeleton, absl::S
     for (int side = 0; side < 2; ++side) {
       if (!touched[side]) continue;  // an untouched leg stays bit for bit as it was
       const Leg& leg = legs[side];
-      for (int j : {leg.hip, leg.knee, leg.heel}) {
+      const std::array<int, 3> chain = {leg.hip, leg.knee, leg.heel};
+      for (int k = 0; k < 3; ++k) {
+        const int j = chain[k];
+        auto given = [&](int f) -> const Quat& { return before[static_cast<size_t>(f) * 6 + side * 3 + k]; };
         Quat prev;
         for (int i = 0; i < m; ++i) {
-          Quat c = (motion->R(first + i, j) * before.R(first + i, j).Conjugate()).Normalized();
+          Quat c = (motion->R(first + i, j) * given(first + i).Conjugate()).Normalized();
           // One hemisphere throughout, so that averaging neighbours cannot cancel.
           if (c.w * prev.w + c.x * prev.x + c.y * prev.y + c.z * prev.z < 0) c = {-c.w, -c.x, -c.y, -c.z};
           prev = c;
           in[0][i] = c.w, in[1][i] = c.x, in[2][i] = c.y, in[3][i] = c.z;
         }
-        for (int k = 0; k < 4; ++k) GaussianSmooth(in[k].data(), m, options.correction_sigma, out[k].data());
+        for (int q = 0; q < 4; ++q) GaussianSmooth(in[q].data(), m, options.correction_sigma, out[q].data());
         for (int i = 0; i < m; ++i) {
           const Quat c = Quat{out[0][i], out[1][i], out[2][i], out[3][i]}.Normalized();
-          motion->R(first + i, j) = (c * before.R(first + i, j)).Normalized();
+          motion->R(first + i, j) = (c * given(first + i)).Normalized();
         }
       }
     }

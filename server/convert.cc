@@ -394,9 +394,10 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   switch (r.path()) {
     case v1::TRANSFER_PATH_FREE: break;
     case v1::TRANSFER_PATH_FOLLOW_TIMED: s.keep_timing = true; [[fallthrough]];
-    case v1::TRANSFER_PATH_FOLLOW_TO_END: s.own_pace = r.path() == v1::TRANSFER_PATH_FOLLOW_TO_END; [[fallthrough]];
     case v1::TRANSFER_PATH_UNSPECIFIED:
     case v1::TRANSFER_PATH_FOLLOW:
+    case v1::TRANSFER_PATH_FOLLOW_TO_END:
+      s.own_pace = r.path() == v1::TRANSFER_PATH_FOLLOW_TO_END;
       s.keep_path = true;
       s.guide_style_only = true;  // measured best with the path held (models/EVAL.md)
       break;
