@@ -1,6 +1,7 @@
 #include "diffusion/motion_model.h"
 
 #include <cmath>
+#include <limits>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -527,6 +528,14 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   t.strength = 1.5f;
   EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "strength");
   t.strength = 0.5f;
+  // A pace bound is 0 (none) or a factor from 1 to 4; anything else names the field.
+  for (float bad : {0.5f, 4.5f, -1.0f, std::nanf(""), std::numeric_limits<float>::infinity()}) {
+    TransferSpec p = t;
+    p.input = Travel(sk, {0, 0, 2}, 0, 48);
+    p.keep_path = true;
+    p.pace_bound = bad;
+    EXPECT_STATUS(model_->NewTransferJob(p), absl::StatusCode::kInvalidArgument, "pace_bound");
+  }
   t.input = Travel(sk, {0, 0, 2}, 0, 8);
   EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "input");
   t.input.Resize(40, 5);

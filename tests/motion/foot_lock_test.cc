@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -160,9 +161,11 @@ TEST_F(FootLockTest, SmoothedCorrectionsEaseThePinsInAndOut) {
   ASSERT_OK(LockFeet(spec_, sk_, contacts, smooth, &c));
   for (int f = 0; f < 12; ++f)
     for (int j = 0; j < sk_.NumJoints(); ++j) ASSERT_EQ(c.R(f, j).x, raw.R(f, j).x) << f;
-  FootLockOptions bad;
-  bad.correction_sigma = -1;
-  EXPECT_STATUS(LockFeet(spec_, sk_, contacts, bad, &c), absl::StatusCode::kInvalidArgument, "correction_sigma");
+  for (double sigma : {-1.0, 10.5, 1e308, std::nan(""), std::numeric_limits<double>::infinity()}) {
+    FootLockOptions bad;
+    bad.correction_sigma = sigma;
+    EXPECT_STATUS(LockFeet(spec_, sk_, contacts, bad, &c), absl::StatusCode::kInvalidArgument, "correction_sigma");
+  }
 }
 
 TEST_F(FootLockTest, RejectsBadInput) {

@@ -174,22 +174,33 @@ TEST_F(ReliabilityTest, OverflowingBvhValuesAreRefusedAndTheReplicaKeepsServing)
   ExpectServing();
 }
 
-// Values in range, however odd (a character 900 km away), give finite poses both ways.
+// Values in range, however odd (a character 900 km away, or jumping 900 km in one frame),
+// give finite poses both ways and in every path mode; a path to the end that long still
+// ends within the length limits.
 TEST_F(ReliabilityTest, FarButInRangeInputGivesFinitePoses) {
   Start(Options());
-  const std::string bvh = SetFrameValue(WalkBvh(48), 0, 48, 0, "9e7");
-  for (bool raw_feet : {false, true}) {
-    v1::TransferRequest t;
-    t.set_bvh(bvh);
-    t.set_style("elderly");
-    t.set_seed(4);
-    t.set_sampler(v1::SAMPLER_DDIM);
-    t.mutable_format()->set_raw_feet(raw_feet);
-    t.mutable_format()->set_include_joint_positions(true);
-    const Outcome o = Transfer(t);
-    ASSERT_TRUE(o.status.ok()) << o.status.error_message();
-    ASSERT_NE(o.final(), nullptr);
-    EXPECT_TRUE(AllFinite(*o.final()));
+  const std::string far = SetFrameValue(WalkBvh(48), 0, 48, 0, "9e7");
+  const std::string jump = SetFrameValue(WalkBvh(48), 24, 48, 0, "9e7");
+  for (const std::string& bvh : {far, jump}) {
+    for (v1::TransferPath path : {v1::TRANSFER_PATH_FOLLOW, v1::TRANSFER_PATH_FOLLOW_TIMED,
+                                  v1::TRANSFER_PATH_FOLLOW_TO_END, v1::TRANSFER_PATH_FREE}) {
+      for (bool raw_feet : {false, true}) {
+        v1::TransferRequest t;
+        t.set_bvh(bvh);
+        t.set_style("elderly");
+        t.set_seed(4);
+        t.set_sampler(v1::SAMPLER_DDIM);
+        t.set_path(path);
+        t.mutable_format()->set_raw_feet(raw_feet);
+        t.mutable_format()->set_include_joint_positions(true);
+        const Outcome o = Transfer(t);
+        ASSERT_TRUE(o.status.ok()) << path << ": " << o.status.error_message();
+        ASSERT_NE(o.final(), nullptr);
+        EXPECT_TRUE(AllFinite(*o.final())) << path;
+        EXPECT_GE(o.final()->poses_size(), 24) << path;  // half to twice the input's 48
+        EXPECT_LE(o.final()->poses_size(), 96) << path;
+      }
+    }
   }
   ExpectServing();
 }
