@@ -201,6 +201,7 @@ struct TransferCell {
   // clips, measured like the generated sets; -1 / empty for the input row.
   double frechet = -1;
   SetMetrics metrics;
+  double matched_plain_fd = -1;  // MatchedPlainFrechet, the same for every strength
 };
 
 // The pipeline's steps, in the order Run takes them; each reads what the earlier ones left.
@@ -246,6 +247,9 @@ class Evaluation {
   // Fréchet distance, jitter, sliding and knees of each strength's transfers.
   absl::Status MeasureTransferRealism(MotionSet* windows, const std::vector<TransferMeta>& meta,
                                       std::vector<TransferCell>* cells) const;
+  // FD of plain samples (no input, no path) of the transfers' own (content, target style)
+  // conditions, one per transfer of a strength: the baseline issue 16 names.
+  absl::StatusOr<double> MatchedPlainFrechet(const std::vector<TransferMeta>& meta) const;
 
   const EvalOptions& o_;
   const Clock::time_point t0_;
@@ -792,7 +796,11 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
   absl::StrAppend(&md, "Realism: the transfers' centre ", o_.frames,
                   "-frame windows against the real validation clips, as the samples above are measured",
                   plain_fd > 0 ? absl::StrCat(" (the first sampler's plain samples: FD ", Num(plain_fd), ")") : "",
-                  "; the input row is the validation clips themselves.\n\n");
+                  "; the input row is the validation clips themselves. \"Same conditions\": against plain ",
+                  SamplerName(o_.transfer_sampler), " samples of exactly the transfers' (content, target style) "
+                  "conditions, one per transfer",
+                  cells.empty() || cells.front().matched_plain_fd < 0 ? "" :
+                  absl::StrCat(" (FD ", Num(cells.front().matched_plain_fd), ")"), ".\n\n");
   absl::StrAppend(&md, "Root-path deviation: the mean ground distance between the input's and the transfer's "
                        "hips, time-aligned (frame by frame), and along the path (at the same fraction of each "
                        "walk, so a transfer at another pace on the same path scores 0); length: the transfer's "
@@ -800,8 +808,8 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
   absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Along the path (cm) | Length | "
                        "Target style recognised | "
                        "Source style still recognised | Content recognised | Seed spread | FD | FD / plain | "
-                       "Jitter (cm/s^3) | Sliding contact frames | Knee range (deg) |\n"
-                       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+                       "FD / plain, same conditions | Jitter (cm/s^3) | Sliding contact frames | Knee range (deg) |\n"
+                       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
   for (size_t si = 0; si <= o_.strengths.size(); ++si) {
     const TransferCell& c = cells[si];
@@ -815,7 +823,9 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
                     !input_row && o_.transfer_seeds > 1 ? Num(spread[si]) : "-", " | ",
                     c.frechet >= 0 ? Num(c.frechet) : "-", " | ",
                     c.frechet >= 0 && plain_fd > 0 ? absl::StrFormat("%.2fx", c.frechet / plain_fd) : "-", " | ",
-                    absl::StrFormat("%.0f", c.metrics.jitter), " | ", Pct(c.metrics.skate_share), " | ",
+                    c.frechet >= 0 && c.matched_plain_fd > 0 ? absl::StrFormat("%.2fx", c.frechet / c.matched_plain_fd)
+                                                             : "-",
+                    " | ", absl::StrFormat("%.0f", c.metrics.jitter), " | ", Pct(c.metrics.skate_share), " | ",
                     absl::StrFormat("%.1f", c.metrics.knee_range), " |\n");
   }
   return md;
@@ -869,7 +879,39 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
     c.content += cls[i].content == src.content;
   }
   RETURN_IF_ERROR(MeasureTransferRealism(&windows, meta, &cells));
+  ASSIGN_OR_RETURN(const double matched, MatchedPlainFrechet(meta));
+  for (TransferCell& c : cells) c.matched_plain_fd = matched;
   return TransferTable(clips.size(), cells, SeedSpread(cls, meta));
+}
+
+absl::StatusOr<double> Evaluation::MatchedPlainFrechet(const std::vector<TransferMeta>& meta) const {
+  const MotionSet& val = real_.val;
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  MotionSet plain;
+  int index = 0;
+  for (const TransferMeta& m : meta) {
+    if (m.strength != 0) continue;
+    const Condition c{val.labels[m.clip].content, m.target};
+    // Seeds apart from the transfers' and the plain sets' (a high tag bit).
+    const SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
+                                    SampleSeed(o_.seed, c.content, c.style, 0x8000 + index++), o_.frames,
+                                    o_.transfer_sampler, 0, o_.guidance);
+    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
+    jobs.push_back(std::move(job));
+    plain.labels.push_back(c);
+  }
+  if (jobs.size() < 2) return -1.0;
+  plain.Resize(jobs.size());
+  ProgressLog progress(o_.log, "  plain, transfer conditions");
+  RETURN_IF_ERROR(RunJobs(
+      model_.get(), std::move(jobs), o_.batch, o_.decode,
+      [&](size_t i, const GeneratedMotion& g) -> absl::Status {
+        ASSIGN_OR_RETURN(plain.features[i], Encode(spec(), skeleton(), g.motion));
+        return absl::OkStatus();
+      },
+      std::ref(progress)));
+  RETURN_IF_ERROR(ClassifySet(*clf_, &plain));
+  return Frechet(plain, AllIndices(plain), real_.val, AllIndices(real_.val));
 }
 
 absl::Status Evaluation::MeasureTransferRealism(MotionSet* windows, const std::vector<TransferMeta>& meta,

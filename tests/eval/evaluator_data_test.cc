@@ -59,19 +59,26 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
   {
     // Two seeds of the same transfer differ: the seed-spread cell is positive. The realism
-    // cells follow: an FD, its ratio to the plain samples', and the jitter, all measured.
+    // cells follow: an FD, its ratios to the plain samples' and to plain samples of the
+    // transfers' own conditions, and the jitter, all measured.
     const size_t row = report->find("| 0.30 | ");
     ASSERT_NE(row, std::string::npos) << *report;
     const std::string line = report->substr(row, report->find('\n', row) - row);
     const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
-    ASSERT_EQ(cells.size(), 14u) << line;
+    ASSERT_EQ(cells.size(), 15u) << line;
     EXPECT_GT(std::atof(cells[3].c_str()), 0.0) << "deviation along the path: " << line;
     EXPECT_EQ(cells[4], "1.00x") << "length (the input's, without own pace): " << line;
     EXPECT_GT(std::atof(cells[8].c_str()), 0.0) << "seed spread: " << line;
     EXPECT_GT(std::atof(cells[9].c_str()), 0.0) << "FD: " << line;
     EXPECT_TRUE(absl::EndsWith(cells[10], "x")) << "FD / plain: " << line;
-    EXPECT_GT(std::atof(cells[11].c_str()), 0.0) << "jitter: " << line;
-    EXPECT_NE(report->find("| FD | FD / plain | Jitter (cm/s^3) |"), std::string::npos) << *report;
+    EXPECT_TRUE(absl::EndsWith(cells[11], "x")) << "FD / plain, same conditions: " << line;
+    EXPECT_GT(std::atof(cells[11].c_str()), 0.0) << "FD / plain, same conditions: " << line;
+    EXPECT_GT(std::atof(cells[12].c_str()), 0.0) << "jitter: " << line;
+    EXPECT_NE(report->find("| FD | FD / plain | FD / plain, same conditions | Jitter (cm/s^3) |"), std::string::npos)
+        << *report;
+    EXPECT_NE(report->find("exactly the transfers' (content, target style) conditions, one per transfer (FD "),
+              std::string::npos)
+        << *report;
   }
   EXPECT_TRUE(fs::exists(o.classifier_path));
 
@@ -120,7 +127,9 @@ TEST(EvaluatorDataTest, AllPairsLeavesOutStylesTheModelHasNoNameFor) {
   const bool more_styles = StyleNames().size() > 16;
   EXPECT_EQ(report->find("Not in the model's catalogue, so not generated: ") != std::string::npos, more_styles)
       << *report;
-  if (more_styles) EXPECT_NE(report->find("walk/old"), std::string::npos) << *report;
+  if (more_styles) {
+    EXPECT_NE(report->find("walk/old"), std::string::npos) << *report;
+  }
 }
 
 }  // namespace

@@ -158,13 +158,17 @@ std::vector<ForeignRig> Rigs() {
   r.names = RigNames::kNumbered;
   r.fingers = true;
   rigs.push_back(r);  // no names at all
+  r = ForeignRig{};
+  r.z_up = true;
+  r.units_per_cm = 0.01;
+  rigs.push_back(r);  // a Z-up scene in metres
   return rigs;
 }
 
 std::string Describe(const ForeignRig& r) {
   return absl::StrCat("names ", static_cast<int>(r.names), ", ", r.units_per_cm, " units/cm, ",
                       r.a_pose ? "A" : "T", "-pose, ", r.fps, " fps", r.fingers ? ", fingers" : "",
-                      r.extra_spine ? ", extra spine" : "", r.root_above_hips ? ", root above hips" : "");
+                      r.extra_spine ? ", extra spine" : "", r.root_above_hips ? ", root above hips" : "", r.z_up ? ", Z-up" : "");
 }
 
 // The clip through each rig and back: the model's joints where they were. Exact (to float

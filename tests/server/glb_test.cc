@@ -58,7 +58,9 @@ TEST(GlbFinal, ServerReturnsAGlbMatchingItsBvh) {
   grpc::ClientContext ctx2;
   auto plain = stub->Synthesize(&ctx2, r);
   while (plain->Read(&msg)) {
-    if (msg.has_final()) EXPECT_TRUE(msg.final().glb().empty());
+    if (msg.has_final()) {
+      EXPECT_TRUE(msg.final().glb().empty());
+    }
   }
   EXPECT_TRUE(plain->Finish().ok());
   (*server)->Shutdown();

@@ -28,6 +28,7 @@ struct ForeignRig {
   bool fingers = false;       // two 3-joint fingers per hand, curling over time; never mapped
   bool extra_spine = false;   // a joint halfway between Spine and Chest, never mapped
   bool root_above_hips = false;  // a root joint carrying the path; the hips only rotate
+  bool z_up = false;             // the whole world turned so the figure stands along +Z (3ds Max, Blender scenes)
   double fps = 30;
 };
 
@@ -211,6 +212,20 @@ inline BvhClip MakeForeignClip(const BvhClip& clip, const ForeignRig& rig, std::
     } else {
       fm.T(f, foreign_of[msk.Find("Hips")]) = hips;
     }
+  }
+  if (rig.z_up) {
+    // W turns +Y onto +Z. Offsets turn with the world and every local rotation R becomes
+    // W R W^-1, so each global pose is W times the Y-up one.
+    const Quat w = Quat::AxisAngle({1, 0, 0}, M_PI / 2);
+    for (Joint& j : sk.joints) {
+      j.offset = w.Rotate(j.offset);
+      j.end_site = w.Rotate(j.end_site);
+    }
+    for (int f = 0; f < fm.num_frames; ++f)
+      for (int j = 0; j < sk.NumJoints(); ++j) {
+        fm.R(f, j) = (w * fm.R(f, j) * w.Conjugate()).Normalized();
+        fm.T(f, j) = w.Rotate(fm.T(f, j));
+      }
   }
   // Depth-first order, as a BVH file lists its joints (the fingers were appended last).
   std::vector<int> order;
