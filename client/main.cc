@@ -131,9 +131,9 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
   --style NAME|ID         target style
   --path follow|timed|to-end|free
                           the result's ground path: the input's at the new style's pace, as
-                          long as the input (default); with the input's timing; the whole path
-                          to its end, as long as the new style takes; or free (the input partly
-                          noised, as before 2026-12-16; models/EVAL.md, Transfer realism)
+                          long as the input; with the input's timing; the whole path to its
+                          end, as long as the new style takes (default); or free (the input
+                          partly noised, as before 2026-12-16; models/EVAL.md, Transfer realism)
   --strength X            (0, 1], how far the input is noised; higher keeps less of its motion
                           (default: the server's, 1 when following the path, 0.7 when free)
   --guidance G            classifier-free guidance in [0, 10] (default: the server's, 2 when

@@ -397,7 +397,9 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
     case v1::TRANSFER_PATH_UNSPECIFIED:
     case v1::TRANSFER_PATH_FOLLOW:
     case v1::TRANSFER_PATH_FOLLOW_TO_END:
-      s.own_pace = r.path() == v1::TRANSFER_PATH_FOLLOW_TO_END;
+      // Unset is FOLLOW_TO_END: the whole path, at the new style's pace (models/EVAL.md,
+      // "Transfer realism as the issue measures it").
+      s.own_pace = r.path() == v1::TRANSFER_PATH_FOLLOW_TO_END || r.path() == v1::TRANSFER_PATH_UNSPECIFIED;
       s.keep_path = true;
       s.guide_style_only = true;  // measured best with the path held (models/EVAL.md)
       break;

@@ -483,7 +483,9 @@ TEST_F(CliTest, TransferRestylesASynthOutput) {
   ASSERT_EQ(r.exit_code, 0) << Describe(r);
   absl::StatusOr<BvhClip> out = ReadBvhFile(Path("out.bvh"));
   ASSERT_OK(out);
-  EXPECT_EQ(out->motion.num_frames, 36);
+  // By default the whole path at the new style's pace: half to twice the input's length.
+  EXPECT_GE(out->motion.num_frames, 18);
+  EXPECT_LE(out->motion.num_frames, 72);
   const PngSize png = ReadPngSize(Path("out.png"));
   EXPECT_TRUE(png.ok);
   const CliRun bad = Cli({"transfer", "--input", Path("in.bvh"), "--style", Style(), "--strength", "7", "-o",
@@ -546,8 +548,8 @@ TEST_F(CliTest, TransferOnAnotherSkeletonWritesThatSkeleton) {
   rig.fps = 60;
   const BvhClip theirs = testing::MakeForeignClip(ReadBvhFile(Path("in.bvh")).value(), rig);
   ASSERT_OK(WriteBvhFile(Path("their.bvh"), theirs));
-  const CliRun r = Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "--seed", "3", "-o",
-                        Path("out.bvh"), "--preview", Path("out.png")});
+  const CliRun r = Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "--seed", "3", "--path", "follow",
+                        "-o", Path("out.bvh"), "--preview", Path("out.png")});
   ASSERT_EQ(r.exit_code, 0) << Describe(r);
   EXPECT_TRUE(absl::StrContains(r.out, "on the input's skeleton (33 joints, 21 mapped")) << r.out;
   absl::StatusOr<BvhClip> out = ReadBvhFile(Path("out.bvh"));
@@ -577,6 +579,12 @@ TEST_F(CliTest, TransferOnAnotherSkeletonWritesThatSkeleton) {
   EXPECT_GE(model_frames, 20);
   EXPECT_LE(model_frames, 80);
   EXPECT_NEAR(to_end->motion.num_frames, 2 * model_frames, 1) << model_frames << " model frames";
+  // Without --path the server's default: the same walk to the path's end.
+  ASSERT_EQ(Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "--seed", "3", "-o",
+                 Path("default.bvh")}).exit_code, 0);
+  std::ifstream a(Path("default.bvh")), b(Path("to_end.bvh"));
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(a)), std::istreambuf_iterator<char>()),
+            std::string((std::istreambuf_iterator<char>(b)), std::istreambuf_iterator<char>()));
   // Other formats carry the model skeleton's poses, as the catalog describes them.
   const CliRun json = Cli({"transfer", "--input", Path("their.bvh"), "--style", style, "-o", Path("out.json")});
   ASSERT_EQ(json.exit_code, 0) << Describe(json);

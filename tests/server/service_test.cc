@@ -363,12 +363,14 @@ TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
   ASSERT_TRUE(out.status.ok()) << out.status.error_message();
   ASSERT_NE(out.header(), nullptr);
   EXPECT_EQ(out.header()->style(), "elderly");
-  EXPECT_EQ(out.header()->frames(), 64u);
+  // Unset path: the whole path at the elderly pace, half to twice the input's 64 frames.
+  EXPECT_GE(out.header()->frames(), 32u);
+  EXPECT_LE(out.header()->frames(), 128u);
   EXPECT_FLOAT_EQ(out.header()->strength(), 0.4f);
   EXPECT_FALSE(out.header()->content().empty());  // inferred and reported
   EXPECT_GT(out.header()->steps(), 0u);
   ASSERT_NE(out.final(), nullptr);
-  EXPECT_EQ(out.final()->poses_size(), 64);
+  EXPECT_EQ(out.final()->poses_size(), static_cast<int>(out.header()->frames()));
 
   struct Case {
     const char* name;
@@ -415,6 +417,8 @@ TEST_F(ServerTest, TransferRestylesAndRejectsBadBvh) {
       EXPECT_GE(again.final()->poses_size(), 32);
       EXPECT_LE(again.final()->poses_size(), 128);
       EXPECT_EQ(again.header()->frames(), static_cast<uint32_t>(again.final()->poses_size()));
+      // The unset path above was this mode.
+      EXPECT_EQ(again.final()->SerializeAsString(), out.final()->SerializeAsString());
     } else {
       EXPECT_EQ(again.final()->poses_size(), 64);
     }
