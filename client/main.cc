@@ -89,6 +89,8 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
                           distilled few-step sampler (default 2 steps); unset: the server's default
   --steps N               denoising steps (ddim and fast; 0 = the sampler's default)
   --guidance G            classifier-free guidance scale in [0, 10] (default 1)
+  --eta E                 ddim only, in [0, 1]: 0 deterministic, 1 stochastic DDIM
+                          (default: the server's, `walkgen catalog` shows it)
   --count N               N variations with seeds seed..seed+N-1, written to OUT_000.ext ...
   --raw-feet              no foot locking: the network's poses as sampled (for your own foot IK)
   -o, --output FILE       .bvh, .json (poses and joint positions), .csv (joint positions),
@@ -118,7 +120,7 @@ constexpr char kChainHelp[] = R"(usage: walkgen chain --content C --styles S1,S2
   --seconds S             length of each segment (default 2)
   --history-frames N      frames of the previous segment sent as history (default 30)
   --start X,Z,YAW         where the first segment starts
-  --seed N  --sampler ddpm|ddim|fast  --steps N  --guidance G  --raw-feet
+  --seed N  --sampler ddpm|ddim|fast  --steps N  --guidance G  --eta E  --raw-feet
   -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
 
@@ -136,6 +138,7 @@ constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --s
                           partly noised, as before 2026-12-16; models/EVAL.md, Transfer realism)
   --strength X            (0, 1], how far the input is noised; higher keeps less of its motion
                           (default: the server's, 1 when following the path, 0.7 when free)
+  --eta E                 ddim only, in [0, 1], as for synth
   --guidance G            classifier-free guidance in [0, 10] (default: the server's, 2 when
                           following the path, 3 when free)
   --content NAME|ID       content; default infers it from the input's root path
@@ -175,13 +178,13 @@ const CliSpec& Spec() {
       {"health", {}},
       {"help", {}},
       {"synth",
-       {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "count", "output", "format",
+       {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "eta", "count", "output", "format",
         "preview", "raw-feet", "start", "after", "after-frames", "path", "final-yaw"}},
       {"chain",
        {"content", "styles", "segments", "seconds", "history-frames", "start", "seed", "sampler", "steps", "guidance",
-        "output", "format", "preview", "raw-feet"}},
+        "eta", "output", "format", "preview", "raw-feet"}},
       {"transfer",
-       {"input", "style", "strength", "content", "seed", "sampler", "guidance", "output", "format", "preview",
+       {"input", "style", "strength", "content", "seed", "sampler", "guidance", "eta", "output", "format", "preview",
         "raw-feet", "start", "path"}},
       {"preview", {"output", "figures"}},
       {"view", {"output", "title"}},
@@ -378,6 +381,7 @@ int RunCatalog(Context& ctx) {
                     : absl::StrFormat("fast      %s: 1..%u steps, default %u\n", cat->fast_sampler(),
                                       l.max_fast_steps(), l.default_fast_steps()))
             << "guidance  0.." << l.max_guidance() << "\n"
+            << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
             << "batch     " << l.max_batch() << " requests per denoising pass\n"
             << "bvh input " << l.max_bvh_bytes() << " bytes at most\n";
   const size_t rows = std::max(cat->contents_size(), cat->styles_size());
@@ -643,6 +647,7 @@ int RunSynth(Context& ctx) {
   base.set_steps(opt.Number<uint32_t>("steps", 0, 1000000, 0));
   // Range checks on guidance (and strength below) are the server's, so its limits apply.
   if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  if (a.Has("eta")) base.set_eta(opt.Number<float>("eta", -1e6f, 1e6f, 0.0f));
   base.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   // With --count and no --seed the base is random but printed, so any variation can be
   // regenerated alone.
@@ -699,6 +704,7 @@ int RunTransfer(Context& ctx) {
   if (a.Has("seed")) r.set_seed(opt.Number<uint64_t>("seed", 0, UINT64_MAX, 0));
   r.set_sampler(ParseSampler(opt));
   if (a.Has("guidance")) r.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  if (a.Has("eta")) r.set_eta(opt.Number<float>("eta", -1e6f, 1e6f, 0.0f));
   r.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   const WalkGenClient::Options copts = ClientOptions(opt);
   std::vector<Job> jobs;
@@ -754,6 +760,7 @@ int RunChain(Context& ctx) {
   base.set_sampler(ParseSampler(opt));
   base.set_steps(opt.Number<uint32_t>("steps", 0, 1000000, 0));
   if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
+  if (a.Has("eta")) base.set_eta(opt.Number<float>("eta", -1e6f, 1e6f, 0.0f));
   base.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   SetStart(opt, &base);
   std::vector<v1::SynthesizeRequest> requests(segments, base);

@@ -139,6 +139,7 @@ class SampleJob : public DenoiseJob {
   int guidance_min_t = 0;
   bool guide_style_only = false;
   SamplerKind sampler = SamplerKind::kDdpm;
+  float eta = 0.0f;  // DDIM's stochasticity
   std::vector<int> timesteps;
   int done_steps = 0;
   at::Generator gen;
@@ -402,6 +403,17 @@ absl::StatusOr<RootStart> PlacedStart(const Placement& p, double height) {
 }
 }  // namespace
 
+absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta) {
+  if (sampler != SamplerKind::kDdim) {
+    if (eta) return absl::InvalidArgumentError("eta: only the DDIM sampler takes eta");
+    return 0.0f;
+  }
+  if (!eta) return info.sampling.default_ddim_eta;
+  if (!std::isfinite(*eta) || *eta < 0 || *eta > 1)
+    return absl::InvalidArgumentError(absl::StrCat("eta: must be in [0, 1], got ", *eta));
+  return *eta;
+}
+
 absl::Status ValidateCommon(const ModelInfo& info, int style, float guidance, SamplerKind sampler) {
   if (style < 0 || style >= static_cast<int>(info.styles.size()))
     return absl::InvalidArgumentError(absl::StrCat("style: id ", style, " out of range [0, ", info.styles.size(), ")"));
@@ -445,6 +457,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   job->style = s.style;
   job->guidance = s.guidance;
   job->sampler = s.sampler;
+  ASSIGN_OR_RETURN(job->eta, ResolveEta(info, s.sampler, s.eta));
   job->timesteps = Timesteps(s.sampler, T - 1, steps);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   RETURN_IF_ERROR(SetUpSteering(s, job.get()));
@@ -722,6 +735,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   job->guidance_min_t = static_cast<int>(std::lround(s.guidance_from * T));
   job->guide_style_only = s.guide_style_only;
   job->sampler = s.sampler;
+  ASSIGN_OR_RETURN(job->eta, ResolveEta(info, s.sampler, s.eta));
   // DDIM keeps its step density over the shorter path; the student's few steps are already
   // the least it needs from any start.
   const int steps = s.sampler == SamplerKind::kFast
@@ -901,9 +915,12 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
       b = std::sqrt(1 - beta) * (1 - ab_prev) / (1 - ab);
       if (!last) sigma = std::sqrt(beta * (1 - ab_prev) / (1 - ab));
     } else {
-      // DDIM, eta = 0, with eps re-derived from the clipped x0 so both stay consistent:
-      // x' = sqrt(ab') x0 + sqrt(1 - ab') (x - sqrt(ab) x0) / sqrt(1 - ab).
-      b = std::sqrt(1 - ab_prev) / sqrt_1mab[t];
+      // DDIM with eps re-derived from the clipped x0 so both stay consistent:
+      // x' = sqrt(ab') x0 + sqrt(1 - ab' - sigma^2) (x - sqrt(ab) x0) / sqrt(1 - ab) + sigma z,
+      // sigma = eta sqrt((1 - ab') / (1 - ab)) sqrt(1 - ab / ab') (Song et al. 2021, eq. 16).
+      if (job->eta > 0 && !last)
+        sigma = job->eta * std::sqrt((1 - ab_prev) / (1 - ab)) * std::sqrt(1 - ab / ab_prev);
+      b = std::sqrt(std::max(0.0, 1 - ab_prev - sigma * sigma)) / sqrt_1mab[t];
       a = std::sqrt(ab_prev) - b * sqrt_ab[t];
     }
     k_acc[0][i][0][0] = static_cast<float>(a);

@@ -61,6 +61,11 @@ struct SamplingLimits {
   // at 1-4 passes. Quality first, then cost. DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
+  // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
+  // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
+  // clips' condition mix 216-226 against 309-324 and the within-condition spread back in the
+  // real range, over three seed draws.
+  float default_ddim_eta = 1.0f;
   float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
   int default_fast_steps = 2;   // the few-step student's steps when a request leaves them at 0
   int max_fast_steps = 8;
@@ -133,6 +138,10 @@ struct SampleSpec {
   SamplerKind sampler = SamplerKind::kDdpm;
   int steps = 0;        // 0: T for DDPM, 20 for DDIM. DDPM accepts only T.
   float guidance = 1.0f;  // classifier-free guidance scale; 1 = conditional only, 0 = unconditional
+  // DDIM only, in [0, 1]: eta of Song et al. 2021 (0 deterministic given x_T; 1 adds the
+  // DDPM posterior's variance at every step). Unset: ModelInfo::sampling.default_ddim_eta.
+  // Either way every draw comes from the request's seed.
+  std::optional<float> eta;
   SteeringSpec steering;
 };
 
@@ -173,6 +182,7 @@ struct TransferSpec {
   // strides out, a faster one holds back); 0: 0.5 to 2 with own_pace, no arrival without.
   // Measured in models/EVAL.md ("Transfer realism"): every bound costs realism.
   float pace_bound = 0.0f;
+  std::optional<float> eta;  // as SampleSpec::eta
 };
 
 // A decoded motion: poses on the model skeleton plus predicted foot contacts (frames x 4:
@@ -183,6 +193,10 @@ struct GeneratedMotion {
   int content = 0, style = 0;
   int step = 0, total_steps = 0;
 };
+
+// The eta a job runs with: `eta` for DDIM (InvalidArgument naming "eta" outside [0, 1]), the
+// model's default when unset; 0 for the other samplers, which refuse a set one.
+absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta);
 
 // Equal network shapes and label counts: weights of one fit the other.
 bool SameArchitecture(const ModelConfig& a, const ModelConfig& b);

@@ -27,6 +27,8 @@ ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for --sampler fast: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(std::string, steps, "0", "denoising steps per sampler, comma list matching --sampler (0: default)");
 ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale");
+ABSL_FLAG(double, eta, -1, "DDIM's eta in [0, 1] (0 deterministic; 1 the DDPM posterior's variance); < 0: the model's default");
+ABSL_FLAG(double, transfer_eta, -1, "style transfer with DDIM: eta as --eta");
 ABSL_FLAG(int, frames, 120, "frames per generated sample (and per real validation window)");
 ABSL_FLAG(uint64_t, seed, 1, "seed for samples, pair picks and the classifier");
 ABSL_FLAG(int, batch, 16, "samples per denoising pass");
@@ -108,6 +110,8 @@ int main(int argc, char** argv) {
   o.classifier.seed = absl::GetFlag(FLAGS_seed);
   o.samples_per_condition = absl::GetFlag(FLAGS_n);
   o.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+  o.eta = static_cast<float>(absl::GetFlag(FLAGS_eta));
+  o.transfer_eta = static_cast<float>(absl::GetFlag(FLAGS_transfer_eta));
   o.frames = absl::GetFlag(FLAGS_frames);
   o.decode.lock_feet = absl::GetFlag(FLAGS_lock_feet);
   o.decode.foot_lock.threshold = absl::GetFlag(FLAGS_lock_threshold);

@@ -63,6 +63,9 @@ struct SetMetrics {
   int mm_conditions = 0;
   double skate_speed = 0, skate_share = 0, contact_share = 0, jitter = 0, knee_range = 0;
   double frechet = -1;  // against real validation; -1 when not computed
+  // The same, each sample weighted so the conditions mix as in the real validation clips
+  // (which the floor's training clips share, by the split's construction).
+  double frechet_mixed = -1;
 };
 
 // Decodes features back to poses, starting at the origin facing +Z; the height comes from
@@ -426,9 +429,10 @@ absl::StatusOr<GeneratedSet> Evaluation::Generate(const SamplerSetting& setting)
     for (int k = 0; k < o_.samples_per_condition; ++k) {
       // The seed depends only on (--seed, condition, k): a sample is the same whatever
       // else is evaluated.
-      const SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
-                                      SampleSeed(o_.seed, c.content, c.style, k), o_.frames, setting.sampler,
-                                      setting.steps, o_.guidance);
+      SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
+                                SampleSeed(o_.seed, c.content, c.style, k), o_.frames, setting.sampler, setting.steps,
+                                o_.guidance);
+      if (setting.sampler == SamplerKind::kDdim && o_.eta >= 0) s.eta = o_.eta;
       ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
       jobs.push_back(std::move(job));
       gen.labels.push_back(c);
@@ -465,6 +469,15 @@ absl::Status Evaluation::MeasureGenerated(GeneratedSet* g) const {
   g->others = Measure(g->set, out_val, o_, o_.seed);
   if (in_val.size() >= 2 && real_.val.size() >= 2) {
     ASSIGN_OR_RETURN(g->comparable.frechet, Frechet(g->set, in_val, real_.val, AllIndices(real_.val)));
+    // Every condition gets --n samples, but the real clips are spread unevenly (1 to 5 per
+    // condition): repeating each sample as often as real has clips of its condition gives
+    // the generated set the real set's mix, as the floor's two real sets have.
+    std::map<Condition, int> real_count;
+    for (const Condition& c : real_.val.labels) ++real_count[c];
+    std::vector<int> mixed;
+    for (int i : in_val)
+      for (int k = 0; k < real_count[g->set.labels[i]]; ++k) mixed.push_back(i);
+    ASSIGN_OR_RETURN(g->comparable.frechet_mixed, Frechet(g->set, mixed, real_.val, AllIndices(real_.val)));
   }
   return absl::OkStatus();
 }
@@ -497,6 +510,10 @@ std::string Evaluation::ReportHeader() const {
                                        "S_d = %d, S_l = %d\n",
                                        o_.samples_per_condition, o_.frames, o_.guidance, locking, o_.seed,
                                        o_.diversity_pairs, o_.multimodality_pairs));
+  absl::StrAppend(&md, "- DDIM eta: ",
+                  o_.eta >= 0 ? absl::StrFormat("%g", o_.eta)
+                              : absl::StrFormat("%g (the model's default)", info().sampling.default_ddim_eta),
+                  "\n");
   for (const GeneratedSet& g : gens_)
     absl::StrAppend(&md, absl::StrFormat("- %s: %d samples in %.0f s (%.2f samples/s)\n", g.label, g.set.size(),
                                          g.seconds, g.set.size() / std::max(g.seconds, 1e-9)));
@@ -542,6 +559,12 @@ std::string Evaluation::ComparisonTable() const {
   row("Fréchet distance (real: train vs val floor)", Num(floor_fd),
       [&](const SetMetrics& m) {
         return m.frechet < 0 ? std::string("n/a") : absl::StrCat(Num(m.frechet), " ", Verdict(m.frechet <= 2 * floor_fd));
+      },
+      absl::StrFormat("<= 2x floor (%.3g)", 2 * floor_fd));
+  row("Fréchet distance, the real clips' condition mix", Num(floor_fd),
+      [&](const SetMetrics& m) {
+        return m.frechet_mixed < 0 ? std::string("n/a")
+                                   : absl::StrCat(Num(m.frechet_mixed), " ", Verdict(m.frechet_mixed <= 2 * floor_fd));
       },
       absl::StrFormat("<= 2x floor (%.3g)", 2 * floor_fd));
   row("Diversity", Num(real.diversity), [&](const SetMetrics& m) { return Num(m.diversity); }, "(reported)");
@@ -735,6 +758,7 @@ absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> Evaluation::TransferJob
           t.keep_timing = o_.transfer_keep_timing;
           t.pace_bound = o_.transfer_pace_bound;
           t.own_pace = o_.transfer_own_pace;
+          if (o_.transfer_sampler == SamplerKind::kDdim && o_.transfer_eta >= 0) t.eta = o_.transfer_eta;
           ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewTransferJob(t));
           jobs.push_back(std::move(job));
           meta->push_back({k, st, static_cast<int>(si)});
@@ -893,9 +917,10 @@ absl::StatusOr<double> Evaluation::MatchedPlainFrechet(const std::vector<Transfe
     if (m.strength != 0) continue;
     const Condition c{val.labels[m.clip].content, m.target};
     // Seeds apart from the transfers' and the plain sets' (a high tag bit).
-    const SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
-                                    SampleSeed(o_.seed, c.content, c.style, 0x8000 + index++), o_.frames,
-                                    o_.transfer_sampler, 0, o_.guidance);
+    SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
+                              SampleSeed(o_.seed, c.content, c.style, 0x8000 + index++), o_.frames, o_.transfer_sampler,
+                              0, o_.guidance);
+    if (o_.transfer_sampler == SamplerKind::kDdim && o_.eta >= 0) s.eta = o_.eta;
     ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
     jobs.push_back(std::move(job));
     plain.labels.push_back(c);

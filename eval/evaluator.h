@@ -38,6 +38,8 @@ struct EvalOptions {
   int samples_per_condition = 10;
   std::vector<SamplerSetting> samplers = {SamplerSetting{}};
   float guidance = 1.0f;
+  float eta = -1.0f;           // DDIM samplers' eta; < 0: the model's default
+  float transfer_eta = -1.0f;  // the same for transfers
   int frames = 120;
   uint64_t seed = 1;
   int batch = 16;  // jobs per denoising pass

@@ -294,6 +294,8 @@ absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest
   ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
   ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info));
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kSynthesizeDefaultGuidance));
+  if (r.has_eta()) s.eta = r.eta();
+  RETURN_IF_ERROR(ResolveEta(info, s.sampler, s.eta).status());
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
   out.seed_chosen = !r.has_seed();
@@ -420,6 +422,8 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
   RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info,
                                                s.keep_path ? kFollowDefaultGuidance : kTransferDefaultGuidance));
+  if (r.has_eta()) s.eta = r.eta();
+  RETURN_IF_ERROR(ResolveEta(info, s.sampler, s.eta).status());
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
 
@@ -478,6 +482,7 @@ v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_s
   h.set_sampler(ToProto(spec.sampler));
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
+  h.set_eta(ResolveEta(info, spec.sampler, spec.eta).value_or(0.0f));
   h.set_model_version(info.version);
   return h;
 }
@@ -501,6 +506,7 @@ v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, i
   h.set_sampler(ToProto(spec.sampler));
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
+  h.set_eta(ResolveEta(info, spec.sampler, spec.eta).value_or(0.0f));
   h.set_model_version(info.version);
   h.set_strength(spec.strength);
   if (source != nullptr) {
@@ -633,6 +639,7 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_bvh_bytes(limits.max_bvh_bytes);
   l->set_max_guidance(info.sampling.max_guidance);
   l->set_default_ddim_steps(info.DefaultDdimSteps());
+  l->set_default_ddim_eta(info.sampling.default_ddim_eta);
   l->set_default_sampler(ToProto(info.sampling.default_sampler));
   l->set_default_fast_steps(info.sampling.default_fast_steps);
   l->set_max_fast_steps(info.sampling.max_fast_steps);

@@ -208,6 +208,7 @@ TEST_F(CliTest, CatalogPrintsContentsStylesAndLimits) {
   EXPECT_TRUE(absl::StrContains(r.out, Style())) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "12 joints")) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "steps     10")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "ddim eta  0..1, default 1")) << r.out;
 }
 
 TEST_F(CliTest, HealthReportsServing) {
@@ -230,7 +231,7 @@ TEST_F(CliTest, SynthWritesABvhWithTheRequestedFrames) {
 
   // --seconds at the catalog's 30 fps.
   const CliRun s = Cli({"synth", "--content", Content(), "--style", Style(), "--seconds", "1.5", "--sampler", "ddim",
-                     "--steps", "4", "--guidance", "2", "-o", Path("s.bvh"), "--quiet"});
+                     "--steps", "4", "--guidance", "2", "--eta", "0.5", "-o", Path("s.bvh"), "--quiet"});
   ASSERT_EQ(s.exit_code, 0) << Describe(s);
   EXPECT_TRUE(s.out.empty()) << "--quiet printed: " << s.out;
   clip = ReadBvhFile(Path("s.bvh"));
@@ -356,6 +357,19 @@ TEST_F(CliTest, ServerRejectionsPassThroughWithExitTwo) {
   const CliRun frames = Cli(Synth(Path("x.bvh"), 100000, 1));
   EXPECT_EQ(frames.exit_code, 2) << Describe(frames);
   EXPECT_TRUE(absl::StrContains(frames.err, "frames")) << frames.err;
+
+  // eta's range and sampler are the server's to check, named in the message.
+  std::vector<std::string> eta = Synth(Path("x.bvh"), 40, 1);
+  for (const char* a : {"--sampler", "ddim", "--eta", "2"}) eta.push_back(a);
+  const CliRun high = Cli(eta);
+  EXPECT_EQ(high.exit_code, 2) << Describe(high);
+  EXPECT_TRUE(absl::StrContains(high.err, "eta: must be in [0, 1], got 2")) << high.err;
+  eta = Synth(Path("x.bvh"), 40, 1);
+  for (const char* a : {"--sampler", "ddpm", "--eta", "0.5"}) eta.push_back(a);
+  const CliRun ddpm = Cli(eta);
+  EXPECT_EQ(ddpm.exit_code, 2) << Describe(ddpm);
+  EXPECT_TRUE(absl::StrContains(ddpm.err, "eta: only the DDIM sampler")) << ddpm.err;
+  EXPECT_FALSE(std::filesystem::exists(Path("x.bvh")));
 }
 
 TEST_F(CliTest, BadCommandLinesExitTwo) {

@@ -133,6 +133,82 @@ TEST_F(MotionModelTest, StepCountsFollowTheSampler) {
   EXPECT_EQ((*ddim)->steps_done(), 0);
 }
 
+// DDIM with every timestep and eta = 1 is DDPM (Song et al. 2021): its sigma is the
+// posterior's and its coefficients reduce to Ho et al.'s. Same seed, same draws, same walk.
+TEST_F(MotionModelTest, DdimAtEveryStepWithEtaOneIsDdpm) {
+  SampleSpec ddpm = Spec(32, 5);
+  ddpm.sampler = SamplerKind::kDdpm;
+  ddpm.steps = 0;
+  SampleSpec ddim = Spec(32, 5);
+  ddim.steps = 100;
+  ddim.eta = 1.0f;
+  absl::StatusOr<GeneratedMotion> a = model_->Generate(ddpm);
+  absl::StatusOr<GeneratedMotion> b = model_->Generate(ddim);
+  ASSERT_OK(a);
+  ASSERT_OK(b);
+  EXPECT_LT(MaxTranslationDiff(*a, *b), 1e-3);
+  EXPECT_LT(MaxRotationDiff(*a, *b), 1e-6);
+  ddim.eta = 0.0f;
+  absl::StatusOr<GeneratedMotion> c = model_->Generate(ddim);
+  ASSERT_OK(c);
+  EXPECT_GT(MaxRootDiff(*a, *c), 1e-3);
+}
+
+TEST_F(MotionModelTest, EtaChangesTheWalkButNotItsDeterminism) {
+  const ModelInfo& info = model_->info();
+  SampleSpec s = Spec(40, 21);
+  absl::StatusOr<GeneratedMotion> unset = model_->Generate(s);
+  s.eta = info.sampling.default_ddim_eta;
+  absl::StatusOr<GeneratedMotion> explicit_default = model_->Generate(s);
+  s.eta = 0.0f;
+  absl::StatusOr<GeneratedMotion> deterministic = model_->Generate(s);
+  s.eta = 0.5f;
+  absl::StatusOr<GeneratedMotion> half = model_->Generate(s);
+  absl::StatusOr<GeneratedMotion> half_again = model_->Generate(s);
+  for (const auto* m : {&unset, &explicit_default, &deterministic, &half, &half_again}) ASSERT_OK(*m);
+  EXPECT_LT(MaxRootDiff(*unset, *explicit_default), 1e-9);
+  EXPECT_LT(MaxRootDiff(*half, *half_again), 1e-9);
+  EXPECT_GT(MaxRootDiff(*deterministic, *half), 1e-3);
+  EXPECT_GT(MaxRootDiff(*half, *unset), 1e-3);
+
+  // A stochastic job draws its noise from its own generator: batched with a deterministic
+  // DDIM job and a DDPM job, it is what it was alone.
+  SampleSpec ddpm = Spec(24, 22);
+  ddpm.sampler = SamplerKind::kDdpm;
+  ddpm.steps = 0;
+  SampleSpec eta0 = Spec(64, 23);
+  eta0.eta = 0.0f;
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  for (const SampleSpec& spec : {s, eta0, ddpm}) {
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(spec);
+    ASSERT_OK(j);
+    jobs.push_back(std::move(*j));
+  }
+  RunTogether({jobs[0].get(), jobs[1].get(), jobs[2].get()});
+  absl::StatusOr<GeneratedMotion> batched = model_->Decode(*jobs[0]);
+  ASSERT_OK(batched);
+  EXPECT_LT(MaxTranslationDiff(*half, *batched), 1e-4);
+  EXPECT_LT(MaxRotationDiff(*half, *batched), 1e-6);
+}
+
+TEST_F(MotionModelTest, EtaIsValidatedAndOnlyDdimTakesIt) {
+  const ModelInfo& info = model_->info();
+  EXPECT_EQ(*ResolveEta(info, SamplerKind::kDdim, std::nullopt), info.sampling.default_ddim_eta);
+  EXPECT_EQ(*ResolveEta(info, SamplerKind::kDdpm, std::nullopt), 0.0f);
+  EXPECT_EQ(*ResolveEta(info, SamplerKind::kDdim, 0.25f), 0.25f);
+  for (float bad : {-0.1f, 1.5f, std::nanf(""), std::numeric_limits<float>::infinity()}) {
+    SampleSpec s = Spec(16, 1);
+    s.eta = bad;
+    EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "eta");
+  }
+  SampleSpec s = Spec(16, 1);
+  s.sampler = SamplerKind::kDdpm;
+  s.steps = 0;
+  s.eta = 0.5f;
+  EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "eta");
+  EXPECT_STATUS(ResolveEta(info, SamplerKind::kFast, 0.0f), absl::StatusCode::kInvalidArgument, "eta");
+}
+
 // A student for the fixture's model: same architecture, skeleton and normalisation, other
 // weights (so its samples differ from the teacher's network's).
 std::unique_ptr<MotionModel> MakeStudent(uint64_t seed) {
@@ -528,6 +604,14 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   t.strength = 1.5f;
   EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "strength");
   t.strength = 0.5f;
+  t.eta = 0.5f;  // DDPM refuses it; DDIM takes it in [0, 1]
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "eta");
+  t.sampler = SamplerKind::kDdim;
+  EXPECT_OK(model_->NewTransferJob(t));
+  t.eta = 2.0f;
+  EXPECT_STATUS(model_->NewTransferJob(t), absl::StatusCode::kInvalidArgument, "eta");
+  t.eta.reset();
+  t.sampler = SamplerKind::kDdpm;
   // A pace bound is 0 (none) or a factor from 1 to 4; anything else names the field.
   for (float bad : {0.5f, 4.5f, -1.0f, std::nanf(""), std::numeric_limits<float>::infinity()}) {
     TransferSpec p = t;

@@ -213,6 +213,23 @@ TEST(ResolveTransfer, ParsesAValidBvh) {
   r = ResolveTransfer(req, TestInfo(), {});
   ASSERT_OK(r);
   EXPECT_FLOAT_EQ(r->spec.strength, TransferSpec{}.strength);
+
+  // eta: unset leaves the model's default; set, DDIM takes [0, 1] and the others refuse it.
+  req = ValidTransfer();
+  req.set_sampler(v1::SAMPLER_DDIM);
+  r = ResolveTransfer(req, TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_FALSE(r->spec.eta.has_value());
+  req.set_eta(0.25f);
+  r = ResolveTransfer(req, TestInfo(), {});
+  ASSERT_OK(r);
+  EXPECT_FLOAT_EQ(r->spec.eta.value_or(-1), 0.25f);
+  EXPECT_FLOAT_EQ(MakeTransferHeader(TestInfo(), r->spec, 0, 20, 40, nullptr).eta(), 0.25f);
+  req.set_eta(-0.5f);
+  EXPECT_STATUS(ResolveTransfer(req, TestInfo(), {}), kInvalid, "eta: must be in [0, 1], got -0.5");
+  req.set_eta(0.5f);
+  req.set_sampler(v1::SAMPLER_DDPM);
+  EXPECT_STATUS(ResolveTransfer(req, TestInfo(), {}), kInvalid, "eta: only the DDIM sampler takes eta");
 }
 
 TEST(ResolveTransfer, BvhErrors) {
@@ -602,6 +619,7 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   EXPECT_EQ(c.limits().max_batch(), 8u);
   EXPECT_EQ(c.limits().max_bvh_bytes(), 4u << 20);
   EXPECT_FLOAT_EQ(c.limits().max_guidance(), 10);
+  EXPECT_FLOAT_EQ(c.limits().default_ddim_eta(), TestInfo().sampling.default_ddim_eta);
   EXPECT_EQ(c.model_version(), "test-model");
 }
 

@@ -206,6 +206,7 @@ TEST_F(ServerTest, StreamsHeaderRisingPreviewsAndFinal) {
   EXPECT_EQ(h.sampler(), v1::SAMPLER_DDIM);
   EXPECT_EQ(h.steps(), 10u);
   EXPECT_FLOAT_EQ(h.guidance(), 2.0f);
+  EXPECT_FLOAT_EQ(h.eta(), server_->model().info().sampling.default_ddim_eta);  // unset: the default
   EXPECT_FLOAT_EQ(h.fps(), 30.0f);
   EXPECT_EQ(h.model_version(), server_->model().info().version);
 
@@ -292,6 +293,26 @@ TEST_F(ServerTest, SameSeedSamePosesAloneOrAmongEightOthers) {
   EXPECT_EQ(alone.header()->seed(), 1234u);
 }
 
+TEST_F(ServerTest, EtaIsServedReportedAndReproducible) {
+  StartServer(TestOptions(Model()));
+  v1::SynthesizeRequest r = Ddim(Request("walk", "normal", 3, 60), 10);
+  r.set_eta(0.0f);
+  const StreamResult deterministic = Synthesize(r);
+  r.set_eta(1.0f);
+  const StreamResult stochastic = Synthesize(r);
+  const StreamResult again = Synthesize(r);
+  v1::SynthesizeRequest ddpm = Request("walk", "normal", 3, 60);
+  ddpm.set_sampler(v1::SAMPLER_DDPM);
+  const StreamResult d = Synthesize(ddpm);
+  for (const StreamResult* s : {&deterministic, &stochastic, &again, &d})
+    ASSERT_TRUE(s->status.ok()) << s->status.error_message();
+  EXPECT_FLOAT_EQ(deterministic.header()->eta(), 0.0f);
+  EXPECT_FLOAT_EQ(stochastic.header()->eta(), 1.0f);
+  EXPECT_FLOAT_EQ(d.header()->eta(), 0.0f);  // DDPM has none
+  EXPECT_GT(MaxPoseDifference(*deterministic.final(), *stochastic.final()), 1e-2);
+  EXPECT_LE(MaxPoseDifference(*stochastic.final(), *again.final()), 1e-5) << "the seed fixes every draw";
+}
+
 TEST_F(ServerTest, DifferentSeedsDifferAndAnUnsetSeedIsReported) {
   StartServer(TestOptions(Model()));
   const StreamResult a = Synthesize(Ddim(Request("walk", "normal", 1, 60), 10));
@@ -331,6 +352,11 @@ TEST_F(ServerTest, ValidationErrorsAreInvalidArgumentNamingTheField) {
       {"NaN guidance", [](auto* r) { r->set_guidance(NAN); }, "guidance: must be finite in [0, 10]"},
       {"infinite guidance", [](auto* r) { r->set_guidance(INFINITY); }, "guidance: must be finite"},
       {"guidance high", [](auto* r) { r->set_guidance(11); }, "guidance: must be finite in [0, 10], got 11"},
+      {"eta high", [](auto* r) { r->set_sampler(v1::SAMPLER_DDIM), r->set_eta(1.5f); },
+       "eta: must be in [0, 1], got 1.5"},
+      {"NaN eta", [](auto* r) { r->set_sampler(v1::SAMPLER_DDIM), r->set_eta(NAN); }, "eta: must be in [0, 1]"},
+      {"eta with DDPM", [](auto* r) { r->set_sampler(v1::SAMPLER_DDPM), r->set_eta(0.5f); },
+       "eta: only the DDIM sampler takes eta"},
   };
   for (const Case& c : cases) {
     v1::SynthesizeRequest r = Request("walk", "normal", 1, 60);
