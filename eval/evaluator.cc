@@ -205,6 +205,9 @@ struct TransferCell {
   double frechet = -1;
   SetMetrics metrics;
   double matched_plain_fd = -1;  // MatchedPlainFrechet, the same for every strength
+  // The same with each plain sample as long as its transfer, measured on its centre window
+  // like the transfer: realism lost to length, not to restyling.
+  double matched_length_fd = -1;
 };
 
 // The pipeline's steps, in the order Run takes them; each reads what the earlier ones left.
@@ -252,7 +255,11 @@ class Evaluation {
                                       std::vector<TransferCell>* cells) const;
   // FD of plain samples (no input, no path) of the transfers' own (content, target style)
   // conditions, one per transfer of a strength: the baseline issue 16 names.
-  absl::StatusOr<double> MatchedPlainFrechet(const std::vector<TransferMeta>& meta) const;
+  struct MatchedPlain {
+    double fd = -1, same_length_fd = -1;
+  };
+  absl::StatusOr<MatchedPlain> MatchedPlainFrechet(const std::vector<TransferMeta>& meta,
+                                                   const std::vector<int>& lengths) const;
 
   const EvalOptions& o_;
   const Clock::time_point t0_;
@@ -824,7 +831,11 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
                   SamplerName(o_.transfer_sampler), " samples of exactly the transfers' (content, target style) "
                   "conditions, one per transfer",
                   cells.empty() || cells.front().matched_plain_fd < 0 ? "" :
-                  absl::StrCat(" (FD ", Num(cells.front().matched_plain_fd), ")"), ".\n\n");
+                  absl::StrCat(" (FD ", Num(cells.front().matched_plain_fd), ")"),
+                  "; \"and length\": the same with each plain sample as long as its transfer, measured on its "
+                  "centre window",
+                  cells.empty() || cells.front().matched_length_fd < 0 ? "" :
+                  absl::StrCat(" (FD ", Num(cells.front().matched_length_fd), ")"), ".\n\n");
   absl::StrAppend(&md, "Root-path deviation: the mean ground distance between the input's and the transfer's "
                        "hips, time-aligned (frame by frame), and along the path (at the same fraction of each "
                        "walk, so a transfer at another pace on the same path scores 0); length: the transfer's "
@@ -832,8 +843,9 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
   absl::StrAppend(&md, "| Strength | Transfers | Root-path deviation (cm) | Along the path (cm) | Length | "
                        "Target style recognised | "
                        "Source style still recognised | Content recognised | Seed spread | FD | FD / plain | "
-                       "FD / plain, same conditions | Jitter (cm/s^3) | Sliding contact frames | Knee range (deg) |\n"
-                       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+                       "FD / plain, same conditions | FD / plain, same conditions and length | Jitter (cm/s^3) | "
+                       "Sliding contact frames | Knee range (deg) |\n"
+                       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   auto pct = [](int a, int n) { return n ? Pct(100.0 * a / n) : std::string("-"); };
   for (size_t si = 0; si <= o_.strengths.size(); ++si) {
     const TransferCell& c = cells[si];
@@ -849,6 +861,10 @@ std::string Evaluation::TransferTable(size_t clips, const std::vector<TransferCe
                     c.frechet >= 0 && plain_fd > 0 ? absl::StrFormat("%.2fx", c.frechet / plain_fd) : "-", " | ",
                     c.frechet >= 0 && c.matched_plain_fd > 0 ? absl::StrFormat("%.2fx", c.frechet / c.matched_plain_fd)
                                                              : "-",
+                    " | ",
+                    c.frechet >= 0 && c.matched_length_fd > 0
+                        ? absl::StrFormat("%.2fx", c.frechet / c.matched_length_fd)
+                        : "-",
                     " | ", absl::StrFormat("%.0f", c.metrics.jitter), " | ", Pct(c.metrics.skate_share), " | ",
                     absl::StrFormat("%.1f", c.metrics.knee_range), " |\n");
   }
@@ -903,40 +919,58 @@ absl::StatusOr<std::string> Evaluation::TransferSection() {
     c.content += cls[i].content == src.content;
   }
   RETURN_IF_ERROR(MeasureTransferRealism(&windows, meta, &cells));
-  ASSIGN_OR_RETURN(const double matched, MatchedPlainFrechet(meta));
-  for (TransferCell& c : cells) c.matched_plain_fd = matched;
+  std::vector<int> lengths;
+  for (const Features& f : out_features) lengths.push_back(f.num_frames);
+  ASSIGN_OR_RETURN(const MatchedPlain matched, MatchedPlainFrechet(meta, lengths));
+  for (TransferCell& c : cells) {
+    c.matched_plain_fd = matched.fd;
+    c.matched_length_fd = matched.same_length_fd;
+  }
   return TransferTable(clips.size(), cells, SeedSpread(cls, meta));
 }
 
-absl::StatusOr<double> Evaluation::MatchedPlainFrechet(const std::vector<TransferMeta>& meta) const {
+absl::StatusOr<Evaluation::MatchedPlain> Evaluation::MatchedPlainFrechet(const std::vector<TransferMeta>& meta,
+                                                                         const std::vector<int>& lengths) const {
   const MotionSet& val = real_.val;
   std::vector<std::unique_ptr<DenoiseJob>> jobs;
-  MotionSet plain;
+  // Two plain samples per transfer, interleaved: `--frames` long, and as long as the transfer.
+  MotionSet plain[2];
   int index = 0;
-  for (const TransferMeta& m : meta) {
+  for (size_t i = 0; i < meta.size(); ++i) {
+    const TransferMeta& m = meta[i];
     if (m.strength != 0) continue;
     const Condition c{val.labels[m.clip].content, m.target};
-    // Seeds apart from the transfers' and the plain sets' (a high tag bit).
-    SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
-                              SampleSeed(o_.seed, c.content, c.style, 0x8000 + index++), o_.frames, o_.transfer_sampler,
-                              0, o_.guidance);
-    if (o_.transfer_sampler == SamplerKind::kDdim && o_.eta >= 0) s.eta = o_.eta;
-    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
-    jobs.push_back(std::move(job));
-    plain.labels.push_back(c);
+    for (int k = 0; k < 2; ++k) {
+      const int frames = k == 0 ? o_.frames : std::clamp(lengths[i], info().min_frames, info().max_frames);
+      // Seeds apart from the transfers' and the plain sets' (high tag bits), and from each other.
+      SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
+                                SampleSeed(o_.seed, c.content, c.style, (k == 0 ? 0x8000 : 0xC000) + index), frames,
+                                o_.transfer_sampler, 0, o_.guidance);
+      if (o_.transfer_sampler == SamplerKind::kDdim && o_.eta >= 0) s.eta = o_.eta;
+      ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
+      jobs.push_back(std::move(job));
+      plain[k].labels.push_back(c);
+    }
+    ++index;
   }
-  if (jobs.size() < 2) return -1.0;
-  plain.Resize(jobs.size());
+  if (jobs.size() < 4) return MatchedPlain{};
+  for (MotionSet& p : plain) p.Resize(jobs.size() / 2);
   ProgressLog progress(o_.log, "  plain, transfer conditions");
   RETURN_IF_ERROR(RunJobs(
       model_.get(), std::move(jobs), o_.batch, o_.decode,
       [&](size_t i, const GeneratedMotion& g) -> absl::Status {
-        ASSIGN_OR_RETURN(plain.features[i], Encode(spec(), skeleton(), g.motion));
+        ASSIGN_OR_RETURN(Features f, Encode(spec(), skeleton(), g.motion));
+        plain[i % 2].features[i / 2] = CenterWindow(f, o_.frames);
         return absl::OkStatus();
       },
       std::ref(progress)));
-  RETURN_IF_ERROR(ClassifySet(*clf_, &plain));
-  return Frechet(plain, AllIndices(plain), real_.val, AllIndices(real_.val));
+  MatchedPlain out;
+  for (int k = 0; k < 2; ++k) {
+    RETURN_IF_ERROR(ClassifySet(*clf_, &plain[k]));
+    double& fd = k == 0 ? out.fd : out.same_length_fd;
+    ASSIGN_OR_RETURN(fd, Frechet(plain[k], AllIndices(plain[k]), real_.val, AllIndices(real_.val)));
+  }
+  return out;
 }
 
 absl::Status Evaluation::MeasureTransferRealism(MotionSet* windows, const std::vector<TransferMeta>& meta,

@@ -59,13 +59,14 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
   {
     // Two seeds of the same transfer differ: the seed-spread cell is positive. The realism
-    // cells follow: an FD, its ratios to the plain samples' and to plain samples of the
-    // transfers' own conditions, and the jitter, all measured.
+    // cells follow: an FD, its ratios to the plain samples', to plain samples of the
+    // transfers' own conditions, and to those as long as the transfers, and the jitter, all
+    // measured.
     const size_t row = report->find("| 0.30 | ");
     ASSERT_NE(row, std::string::npos) << *report;
     const std::string line = report->substr(row, report->find('\n', row) - row);
     const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
-    ASSERT_EQ(cells.size(), 15u) << line;
+    ASSERT_EQ(cells.size(), 16u) << line;
     EXPECT_GT(std::atof(cells[3].c_str()), 0.0) << "deviation along the path: " << line;
     EXPECT_EQ(cells[4], "1.00x") << "length (the input's, without own pace): " << line;
     EXPECT_GT(std::atof(cells[8].c_str()), 0.0) << "seed spread: " << line;
@@ -73,8 +74,12 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
     EXPECT_TRUE(absl::EndsWith(cells[10], "x")) << "FD / plain: " << line;
     EXPECT_TRUE(absl::EndsWith(cells[11], "x")) << "FD / plain, same conditions: " << line;
     EXPECT_GT(std::atof(cells[11].c_str()), 0.0) << "FD / plain, same conditions: " << line;
-    EXPECT_GT(std::atof(cells[12].c_str()), 0.0) << "jitter: " << line;
-    EXPECT_NE(report->find("| FD | FD / plain | FD / plain, same conditions | Jitter (cm/s^3) |"), std::string::npos)
+    EXPECT_TRUE(absl::EndsWith(cells[12], "x")) << "FD / plain, same conditions and length: " << line;
+    EXPECT_GT(std::atof(cells[12].c_str()), 0.0) << "FD / plain, same conditions and length: " << line;
+    EXPECT_GT(std::atof(cells[13].c_str()), 0.0) << "jitter: " << line;
+    EXPECT_NE(report->find("| FD | FD / plain | FD / plain, same conditions | FD / plain, same conditions and length | "
+                           "Jitter (cm/s^3) |"),
+              std::string::npos)
         << *report;
     EXPECT_NE(report->find("exactly the transfers' (content, target style) conditions, one per transfer (FD "),
               std::string::npos)
