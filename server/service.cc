@@ -290,6 +290,12 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
 
 namespace {
 
+// " eta=E" for DDIM, so a log line tells deterministic and stochastic DDIM apart.
+std::string EtaSuffix(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta) {
+  if (sampler != SamplerKind::kDdim) return "";
+  return absl::StrFormat(" eta=%g", ResolveEta(info, sampler, eta).value_or(0.0f));
+}
+
 class CallSink final : public RequestSink {
  public:
   explicit CallSink(std::shared_ptr<StreamCall> call) : call_(std::move(call)) {}
@@ -420,10 +426,10 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Synthesize(grp
   const MotionModel::JobShape shape = model_->Shape(**job);
   const SteeringSpec& steer = s.steering;
   const std::string summary = absl::StrFormat(
-      "content=%s style=%s%s seed=%d%s frames=%d %s/%d guidance=%g%s%s%s", info.contents[s.content],
+      "content=%s style=%s%s seed=%d%s frames=%d %s/%d%s guidance=%g%s%s%s", info.contents[s.content],
       info.styles[s.style], s.style_mix.size() > 1 ? absl::StrCat("(mix of ", s.style_mix.size(), ")") : "", s.seed,
-      resolved->seed_chosen ? "(picked)" : "", shape.frames, SamplerName(s.sampler), total, s.guidance,
-      steer.start ? " placed" : "",
+      resolved->seed_chosen ? "(picked)" : "", shape.frames, SamplerName(s.sampler), total,
+      EtaSuffix(info, s.sampler, s.eta), s.guidance, steer.start ? " placed" : "",
       steer.history.num_frames > 0 ? absl::StrCat(" history=", steer.history.num_frames) : "",
       steer.path.empty() ? "" : absl::StrCat(" path=", steer.path.size()));
   call->Begin(summary, MakeHeader(info, s, total, shape), std::move(job).value(), resolved->preview_every,
@@ -457,9 +463,9 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Transfer(grpc:
   const int frames = model_->Shape(**job).frames;
   const SourceRig* rig = resolved->format.source.get();
   const std::string summary = absl::StrFormat(
-      "content=%s style=%s seed=%d%s frames=%d strength=%g %s/%d guidance=%g path=%s%s", info.contents[s.content],
+      "content=%s style=%s seed=%d%s frames=%d strength=%g %s/%d%s guidance=%g path=%s%s", info.contents[s.content],
       info.styles[s.style], s.seed, resolved->seed_chosen ? "(picked)" : "", frames, s.strength,
-      SamplerName(s.sampler), total, s.guidance, !s.keep_path ? "free" : s.keep_timing ? "timed" : s.own_pace ? "to-end" : "follow",
+      SamplerName(s.sampler), total, EtaSuffix(info, s.sampler, s.eta), s.guidance, !s.keep_path ? "free" : s.keep_timing ? "timed" : s.own_pace ? "to-end" : "follow",
       rig == nullptr ? ""
                      : absl::StrFormat(" retargeted from %d joints (%d mapped) at %.4g fps, scale %.4g",
                                        rig->retargeter.source().NumJoints(), rig->retargeter.map().MappedCount(),

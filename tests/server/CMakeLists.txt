@@ -16,7 +16,7 @@ walkgen_test(NAME server_metrics_test LABEL unit
 
 walkgen_test(NAME server_integration_test LABEL integration TIMEOUT 600
   SOURCES service_test.cc
-  LIBS walkgen::service gRPC::grpc++ absl::strings absl::synchronization)
+  LIBS walkgen::service gRPC::grpc++ spdlog::spdlog absl::strings absl::synchronization)
 
 # Issue 10's failure classes end to end: bad numbers, unread streams, a stalled scheduler,
 # idle metrics connections, --help.

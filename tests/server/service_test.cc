@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <memory>
 #include <mutex>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -20,6 +21,8 @@
 #include "absl/time/clock.h"
 #include "gtest/gtest.h"
 #include "motion/bvh.h"
+#include "spdlog/sinks/ostream_sink.h"
+#include "spdlog/spdlog.h"
 #include "retarget/retarget.h"
 #include "server/server.h"
 #include "tests/testing/foreign_skeletons.h"
@@ -295,6 +298,11 @@ TEST_F(ServerTest, SameSeedSamePosesAloneOrAmongEightOthers) {
 
 TEST_F(ServerTest, EtaIsServedReportedAndReproducible) {
   StartServer(TestOptions(Model()));
+  // The request log tells deterministic from stochastic DDIM.
+  std::ostringstream log;
+  const std::shared_ptr<spdlog::logger> saved = spdlog::default_logger();
+  spdlog::set_default_logger(
+      std::make_shared<spdlog::logger>("test", std::make_shared<spdlog::sinks::ostream_sink_mt>(log)));
   v1::SynthesizeRequest r = Ddim(Request("walk", "normal", 3, 60), 10);
   r.set_eta(0.0f);
   const StreamResult deterministic = Synthesize(r);
@@ -311,6 +319,14 @@ TEST_F(ServerTest, EtaIsServedReportedAndReproducible) {
   EXPECT_FLOAT_EQ(d.header()->eta(), 0.0f);  // DDPM has none
   EXPECT_GT(MaxPoseDifference(*deterministic.final(), *stochastic.final()), 1e-2);
   EXPECT_LE(MaxPoseDifference(*stochastic.final(), *again.final()), 1e-5) << "the seed fixes every draw";
+  // Written when the call is recorded, which may trail the client's view of its end.
+  const absl::Time deadline = absl::Now() + absl::Seconds(5);
+  while (!absl::StrContains(log.str(), "DDPM/100 guidance") && absl::Now() < deadline)
+    absl::SleepFor(absl::Milliseconds(5));
+  spdlog::set_default_logger(saved);
+  EXPECT_TRUE(absl::StrContains(log.str(), "DDIM/10 eta=0 guidance=1")) << log.str();
+  EXPECT_TRUE(absl::StrContains(log.str(), "DDIM/10 eta=1 guidance=1")) << log.str();
+  EXPECT_TRUE(absl::StrContains(log.str(), "DDPM/100 guidance=1")) << log.str();
 }
 
 TEST_F(ServerTest, DifferentSeedsDifferAndAnUnsetSeedIsReported) {
