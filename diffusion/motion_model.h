@@ -63,7 +63,7 @@ struct SamplingLimits {
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
   // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
-  // clips' condition mix 216-226 against 309-324 and the within-condition spread back in the
+  // clips' condition mix 216-226 against 309-396 and the within-condition spread back in the
   // real range, over three seed draws.
   float default_ddim_eta = 1.0f;
   float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
