@@ -68,6 +68,13 @@ struct SetMetrics {
   double frechet_mixed = -1;
 };
 
+// An --eta flag as a spec's eta: only DDIM takes one, and a negative flag leaves the model's
+// default.
+std::optional<float> EvalEta(SamplerKind sampler, float flag) {
+  if (sampler != SamplerKind::kDdim || flag < 0) return std::nullopt;
+  return flag;
+}
+
 // Decodes features back to poses, starting at the origin facing +Z; the height comes from
 // the features, so foot heights are the real ones.
 Motion ToMotion(const FeatureSpec& spec, const Skeleton& skeleton, const Features& f, double fps) {
@@ -439,7 +446,7 @@ absl::StatusOr<GeneratedSet> Evaluation::Generate(const SamplerSetting& setting)
       SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
                                 SampleSeed(o_.seed, c.content, c.style, k), o_.frames, setting.sampler, setting.steps,
                                 o_.guidance);
-      if (setting.sampler == SamplerKind::kDdim && o_.eta >= 0) s.eta = o_.eta;
+      s.eta = EvalEta(setting.sampler, o_.eta);
       ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
       jobs.push_back(std::move(job));
       gen.labels.push_back(c);
@@ -765,7 +772,7 @@ absl::StatusOr<std::vector<std::unique_ptr<DenoiseJob>>> Evaluation::TransferJob
           t.keep_timing = o_.transfer_keep_timing;
           t.pace_bound = o_.transfer_pace_bound;
           t.own_pace = o_.transfer_own_pace;
-          if (o_.transfer_sampler == SamplerKind::kDdim && o_.transfer_eta >= 0) t.eta = o_.transfer_eta;
+          t.eta = EvalEta(o_.transfer_sampler, o_.transfer_eta);
           ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewTransferJob(t));
           jobs.push_back(std::move(job));
           meta->push_back({k, st, static_cast<int>(si)});
@@ -946,7 +953,7 @@ absl::StatusOr<Evaluation::MatchedPlain> Evaluation::MatchedPlainFrechet(const s
       SampleSpec s = EvalSample(model_content_[c.content], model_style_[c.style],
                                 SampleSeed(o_.seed, c.content, c.style, (k == 0 ? 0x8000 : 0xC000) + index), frames,
                                 o_.transfer_sampler, 0, o_.guidance);
-      if (o_.transfer_sampler == SamplerKind::kDdim && o_.eta >= 0) s.eta = o_.eta;
+      s.eta = EvalEta(o_.transfer_sampler, o_.eta);
       ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
       jobs.push_back(std::move(job));
       plain[k].labels.push_back(c);
