@@ -55,8 +55,18 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | ",
         "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |",
         "## Within-condition spread, two views", "| real validation clips | ",
-        "| generated ddim-2, as many per condition as real | "})
+        "| generated ddim-2, as many per condition as real | ", "- DDIM eta: 1 (the model's default)"})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
+  {
+    // FD on the real clips' condition mix: a number for each sampler column, not "n/a".
+    const size_t row = report->find("| Fréchet distance, the real clips' condition mix | ");
+    ASSERT_NE(row, std::string::npos) << *report;
+    const std::string line = report->substr(row, report->find('\n', row) - row);
+    const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
+    ASSERT_EQ(cells.size(), 5u) << line;  // metric, real, two samplers, target
+    EXPECT_GT(std::atof(cells[2].c_str()), 0.0) << line;
+    EXPECT_GT(std::atof(cells[3].c_str()), 0.0) << line;
+  }
   {
     // Two seeds of the same transfer differ: the seed-spread cell is positive. The realism
     // cells follow: an FD, its ratios to the plain samples', to plain samples of the

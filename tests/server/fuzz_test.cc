@@ -161,6 +161,7 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
     r.set_sampler(static_cast<v1::Sampler>(rng() % 4));
     r.set_steps(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 120));
     if (rng() % 2) r.set_guidance(floats[rng() % floats.size()]);
+    if (rng() % 3 == 0) r.set_eta(floats[rng() % floats.size()]);
     r.set_preview_every(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 10));
     absl::StatusOr<ResolvedSynthesize> s = ResolveSynthesize(r, info, {});
     if (!s.ok()) {
@@ -169,7 +170,7 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
       const absl::string_view m = s.status().message();
       bool named = false;
       for (const char* field : {"content: ", "style: ", "frames: ", "seconds: ", "length: ", "sampler: ", "steps: ",
-                                "guidance: ", "preview_every: "})
+                                "guidance: ", "eta: ", "preview_every: "})
         named = named || absl::StartsWith(m, field);
       EXPECT_TRUE(named) << m;
       continue;
@@ -180,6 +181,9 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
     EXPECT_GE(spec.steps, 1);
     EXPECT_LE(spec.steps, info.diffusion_steps);
     EXPECT_TRUE(std::isfinite(spec.guidance) && spec.guidance >= 0 && spec.guidance <= 10);
+    absl::StatusOr<float> eta = ResolveEta(info, spec.sampler, spec.eta);
+    ASSERT_OK(eta);
+    EXPECT_TRUE(*eta >= 0 && *eta <= 1) << *eta;
   }
 }
 

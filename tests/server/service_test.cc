@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <sstream>
@@ -304,6 +305,12 @@ TEST_F(ServerTest, EtaIsServedReportedAndReproducible) {
   spdlog::set_default_logger(
       std::make_shared<spdlog::logger>("test", std::make_shared<spdlog::sinks::ostream_sink_mt>(log)));
   v1::SynthesizeRequest r = Ddim(Request("walk", "normal", 3, 60), 10);
+  // A refused eta first: the requests after it are served as usual.
+  r.set_eta(std::numeric_limits<float>::infinity());
+  const StreamResult refused = Synthesize(r);
+  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(refused.status.error_message(), "eta: must be in [0, 1], got inf"))
+      << refused.status.error_message();
   r.set_eta(0.0f);
   const StreamResult deterministic = Synthesize(r);
   r.set_eta(1.0f);
