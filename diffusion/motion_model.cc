@@ -71,17 +71,16 @@ at::Generator SeededGenerator(uint64_t seed) {
   return at::detail::createCPUGenerator(seed);
 }
 
-// The step indices a job visits, descending. DDPM: every step from `start` down to 0.
-// DDIM: `steps` indices spread evenly over [0, start]. Fast: `steps` evenly spread over
-// (0, start], without DDIM's last step at 0, which a student that lands on the path's end
-// from any point would spend on a nearly clean input (2 steps: 99 then 49).
-std::vector<int> Timesteps(SamplerKind sampler, int start, int steps) {
+}  // namespace
+
+std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, double refine_from) {
   std::vector<int> ts;
   if (sampler == SamplerKind::kFast) {
-    for (int k = 0; k < steps; ++k) {
-      const int t = static_cast<int>(std::lround(static_cast<double>(steps - k) * (start + 1) / steps)) - 1;
-      if (t >= 0 && (ts.empty() || ts.back() != t)) ts.push_back(t);
-    }
+    ts.push_back(start);
+    if (steps <= 1 || start == 0) return ts;
+    const int from = std::clamp(static_cast<int>(std::lround(refine_from * start)), 0, start - 1);
+    for (int t : SamplerTimesteps(SamplerKind::kDdim, from, steps - 1, 0))
+      if (t < ts.back()) ts.push_back(t);
     return ts;
   }
   if (sampler == SamplerKind::kDdpm || steps >= start + 1) {
@@ -94,7 +93,6 @@ std::vector<int> Timesteps(SamplerKind sampler, int start, int steps) {
   }
   return ts;
 }
-}  // namespace
 
 const char* SamplerName(SamplerKind s) {
   switch (s) {
@@ -140,6 +138,8 @@ class SampleJob : public DenoiseJob {
   bool guide_style_only = false;
   SamplerKind sampler = SamplerKind::kDdpm;
   float eta = 0.0f;  // DDIM's stochasticity
+  // Whether this step's pass runs on the student: the few-step sampler's first step only.
+  bool StudentNow() const { return sampler == SamplerKind::kFast && done_steps == 0; }
   std::vector<int> timesteps;
   int done_steps = 0;
   at::Generator gen;
@@ -458,7 +458,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   job->guidance = s.guidance;
   job->sampler = s.sampler;
   ASSIGN_OR_RETURN(job->eta, ResolveEta(info, s.sampler, s.eta));
-  job->timesteps = Timesteps(s.sampler, T - 1, steps);
+  job->timesteps = SamplerTimesteps(s.sampler, T - 1, steps, info.sampling.fast_refine_from);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   RETURN_IF_ERROR(SetUpSteering(s, job.get()));
   try {
@@ -741,7 +741,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   const int steps = s.sampler == SamplerKind::kFast
                         ? info.DefaultFastSteps()
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
-  job->timesteps = Timesteps(s.sampler, start, steps);
+  job->timesteps = SamplerTimesteps(s.sampler, start, steps, info.sampling.fast_refine_from);
   job->start = input_start;
   if (s.keep_path) {
     const int n = frames;
@@ -783,12 +783,13 @@ absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
   if (jobs.empty()) return absl::OkStatus();
   try {
     c10::InferenceMode guard;
-    // One forward per network: the student's jobs cannot share the teacher's pass.
+    // One forward per network: a student's step cannot share the model's pass, but a
+    // few-step job's refining steps do.
     Impl& m = *impl_;
     m.slow_jobs.clear();
     m.fast_jobs.clear();
     for (DenoiseJob* j : jobs)
-      (static_cast<SampleJob*>(j)->sampler == SamplerKind::kFast ? m.fast_jobs : m.slow_jobs).push_back(j);
+      (static_cast<SampleJob*>(j)->StudentNow() ? m.fast_jobs : m.slow_jobs).push_back(j);
     if (!m.slow_jobs.empty()) RETURN_IF_ERROR(m.StepBatch(m.slow_jobs, m.net));
     if (!m.fast_jobs.empty()) {
       if (!m.fast_net) return absl::InternalError("a few-step job without a student network");

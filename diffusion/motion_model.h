@@ -27,13 +27,20 @@
 
 namespace walkgen {
 
-// kFast: the distilled few-step student (issue 12), for a model with one attached
-// (MotionModel::AttachStudent): DDIM-style steps (1 to SamplingLimits::max_fast_steps) of a
-// network trained to give, from any point of a DDIM path, that path's end.
+// kFast: the few-step sampler (issue 12), for a model with a distilled student attached
+// (MotionModel::AttachStudent): 1 to SamplingLimits::max_fast_steps passes, the first on the
+// student (trained to give a DDIM path's end from any point of it, here from pure noise),
+// the rest deterministic DDIM steps of the model itself from SamplingLimits::fast_refine_from.
 enum class SamplerKind { kDdpm, kDdim, kFast };
 const char* SamplerName(SamplerKind s);  // "DDPM", "DDIM", "FAST"
 // "ddpm", "ddim" or "fast" (the tools' spelling); false for anything else.
 bool ParseSamplerName(const std::string& name, SamplerKind* out);
+
+// The step indices a job visits, descending. DDPM: every step from `start` down to 0.
+// DDIM: `steps` indices spread evenly over [0, start], repeats dropped. Fast: the student's
+// one step at `start`, then steps - 1 of the model's own DDIM indices over
+// [0, round(refine_from * start)] (SamplingLimits::fast_refine_from).
+std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, double refine_from);
 
 class SampleJob;  // motion_model.cc
 
@@ -67,8 +74,17 @@ struct SamplingLimits {
   // real range, over three seed draws.
   float default_ddim_eta = 1.0f;
   float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
-  int default_fast_steps = 2;   // the few-step student's steps when a request leaves them at 0
+  // The few-step sampler's passes when a request leaves them at 0: the student's one, then
+  // two of the model's own. Measured (models/EVAL.md, "The student refined by its teacher"):
+  // FD 199/156/182 over three draws against DDIM 20's 213/230/197; 2 passes add 55% jitter.
+  int default_fast_steps = 3;
   int max_fast_steps = 8;
+  // Where the model takes over from the student, as a fraction of the start step (99 -> 85):
+  // the student's x0 is carried back to that noise level along its DDIM path, and the model
+  // denoises from there with deterministic DDIM over the remaining steps. The student lays
+  // out the walk well in one pass but leaves a distilled regression's errors in the detail;
+  // the model's own low-noise steps restore it. 85 measured best of 75, 85 and 92.
+  double fast_refine_from = 0.86;
 };
 
 struct ModelInfo {

@@ -400,11 +400,12 @@ StepLosses Trainer::TrainStep(int step, double* lr) {
     // A group of pairs (one length), each row at a step on its own line from the teacher's
     // x_T to its sample: x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) eps. A student that maps every
     // point of that line to the line's x0 gives the teacher's sample after any number of
-    // DDIM steps; x_T itself, where every few-step sample starts, gets 30% of the rows.
+    // DDIM steps; x_T itself, where every few-step sample starts, gets distill_start_share of
+    // the rows.
     const PairGroup& g = pairs_[std::uniform_int_distribution<size_t>(0, pairs_.size() - 1)(rng)];
     const int T = cfg_.diffusion_steps;
     b = AsBatch(g);
-    t = torch::where(torch::rand({o_.batch}) < 0.3, torch::full({o_.batch}, T - 1, torch::kInt64),
+    t = torch::where(torch::rand({o_.batch}) < o_.distill_start_share, torch::full({o_.batch}, T - 1, torch::kInt64),
                      torch::randint(0, T - 1, {o_.batch}, torch::kInt64));
     noise = g.eps;
     l = Losses(b, t, noise, /*cond_drop=*/0.0);  // the pairs' conditions already include the null ones
@@ -715,6 +716,8 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
   if (!o.teacher_path.empty() && (o.teacher_steps < 1 || o.distill_pairs < 1))
     return absl::InvalidArgumentError("teacher_steps and distill_pairs must be >= 1");
+  if (!(o.distill_start_share >= 0 && o.distill_start_share <= 1))
+    return absl::InvalidArgumentError("distill_start_share: must be in [0, 1]");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)
     return absl::InvalidArgumentError("loss weights must be >= 0");
   ASSIGN_OR_RETURN(std::vector<ClipInfo> all, IndexDataset(o.data_dir));

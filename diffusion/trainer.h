@@ -59,6 +59,10 @@ struct TrainOptions {
   std::string teacher_path;
   int teacher_steps = 20;
   int distill_pairs = 6144;
+  // The share of a distillation batch's rows at x_T itself (the rest anywhere on the line).
+  // Since the few-step sampler uses the student for its first pass only (from x_T), a
+  // student can be fine-tuned for that one step.
+  double distill_start_share = 0.3;
   int log_every = 25;
   int checkpoint_every = 500;
   bool progress = true;  // a progress bar on stderr when it is a terminal

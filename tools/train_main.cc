@@ -20,6 +20,8 @@ ABSL_FLAG(std::string, teacher, "",
           "the student starts from the teacher's weights)");
 ABSL_FLAG(int, teacher_steps, 20, "with --teacher: the teacher's DDIM steps for its samples");
 ABSL_FLAG(int, distill_pairs, 6144, "with --teacher: how many teacher samples to learn from");
+ABSL_FLAG(double, distill_start_share, 0.3,
+          "with --teacher: share of the rows at x_T, the step the few-step sampler uses the student for");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
 ABSL_FLAG(int, window_min, 48, "shortest training window (frames)");
@@ -60,6 +62,7 @@ int main(int argc, char** argv) {
   o.teacher_path = absl::GetFlag(FLAGS_teacher);
   o.teacher_steps = absl::GetFlag(FLAGS_teacher_steps);
   o.distill_pairs = absl::GetFlag(FLAGS_distill_pairs);
+  o.distill_start_share = absl::GetFlag(FLAGS_distill_start_share);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.window_min = absl::GetFlag(FLAGS_window_min);

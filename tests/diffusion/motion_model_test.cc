@@ -240,6 +240,55 @@ TEST_F(MotionModelTest, FastSamplerNeedsAStudentAndValidatesSteps) {
   EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "steps");
 }
 
+TEST(SamplerTimesteps, TheFewStepSamplerHandsOverToTheModelAtItsRefinePoint) {
+  const double from = SamplingLimits{}.fast_refine_from;
+  using V = std::vector<int>;
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 1, from), V({99}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, from), V({99, 85}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, from), V({99, 85, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 8, from), V({99, 85, 71, 57, 43, 28, 14, 0}));
+  // A transfer's shorter path hands over at the same fraction of its start.
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 30, 3, from), V({30, 26, 0}));
+  // Near the clean end there are fewer distinct steps than asked for, never a repeat or a rise.
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 2, 8, from), V({2, 1, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 0, 3, from), V({0}));
+  const V ddim = SamplerTimesteps(SamplerKind::kDdim, 99, 20, 0);
+  ASSERT_EQ(ddim.size(), 20u);
+  EXPECT_EQ(ddim.front(), 99);
+  EXPECT_EQ(ddim.back(), 0);
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdpm, 99, 100, 0).size(), 100u);
+}
+
+// The few-step sampler's first pass is the student's and every later one the model's own:
+// two models with one student agree after one pass and part after three, and two students
+// of one model part from the first pass on.
+TEST_F(MotionModelTest, TheStudentTakesTheFirstPassAndTheModelTheRest) {
+  const Skeleton sk = SyntheticSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  absl::StatusOr<std::unique_ptr<MotionModel>> other = MotionModel::CreateRandom(TinyConfig(), sk, UnitStats(spec->Dim()), 4);
+  ASSERT_OK(other);
+  absl::StatusOr<std::unique_ptr<MotionModel>> third = MotionModel::CreateRandom(TinyConfig(), sk, UnitStats(spec->Dim()), 3);
+  ASSERT_OK(third);
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  ASSERT_OK((*other)->AttachStudent(MakeStudent(9)));
+  ASSERT_OK((*third)->AttachStudent(MakeStudent(10)));  // the fixture's model, another student
+  SampleSpec s = Spec(40, 5);
+  s.sampler = SamplerKind::kFast;
+  auto run = [&](MotionModel& m, int steps) {
+    s.steps = steps;
+    return m.Generate(s);
+  };
+  absl::StatusOr<GeneratedMotion> a1 = run(*model_, 1), b1 = run(**other, 1), c1 = run(**third, 1);
+  absl::StatusOr<GeneratedMotion> a3 = run(*model_, 3), b3 = run(**other, 3), c3 = run(**third, 3);
+  for (const auto* g : {&a1, &b1, &c1, &a3, &b3, &c3}) ASSERT_OK(*g);
+  EXPECT_LT(MaxTranslationDiff(*a1, *b1), 1e-5);
+  EXPECT_GT(MaxTranslationDiff(*a3, *b3), 1e-3);
+  EXPECT_GT(MaxTranslationDiff(*a1, *c1), 1e-3);
+  EXPECT_GT(MaxTranslationDiff(*a3, *c3), 1e-3);
+  EXPECT_EQ(a3->total_steps, 3);
+}
+
 TEST_F(MotionModelTest, AStudentOfAnotherModelIsRefusedNamingTheDifference) {
   EXPECT_STATUS(model_->AttachStudent(nullptr), absl::StatusCode::kInvalidArgument, "student");
   const Skeleton sk = SyntheticSkeleton();
@@ -273,8 +322,8 @@ TEST_F(MotionModelTest, FastAndDdimJobsShareAPassWithoutMixingNetworks) {
   absl::StatusOr<GeneratedMotion> ddim_alone = model_->Generate(ddim);
   ASSERT_OK(fast_alone);
   ASSERT_OK(ddim_alone);
-  // Same seed, same step count: only the network (and the fast sampler's steps, 99 and 49
-  // against DDIM's 99 and 0) differ.
+  // Same seed, same step count: only the first pass's network (and the fast sampler's steps,
+  // 99 and 85 against DDIM's 99 and 0) differ.
   EXPECT_GT(MaxTranslationDiff(*fast_alone, *ddim_alone), 1e-2);
   std::vector<std::unique_ptr<DenoiseJob>> jobs;
   for (const SampleSpec& s : {fast, ddim}) {

@@ -1,5 +1,7 @@
 #include "diffusion/trainer.h"
 
+#include <cmath>
+
 #include "motion/dataset.h"
 #include "tests/testing/test_util.h"
 
@@ -49,6 +51,11 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.teacher_steps = 0;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_steps");
   o.teacher_steps = 20;
+  for (double bad : {-0.1, 1.5, std::nan("")}) {
+    o.distill_start_share = bad;
+    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "distill_start_share");
+  }
+  o.distill_start_share = 0.3;
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");

@@ -876,14 +876,14 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   absl::StatusOr<std::unique_ptr<MotionModel>> saved = MotionModel::Load(student_path);
   ASSERT_OK(saved);
   EXPECT_EQ(catalog.fast_sampler(), (*saved)->info().version);
-  EXPECT_EQ(catalog.limits().default_fast_steps(), 2u);
+  EXPECT_EQ(catalog.limits().default_fast_steps(), 3u);
   EXPECT_EQ(catalog.limits().max_fast_steps(), 8u);
   EXPECT_EQ(catalog.limits().default_sampler(), v1::SAMPLER_DDIM);
   r.set_preview_every(1);
   StreamResult fast = Synthesize(r);
   ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
   EXPECT_EQ(fast.header()->sampler(), v1::SAMPLER_FAST);
-  EXPECT_EQ(fast.header()->steps(), 2u);
+  EXPECT_EQ(fast.header()->steps(), 3u);
   ASSERT_NE(fast.final(), nullptr);
   EXPECT_EQ(fast.final()->poses_size(), 40);
   r.set_steps(9);
