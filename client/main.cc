@@ -86,7 +86,8 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
   --seconds S | --frames N  length (default 4 seconds), within the catalog limits
   --seed N                random seed (default: the server picks; with --count a random base)
   --sampler ddpm|ddim|fast  ddpm runs all T steps; ddim --steps (default 20); fast is the
-                          distilled few-step sampler (default 2 steps); unset: the server's default
+                          few-step sampler (a distilled student's pass, then the model's own
+                          DDIM steps; default 3 passes); unset: the server's default
   --steps N               denoising steps (ddim and fast; 0 = the sampler's default)
   --guidance G            classifier-free guidance scale in [0, 10] (default 1)
   --eta E                 ddim only, in [0, 1]: 0 deterministic, 1 stochastic DDIM
@@ -375,11 +376,12 @@ int RunCatalog(Context& ctx) {
             << absl::StrFormat("frames    %u..%u (%.1f..%.1f s)\n", l.min_frames(), l.max_frames(),
                                l.min_frames() / fps, l.max_frames() / fps)
             << "steps     " << l.max_steps() << " (DDPM runs all; DDIM 1.." << l.max_steps() << ", default "
-            << l.default_ddim_steps() << ")\n"
+            << l.default_ddim_steps() << ", down to step " << l.ddim_last_step() << ")\n"
             << (cat->fast_sampler().empty()
                     ? std::string("fast      none (this server has no few-step student)\n")
-                    : absl::StrFormat("fast      %s: 1..%u steps, default %u\n", cat->fast_sampler(),
-                                      l.max_fast_steps(), l.default_fast_steps()))
+                    : absl::StrFormat("fast      %s: 1..%u steps, default %u, the model's own from step %u\n",
+                                      cat->fast_sampler(), l.max_fast_steps(), l.default_fast_steps(),
+                                      l.fast_refine_step()))
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
             << "batch     " << l.max_batch() << " requests per denoising pass\n"

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <mutex>
 #include <sstream>
@@ -73,24 +74,32 @@ at::Generator SeededGenerator(uint64_t seed) {
 
 }  // namespace
 
-std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, double refine_from) {
+namespace {
+// `steps` indices spread evenly over [end, start], descending, repeats dropped.
+std::vector<int> Spread(int start, int end, int steps) {
   std::vector<int> ts;
-  if (sampler == SamplerKind::kFast) {
-    ts.push_back(start);
-    if (steps <= 1 || start == 0) return ts;
-    const int from = std::clamp(static_cast<int>(std::lround(refine_from * start)), 0, start - 1);
-    for (int t : SamplerTimesteps(SamplerKind::kDdim, from, steps - 1, 0))
-      if (t < ts.back()) ts.push_back(t);
-    return ts;
+  for (int i = steps - 1; i >= 0; --i) {
+    const int t = steps == 1 ? start
+                             : end + static_cast<int>(std::lround(static_cast<double>(i) * (start - end) / (steps - 1)));
+    if (ts.empty() || ts.back() != t) ts.push_back(t);
   }
-  if (sampler == SamplerKind::kDdpm || steps >= start + 1) {
+  return ts;
+}
+}  // namespace
+
+std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, const SamplingLimits& limits) {
+  std::vector<int> ts;
+  if (sampler == SamplerKind::kDdpm || steps > start) {
     for (int t = start; t >= 0; --t) ts.push_back(t);
     return ts;
   }
-  for (int i = steps - 1; i >= 0; --i) {
-    const int t = steps == 1 ? start : static_cast<int>(std::lround(static_cast<double>(i) * start / (steps - 1)));
-    if (ts.empty() || ts.back() != t) ts.push_back(t);
-  }
+  if (sampler == SamplerKind::kDdim) return Spread(start, std::clamp(limits.ddim_last_step, 0, start), steps);
+  // Fast. Its refinement runs down to step 0: stopping at ddim_last_step measured no better
+  // there (FD 201 against 199) with 9% more jitter.
+  ts.push_back(start);
+  if (steps <= 1) return ts;
+  const int from = std::clamp(static_cast<int>(std::lround(limits.fast_refine_from * start)), 0, start - 1);
+  for (int t : Spread(from, 0, std::min(steps - 1, from + 1))) ts.push_back(t);
   return ts;
 }
 
@@ -458,7 +467,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   job->guidance = s.guidance;
   job->sampler = s.sampler;
   ASSIGN_OR_RETURN(job->eta, ResolveEta(info, s.sampler, s.eta));
-  job->timesteps = SamplerTimesteps(s.sampler, T - 1, steps, info.sampling.fast_refine_from);
+  job->timesteps = SamplerTimesteps(s.sampler, T - 1, steps, info.sampling);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   RETURN_IF_ERROR(SetUpSteering(s, job.get()));
   try {
@@ -741,7 +750,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   const int steps = s.sampler == SamplerKind::kFast
                         ? info.DefaultFastSteps()
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
-  job->timesteps = SamplerTimesteps(s.sampler, start, steps, info.sampling.fast_refine_from);
+  job->timesteps = SamplerTimesteps(s.sampler, start, steps, info.sampling);
   job->start = input_start;
   if (s.keep_path) {
     const int n = frames;

@@ -36,12 +36,6 @@ const char* SamplerName(SamplerKind s);  // "DDPM", "DDIM", "FAST"
 // "ddpm", "ddim" or "fast" (the tools' spelling); false for anything else.
 bool ParseSamplerName(const std::string& name, SamplerKind* out);
 
-// The step indices a job visits, descending. DDPM: every step from `start` down to 0.
-// DDIM: `steps` indices spread evenly over [0, start], repeats dropped. Fast: the student's
-// one step at `start`, then steps - 1 of the model's own DDIM indices over
-// [0, round(refine_from * start)] (SamplingLimits::fast_refine_from).
-std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, double refine_from);
-
 class SampleJob;  // motion_model.cc
 
 // Architecture and diffusion hyper-parameters, stored in the model file.
@@ -68,6 +62,12 @@ struct SamplingLimits {
   // at 1-4 passes. Quality first, then cost. DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
+  // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is
+  // the sample: the model's passes below it made the walks' statistics worse. Measured over
+  // three draws (models/EVAL.md, "Where DDIM stops"): FD on the real clips' condition mix
+  // 148/158/137 stopping at 0, 127/137/123 at 10, 122/131/122 at 20 (with the rotation
+  // smoothing of DecodeOptions raised from 0.7 to 0.85 frames to hold jitter at 1.1x real).
+  int ddim_last_step = 20;
   // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
   // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
   // clips' condition mix 216-226 against 309-396 and the within-condition spread back in the
@@ -86,6 +86,13 @@ struct SamplingLimits {
   // the model's own low-noise steps restore it. 85 measured best of 75, 85 and 92.
   double fast_refine_from = 0.86;
 };
+
+// The step indices a job visits, descending. DDPM: every step from `start` down to 0.
+// DDIM: `steps` indices spread evenly over [min(limits.ddim_last_step, start), start], repeats
+// dropped; asked for every step (steps > start), it visits them all down to 0, so that DDIM at
+// every step with eta 1 is DDPM. Fast: the student's one step at `start`, then steps - 1 of
+// the model's own indices spread over [0, round(limits.fast_refine_from * start)].
+std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, const SamplingLimits& limits);
 
 struct ModelInfo {
   SamplingLimits sampling;
@@ -274,8 +281,10 @@ class MotionModel : public DenoiseEngine {
     // gait's own frequencies (issue 13). Measured on the shipped model (DDIM 20, 210 samples,
     // foot locking on; real jitter 13,410 cm/s^3, knee range 62.1 deg): sigma 0: jitter
     // 20,452, FD 323, knee 62.6; 0.7: 16,220, 327, 60.3; 1.0: 14,976, 331, 58.3. Given frames
-    // of a continued walk are not changed; the root path is untouched.
-    double smooth_sigma = 0.7;
+    // of a continued walk are not changed; the root path is untouched. 0.85 since DDIM stops
+    // at step 20 (SamplingLimits::ddim_last_step), whose prediction keeps more of that
+    // residual: at 0.7 it measured 1.22x real jitter, at 0.85 1.11-1.12x, FD unchanged.
+    double smooth_sigma = 0.85;
   };
   absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job, const DecodeOptions& options) const;
   absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job) const { return Decode(job, DecodeOptions{}); }

@@ -207,7 +207,8 @@ TEST_F(CliTest, CatalogPrintsContentsStylesAndLimits) {
   EXPECT_TRUE(absl::StrContains(r.out, "walk-turn-left")) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, Style())) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "12 joints")) << r.out;
-  EXPECT_TRUE(absl::StrContains(r.out, "steps     10")) << r.out;
+  // T = 10 here, so DDIM's default 20 steps run every step down to 0.
+  EXPECT_TRUE(absl::StrContains(r.out, "steps     10 (DDPM runs all; DDIM 1..10, default 10, down to step 0)")) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "ddim eta  0..1, default 1")) << r.out;
 }
 

@@ -241,22 +241,40 @@ TEST_F(MotionModelTest, FastSamplerNeedsAStudentAndValidatesSteps) {
 }
 
 TEST(SamplerTimesteps, TheFewStepSamplerHandsOverToTheModelAtItsRefinePoint) {
-  const double from = SamplingLimits{}.fast_refine_from;
+  const SamplingLimits limits;
   using V = std::vector<int>;
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 1, from), V({99}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, from), V({99, 85}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, from), V({99, 85, 0}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 8, from), V({99, 85, 71, 57, 43, 28, 14, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 1, limits), V({99}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, limits), V({99, 85}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 85, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 8, limits), V({99, 85, 71, 57, 43, 28, 14, 0}));
   // A transfer's shorter path hands over at the same fraction of its start.
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 30, 3, from), V({30, 26, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 30, 3, limits), V({30, 26, 0}));
   // Near the clean end there are fewer distinct steps than asked for, never a repeat or a rise.
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 2, 8, from), V({2, 1, 0}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 0, 3, from), V({0}));
-  const V ddim = SamplerTimesteps(SamplerKind::kDdim, 99, 20, 0);
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 2, 8, limits), V({2, 1, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 0, 3, limits), V({0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 1, 2, limits), V({1, 0}));
+}
+
+TEST(SamplerTimesteps, DdimStopsAtItsLastStepUnlessAskedForEveryStep) {
+  SamplingLimits limits;
+  limits.ddim_last_step = 20;
+  using V = std::vector<int>;
+  const V ddim = SamplerTimesteps(SamplerKind::kDdim, 99, 20, limits);
   ASSERT_EQ(ddim.size(), 20u);
   EXPECT_EQ(ddim.front(), 99);
-  EXPECT_EQ(ddim.back(), 0);
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdpm, 99, 100, 0).size(), 100u);
+  EXPECT_EQ(ddim[1], 95);  // 79 / 19 apart
+  EXPECT_EQ(ddim.back(), 20);
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdim, 99, 1, limits), V({99}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdim, 30, 3, limits), V({30, 25, 20}));
+  // A transfer that starts below the last step takes one pass from its start.
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdim, 12, 2, limits), V({12}));
+  // Every step: down to 0, as DDPM.
+  const V all = SamplerTimesteps(SamplerKind::kDdim, 99, 100, limits);
+  ASSERT_EQ(all.size(), 100u);
+  EXPECT_EQ(all.back(), 0);
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdpm, 99, 100, limits), all);
+  limits.ddim_last_step = 0;
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kDdim, 99, 20, limits).back(), 0);
 }
 
 // The few-step sampler's first pass is the student's and every later one the model's own:

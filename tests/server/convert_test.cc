@@ -620,6 +620,8 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   EXPECT_EQ(c.limits().max_bvh_bytes(), 4u << 20);
   EXPECT_FLOAT_EQ(c.limits().max_guidance(), 10);
   EXPECT_FLOAT_EQ(c.limits().default_ddim_eta(), TestInfo().sampling.default_ddim_eta);
+  EXPECT_EQ(c.limits().ddim_last_step(), 20u);
+  EXPECT_EQ(c.limits().fast_refine_step(), 85u);
   EXPECT_EQ(c.model_version(), "test-model");
 }
 

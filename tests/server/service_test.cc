@@ -934,7 +934,7 @@ TEST_F(ServerTest, ShippedModelServesAWalk) {
     fast.set_sampler(v1::SAMPLER_FAST);
     const StreamResult f = Synthesize(fast);
     ASSERT_TRUE(f.status.ok()) << f.status.error_message();
-    EXPECT_EQ(f.header()->steps(), 2u);
+    EXPECT_EQ(f.header()->steps(), 3u);
     ASSERT_NE(f.final(), nullptr);
     ASSERT_EQ(f.final()->poses_size(), 120);
     const auto& a = f.final()->poses(0).root_position();
