@@ -750,7 +750,13 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   const int steps = s.sampler == SamplerKind::kFast
                         ? info.DefaultFastSteps()
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
-  job->timesteps = SamplerTimesteps(s.sampler, start, steps, info.sampling);
+  // A transfer runs DDIM down to step 0: along the input's path (the served mode) its body
+  // has to settle onto the path and pace imposed on every pass, and stopping at
+  // ddim_last_step measured a worse FD (364/375/358 against 332/344/360, models/EVAL.md
+  // "Where DDIM stops"). The free mode keeps the same rule; it was not measured both ways.
+  SamplingLimits limits = info.sampling;
+  limits.ddim_last_step = 0;
+  job->timesteps = SamplerTimesteps(s.sampler, start, steps, limits);
   job->start = input_start;
   if (s.keep_path) {
     const int n = frames;

@@ -75,8 +75,9 @@ struct SamplingLimits {
   float default_ddim_eta = 1.0f;
   float max_guidance = 10.0f;   // classifier-free guidance scales are finite, in [0, max]
   // The few-step sampler's passes when a request leaves them at 0: the student's one, then
-  // two of the model's own. Measured (models/EVAL.md, "The student refined by its teacher"):
-  // FD 199/156/182 over three draws against DDIM 20's 213/230/197; 2 passes add 55% jitter.
+  // two of the model's own. Measured (models/EVAL.md, "The student refined by its teacher"
+  // and "A student for its one pass"): FD 195/163/169 over three draws, 119/130/147 on the
+  // real mix, against DDIM 20's 175/181/166 and 122/131/122; 2 passes add 55% jitter.
   int default_fast_steps = 3;
   int max_fast_steps = 8;
   // Where the model takes over from the student, as a fraction of the start step (99 -> 85):

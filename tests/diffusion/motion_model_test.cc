@@ -663,6 +663,18 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   absl::StatusOr<GeneratedMotion> out = RunToEnd(*model_, j->get());
   ASSERT_OK(out);
   EXPECT_EQ(out->motion.num_frames, 48);
+  {
+    // With DDIM a transfer runs down to step 0, past SamplingLimits::ddim_last_step: at
+    // strength 0.1, its start and 0, where a plain sample from there would stop at once.
+    TransferSpec d = t;
+    d.sampler = SamplerKind::kDdim;
+    d.strength = 0.1f;
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> dj = model_->NewTransferJob(d);
+    ASSERT_OK(dj);
+    ASSERT_GT(model_->info().sampling.ddim_last_step, 10);
+    EXPECT_EQ((*dj)->total_steps(), 2);
+    ASSERT_OK(RunToEnd(*model_, dj->get()));
+  }
   EXPECT_EQ(out->style, 3);
   EXPECT_EQ(model_->info().contents[out->content], "walk");  // inferred
 
