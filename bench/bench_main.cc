@@ -268,15 +268,19 @@ void AddPassMeans(const absl::StatusOr<PassCounters>& before, const CounterSourc
   }
 }
 
+// "ddpm/100", "ddim/20", "fast/3": the sampler and the passes it runs.
+std::string SamplerLabel(const SamplerChoice& s, const v1::Catalog& catalog) {
+  const int steps = s.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps()) : s.steps;
+  return absl::StrCat(s.sampler == v1::SAMPLER_DDPM ? "ddpm" : s.sampler == v1::SAMPLER_FAST ? "fast" : "ddim", "/", steps);
+}
+
 Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, int finals_thread, int clients,
               const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
   Row row;
   row.max_batch = max_batch;
   row.finals_thread = finals_thread;
   row.clients = clients;
-  const int steps = sampler.sampler == v1::SAMPLER_DDPM ? static_cast<int>(catalog.limits().max_steps()) : sampler.steps;
-  row.sampler = absl::StrCat(sampler.sampler == v1::SAMPLER_DDPM ? "ddpm" : sampler.sampler == v1::SAMPLER_FAST ? "fast" : "ddim",
-                             "/", steps);
+  row.sampler = SamplerLabel(sampler, catalog);
   int per_client = absl::GetFlag(FLAGS_requests_per_client);
   if (per_client <= 0) per_client = (std::max(clients, 16) + clients - 1) / clients;
   row.requested = per_client * clients;
@@ -589,9 +593,8 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, in
   }
   for (const SamplerChoice& s : run->plan.samplers) {
     for (int c : run->plan.clients_list) {
-      std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s%s ...\n", max_batch, c,
-                   s.sampler == v1::SAMPLER_DDPM ? "ddpm" : "ddim:",
-                   s.sampler == v1::SAMPLER_DDPM ? "" : std::to_string(s.steps).c_str());
+      std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s ...\n", max_batch, c,
+                   SamplerLabel(s, *catalog).c_str());
       Row row = RunConfig(**client, *catalog, max_batch, finals_thread, c, s, counters, &run->next_seed);
       if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
       std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
