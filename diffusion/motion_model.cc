@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <fstream>
 #include <mutex>
 #include <sstream>
@@ -72,9 +71,6 @@ at::Generator SeededGenerator(uint64_t seed) {
   return at::detail::createCPUGenerator(seed);
 }
 
-}  // namespace
-
-namespace {
 // `steps` indices spread evenly over [end, start], descending, repeats dropped.
 std::vector<int> Spread(int start, int end, int steps) {
   std::vector<int> ts;

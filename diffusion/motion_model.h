@@ -57,9 +57,10 @@ using StyleMix = std::vector<std::pair<int, float>>;
 // against them and publishes them in the catalog, and the CLI and walkgen-eval read them.
 struct SamplingLimits {
   // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED). DDIM 20,
-  // decided by measurement (models/EVAL.md, issue 12; same seeds, walkgen-eval's scale): FD
-  // 327 against DDPM 100's 649 at a fifth of the passes, and the few-step student's 368-455
-  // at 1-4 passes. Quality first, then cost. DDPM (the paper's sampler) stays available.
+  // decided by measurement, quality first, then cost (models/EVAL.md, "Where DDIM stops" and
+  // "A student for its one pass"; three draws): FD 166-181 against DDPM 100's 296, and
+  // against the few-step sampler's 163-195 at 3 passes, whose within-condition spread and
+  // knees are further from real. DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is

@@ -644,9 +644,10 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_default_sampler(ToProto(info.sampling.default_sampler));
   l->set_default_fast_steps(info.sampling.default_fast_steps);
   l->set_max_fast_steps(info.sampling.max_fast_steps);
-  const SamplingLimits& sl = info.sampling;
-  const std::vector<int> ddim = SamplerTimesteps(SamplerKind::kDdim, info.diffusion_steps - 1, info.DefaultDdimSteps(), sl);
-  const std::vector<int> fast = SamplerTimesteps(SamplerKind::kFast, info.diffusion_steps - 1, 2, sl);
+  // Where the default schedules end and hand over, as the model computes them.
+  const int start = info.diffusion_steps - 1;
+  const std::vector<int> ddim = SamplerTimesteps(SamplerKind::kDdim, start, info.DefaultDdimSteps(), info.sampling);
+  const std::vector<int> fast = SamplerTimesteps(SamplerKind::kFast, start, 2, info.sampling);
   l->set_ddim_last_step(static_cast<uint32_t>(ddim.back()));
   l->set_fast_refine_step(static_cast<uint32_t>(fast.back()));
   l->set_max_history_frames(info.max_history_frames);
