@@ -1,6 +1,7 @@
 #include "motion/steering.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
@@ -172,11 +173,26 @@ void GaussianSmooth(const double* in, int n, double sigma, double* out) {
     if (k >= n) return 2 * in[n - 1] - in[std::max(2 * (n - 1) - k, 0)];
     return in[k];
   };
+  // The weights depend only on the offset, so they are computed once per call, on the
+  // stack (decoding and every steered pass call this; the exp per tap was most of its cost).
+  constexpr int kMaxRadius = 64;
+  std::array<double, 2 * kMaxRadius + 1> kernel;
+  const bool cached = r <= kMaxRadius;
+  auto weight = [&](int j) {
+    if (cached) return kernel[j + kMaxRadius];
+    const double d = j / sigma;
+    return std::exp(-0.5 * d * d);
+  };
+  if (cached) {
+    for (int j = -r; j <= r; ++j) {
+      const double d = j / sigma;
+      kernel[j + kMaxRadius] = std::exp(-0.5 * d * d);
+    }
+  }
   for (int i = 0; i < n; ++i) {
     double sum = 0, wsum = 0;
     for (int k = i - r; k <= i + r; ++k) {
-      const double d = (k - i) / sigma;
-      const double w = std::exp(-0.5 * d * d);
+      const double w = weight(k - i);
       sum += w * at(k);
       wsum += w;
     }

@@ -1,5 +1,6 @@
 #include "motion/steering.h"
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -167,6 +168,31 @@ TEST(Steering, GaussianSmoothKeepsConstantsAndLowersNoise) {
   for (int i = 0; i < 50; ++i) alt[i] = i % 2 ? 1 : -1;
   GaussianSmooth(alt.data(), 50, 4.0, out.data());
   for (int i = 10; i < 40; ++i) EXPECT_LT(std::abs(out[i]), 0.01);
+}
+
+// The kernel is computed once per call (and on the fly past its cached radius): the same
+// weighted mean of reflected neighbours as the formula, for narrow, wide and very wide
+// kernels and for signals shorter than the kernel.
+TEST(Steering, GaussianSmoothIsTheReflectedGaussianMean) {
+  for (int n : {1, 5, 120}) {
+    std::vector<double> x(n), out(n);
+    for (int i = 0; i < n; ++i) x[i] = std::sin(0.37 * i) + 0.01 * i * i;
+    for (double sigma : {0.75, 0.85, 4.0, 15.0, 30.0}) {
+      GaussianSmooth(x.data(), n, sigma, out.data());
+      const int r = std::max(1, static_cast<int>(std::ceil(3 * sigma)));
+      for (int i = 0; i < n; ++i) {
+        double sum = 0, wsum = 0;
+        for (int k = i - r; k <= i + r; ++k) {
+          const double v = k < 0 ? 2 * x[0] - x[std::min(-k, n - 1)]
+                                 : k >= n ? 2 * x[n - 1] - x[std::max(2 * (n - 1) - k, 0)] : x[k];
+          const double w = std::exp(-0.5 * (k - i) * (k - i) / (sigma * sigma));
+          sum += w * v;
+          wsum += w;
+        }
+        EXPECT_NEAR(out[i], sum / wsum, 1e-9 * (1 + std::abs(sum / wsum))) << "n " << n << " sigma " << sigma << " i " << i;
+      }
+    }
+  }
 }
 
 }  // namespace
