@@ -112,8 +112,8 @@ synth() {  # sampler steps out
 echo "== Synthesize (DDIM, 5 steps) over loopback"
 synth ddim 5 "$work/ddim.bvh"
 if [ "$fast" = 1 ]; then
-  echo "== Synthesize (fast, 2 steps)"
-  synth fast 2 "$work/fast.bvh"
+  echo "== Synthesize (fast, 3 passes: the default)"
+  synth fast 3 "$work/fast.bvh"
 else
   echo "RESULT synth: --sampler fast not tried: no $fast_model in the image"
 fi
