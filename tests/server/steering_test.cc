@@ -27,23 +27,27 @@ namespace {
 
 // A tiny random model whose decoded walks move forward at about 3.8 cm/frame (the mean of
 // the forward-velocity feature), like a real walk, and stand at hip height.
+absl::StatusOr<std::unique_ptr<MotionModel>> RandomModel(uint64_t seed) {
+  const Skeleton sk = BandaiNamcoSkeleton();
+  const int D = FeatureSpec::ForSkeleton(sk)->Dim();
+  NormStats stats;
+  stats.mean.assign(D, 0.0f);
+  stats.std.assign(D, 1.0f);
+  stats.mean[0] = 90.0f;
+  stats.mean[2] = 3.8f;
+  stats.std[1] = stats.std[2] = 0.5f;
+  stats.std[3] = 0.02f;
+  ModelConfig config;
+  config.base_channels = 16;
+  config.blocks_per_level = 1;
+  config.embed_dim = 32;
+  config.diffusion_steps = 100;
+  return MotionModel::CreateRandom(config, sk, stats, seed);
+}
+
 std::shared_ptr<MotionModel> Model() {
   static std::shared_ptr<MotionModel> model = []() -> std::shared_ptr<MotionModel> {
-    const Skeleton sk = BandaiNamcoSkeleton();
-    const int D = FeatureSpec::ForSkeleton(sk)->Dim();
-    NormStats stats;
-    stats.mean.assign(D, 0.0f);
-    stats.std.assign(D, 1.0f);
-    stats.mean[0] = 90.0f;
-    stats.mean[2] = 3.8f;
-    stats.std[1] = stats.std[2] = 0.5f;
-    stats.std[3] = 0.02f;
-    ModelConfig config;
-    config.base_channels = 16;
-    config.blocks_per_level = 1;
-    config.embed_dim = 32;
-    config.diffusion_steps = 100;
-    absl::StatusOr<std::unique_ptr<MotionModel>> m = MotionModel::CreateRandom(config, sk, stats, 3);
+    absl::StatusOr<std::unique_ptr<MotionModel>> m = RandomModel(3);
     if (!m.ok()) {
       ADD_FAILURE() << m.status();
       return nullptr;
@@ -221,6 +225,50 @@ TEST_F(SteeringTest, AContinuedWalkContinuesItsHistory) {
   EXPECT_NEAR(seam.y(), last.y(), 5.0);
   // The header says where the generated frames begin: one step on from the history's end.
   EXPECT_LT(std::hypot(b.header.start().x() - seam.x(), b.header.start().z() - seam.z()), 0.5);
+}
+
+// The few-step sampler steers too: its refining passes are the model's own, with the path
+// and the history imposed on each of them as on DDIM's.
+TEST_F(SteeringTest, TheFewStepSamplerFollowsAPathAndContinuesAHistory) {
+  if (!Model()->info().HasFastSampler()) {
+    absl::StatusOr<std::unique_ptr<MotionModel>> student = RandomModel(4);
+    ASSERT_OK(student);
+    ASSERT_OK(Model()->AttachStudent(std::move(student).value()));
+  }
+  v1::SynthesizeRequest r = Walk(13, 0);
+  r.set_sampler(v1::SAMPLER_FAST);
+  r.set_steps(0);  // the default, 3 passes
+  r.mutable_start()->set_yaw(M_PI / 2);
+  *r.mutable_path()->add_waypoints() = Point(300, 0);
+  *r.mutable_path()->add_waypoints() = Point(300, 300);
+  const Outcome o = Run(r);
+  ASSERT_TRUE(o.status.ok()) << o.status.error_message();
+  EXPECT_EQ(o.header.sampler(), v1::SAMPLER_FAST);
+  EXPECT_EQ(o.header.steps(), 3u);
+  ASSERT_GT(o.final.poses_size(), 0);
+  const Polyline path({{0, 0}, {300, 0}, {300, 300}});
+  double sum = 0;
+  for (const v1::Pose& p : o.final.poses()) sum += path.Distance(p.root_position().x(), p.root_position().z());
+  EXPECT_LT(sum / o.final.poses_size(), 15.0) << "mean cm from the path";
+  EXPECT_LT(Dist2(o.final.poses(o.final.poses_size() - 1).root_position(), 300, 300), 20.0);
+
+  v1::SynthesizeRequest next = Walk(14, 45);
+  next.set_sampler(v1::SAMPLER_FAST);
+  next.set_steps(0);
+  const int n = o.final.poses_size();
+  for (int f = n - 20; f < n; ++f) {
+    v1::Pose* p = next.add_history();
+    *p->mutable_root_position() = o.final.poses(f).root_position();
+    *p->mutable_local_rotations() = o.final.poses(f).local_rotations();
+  }
+  const Outcome b = Run(next);
+  ASSERT_TRUE(b.status.ok()) << b.status.error_message();
+  ASSERT_EQ(b.final.poses_size(), 45);
+  const v1::Vec3& last = o.final.poses(n - 1).root_position();
+  const v1::Vec3& prev = o.final.poses(n - 2).root_position();
+  const v1::Vec3& seam = b.final.poses(0).root_position();
+  const double step = std::hypot(last.x() - prev.x(), last.z() - prev.z());
+  EXPECT_LT(std::hypot(seam.x() - last.x(), seam.z() - last.z()), step + 3.0) << "cm across the seam";
 }
 
 TEST_F(SteeringTest, ConstrainedJobsGiveTheSamePosesAloneOrBatched) {
