@@ -648,8 +648,8 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   const int start = info.diffusion_steps - 1;
   const std::vector<int> ddim = SamplerTimesteps(SamplerKind::kDdim, start, info.DefaultDdimSteps(), info.sampling);
   const std::vector<int> fast = SamplerTimesteps(SamplerKind::kFast, start, 2, info.sampling);
-  l->set_ddim_last_step(static_cast<uint32_t>(ddim.back()));
-  l->set_fast_refine_step(static_cast<uint32_t>(fast.back()));
+  l->set_ddim_last_step(ddim.empty() ? 0u : static_cast<uint32_t>(ddim.back()));
+  l->set_fast_refine_step(fast.empty() ? 0u : static_cast<uint32_t>(fast.back()));
   l->set_max_history_frames(info.max_history_frames);
   l->set_max_waypoints(info.max_waypoints);
   l->set_max_path_speed(static_cast<float>(info.max_path_speed));
