@@ -95,7 +95,7 @@ std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, con
   ts.push_back(start);
   if (steps <= 1) return ts;
   const int from = std::clamp(static_cast<int>(std::lround(limits.fast_refine_from * start)), 0, start - 1);
-  for (int t : Spread(from, 0, std::min(steps - 1, from + 1))) ts.push_back(t);
+  for (int t : Spread(from, 0, steps - 1)) ts.push_back(t);
   return ts;
 }
 

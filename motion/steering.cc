@@ -175,27 +175,23 @@ void GaussianSmooth(const double* in, int n, double sigma, double* out) {
   };
   // The weights depend only on the offset, so they are computed once per call, on the
   // stack (decoding and every steered pass call this; the exp per tap was most of its cost).
+  // Every tap counts at every frame (the ends reflect), so their sum is the same everywhere.
   constexpr int kMaxRadius = 64;
   std::array<double, 2 * kMaxRadius + 1> kernel;
   const bool cached = r <= kMaxRadius;
-  auto weight = [&](int j) {
-    if (cached) return kernel[j + kMaxRadius];
+  auto gauss = [&](int j) {
     const double d = j / sigma;
     return std::exp(-0.5 * d * d);
   };
-  if (cached) {
-    for (int j = -r; j <= r; ++j) {
-      const double d = j / sigma;
-      kernel[j + kMaxRadius] = std::exp(-0.5 * d * d);
-    }
+  double wsum = 0;
+  for (int j = -r; j <= r; ++j) {
+    const double w = gauss(j);
+    if (cached) kernel[j + kMaxRadius] = w;
+    wsum += w;
   }
   for (int i = 0; i < n; ++i) {
-    double sum = 0, wsum = 0;
-    for (int k = i - r; k <= i + r; ++k) {
-      const double w = weight(k - i);
-      sum += w * at(k);
-      wsum += w;
-    }
+    double sum = 0;
+    for (int k = i - r; k <= i + r; ++k) sum += (cached ? kernel[k - i + kMaxRadius] : gauss(k - i)) * at(k);
     out[i] = sum / wsum;
   }
 }

@@ -410,7 +410,7 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
                                              "; TRANSFER_PATH_FOLLOW, _FOLLOW_TIMED, _FOLLOW_TO_END or _FREE"));
   }
   // The defaults follow the path mode: a followed path frees the whole body to restyle
-  // (strength 1, guidance 2: 100% target style at 1.1-1.4x the FD of plain samples of the
+  // (strength 1, guidance 2: 100% target style at 1.2-1.5x the FD of plain samples of the
   // same conditions and length); a free one
   // must keep some of the input (0.7, guidance 3). Measured in models/EVAL.md.
   s.strength = s.keep_path ? kFollowDefaultStrength : TransferSpec{}.strength;
