@@ -1,6 +1,7 @@
 #include "diffusion/trainer.h"
 
 #include <cmath>
+#include <limits>
 
 #include "motion/dataset.h"
 #include "tests/testing/test_util.h"
@@ -51,7 +52,7 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.teacher_steps = 0;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_steps");
   o.teacher_steps = 20;
-  for (double bad : {-0.1, 1.5, std::nan("")}) {
+  for (double bad : {-0.1, 1.5, std::nan(""), std::numeric_limits<double>::infinity(), 1e308}) {
     o.distill_start_share = bad;
     EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "distill_start_share");
   }
