@@ -478,14 +478,17 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         "(%.1f MFLOP for one %d-frame sample)\n",
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
   // The single-request levers against the default, taking turns step by step: the unpadded
-  // fast path (no masking ops, fused group norm) off, and the thread split (1 thread).
+  // fast path (no masking ops, fused group norm) off, the thread split (1 thread), and the
+  // packed oneDNN convolutions off.
   const int threads = TorchThreads();
   const std::vector<StepVariant> variants = {
-      {"the default, timed in turn with the two below", nullptr, nullptr},
+      {"the default, timed in turn with the three below", nullptr, nullptr},
       {"masking every layer (unpadded fast path off)", [] { SetUnpaddedFastPath(false); },
        [] { SetUnpaddedFastPath(true); }},
       {"1 LibTorch thread instead of the configured ones", [] { SetTorchThreads(1); },
-       [threads] { SetTorchThreads(threads); }}};
+       [threads] { SetTorchThreads(threads); }},
+      {"convolutions as LibTorch picks them (no packed oneDNN weights)", [] { SetPackedConvolutions(false); },
+       [] { SetPackedConvolutions(true); }}};
   ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, frames, absl::GetFlag(FLAGS_peak_steps), variants));
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];

@@ -241,6 +241,9 @@ int BlasThreads();
 // Whether the denoiser skips masking for batches without padding (on by default; results
 // equal within float rounding). Off only to measure what it saves (walkgen-bench --peak).
 void SetUnpaddedFastPath(bool on);
+// Whether inference convolutions run oneDNN on weights packed once (on by default; results
+// equal within float rounding). Off only to measure what it saves (walkgen-bench --peak).
+void SetPackedConvolutions(bool on);
 bool SetBlasThreads(int threads);
 
 // The few-step student a --fast_model flag names: "none" -> "", "auto" -> walkgen-fast.pt in

@@ -12,12 +12,41 @@ namespace F = torch::nn::functional;
 
 namespace {
 std::atomic<bool> g_unpadded_fast_path{true};
+std::atomic<bool> g_packed_convolutions{true};
 
 // h with padded frames zeroed; an undefined mask means the batch has no padding.
 torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
 }  // namespace
 
 void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
+void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
+
+torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
+  const auto& o = options;
+  const auto* padding = c10::get_if<torch::ExpandingArray<1>>(&o.padding());
+  // Inference tensors carry no version counter, so a packed copy of one could go stale.
+  if (!g_packed_convolutions.load(std::memory_order_relaxed) || torch::GradMode::is_enabled() || !at::hasMKLDNN() ||
+      !at::globalContext().userEnabledMkldnn() || padding == nullptr ||
+      !c10::holds_alternative<torch::enumtype::kZeros>(o.padding_mode()) || weight.is_inference() ||
+      !x.device().is_cpu() || x.scalar_type() != torch::kFloat32 || x.dim() != 3)
+    return torch::nn::Conv1dImpl::forward(x);
+  const int64_t pad = (*padding)->front();
+  const int64_t stride = o.stride()->front(), dilation = o.dilation()->front();
+  torch::Tensor w;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    const void* from = weight.data_ptr();
+    const uint32_t version = weight._version();
+    if (!packed_.defined() || packed_from_ != from || packed_version_ != version) {
+      packed_ = at::mkldnn_reorder_conv2d_weight(weight.detach().unsqueeze(2).to_mkldnn(), {0, pad}, {1, stride},
+                                                 {1, dilation}, o.groups());
+      packed_from_ = from;
+      packed_version_ = version;
+    }
+    w = packed_;
+  }
+  return at::mkldnn_convolution(x.unsqueeze(2), w, bias, {0, pad}, {1, stride}, {1, dilation}, o.groups()).squeeze(2);
+}
 
 MaskedGroupNormImpl::MaskedGroupNormImpl(int g, int channels) : groups(g) {
   weight = register_parameter("weight", torch::ones({channels}));
@@ -48,11 +77,11 @@ static int Groups(int channels) {
 
 ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
   norm1 = register_module("norm1", MaskedGroupNorm(Groups(in), in));
-  conv1 = register_module("conv1", torch::nn::Conv1d(torch::nn::Conv1dOptions(in, out, 3).padding(1)));
+  conv1 = register_module("conv1", PackedConv1d(torch::nn::Conv1dOptions(in, out, 3).padding(1)));
   norm2 = register_module("norm2", MaskedGroupNorm(Groups(out), out));
-  conv2 = register_module("conv2", torch::nn::Conv1d(torch::nn::Conv1dOptions(out, out, 3).padding(1)));
+  conv2 = register_module("conv2", PackedConv1d(torch::nn::Conv1dOptions(out, out, 3).padding(1)));
   film = register_module("film", torch::nn::Linear(cond_dim, 2 * out));
-  if (in != out) skip = register_module("skip", torch::nn::Conv1d(torch::nn::Conv1dOptions(in, out, 1)));
+  if (in != out) skip = register_module("skip", PackedConv1d(torch::nn::Conv1dOptions(in, out, 1)));
   // Start each block as (nearly) the identity: a standard trick that stabilises deep U-Nets.
   torch::NoGradGuard ng;
   conv2->weight.mul_(0.1);
@@ -84,7 +113,7 @@ UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
                                                                torch::nn::Linear(2 * E, 2 * E)));
   const int cond_dim = 2 * E;
   in_conv = register_module(
-      "in_conv", timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(c.feature_dim, C, 3).padding(1)), level_scale(0)));
+      "in_conv", timed(PackedConv1d(torch::nn::Conv1dOptions(c.feature_dim, C, 3).padding(1)), level_scale(0)));
   down_blocks = register_module("down_blocks", torch::nn::ModuleList());
   up_blocks = register_module("up_blocks", torch::nn::ModuleList());
   downsamples = register_module("downsamples", torch::nn::ModuleList());
@@ -97,7 +126,7 @@ UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
     }
     if (level + 1 < widths.size())  // stride 2: its output is at the coarser level's length
       downsamples->push_back(
-          timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, ch, 3).stride(2).padding(1)), level_scale(level + 1)));
+          timed(PackedConv1d(torch::nn::Conv1dOptions(ch, ch, 3).stride(2).padding(1)), level_scale(level + 1)));
   }
   const size_t coarsest = widths.size() - 1;
   mid1 = register_module("mid1", timed(ResBlock(ch, ch, cond_dim), level_scale(coarsest)));
@@ -110,13 +139,13 @@ UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
       ch = widths[level];
     }
     if (level > 0)  // after nearest x2 upsampling: runs at the finer level's length
-      upsamples->push_back(timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, widths[level - 1], 3).padding(1)),
+      upsamples->push_back(timed(PackedConv1d(torch::nn::Conv1dOptions(ch, widths[level - 1], 3).padding(1)),
                                  level_scale(level - 1)));
     if (level > 0) ch = widths[level - 1];
   }
   out_norm = register_module("out_norm", MaskedGroupNorm(Groups(ch), ch));
   out_conv = register_module(
-      "out_conv", timed(torch::nn::Conv1d(torch::nn::Conv1dOptions(ch, c.feature_dim, 3).padding(1)), level_scale(0)));
+      "out_conv", timed(PackedConv1d(torch::nn::Conv1dOptions(ch, c.feature_dim, 3).padding(1)), level_scale(0)));
   torch::NoGradGuard ng;
   out_conv->weight.zero_();
   out_conv->bias.zero_();
@@ -153,7 +182,7 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
     for (int b = 0; b < config.blocks_per_level; ++b) h = down_blocks[bi++]->as<ResBlock>()->forward(h, cond, m);
     skips.push_back(h);
     if (level + 1 < levels) {
-      h = downsamples[level]->as<torch::nn::Conv1d>()->forward(h);
+      h = downsamples[level]->as<PackedConv1d>()->forward(h);
       // Frame j of the coarser level covers frames 2j and 2j+1; it is valid if 2j is.
       masks.push_back(unpadded ? torch::Tensor()
                                : masks[level].index({torch::indexing::Slice(), torch::indexing::Slice(),
@@ -175,7 +204,7 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
       const auto& finer = masks[level - 1];
       h = F::interpolate(h, F::InterpolateFuncOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest));
       h = h.narrow(2, 0, skips[level - 1].size(2));
-      h = Masked(upsamples[ui++]->as<torch::nn::Conv1d>()->forward(h), finer);
+      h = Masked(upsamples[ui++]->as<PackedConv1d>()->forward(h), finer);
     }
   }
   return Masked(out_conv(torch::silu(out_norm(h, masks[0]))), masks[0]);

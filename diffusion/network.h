@@ -11,7 +11,9 @@
 // so a sample's output does not depend on how far it was padded (float rounding aside).
 #pragma once
 
+#include <cstdint>
 #include <memory>
+#include <mutex>
 #include <utility>
 #include <vector>
 
@@ -20,6 +22,27 @@
 #include "libtorch/torch_includes.h"
 
 namespace walkgen {
+
+// A Conv1d whose inference forward runs oneDNN on weights reordered once into its blocked
+// layout, instead of LibTorch's per-call choice. At batch 1, LibTorch sends every
+// convolution whose input has <= 20480 elements (all of walkgen's but the widest) to its
+// im2col + BLAS path, and oneDNN calls reorder the weights on every call; together that ran
+// the batch-1 convolutions at 75-100 GFLOP/s against 150-170 with packed weights
+// (bench/README.md, 2026-12-22). Training (grad mode) takes the ordinary path. The parameter
+// names are Conv1d's, so model files are unchanged. The packed copy follows the weight: it
+// is rebuilt when the weight's version counter or storage changes (an optimiser step, a
+// load).
+struct PackedConv1dImpl : torch::nn::Conv1dImpl {
+  explicit PackedConv1dImpl(const torch::nn::Conv1dOptions& options) : torch::nn::Conv1dImpl(options) {}
+  torch::Tensor forward(const torch::Tensor& x);
+
+ private:
+  std::mutex mu_;
+  torch::Tensor packed_;  // oneDNN tensor, (out, in, 1, k)
+  const void* packed_from_ = nullptr;
+  uint32_t packed_version_ = 0;
+};
+TORCH_MODULE(PackedConv1d);
 
 // Group norm whose statistics ignore masked frames. x: (B, C, L), mask: (B, 1, L).
 struct MaskedGroupNormImpl : torch::nn::Module {
@@ -36,7 +59,7 @@ struct ResBlockImpl : torch::nn::Module {
   ResBlockImpl(int in, int out, int cond_dim);
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask);
   MaskedGroupNorm norm1{nullptr}, norm2{nullptr};
-  torch::nn::Conv1d conv1{nullptr}, conv2{nullptr}, skip{nullptr};
+  PackedConv1d conv1{nullptr}, conv2{nullptr}, skip{nullptr};
   torch::nn::Linear film{nullptr};
 };
 TORCH_MODULE(ResBlock);
@@ -55,7 +78,7 @@ struct UNet1DImpl : torch::nn::Module {
   ModelConfig config;
   torch::nn::Embedding content_embed{nullptr}, style_embed{nullptr};
   torch::nn::Sequential cond_mlp{nullptr};
-  torch::nn::Conv1d in_conv{nullptr}, out_conv{nullptr};
+  PackedConv1d in_conv{nullptr}, out_conv{nullptr};
   torch::nn::ModuleList down_blocks{nullptr}, up_blocks{nullptr}, downsamples{nullptr}, upsamples{nullptr};
   ResBlock mid1{nullptr}, mid2{nullptr};
   MaskedGroupNorm out_norm{nullptr};

@@ -388,6 +388,24 @@ TEST_F(MotionModelTest, SameSeedSameMotionDifferentSeedDifferent) {
   EXPECT_GT(MaxRootDiff(*a, *c), 1e-3);
 }
 
+// The packed oneDNN convolutions are a faster route to the same numbers, alone and batched.
+TEST_F(MotionModelTest, PackedConvolutionsGiveLibTorchsResult) {
+  absl::StatusOr<GeneratedMotion> packed = model_->Generate(Spec(40, 7));
+  SetPackedConvolutions(false);
+  absl::StatusOr<GeneratedMotion> plain = model_->Generate(Spec(40, 7));
+  SetPackedConvolutions(true);
+  absl::StatusOr<GeneratedMotion> again = model_->Generate(Spec(40, 7));
+  absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(40, 8));
+  ASSERT_OK(packed);
+  ASSERT_OK(plain);
+  ASSERT_OK(again);
+  ASSERT_OK(other);
+  EXPECT_LT(MaxTranslationDiff(*packed, *plain), 1e-3);
+  EXPECT_LT(MaxRotationDiff(*packed, *plain), 1e-5);
+  EXPECT_LT(MaxRootDiff(*packed, *again), 1e-9);  // the packed weights are reused, not rebuilt differently
+  EXPECT_GT(MaxTranslationDiff(*packed, *other), 100 * MaxTranslationDiff(*packed, *plain));
+}
+
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   // Alone: a 37-frame DDIM sample.
   absl::StatusOr<std::unique_ptr<DenoiseJob>> alone = model_->NewJob(Spec(37, 11));
