@@ -177,23 +177,42 @@ void GaussianSmooth(const double* in, int n, double sigma, double* out) {
   // stack (decoding and every steered pass call this; the exp per tap was most of its cost).
   // Every tap counts at every frame (the ends reflect), so their sum is the same everywhere.
   constexpr int kMaxRadius = 64;
-  std::array<double, 2 * kMaxRadius + 1> kernel;
-  const bool cached = r <= kMaxRadius;
   auto gauss = [&](int j) {
     const double d = j / sigma;
     return std::exp(-0.5 * d * d);
   };
   double wsum = 0;
-  for (int j = -r; j <= r; ++j) {
-    const double w = gauss(j);
-    if (cached) kernel[j + kMaxRadius] = w;
-    wsum += w;
+  if (r > kMaxRadius) {  // sigma > 21 frames: no caller smooths that wide; taps computed on the fly
+    for (int j = -r; j <= r; ++j) wsum += gauss(j);
+    for (int i = 0; i < n; ++i) {
+      double sum = 0;
+      for (int k = i - r; k <= i + r; ++k) sum += gauss(k - i) * at(k);
+      out[i] = sum / wsum;
+    }
+    return;
   }
-  for (int i = 0; i < n; ++i) {
+  std::array<double, 2 * kMaxRadius + 1> kernel;
+  for (int j = 0; j <= 2 * r; ++j) {
+    kernel[j] = gauss(j - r);
+    wsum += kernel[j];
+  }
+  // Only the frames within r of an end reach past it; the rest read `in` directly, with no
+  // reflection test per tap (a decode smooths ~150 channels, and this loop was a fifth of
+  // it). The taps are summed in the same order either way, so the results are the same.
+  auto edge = [&](int i) {
     double sum = 0;
-    for (int k = i - r; k <= i + r; ++k) sum += (cached ? kernel[k - i + kMaxRadius] : gauss(k - i)) * at(k);
+    for (int j = 0; j <= 2 * r; ++j) sum += kernel[j] * at(i - r + j);
+    out[i] = sum / wsum;
+  };
+  const int lo = std::min(r, n), hi = std::max(lo, n - r);
+  for (int i = 0; i < lo; ++i) edge(i);
+  for (int i = lo; i < hi; ++i) {
+    const double* x = in + (i - r);
+    double sum = 0;
+    for (int j = 0; j <= 2 * r; ++j) sum += kernel[j] * x[j];
     out[i] = sum / wsum;
   }
+  for (int i = hi; i < n; ++i) edge(i);
 }
 
 void SteerRoot(const SteeringPlan& plan, const RootStart& start, int frames, float* lateral, float* forward,
