@@ -21,6 +21,8 @@ namespace walkgen {
 namespace {
 
 constexpr char kServiceName[] = "walkgen.v1.WalkGen";
+// How long connections stay open after the last call of a graceful shutdown finished.
+constexpr absl::Duration kCloseLinger = absl::Milliseconds(200);
 
 absl::StatusOr<std::string> ReadFile(const std::string& what, const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -268,7 +270,21 @@ void WalkGenServer::Shutdown() {
   ready_.store(false);
   SetServing(false);
   if (service_) service_->BeginShutdown();
-  if (server_) server_->Shutdown(absl::ToChronoTime(absl::Now() + options_.grace));
+  const absl::Time deadline = absl::Now() + options_.grace;
+  // The calls in flight finish while the connections are still open, and the connections stay
+  // open a moment longer: gRPC closes them as soon as the last call is done, and closing a
+  // socket with unread input (the client's window updates for the last frames) resets it,
+  // which discards whatever the client had not yet read. Under CPU load 1 graceful shutdown
+  // in 10 lost a final that way (ServerTest.GracefulShutdownCompletesInFlightStreams).
+  if (service_ && server_) {
+    bool had_calls = false;
+    while (service_->HasLiveCalls() && absl::Now() < deadline) {
+      had_calls = true;
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+    if (had_calls) absl::SleepFor(std::min(kCloseLinger, deadline - absl::Now()));
+  }
+  if (server_) server_->Shutdown(absl::ToChronoTime(deadline));
   if (scheduler_) scheduler_->Shutdown(/*drain=*/true);
   if (metrics_http_) metrics_http_->Stop();
   spdlog::info("shutdown complete in {:.0f} ms", absl::ToDoubleMilliseconds(absl::Now() - t0));

@@ -8,9 +8,10 @@
 // A watchdog thread compares the scheduler's busy_for() with `stall_timeout` (see
 // ServerOptions) and takes the replica out of service while a pass is stuck.
 //
-// Shutdown() is graceful: health goes NOT_SERVING, the gRPC server stops accepting calls
-// and lets in-flight streams finish for up to `grace` (then cancels them, which frees their
-// batch slots), the scheduler drains, and the metrics endpoint stops. Idempotent and safe
+// Shutdown() is graceful: health goes NOT_SERVING, new calls are refused with UNAVAILABLE,
+// in-flight streams finish for up to `grace` (then are cancelled, which frees their batch
+// slots) and the connections stay open 200 ms after the last one so that clients read their
+// finals, then the gRPC server stops, the scheduler drains, and the metrics endpoint stops. Idempotent and safe
 // from any thread except a gRPC callback.
 #pragma once
 

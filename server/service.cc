@@ -402,6 +402,8 @@ std::shared_ptr<StreamCall> WalkGenService::NewCall(grpc::CallbackServerContext*
 }
 
 absl::Status WalkGenService::Availability() {
+  // The server drains its calls before it stops accepting them (WalkGenServer::Shutdown).
+  if (shutting_down_.load()) return absl::UnavailableError("the server is shutting down; retry on another replica");
   absl::MutexLock lock(&mu_);
   return availability_;
 }

@@ -67,8 +67,11 @@ class WalkGenService final : public v1::WalkGen::CallbackService {
   // Ends every call still in progress with `status` (the scheduler may never report on
   // them again). Any thread.
   void FailAllCalls(const absl::Status& status);
-  // From now on a cancelled call is logged as cut by the shutdown, not by its client.
+  // From now on new calls are refused with UNAVAILABLE, and a cancelled call is logged as
+  // cut by the shutdown, not by its client.
   void BeginShutdown() { shutting_down_.store(true); }
+  // Whether a Synthesize or Transfer call has not yet finished. Any thread.
+  bool HasLiveCalls() { return !LiveCalls().empty(); }
 
   grpc::ServerWriteReactor<v1::SynthesizeResponse>* Synthesize(grpc::CallbackServerContext* context,
                                                                const v1::SynthesizeRequest* request) override;

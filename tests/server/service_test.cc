@@ -698,7 +698,13 @@ TEST_F(ServerTest, GracefulShutdownCompletesInFlightStreams) {
   }
   EXPECT_GT(server_->scheduler()->active() + server_->scheduler()->queue_depth(), 0)
       << "shutdown should find work in flight";
-  server_->Shutdown();
+  std::thread stopper([&] { server_->Shutdown(); });
+  // While the calls in flight drain (about 0.5 s), a new call is refused, retryably, and told why.
+  absl::SleepFor(absl::Milliseconds(50));
+  const StreamResult during = Synthesize(Ddim(Request("walk", "sad", 1, 32), 2), absl::Seconds(5));
+  EXPECT_EQ(during.status.error_code(), grpc::StatusCode::UNAVAILABLE);
+  EXPECT_NE(during.status.error_message().find("shutting down"), std::string::npos) << during.status.error_message();
+  stopper.join();
   for (auto& t : threads) t.join();
   for (const StreamResult& r : results) {
     EXPECT_TRUE(r.status.ok()) << r.status.error_message();
