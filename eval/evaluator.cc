@@ -192,6 +192,9 @@ struct RealSets {
   MotionSet train;  // training clips of the validation conditions: the Fréchet floor
   SetMetrics val_metrics, train_metrics;
   double floor_fd = 0;  // Fréchet distance, train vs validation
+  // The same with the training windows weighted so that every condition counts alike, as
+  // the generated sets' headline row does: what a model drawing real walks would measure there.
+  double floor_fd_alike = 0;
   std::set<int> val_styles;
 };
 
@@ -400,6 +403,18 @@ absl::Status Evaluation::BuildRealSets() {
   RETURN_IF_ERROR(ClassifySet(*clf_, &r.train));
   r.val_metrics = Measure(r.val, AllIndices(r.val), o_, o_.seed);
   ASSIGN_OR_RETURN(r.floor_fd, Frechet(r.train, AllIndices(r.train), r.val, AllIndices(r.val)));
+  {
+    // Every condition's windows taken in turn up to the largest condition's count, so each
+    // condition has the same weight (its windows within one repetition of each other).
+    std::map<Condition, std::vector<int>> by_condition;
+    for (int i = 0; i < r.train.size(); ++i) by_condition[r.train.labels[i]].push_back(i);
+    size_t most = 0;
+    for (const auto& [c, idx] : by_condition) most = std::max(most, idx.size());
+    std::vector<int> alike;
+    for (const auto& [c, idx] : by_condition)
+      for (size_t k = 0; k < most; ++k) alike.push_back(idx[k % idx.size()]);
+    ASSIGN_OR_RETURN(r.floor_fd_alike, Frechet(r.train, alike, r.val, AllIndices(r.val)));
+  }
   r.train_metrics = Measure(r.train, AllIndices(r.train), o_, o_.seed);
   Log(absl::StrFormat("classifier on real validation: style %.1f%%, content %.1f%% (%d clips); floor FD %.3f",
                       r.val_metrics.style_acc, r.val_metrics.content_acc, r.val_metrics.count, r.floor_fd));
@@ -600,6 +615,11 @@ std::string Evaluation::ComparisonTable() const {
       [&](const SetMetrics& m) { return absl::StrFormat("%.0f", m.jitter); }, "(reported)");
   row("Knee flexion range (deg)", absl::StrFormat("%.1f", real.knee_range),
       [&](const SetMetrics& m) { return absl::StrFormat("%.1f", m.knee_range); }, "(reported)");
+  absl::StrAppend(&md, absl::StrFormat(
+                           "\nThe floor (%s) compares two real sets with the same condition mix. With every "
+                           "condition weighted alike, as the first Fréchet row weights the generated samples, the "
+                           "real training windows themselves measure %s against the validation clips.\n",
+                           Num(floor_fd), Num(real_.floor_fd_alike)));
   return md;
 }
 

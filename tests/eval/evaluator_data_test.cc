@@ -68,6 +68,13 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
     EXPECT_GT(std::atof(cells[3].c_str()), 0.0) << line;
   }
   {
+    // The like-for-like floor of the first Fréchet row: a measured, positive number.
+    const std::string needle = "the real training windows themselves measure ";
+    const size_t at = report->find(needle);
+    ASSERT_NE(at, std::string::npos) << *report;
+    EXPECT_GT(std::atof(report->c_str() + at + needle.size()), 0.0) << report->substr(at, 120);
+  }
+  {
     // Two seeds of the same transfer differ: the seed-spread cell is positive. The realism
     // cells follow: an FD, its ratios to the plain samples', to plain samples of the
     // transfers' own conditions, and to those as long as the transfers, and the jitter, all
