@@ -329,7 +329,9 @@ absl::Status Trainer::CreateNetworks() {
   }
   if (distilling()) {
     ASSIGN_OR_RETURN(teacher_, MotionModel::Load(o_.teacher_path));
-    model_->impl()->info.distilled_from = absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps);
+    model_->impl()->info.distilled_from =
+        absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps,
+                     o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "");
     // A student starts from its teacher, or from an earlier student given as --init.
     if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
@@ -522,10 +524,20 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
   auto z = torch::randn({B, cfg_.feature_dim, length});
   auto x = z;
   const int steps = std::clamp(o_.teacher_steps, 1, T);
-  for (int i = steps - 1; i >= 0; --i) {
-    // The served DDIM (eta 0, x0 clipped, eps re-derived from it) over evenly spread steps.
-    const int t = steps == 1 ? T - 1 : static_cast<int>(std::lround(static_cast<double>(i) * (T - 1) / (steps - 1)));
-    const int t_prev = i == 0 ? -1 : static_cast<int>(std::lround(static_cast<double>(i - 1) * (T - 1) / (steps - 1)));
+  // The served DDIM (eta 0, x0 clipped, eps re-derived from it) over evenly spread steps; with
+  // a last step, over the served schedule, whose last pass's clean prediction is the sample.
+  std::vector<int> ts;
+  if (o_.teacher_last_step > 0) {
+    SamplingLimits limits;
+    limits.ddim_last_step = o_.teacher_last_step;
+    ts = SamplerTimesteps(SamplerKind::kDdim, T - 1, steps, limits);
+  } else {
+    for (int i = steps - 1; i >= 0; --i)
+      ts.push_back(steps == 1 ? T - 1 : static_cast<int>(std::lround(static_cast<double>(i) * (T - 1) / (steps - 1))));
+  }
+  for (size_t k = 0; k < ts.size(); ++k) {
+    const int t = ts[k];
+    const int t_prev = k + 1 < ts.size() ? ts[k + 1] : -1;
     auto x0 = ti->net->forward(x, torch::full({B}, t, torch::kInt64), g.content, g.style, mask).clamp(-6.0, 6.0);
     if (t_prev < 0) {
       x = x0;
@@ -545,7 +557,7 @@ absl::Status Trainer::PreparePairs() {
   const std::string path = o_.checkpoint_path + ".pairs";
   const int groups = std::max(1, (o_.distill_pairs + o_.batch - 1) / o_.batch);
   const std::string key = absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch,
-                                       "/", o_.seed);
+                                       "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "");
   try {
     torch::serialize::InputArchive ar;
     ar.load_from(path);
@@ -716,6 +728,9 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
   if (!o.teacher_path.empty() && (o.teacher_steps < 1 || o.distill_pairs < 1))
     return absl::InvalidArgumentError("teacher_steps and distill_pairs must be >= 1");
+  if (o.teacher_last_step < 0 || o.teacher_last_step >= o.model.diffusion_steps)
+    return absl::InvalidArgumentError(absl::StrCat("teacher_last_step: must be in [0, ", o.model.diffusion_steps - 1,
+                                                   "], got ", o.teacher_last_step));
   if (!(o.distill_start_share >= 0 && o.distill_start_share <= 1))
     return absl::InvalidArgumentError("distill_start_share: must be in [0, 1]");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)

@@ -58,6 +58,10 @@ struct TrainOptions {
   // data, not only towards the teacher.
   std::string teacher_path;
   int teacher_steps = 20;
+  // The teacher's DDIM takes its clean prediction at this step as the sample, as the served
+  // DDIM does at SamplingLimits::ddim_last_step (20); 0 runs it down to step 0, as the
+  // shipped students were taught.
+  int teacher_last_step = 0;
   int distill_pairs = 6144;
   // The share of a distillation batch's rows at x_T itself (the rest anywhere on the line).
   // Since the few-step sampler uses the student for its first pass only (from x_T), a

@@ -19,6 +19,8 @@ ABSL_FLAG(std::string, teacher, "",
           "distil a few-step student of this model file instead of training on the data (issue 12; "
           "the student starts from the teacher's weights)");
 ABSL_FLAG(int, teacher_steps, 20, "with --teacher: the teacher's DDIM steps for its samples");
+ABSL_FLAG(int, teacher_last_step, 0,
+          "with --teacher: the step whose clean prediction is the teacher's sample (20 as served; 0: down to step 0)");
 ABSL_FLAG(int, distill_pairs, 6144, "with --teacher: how many teacher samples to learn from");
 ABSL_FLAG(double, distill_start_share, 0.3,
           "with --teacher: share of the rows at x_T, the step the few-step sampler uses the student for");
@@ -61,6 +63,7 @@ int main(int argc, char** argv) {
   o.init_path = absl::GetFlag(FLAGS_init);
   o.teacher_path = absl::GetFlag(FLAGS_teacher);
   o.teacher_steps = absl::GetFlag(FLAGS_teacher_steps);
+  o.teacher_last_step = absl::GetFlag(FLAGS_teacher_last_step);
   o.distill_pairs = absl::GetFlag(FLAGS_distill_pairs);
   o.distill_start_share = absl::GetFlag(FLAGS_distill_start_share);
   o.steps = absl::GetFlag(FLAGS_steps);

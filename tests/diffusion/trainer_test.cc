@@ -57,6 +57,11 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
     EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "distill_start_share");
   }
   o.distill_start_share = 0.3;
+  for (int bad : {-1, 100}) {
+    o.teacher_last_step = bad;
+    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_last_step");
+  }
+  o.teacher_last_step = 0;
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
