@@ -524,17 +524,11 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
   auto z = torch::randn({B, cfg_.feature_dim, length});
   auto x = z;
   const int steps = std::clamp(o_.teacher_steps, 1, T);
-  // The served DDIM (eta 0, x0 clipped, eps re-derived from it) over evenly spread steps; with
-  // a last step, over the served schedule, whose last pass's clean prediction is the sample.
-  std::vector<int> ts;
-  if (o_.teacher_last_step > 0) {
-    SamplingLimits limits;
-    limits.ddim_last_step = o_.teacher_last_step;
-    ts = SamplerTimesteps(SamplerKind::kDdim, T - 1, steps, limits);
-  } else {
-    for (int i = steps - 1; i >= 0; --i)
-      ts.push_back(steps == 1 ? T - 1 : static_cast<int>(std::lround(static_cast<double>(i) * (T - 1) / (steps - 1))));
-  }
+  // The served DDIM (eta 0, x0 clipped, eps re-derived from it) over its schedule, whose last
+  // pass's clean prediction is the sample; a last step of 0 spreads the steps down to 0.
+  SamplingLimits limits;
+  limits.ddim_last_step = o_.teacher_last_step;
+  const std::vector<int> ts = SamplerTimesteps(SamplerKind::kDdim, T - 1, steps, limits);
   for (size_t k = 0; k < ts.size(); ++k) {
     const int t = ts[k];
     const int t_prev = k + 1 < ts.size() ? ts[k + 1] : -1;
