@@ -218,6 +218,20 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
   ASSERT_OK(walk);
   EXPECT_EQ(walk->total_steps, (*teacher)->info().sampling.default_fast_steps);
 
+  // A teacher stopping at a later step (the served DDIM's clean prediction there) gives other
+  // pairs, so the same untrained student starts from another error, and the file says so.
+  TrainOptions late = d;
+  late.teacher_last_step = 50;
+  late.steps = 2;
+  late.out_path = ::testing::TempDir() + "/distill-student-late.pt";
+  absl::StatusOr<TrainReport> lr = Train(late);
+  ASSERT_OK(lr);
+  EXPECT_GT(std::abs(lr->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before)
+      << lr->fixed_batch_loss_before << " vs " << r->fixed_batch_loss_before;
+  absl::StatusOr<std::unique_ptr<MotionModel>> late_student = MotionModel::Load(late.out_path);
+  ASSERT_OK(late_student);
+  EXPECT_EQ((*late_student)->info().distilled_from, (*teacher)->info().version + " ddim-4 to step 50");
+
   // Resuming reuses the saved pairs (same teacher, same options) and continues.
   d.resume = true;
   d.steps = 22;
