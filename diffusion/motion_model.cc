@@ -1018,7 +1018,8 @@ absl::StatusOr<GeneratedMotion> MotionModel::Decode(const DenoiseJob& j, const D
     f.num_frames = job.frames;
     f.dim = impl_->config.feature_dim;
     f.data.assign(x.data_ptr<float>(), x.data_ptr<float>() + x.numel());
-    if (options.smooth_sigma > 0) SmoothRotations(impl_->info.spec, options.smooth_sigma, job.history, &f);
+    const double sigma = options.smooth_sigma.value_or(impl_->info.sampling.SmoothSigma(job.sampler));
+    if (sigma > 0) SmoothRotations(impl_->info.spec, sigma, job.history, &f);
     out.motion = walkgen::Decode(impl_->info.spec, impl_->info.skeleton, f, job.start, 1.0 / impl_->info.fps);
     out.contacts.resize(static_cast<size_t>(job.frames) * 4);
     const int off = impl_->info.spec.ContactOffset();

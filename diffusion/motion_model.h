@@ -67,7 +67,8 @@ struct SamplingLimits {
   // the sample: the model's passes below it made the walks' statistics worse. Measured over
   // three draws (models/EVAL.md, "Where DDIM stops"): FD on the real clips' condition mix
   // 148/158/137 stopping at 0, 127/137/123 at 10, 122/131/122 at 20 (with the rotation
-  // smoothing of DecodeOptions raised from 0.7 to 0.85 frames to hold jitter at 1.1x real).
+  // rotation smoothing, smooth_sigma below, raised from 0.7 to 0.85 frames to hold jitter at
+  // 1.1x real).
   int ddim_last_step = 20;
   // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
   // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
@@ -87,6 +88,21 @@ struct SamplingLimits {
   // out the walk well in one pass but leaves a distilled regression's errors in the detail;
   // the model's own low-noise steps restore it. 85 measured best of 75, 85 and 92.
   double fast_refine_from = 0.86;
+  // Decode's Gaussian smoothing of the joint rotations over time (standard deviation,
+  // frames; MotionModel::DecodeOptions::smooth_sigma overrides it), per sampler, because
+  // each sampler's last pass leaves its own share of a high-frequency residual above the
+  // gait's frequencies (issue 13's jitter). DDIM stops at step 20 (ddim_last_step) and keeps
+  // more of it: at 0.7 it measured 1.22x real jitter, at 0.85 1.11-1.12x, FD unchanged. The
+  // few-step sampler's model passes run down to step 0, so 0.85 over-smoothed it (jitter
+  // 0.95x real, knee range 6.5% under real); at 0.6 it measured jitter 14,772-14,958
+  // (DDIM 20: 14,899-14,998) and knees 59.5-59.7 deg (DDIM 20: 59.7-59.9; real 62.1), FD
+  // unchanged (models/EVAL.md, "Rotation smoothing per sampler"). DDPM keeps 0.85 (not
+  // measured again).
+  double smooth_sigma = 0.85;
+  double fast_smooth_sigma = 0.6;
+  double SmoothSigma(SamplerKind sampler) const {
+    return sampler == SamplerKind::kFast ? fast_smooth_sigma : smooth_sigma;
+  }
 };
 
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
@@ -282,14 +298,13 @@ class MotionModel : public DenoiseEngine {
     bool lock_feet = true;  // false: the network's poses as sampled, sliding feet included
     FootLockOptions foot_lock;
     // Gaussian smoothing (standard deviation, frames) of the joint-rotation features over
-    // time before decoding; 0 for none. The samples' excess jitter is a residual above the
-    // gait's own frequencies (issue 13). Measured on the shipped model (DDIM 20, 210 samples,
-    // foot locking on; real jitter 13,410 cm/s^3, knee range 62.1 deg): sigma 0: jitter
-    // 20,452, FD 323, knee 62.6; 0.7: 16,220, 327, 60.3; 1.0: 14,976, 331, 58.3. Given frames
-    // of a continued walk are not changed; the root path is untouched. 0.85 since DDIM stops
-    // at step 20 (SamplingLimits::ddim_last_step), whose prediction keeps more of that
-    // residual: at 0.7 it measured 1.22x real jitter, at 0.85 1.11-1.12x, FD unchanged.
-    double smooth_sigma = 0.85;
+    // time before decoding; 0 for none; unset: the job's sampler's
+    // (SamplingLimits::SmoothSigma, which says why). The samples' excess jitter is a residual
+    // above the gait's own frequencies (issue 13). Measured on the shipped model (DDIM 20,
+    // 210 samples, foot locking on; real jitter 13,410 cm/s^3, knee range 62.1 deg): sigma 0:
+    // jitter 20,452, FD 323, knee 62.6; 0.7: 16,220, 327, 60.3; 1.0: 14,976, 331, 58.3. Given
+    // frames of a continued walk are not changed; the root path is untouched.
+    std::optional<double> smooth_sigma;
   };
   absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job, const DecodeOptions& options) const;
   absl::StatusOr<GeneratedMotion> Decode(const DenoiseJob& job) const { return Decode(job, DecodeOptions{}); }

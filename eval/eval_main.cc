@@ -2,6 +2,7 @@
 //   walkgen-eval --model models/walkgen.pt --sampler ddpm,ddim --steps 100,20 --n 10 --transfer --out eval.md
 #include <cstdio>
 #include <fstream>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -35,8 +36,9 @@ ABSL_FLAG(int, batch, 16, "samples per denoising pass");
 ABSL_FLAG(bool, lock_feet, true, "decode with foot locking, as the server does unless a request asks for raw_feet");
 ABSL_FLAG(double, lock_threshold, walkgen::FootLockOptions{}.threshold, "foot locking: contact value that plants a joint");
 ABSL_FLAG(int, lock_blend, walkgen::FootLockOptions{}.blend_frames, "foot locking: blend frames around a contact");
-ABSL_FLAG(double, smooth_sigma, walkgen::MotionModel::DecodeOptions{}.smooth_sigma,
-          "decoding: Gaussian smoothing of the joint rotations over time, standard deviation in frames (0: none)");
+ABSL_FLAG(std::optional<double>, smooth_sigma, std::nullopt,
+          "decoding: Gaussian smoothing of the joint rotations over time, standard deviation in frames (0: none; "
+          "unset: each sampler's as served)");
 ABSL_FLAG(double, lock_smooth, walkgen::FootLockOptions{}.correction_sigma,
           "foot locking: sigma (frames) of the smoothing of each leg joint's correction over time (0: off)");
 ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,

@@ -164,6 +164,9 @@ absl::Status CheckOptions(const EvalOptions& o) {
     if (o.dataset1.folds < 2) return absl::InvalidArgumentError("dataset1_folds: need at least 2 folds");
     if (o.dataset1.max_clips < 0) return absl::InvalidArgumentError("dataset1_max_clips: must not be negative");
   }
+  if (o.decode.smooth_sigma && !(*o.decode.smooth_sigma >= 0 && *o.decode.smooth_sigma <= 30))
+    return absl::InvalidArgumentError(
+        absl::StrCat("smooth_sigma: ", *o.decode.smooth_sigma, " frames is not in [0, 30]"));
   // Before minutes of data loading and sampling, not at the first decode.
   if (o.decode.lock_feet) return ValidateFootLockOptions(o.decode.foot_lock);
   return absl::OkStatus();
@@ -534,7 +537,10 @@ std::string Evaluation::ReportHeader() const {
                                          o_.decode.foot_lock.threshold, o_.decode.foot_lock.blend_frames,
                                          o_.decode.foot_lock.max_knee_change, o_.decode.foot_lock.correction_sigma)
                        : "off (raw feet)",
-                   absl::StrFormat(", rotation smoothing sigma %g frames", o_.decode.smooth_sigma));
+                   o_.decode.smooth_sigma
+                       ? absl::StrFormat(", rotation smoothing sigma %g frames", *o_.decode.smooth_sigma)
+                       : absl::StrFormat(", rotation smoothing sigma %g frames (fast: %g)",
+                                         info().sampling.smooth_sigma, info().sampling.fast_smooth_sigma));
   absl::StrAppend(&md, absl::StrFormat("- %d samples per condition, %d frames, guidance %.2f, foot locking %s, seed %d; "
                                        "S_d = %d, S_l = %d\n",
                                        o_.samples_per_condition, o_.frames, o_.guidance, locking, o_.seed,

@@ -538,6 +538,37 @@ TEST_F(MotionModelTest, SmoothingOnDecodeCalmsRotationsOnly) {
   }
 }
 
+// Unless a decode names its own, each sampler's walks are smoothed as SamplingLimits says:
+// the few-step sampler's less than DDIM's (issue 12: 0.85 bent its knees 6.5% under real).
+TEST_F(MotionModelTest, EachSamplerDecodesWithItsOwnSmoothing) {
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  const SamplingLimits& limits = model_->info().sampling;
+  ASSERT_LT(limits.fast_smooth_sigma, limits.smooth_sigma);
+  EXPECT_EQ(limits.SmoothSigma(SamplerKind::kDdim), limits.smooth_sigma);
+  EXPECT_EQ(limits.SmoothSigma(SamplerKind::kDdpm), limits.smooth_sigma);
+  EXPECT_EQ(limits.SmoothSigma(SamplerKind::kFast), limits.fast_smooth_sigma);
+  for (SamplerKind sampler : {SamplerKind::kDdim, SamplerKind::kFast}) {
+    SampleSpec spec = Spec(60, 8);
+    spec.sampler = sampler;
+    spec.steps = 3;
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(spec);
+    ASSERT_OK(j);
+    RunTogether({j->get()});
+    MotionModel::DecodeOptions served, own, other;
+    served.lock_feet = own.lock_feet = other.lock_feet = false;
+    own.smooth_sigma = limits.SmoothSigma(sampler);
+    other.smooth_sigma = sampler == SamplerKind::kFast ? limits.smooth_sigma : limits.fast_smooth_sigma;
+    absl::StatusOr<GeneratedMotion> a = model_->Decode(**j, served), b = model_->Decode(**j, own),
+                                    c = model_->Decode(**j, other);
+    ASSERT_OK(a);
+    ASSERT_OK(b);
+    ASSERT_OK(c);
+    const char* name = sampler == SamplerKind::kFast ? "fast" : "DDIM";
+    EXPECT_LT(MaxRotationDiff(*a, *b), 1e-9) << name;
+    EXPECT_GT(MaxRotationDiff(*a, *c), 1e-4) << name;
+  }
+}
+
 // The per-(content, style) walking speeds: set, validated, saved and loaded; a file without
 // them is measured by CalibrateWalkSpeeds instead.
 TEST_F(MotionModelTest, WalkSpeedsAreValidatedSavedAndLoaded) {

@@ -1,6 +1,7 @@
 // The evaluation pipeline's and walkgen-eval's error paths; none needs the dataset.
 #include "eval/evaluator.h"
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -80,6 +81,11 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
   o.transfer = true;
   o.transfer_seeds = 0;
   EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "transfer_seeds");
+  for (double sigma : {-0.5, 31.0, std::nan("")}) {
+    o = options_;
+    o.decode.smooth_sigma = sigma;
+    EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "smooth_sigma");
+  }
   o = options_;
   o.decode.foot_lock.threshold = 1.5;
   EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "foot lock threshold");
