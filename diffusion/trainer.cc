@@ -331,7 +331,8 @@ absl::Status Trainer::CreateNetworks() {
     ASSIGN_OR_RETURN(teacher_, MotionModel::Load(o_.teacher_path));
     model_->impl()->info.distilled_from =
         absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps,
-                     o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "");
+                     o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "",
+                     o_.teacher_eta > 0 ? absl::StrCat(" eta ", o_.teacher_eta) : "");
     // A student starts from its teacher, or from an earlier student given as --init.
     if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
@@ -524,8 +525,8 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
   auto z = torch::randn({B, cfg_.feature_dim, length});
   auto x = z;
   const int steps = std::clamp(o_.teacher_steps, 1, T);
-  // The served DDIM (eta 0, x0 clipped, eps re-derived from it) over its schedule, whose last
-  // pass's clean prediction is the sample; a last step of 0 spreads the steps down to 0.
+  // The served DDIM (x0 clipped, eps re-derived from it) over its schedule, whose last pass's
+  // clean prediction is the sample; a last step of 0 spreads the steps down to 0.
   SamplingLimits limits;
   limits.ddim_last_step = o_.teacher_last_step;
   const std::vector<int> ts = SamplerTimesteps(SamplerKind::kDdim, T - 1, steps, limits);
@@ -537,8 +538,12 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
       x = x0;
       break;
     }
-    const double b = ti->sqrt_1mab[t_prev] / ti->sqrt_1mab[t];
+    // Song et al. 2021, eq. 16, as MotionModel's DDIM update.
+    const double ab = ti->sqrt_ab[t] * ti->sqrt_ab[t], ab_prev = ti->sqrt_ab[t_prev] * ti->sqrt_ab[t_prev];
+    const double sigma = o_.teacher_eta * std::sqrt((1 - ab_prev) / (1 - ab)) * std::sqrt(1 - ab / ab_prev);
+    const double b = std::sqrt(std::max(0.0, 1 - ab_prev - sigma * sigma)) / ti->sqrt_1mab[t];
     x = (ti->sqrt_ab[t_prev] - b * ti->sqrt_ab[t]) * x0 + b * x;
+    if (sigma > 0) x = x + sigma * torch::randn_like(x);
   }
   g.x0 = x.contiguous();
   g.eps = ((z - ti->sqrt_ab[T - 1] * g.x0) / ti->sqrt_1mab[T - 1]).contiguous();
@@ -551,7 +556,8 @@ absl::Status Trainer::PreparePairs() {
   const std::string path = o_.checkpoint_path + ".pairs";
   const int groups = std::max(1, (o_.distill_pairs + o_.batch - 1) / o_.batch);
   const std::string key = absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch,
-                                       "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "");
+                                       "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "",
+                                       o_.teacher_eta > 0 ? absl::StrCat("/eta", o_.teacher_eta) : "");
   try {
     torch::serialize::InputArchive ar;
     ar.load_from(path);
@@ -722,6 +728,8 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
     return absl::InvalidArgumentError("init: --init starts a new run and --resume continues one; pass one of them");
   if (!o.teacher_path.empty() && (o.teacher_steps < 1 || o.distill_pairs < 1))
     return absl::InvalidArgumentError("teacher_steps and distill_pairs must be >= 1");
+  if (!(o.teacher_eta >= 0 && o.teacher_eta <= 1))
+    return absl::InvalidArgumentError(absl::StrCat("teacher_eta: must be in [0, 1], got ", o.teacher_eta));
   if (o.teacher_last_step < 0 || o.teacher_last_step >= o.model.diffusion_steps)
     return absl::InvalidArgumentError(absl::StrCat("teacher_last_step: must be in [0, ", o.model.diffusion_steps - 1,
                                                    "], got ", o.teacher_last_step));

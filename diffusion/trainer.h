@@ -62,6 +62,10 @@ struct TrainOptions {
   // DDIM does at SamplingLimits::ddim_last_step (20); 0 runs it down to step 0, as the
   // shipped students were taught.
   int teacher_last_step = 0;
+  // The teacher's DDIM eta for its samples: 0 deterministic (the shipped students), 1 the
+  // DDPM posterior's variance, as the served DDIM runs. With eta > 0 a start x_T no longer
+  // fixes the sample, so the student learns the mean of the walks the teacher makes from it.
+  double teacher_eta = 0.0;
   int distill_pairs = 6144;
   // The share of a distillation batch's rows at x_T itself (the rest anywhere on the line).
   // Since the few-step sampler uses the student for its first pass only (from x_T), a

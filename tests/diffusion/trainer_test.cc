@@ -62,6 +62,11 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
     EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_last_step");
   }
   o.teacher_last_step = 0;
+  for (double bad : {-0.5, 1.5, std::nan("")}) {
+    o.teacher_eta = bad;
+    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_eta");
+  }
+  o.teacher_eta = 0;
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
@@ -231,6 +236,19 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
   absl::StatusOr<std::unique_ptr<MotionModel>> late_student = MotionModel::Load(late.out_path);
   ASSERT_OK(late_student);
   EXPECT_EQ((*late_student)->info().distilled_from, (*teacher)->info().version + " ddim-4 to step 50");
+
+  // A stochastic teacher gives other pairs too (its own draws, not only another schedule).
+  TrainOptions noisy = d;
+  noisy.teacher_eta = 1.0;
+  noisy.steps = 2;
+  noisy.out_path = ::testing::TempDir() + "/distill-student-eta.pt";
+  absl::StatusOr<TrainReport> nr = Train(noisy);
+  ASSERT_OK(nr);
+  EXPECT_GT(std::abs(nr->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before)
+      << nr->fixed_batch_loss_before << " vs " << r->fixed_batch_loss_before;
+  absl::StatusOr<std::unique_ptr<MotionModel>> noisy_student = MotionModel::Load(noisy.out_path);
+  ASSERT_OK(noisy_student);
+  EXPECT_EQ((*noisy_student)->info().distilled_from, (*teacher)->info().version + " ddim-4 eta 1");
 
   // Resuming reuses the saved pairs (same teacher, same options) and continues.
   d.resume = true;
