@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <memory>
+#include <functional>
 #include <set>
 #include <utility>
 
@@ -93,6 +94,8 @@ std::vector<int> AllIndices(const MotionSet& s) {
   return idx;
 }
 
+void MeasurePoses(const MotionSet& s, const std::vector<int>& idx, SetMetrics* m);
+
 SetMetrics Measure(const MotionSet& s, const std::vector<int>& idx, const EvalOptions& o, uint64_t seed) {
   SetMetrics m;
   m.count = static_cast<int>(idx.size());
@@ -109,6 +112,13 @@ SetMetrics Measure(const MotionSet& s, const std::vector<int>& idx, const EvalOp
   const FeatureRows rows = Embeddings(s, idx);
   m.diversity = Diversity(rows, o.diversity_pairs, seed);
   m.multimodality = Multimodality(rows, cond, o.multimodality_pairs, seed + 1, &m.mm_conditions);
+  MeasurePoses(s, idx, &m);
+  return m;
+}
+
+// Sliding, jitter and knees of the motions `idx`, summed before dividing, so that a set's
+// value weights every frame alike.
+void MeasurePoses(const MotionSet& s, const std::vector<int>& idx, SetMetrics* m) {
   FootSkating skate;
   Jitter jitter;
   KneeFlexion knees;
@@ -122,12 +132,11 @@ SetMetrics Measure(const MotionSet& s, const std::vector<int>& idx, const EvalOp
     jitter.sum += s.jitter[i].sum;
     jitter.count += s.jitter[i].count;
   }
-  m.skate_speed = skate.MeanSpeed();
-  m.skate_share = 100.0 * skate.SlidingShare();
-  m.contact_share = 100.0 * skate.ContactShare();
-  m.jitter = jitter.Mean();
-  m.knee_range = knees.Mean();
-  return m;
+  m->skate_speed = skate.MeanSpeed();
+  m->skate_share = 100.0 * skate.SlidingShare();
+  m->contact_share = 100.0 * skate.ContactShare();
+  m->jitter = jitter.Mean();
+  m->knee_range = knees.Mean();
 }
 
 absl::StatusOr<double> Frechet(const MotionSet& a, const std::vector<int>& ia, const MotionSet& b,
@@ -253,6 +262,7 @@ class Evaluation {
   std::string ReportHeader() const;
   std::string ComparisonTable() const;
   std::string StyleTable() const;
+  std::string BreakdownTable() const;
   std::string SpreadSection() const;
   std::string OtherPairsTable() const;
 
@@ -747,6 +757,34 @@ std::string Evaluation::StyleTable() const {
   return md;
 }
 
+// Issue 13: the means hide which styles and contents slide, jitter or bend their knees
+// unlike real walks, so the same measures per style and per content (validation conditions).
+std::string Evaluation::BreakdownTable() const {
+  std::string md = "\n### Feet, jitter and knees by style and by content (validation conditions)\n\n";
+  absl::StrAppend(&md, "Each cell: contact frames sliding > 10 cm/s / jitter (cm/s^3) / knee flexion range (deg), "
+                       "over the windows of that style or content (how many in brackets).\n\n");
+  absl::StrAppend(&md, TableHead("Style or content", {"Real validation"}, "", gens_, ""));
+  auto cell = [&](const MotionSet& s, const std::function<bool(const Condition&)>& in) {
+    std::vector<int> idx;
+    for (int i = 0; i < s.size(); ++i)
+      if (real_.val_conditions.count(s.labels[i]) && in(s.labels[i])) idx.push_back(i);
+    if (idx.empty()) return std::string("-");
+    SetMetrics m;
+    MeasurePoses(s, idx, &m);
+    return absl::StrFormat("%.1f%% / %.0f / %.1f (%d)", m.skate_share, m.jitter, m.knee_range, idx.size());
+  };
+  auto row = [&](const std::string& name, const std::function<bool(const Condition&)>& in) {
+    absl::StrAppend(&md, "| ", name, " | ", cell(real_.val, in), " |");
+    for (const GeneratedSet& g : gens_) absl::StrAppend(&md, " ", cell(g.set, in), " |");
+    absl::StrAppend(&md, "\n");
+  };
+  for (int st : real_.val_styles) row(StyleNames()[st], [st](const Condition& c) { return c.style == st; });
+  std::set<int> contents;
+  for (const Condition& c : real_.val_conditions) contents.insert(c.content);
+  for (int ct : contents) row(ContentNames()[ct], [ct](const Condition& c) { return c.content == ct; });
+  return md;
+}
+
 // --all_pairs: the conditions without validation clips, which have no real counterpart.
 std::string Evaluation::OtherPairsTable() const {
   std::string md = "\n## Conditions without validation clips (dataset-1 only)\n\n";
@@ -1045,7 +1083,7 @@ absl::StatusOr<std::string> Evaluation::Run() {
   for (GeneratedSet& g : gens_) RETURN_IF_ERROR(MeasureGenerated(&g));
 
   std::string md = ReportHeader();
-  absl::StrAppend(&md, ComparisonTable(), StyleTable(), SpreadSection());
+  absl::StrAppend(&md, ComparisonTable(), StyleTable(), BreakdownTable(), SpreadSection());
   if (o_.all_pairs) absl::StrAppend(&md, OtherPairsTable());
   if (o_.transfer) {
     ASSIGN_OR_RETURN(std::string transfer, TransferSection());

@@ -68,6 +68,25 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
     EXPECT_GT(std::atof(cells[3].c_str()), 0.0) << line;
   }
   {
+    // Feet, jitter and knees per style and per content: measured numbers for real and for
+    // each sampler, one row per validation style and content.
+    for (const char* name : {"| normal | ", "| active | ", "| walk | "}) {
+      const size_t table = report->find("### Feet, jitter and knees by style and by content");
+      ASSERT_NE(table, std::string::npos) << *report;
+      const size_t row = report->find(name, table);
+      ASSERT_NE(row, std::string::npos) << name << *report;
+      const std::string line = report->substr(row, report->find('\n', row) - row);
+      const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
+      ASSERT_EQ(cells.size(), 4u) << line;  // group, real, two samplers
+      for (size_t c = 1; c < cells.size(); ++c) {
+        const std::vector<std::string> parts = absl::StrSplit(cells[c], " / ");
+        ASSERT_EQ(parts.size(), 3u) << line;
+        EXPECT_GT(std::atof(parts[1].c_str()), 0.0) << "jitter: " << line;
+        EXPECT_GT(std::atof(parts[2].c_str()), 0.0) << "knee range: " << line;
+      }
+    }
+  }
+  {
     // The like-for-like floor of the first Fréchet row: a measured, positive number.
     const std::string needle = "the real training windows themselves measure ";
     const size_t at = report->find(needle);
