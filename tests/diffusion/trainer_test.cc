@@ -3,6 +3,7 @@
 #include <cmath>
 #include <limits>
 
+#include "absl/strings/str_cat.h"
 #include "motion/dataset.h"
 #include "tests/testing/test_util.h"
 
@@ -223,32 +224,28 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
   ASSERT_OK(walk);
   EXPECT_EQ(walk->total_steps, (*teacher)->info().sampling.default_fast_steps);
 
-  // A teacher stopping at a later step (the served DDIM's clean prediction there) gives other
-  // pairs, so the same untrained student starts from another error, and the file says so.
-  TrainOptions late = d;
-  late.teacher_last_step = 50;
-  late.steps = 2;
-  late.out_path = ::testing::TempDir() + "/distill-student-late.pt";
-  absl::StatusOr<TrainReport> lr = Train(late);
-  ASSERT_OK(lr);
-  EXPECT_GT(std::abs(lr->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before)
-      << lr->fixed_batch_loss_before << " vs " << r->fixed_batch_loss_before;
-  absl::StatusOr<std::unique_ptr<MotionModel>> late_student = MotionModel::Load(late.out_path);
-  ASSERT_OK(late_student);
-  EXPECT_EQ((*late_student)->info().distilled_from, (*teacher)->info().version + " ddim-4 to step 50");
-
-  // A stochastic teacher gives other pairs too (its own draws, not only another schedule).
-  TrainOptions noisy = d;
-  noisy.teacher_eta = 1.0;
-  noisy.steps = 2;
-  noisy.out_path = ::testing::TempDir() + "/distill-student-eta.pt";
-  absl::StatusOr<TrainReport> nr = Train(noisy);
-  ASSERT_OK(nr);
-  EXPECT_GT(std::abs(nr->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before)
-      << nr->fixed_batch_loss_before << " vs " << r->fixed_batch_loss_before;
-  absl::StatusOr<std::unique_ptr<MotionModel>> noisy_student = MotionModel::Load(noisy.out_path);
-  ASSERT_OK(noisy_student);
-  EXPECT_EQ((*noisy_student)->info().distilled_from, (*teacher)->info().version + " ddim-4 eta 1");
+  // A teacher stopping at a later step (the served DDIM's clean prediction there), or a
+  // stochastic one (its own draws), gives other pairs, so the same untrained student starts
+  // from another error, and the file says which teacher it learned from.
+  struct Variant {
+    int last_step;
+    double eta;
+    const char* suffix;
+  };
+  for (const Variant& v : {Variant{50, 0.0, " to step 50"}, Variant{0, 1.0, " eta 1"}}) {
+    TrainOptions other = d;
+    other.teacher_last_step = v.last_step;
+    other.teacher_eta = v.eta;
+    other.steps = 2;
+    other.out_path = absl::StrCat(::testing::TempDir(), "/distill-student", v.last_step, "-", v.eta, ".pt");
+    absl::StatusOr<TrainReport> o = Train(other);
+    ASSERT_OK(o);
+    EXPECT_GT(std::abs(o->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before)
+        << v.suffix << ": " << o->fixed_batch_loss_before << " vs " << r->fixed_batch_loss_before;
+    absl::StatusOr<std::unique_ptr<MotionModel>> student = MotionModel::Load(other.out_path);
+    ASSERT_OK(student);
+    EXPECT_EQ((*student)->info().distilled_from, (*teacher)->info().version + " ddim-4" + v.suffix);
+  }
 
   // Resuming reuses the saved pairs (same teacher, same options) and continues.
   d.resume = true;
