@@ -67,8 +67,8 @@ struct SamplingLimits {
   // the sample: the model's passes below it made the walks' statistics worse. Measured over
   // three draws (models/EVAL.md, "Where DDIM stops"): FD on the real clips' condition mix
   // 148/158/137 stopping at 0, 127/137/123 at 10, 122/131/122 at 20 (with the rotation
-  // rotation smoothing, smooth_sigma below, raised from 0.7 to 0.85 frames to hold jitter at
-  // 1.1x real).
+  // smoothing, smooth_sigma below, raised from 0.7 to 0.85 frames to hold jitter at 1.1x
+  // real).
   int ddim_last_step = 20;
   // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
   // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
