@@ -30,6 +30,14 @@ struct MotionModel::Impl {
   std::vector<std::pair<int, int>> guided_rows;
   std::once_flag calibrated;  // CalibrateWalkSpeeds
 
+  // DDIM's update from step t to t_prev (-1: the last, to the sample),
+  // x' = a x0 + b x + sigma z, with eps re-derived from the clipped x0 so both stay
+  // consistent (Song et al. 2021, eq. 16); eta 0 is deterministic. The sampler and the
+  // distillation teacher take it from here, so a student learns the served update.
+  struct DdimCoefficients {
+    double a = 1, b = 0, sigma = 0;
+  };
+  DdimCoefficients Ddim(int t, int t_prev, double eta) const;
   // Derives the schedule, tensors and info fields after config/stats/net are set.
   void Finish(const std::string& version);
   absl::Status StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network);

@@ -870,6 +870,18 @@ void MotionModel::Impl::ApplyConstraints(SampleJob* job, float* x0, int L) {
   }
 }
 
+// x' = sqrt(ab') x0 + sqrt(1 - ab' - sigma^2) (x - sqrt(ab) x0) / sqrt(1 - ab) + sigma z,
+// sigma = eta sqrt((1 - ab') / (1 - ab)) sqrt(1 - ab / ab').
+MotionModel::Impl::DdimCoefficients MotionModel::Impl::Ddim(int t, int t_prev, double eta) const {
+  const double ab = schedule.alpha_bar[t];
+  const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
+  DdimCoefficients c;
+  if (eta > 0 && t_prev >= 0) c.sigma = eta * std::sqrt((1 - ab_prev) / (1 - ab)) * std::sqrt(1 - ab / ab_prev);
+  c.b = std::sqrt(std::max(0.0, 1 - ab_prev - c.sigma * c.sigma)) / sqrt_1mab[t];
+  c.a = std::sqrt(ab_prev) - c.b * sqrt_ab[t];
+  return c;
+}
+
 absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network) {
   const int D = config.feature_dim;
   const int n = static_cast<int>(jobs.size());
@@ -927,13 +939,10 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
       b = std::sqrt(1 - beta) * (1 - ab_prev) / (1 - ab);
       if (!last) sigma = std::sqrt(beta * (1 - ab_prev) / (1 - ab));
     } else {
-      // DDIM with eps re-derived from the clipped x0 so both stay consistent:
-      // x' = sqrt(ab') x0 + sqrt(1 - ab' - sigma^2) (x - sqrt(ab) x0) / sqrt(1 - ab) + sigma z,
-      // sigma = eta sqrt((1 - ab') / (1 - ab)) sqrt(1 - ab / ab') (Song et al. 2021, eq. 16).
-      if (job->eta > 0 && !last)
-        sigma = job->eta * std::sqrt((1 - ab_prev) / (1 - ab)) * std::sqrt(1 - ab / ab_prev);
-      b = std::sqrt(std::max(0.0, 1 - ab_prev - sigma * sigma)) / sqrt_1mab[t];
-      a = std::sqrt(ab_prev) - b * sqrt_ab[t];
+      const DdimCoefficients c = Ddim(t, t_prev, job->eta);
+      a = c.a;
+      b = c.b;
+      sigma = c.sigma;
     }
     k_acc[0][i][0][0] = static_cast<float>(a);
     k_acc[1][i][0][0] = static_cast<float>(b);

@@ -538,14 +538,9 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
       x = x0;
       break;
     }
-    // Song et al. 2021, eq. 16, as MotionModel's DDIM update.
-    // At eta 0, sqrt(x^2) is x exactly, so the pairs are the deterministic teacher's to the bit.
-    const double ab = ti->sqrt_ab[t] * ti->sqrt_ab[t], ab_prev = ti->sqrt_ab[t_prev] * ti->sqrt_ab[t_prev];
-    const double sigma = o_.teacher_eta * std::sqrt((1 - ab_prev) / (1 - ab)) * std::sqrt(1 - ab / ab_prev);
-    const double rest = ti->sqrt_1mab[t_prev] * ti->sqrt_1mab[t_prev] - sigma * sigma;
-    const double b = std::sqrt(std::max(0.0, rest)) / ti->sqrt_1mab[t];
-    x = (ti->sqrt_ab[t_prev] - b * ti->sqrt_ab[t]) * x0 + b * x;
-    if (sigma > 0) x = x + sigma * torch::randn_like(x);
+    const MotionModel::Impl::DdimCoefficients c = ti->Ddim(t, t_prev, o_.teacher_eta);
+    x = c.a * x0 + c.b * x;
+    if (c.sigma > 0) x = x + c.sigma * torch::randn_like(x);
   }
   g.x0 = x.contiguous();
   g.eps = ((z - ti->sqrt_ab[T - 1] * g.x0) / ti->sqrt_1mab[T - 1]).contiguous();

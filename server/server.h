@@ -11,8 +11,8 @@
 // Shutdown() is graceful: health goes NOT_SERVING, new calls are refused with UNAVAILABLE,
 // in-flight streams finish for up to `grace` (then are cancelled, which frees their batch
 // slots) and the connections stay open 200 ms after the last one so that clients read their
-// finals, then the gRPC server stops, the scheduler drains, and the metrics endpoint stops. Idempotent and safe
-// from any thread except a gRPC callback.
+// finals, then the gRPC server stops, the scheduler drains, and the metrics endpoint stops.
+// Idempotent and safe from any thread except a gRPC callback.
 #pragma once
 
 #include <atomic>
