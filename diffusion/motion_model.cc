@@ -90,13 +90,40 @@ std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, con
     return ts;
   }
   if (sampler == SamplerKind::kDdim) return Spread(start, std::clamp(limits.ddim_last_step, 0, start), steps);
-  // Fast. Its refinement runs down to step 0: stopping at ddim_last_step measured no better
-  // there (FD 201 against 199) with 9% more jitter.
   ts.push_back(start);
   if (steps <= 1) return ts;
   const int from = std::clamp(static_cast<int>(std::lround(limits.fast_refine_from * start)), 0, start - 1);
-  for (int t : Spread(from, 0, steps - 1)) ts.push_back(t);
+  for (int t : Spread(from, std::clamp(limits.fast_last_step, 0, from), steps - 1)) ts.push_back(t);
   return ts;
+}
+
+absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
+  const auto in = [](double v, double lo, double hi) { return std::isfinite(v) && v >= lo && v <= hi; };
+  if (l.default_ddim_steps < 1)  // capped at T where it is used
+    return absl::InvalidArgumentError(absl::StrCat("default_ddim_steps: ", l.default_ddim_steps, " is below 1"));
+  if (l.ddim_last_step < 0 || l.ddim_last_step >= T)
+    return absl::InvalidArgumentError(absl::StrCat("ddim_last_step: ", l.ddim_last_step, " is not in [0, ", T - 1, "]"));
+  if (!in(l.default_ddim_eta, 0, 1))
+    return absl::InvalidArgumentError(absl::StrCat("default_ddim_eta: ", l.default_ddim_eta, " is not in [0, 1]"));
+  if (!(std::isfinite(l.max_guidance) && l.max_guidance > 0))
+    return absl::InvalidArgumentError(absl::StrCat("max_guidance: ", l.max_guidance, " is not finite and positive"));
+  if (l.max_fast_steps < 1 || l.max_fast_steps > T)
+    return absl::InvalidArgumentError(absl::StrCat("max_fast_steps: ", l.max_fast_steps, " is not in [1, ", T, "]"));
+  if (l.default_fast_steps < 1 || l.default_fast_steps > l.max_fast_steps)
+    return absl::InvalidArgumentError(
+        absl::StrCat("default_fast_steps: ", l.default_fast_steps, " is not in [1, ", l.max_fast_steps, "]"));
+  if (!(in(l.fast_refine_from, 0, 1) && l.fast_refine_from > 0))
+    return absl::InvalidArgumentError(absl::StrCat("fast_refine_from: ", l.fast_refine_from, " is not in (0, 1]"));
+  if (l.fast_last_step < 0 || l.fast_last_step >= T)
+    return absl::InvalidArgumentError(absl::StrCat("fast_last_step: ", l.fast_last_step, " is not in [0, ", T - 1, "]"));
+  if (!in(l.fast_eta, 0, 1))
+    return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
+  if (!in(l.smooth_sigma, 0, 30))
+    return absl::InvalidArgumentError(absl::StrCat("smooth_sigma: ", l.smooth_sigma, " frames is not in [0, 30]"));
+  if (!in(l.fast_smooth_sigma, 0, 30))
+    return absl::InvalidArgumentError(
+        absl::StrCat("fast_smooth_sigma: ", l.fast_smooth_sigma, " frames is not in [0, 30]"));
+  return absl::OkStatus();
 }
 
 const char* SamplerName(SamplerKind s) {
@@ -170,6 +197,12 @@ MotionModel::~MotionModel() = default;
 const ModelInfo& MotionModel::info() const { return impl_->info; }
 const NormStats& MotionModel::normalisation() const { return impl_->stats; }
 const ModelConfig& MotionModel::config() const { return impl_->config; }
+
+absl::Status MotionModel::SetSampling(const SamplingLimits& limits) {
+  RETURN_IF_ERROR(ValidateSamplingLimits(limits, impl_->config.diffusion_steps));
+  impl_->info.sampling = limits;
+  return absl::OkStatus();
+}
 
 namespace {
 // Looked up at run time: which BLAS LibTorch ends up with is the system's choice
@@ -411,7 +444,7 @@ absl::StatusOr<RootStart> PlacedStart(const Placement& p, double height) {
 absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta) {
   if (sampler != SamplerKind::kDdim) {
     if (eta) return absl::InvalidArgumentError("eta: only the DDIM sampler takes eta");
-    return 0.0f;
+    return sampler == SamplerKind::kFast ? info.sampling.fast_eta : 0.0f;
   }
   if (!eta) return info.sampling.default_ddim_eta;
   if (!std::isfinite(*eta) || *eta < 0 || *eta > 1)

@@ -88,6 +88,12 @@ struct SamplingLimits {
   // out the walk well in one pass but leaves a distilled regression's errors in the detail;
   // the model's own low-noise steps restore it. 85 measured best of 75, 85 and 92.
   double fast_refine_from = 0.86;
+  // The few-step sampler's last model pass is at this step (or `from`, if lower), and its clean
+  // prediction is the sample; 0 runs the refinement down to step 0.
+  int fast_last_step = 0;
+  // The few-step sampler's DDIM eta, on the student's hand-over and the model's passes alike
+  // (a request cannot set it: eta is a DDIM setting).
+  float fast_eta = 0.0f;
   // Decode's Gaussian smoothing of the joint rotations over time (standard deviation,
   // frames; MotionModel::DecodeOptions::smooth_sigma overrides it), per sampler, because
   // each sampler's last pass leaves its own share of a high-frequency residual above the
@@ -105,11 +111,16 @@ struct SamplingLimits {
   }
 };
 
+// InvalidArgument naming the field when a rule is out of range for a model of
+// `diffusion_steps` steps (T): step counts positive and steps in [0, T), etas in [0, 1], the refinement
+// start in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
+absl::Status ValidateSamplingLimits(const SamplingLimits& limits, int diffusion_steps);
+
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
 // DDIM: `steps` indices spread evenly over [min(limits.ddim_last_step, start), start], repeats
 // dropped; asked for every step (steps > start), it visits them all down to 0, so that DDIM at
 // every step with eta 1 is DDPM. Fast: the student's one step at `start`, then steps - 1 of
-// the model's own indices spread over [0, round(limits.fast_refine_from * start)].
+// the model's own indices spread over [limits.fast_last_step, round(limits.fast_refine_from * start)].
 std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, const SamplingLimits& limits);
 
 struct ModelInfo {
@@ -281,6 +292,9 @@ class MotionModel : public DenoiseEngine {
   absl::Status Save(const std::string& path) const;
   const ModelInfo& info() const;
   const ModelConfig& config() const;
+  // Replaces the sampling rules for the jobs made from now on (walkgen-eval measures other
+  // settings with it). ValidateSamplingLimits' errors. Not while the model serves.
+  absl::Status SetSampling(const SamplingLimits& limits);
 
   // InvalidArgument naming the field (content, style, frames, steps, guidance, strength,
   // input) when the spec is out of range.

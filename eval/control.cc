@@ -159,6 +159,7 @@ absl::StatusOr<std::string> RunControlEvaluation(const ControlEvalOptions& o) {
   const absl::Time t0 = absl::Now();
   ASSIGN_OR_RETURN(std::unique_ptr<MotionModel> model, MotionModel::Load(o.model_path));
   if (!o.student_path.empty()) RETURN_IF_ERROR(model->AttachStudentFile(o.student_path));
+  RETURN_IF_ERROR(ApplySamplingOverrides(o.sampling, model.get()));
   RETURN_IF_ERROR(model->CalibrateWalkSpeeds());
   const ModelInfo& info = model->info();
   ASSIGN_OR_RETURN(std::vector<ClipInfo> index, IndexDataset(o.data_dir));

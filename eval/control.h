@@ -20,6 +20,7 @@
 #include "absl/status/statusor.h"
 #include "diffusion/motion_model.h"
 #include "eval/classifier.h"
+#include "eval/jobs.h"
 
 namespace walkgen::eval {
 
@@ -35,6 +36,7 @@ struct ControlEvalOptions {
   uint64_t seed = 1;
   int batch = 16;
   MotionModel::DecodeOptions decode;
+  SamplingOverrides sampling;  // none: the model's sampling rules, as served
   int chains = 2;
   int chain_segments = 10;
   int segment_frames = 60;

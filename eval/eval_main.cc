@@ -39,6 +39,14 @@ ABSL_FLAG(int, lock_blend, walkgen::FootLockOptions{}.blend_frames, "foot lockin
 ABSL_FLAG(std::optional<double>, smooth_sigma, std::nullopt,
           "decoding: Gaussian smoothing of the joint rotations over time, standard deviation in frames (0: none; "
           "unset: each sampler's as served)");
+ABSL_FLAG(std::optional<int>, ddim_last_step, std::nullopt,
+          "measure another last step for DDIM (its clean prediction there is the sample; unset: the model's)");
+ABSL_FLAG(std::optional<int>, fast_last_step, std::nullopt,
+          "measure another last step for the few-step sampler's model passes (unset: the model's, 0)");
+ABSL_FLAG(std::optional<double>, fast_refine_from, std::nullopt,
+          "measure another hand-over from the student, as a fraction of the start step in (0, 1] (unset: the model's)");
+ABSL_FLAG(std::optional<double>, fast_eta, std::nullopt,
+          "measure the few-step sampler with this DDIM eta in [0, 1] (unset: the model's, 0)");
 ABSL_FLAG(double, lock_smooth, walkgen::FootLockOptions{}.correction_sigma,
           "foot locking: sigma (frames) of the smoothing of each leg joint's correction over time (0: off)");
 ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,
@@ -121,6 +129,10 @@ int main(int argc, char** argv) {
   o.decode.foot_lock.max_knee_change = absl::GetFlag(FLAGS_lock_max_knee);
   o.decode.foot_lock.correction_sigma = absl::GetFlag(FLAGS_lock_smooth);
   o.decode.smooth_sigma = absl::GetFlag(FLAGS_smooth_sigma);
+  o.sampling.ddim_last_step = absl::GetFlag(FLAGS_ddim_last_step);
+  o.sampling.fast_last_step = absl::GetFlag(FLAGS_fast_last_step);
+  o.sampling.fast_refine_from = absl::GetFlag(FLAGS_fast_refine_from);
+  o.sampling.fast_eta = absl::GetFlag(FLAGS_fast_eta);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.all_pairs = absl::GetFlag(FLAGS_all_pairs);
@@ -186,6 +198,7 @@ int main(int argc, char** argv) {
     c.seed = o.seed;
     c.batch = o.batch;
     c.decode = o.decode;
+    c.sampling = o.sampling;
     c.bvh_dir = absl::GetFlag(FLAGS_control_bvh_dir);
     c.log = o.log;
     report = walkgen::eval::RunControlEvaluation(c);

@@ -302,6 +302,7 @@ class Evaluation {
 absl::Status Evaluation::LoadModel() {
   ASSIGN_OR_RETURN(model_, MotionModel::Load(o_.model_path));
   if (!o_.student_path.empty()) RETURN_IF_ERROR(model_->AttachStudentFile(o_.student_path));
+  RETURN_IF_ERROR(ApplySamplingOverrides(o_.sampling, model_.get()));
   const ModelInfo& info = model_->info();
   if (o_.frames < info.min_frames || o_.frames > info.max_frames)
     return absl::InvalidArgumentError(
@@ -559,6 +560,8 @@ std::string Evaluation::ReportHeader() const {
                   o_.eta >= 0 ? absl::StrFormat("%g", o_.eta)
                               : absl::StrFormat("%g (the model's default)", info().sampling.default_ddim_eta),
                   "\n");
+  if (const std::string changed = o_.sampling.Describe(); !changed.empty())
+    absl::StrAppend(&md, "- sampling rules measured instead of the model's: ", changed, "\n");
   for (const GeneratedSet& g : gens_)
     absl::StrAppend(&md, absl::StrFormat("- %s: %d samples in %.0f s (%.2f samples/s)\n", g.label, g.set.size(),
                                          g.seconds, g.set.size() / std::max(g.seconds, 1e-9)));

@@ -19,6 +19,7 @@
 #include "diffusion/motion_model.h"
 #include "eval/classifier.h"
 #include "eval/dataset1.h"
+#include "eval/jobs.h"
 
 namespace walkgen::eval {
 
@@ -44,6 +45,7 @@ struct EvalOptions {
   uint64_t seed = 1;
   int batch = 16;  // jobs per denoising pass
   MotionModel::DecodeOptions decode;  // as the server decodes by default (foot locking on)
+  SamplingOverrides sampling;         // none: the model's sampling rules, as served
   bool all_pairs = false;
   int max_conditions = 0;  // > 0: only the first few conditions (smoke runs)
 

@@ -2,8 +2,11 @@
 
 #include <algorithm>
 #include <utility>
+#include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "absl/types/span.h"
 #include "base/status_macros.h"
 
@@ -80,6 +83,27 @@ Features SliceFeatures(const Features& f, int start, int length) {
 Features CenterWindow(const Features& f, int frames) {
   const int len = std::min(frames, f.num_frames);
   return SliceFeatures(f, (f.num_frames - len) / 2, len);
+}
+
+std::string SamplingOverrides::Describe() const {
+  std::vector<std::string> parts;
+  if (ddim_last_step) parts.push_back(absl::StrCat("DDIM's last step ", *ddim_last_step));
+  if (fast_last_step) parts.push_back(absl::StrCat("fast's last step ", *fast_last_step));
+  if (fast_refine_from) parts.push_back(absl::StrFormat("fast's refinement from %g of the start", *fast_refine_from));
+  if (fast_eta) parts.push_back(absl::StrFormat("fast eta %g", *fast_eta));
+  return absl::StrJoin(parts, ", ");
+}
+
+absl::Status ApplySamplingOverrides(const SamplingOverrides& o, MotionModel* model) {
+  SamplingLimits limits = model->info().sampling;
+  if (o.ddim_last_step) limits.ddim_last_step = *o.ddim_last_step;
+  if (o.fast_last_step) limits.fast_last_step = *o.fast_last_step;
+  if (o.fast_refine_from) limits.fast_refine_from = *o.fast_refine_from;
+  // Checked as given: a double beyond float's range would otherwise be reported as inf.
+  if (o.fast_eta && !(*o.fast_eta >= 0 && *o.fast_eta <= 1))
+    return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", *o.fast_eta, " is not in [0, 1]"));
+  if (o.fast_eta) limits.fast_eta = static_cast<float>(*o.fast_eta);
+  return model->SetSampling(limits);
 }
 
 }  // namespace walkgen::eval

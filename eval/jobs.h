@@ -7,6 +7,7 @@
 #include <cstddef>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -45,6 +46,19 @@ class ProgressLog {
   std::chrono::steady_clock::time_point start_;
   double last_ = -1e9;
 };
+
+// Sampling rules a run measures in place of the model's (walkgen-eval's --ddim_last_step,
+// --fast_last_step, --fast_refine_from, --fast_eta); unset ones keep the model's.
+struct SamplingOverrides {
+  std::optional<int> ddim_last_step;
+  std::optional<int> fast_last_step;
+  std::optional<double> fast_refine_from;
+  std::optional<double> fast_eta;
+  // "DDIM's last step 10, fast eta 1" for the report; "" when nothing is overridden.
+  std::string Describe() const;
+};
+// Sets the overridden rules on `model`; InvalidArgument naming the flag when one is out of range.
+absl::Status ApplySamplingOverrides(const SamplingOverrides& overrides, MotionModel* model);
 
 // Frames [start, start + length) of f.
 Features SliceFeatures(const Features& f, int start, int length);

@@ -6,6 +6,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "base/status_macros.h"
 #include "motion/dataset.h"
@@ -253,6 +257,83 @@ TEST(SamplerTimesteps, TheFewStepSamplerHandsOverToTheModelAtItsRefinePoint) {
   EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 2, 8, limits), V({2, 1, 0}));
   EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 0, 3, limits), V({0}));
   EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 1, 2, limits), V({1, 0}));
+}
+
+TEST(SamplerTimesteps, TheFewStepSamplerStopsAtItsLastStep) {
+  SamplingLimits limits;
+  limits.fast_last_step = 20;
+  using V = std::vector<int>;
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 85, 20}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 4, limits), V({99, 85, 53, 20}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, limits), V({99, 85}));
+  // At or above the hand-over, the model takes one pass there.
+  limits.fast_last_step = 90;
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 85}));
+}
+
+TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
+  EXPECT_OK(ValidateSamplingLimits(SamplingLimits{}, 100));
+  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  const std::vector<std::pair<std::string, std::function<void(SamplingLimits*)>>> bad = {
+      {"default_ddim_steps", [](SamplingLimits* l) { l->default_ddim_steps = 0; }},
+      {"ddim_last_step", [](SamplingLimits* l) { l->ddim_last_step = -1; }},
+      {"ddim_last_step", [](SamplingLimits* l) { l->ddim_last_step = 100; }},
+      {"default_ddim_eta", [&](SamplingLimits* l) { l->default_ddim_eta = static_cast<float>(nan); }},
+      {"default_ddim_eta", [](SamplingLimits* l) { l->default_ddim_eta = 1.5f; }},
+      {"max_guidance", [&](SamplingLimits* l) { l->max_guidance = static_cast<float>(inf); }},
+      {"max_guidance", [](SamplingLimits* l) { l->max_guidance = 0; }},
+      {"max_fast_steps", [](SamplingLimits* l) { l->max_fast_steps = 101; }},
+      {"default_fast_steps", [](SamplingLimits* l) { l->default_fast_steps = l->max_fast_steps + 1; }},
+      {"fast_refine_from", [](SamplingLimits* l) { l->fast_refine_from = 0; }},
+      {"fast_refine_from", [&](SamplingLimits* l) { l->fast_refine_from = nan; }},
+      {"fast_refine_from", [](SamplingLimits* l) { l->fast_refine_from = 1.01; }},
+      {"fast_last_step", [](SamplingLimits* l) { l->fast_last_step = 100; }},
+      {"fast_eta", [](SamplingLimits* l) { l->fast_eta = -0.1f; }},
+      {"fast_eta", [&](SamplingLimits* l) { l->fast_eta = static_cast<float>(inf); }},
+      {"smooth_sigma", [](SamplingLimits* l) { l->smooth_sigma = 31; }},
+      {"fast_smooth_sigma", [&](SamplingLimits* l) { l->fast_smooth_sigma = nan; }},
+  };
+  for (const auto& [field, spoil] : bad) {
+    SamplingLimits l;
+    spoil(&l);
+    EXPECT_STATUS(ValidateSamplingLimits(l, 100), absl::StatusCode::kInvalidArgument, field + ":");
+  }
+}
+
+// walkgen-eval measures other rules through SetSampling: later jobs follow them, bad ones
+// are refused and change nothing.
+TEST_F(MotionModelTest, SetSamplingChangesLaterJobsAndRefusesBadRules) {
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  const SamplingLimits served = model_->info().sampling;
+  SampleSpec ddim = Spec(40, 5);
+  ddim.steps = 4;
+  SampleSpec fast = Spec(40, 5);
+  fast.sampler = SamplerKind::kFast;
+  fast.steps = 3;
+  absl::StatusOr<GeneratedMotion> ddim0 = model_->Generate(ddim), fast0 = model_->Generate(fast);
+  ASSERT_OK(ddim0);
+  ASSERT_OK(fast0);
+
+  SamplingLimits bad = served;
+  bad.ddim_last_step = 100;
+  EXPECT_STATUS(model_->SetSampling(bad), absl::StatusCode::kInvalidArgument, "ddim_last_step");
+  EXPECT_EQ(model_->info().sampling.ddim_last_step, served.ddim_last_step);
+
+  SamplingLimits other = served;
+  other.ddim_last_step = 0;
+  other.fast_eta = 1.0f;
+  ASSERT_OK(model_->SetSampling(other));
+  EXPECT_EQ(*ResolveEta(model_->info(), SamplerKind::kFast, std::nullopt), 1.0f);
+  absl::StatusOr<GeneratedMotion> ddim1 = model_->Generate(ddim), fast1 = model_->Generate(fast);
+  ASSERT_OK(ddim1);
+  ASSERT_OK(fast1);
+  EXPECT_GT(MaxRotationDiff(*ddim0, *ddim1), 1e-4);
+  EXPECT_GT(MaxRotationDiff(*fast0, *fast1), 1e-4);
+
+  ASSERT_OK(model_->SetSampling(served));
+  absl::StatusOr<GeneratedMotion> again = model_->Generate(fast);
+  ASSERT_OK(again);
+  EXPECT_LT(MaxRotationDiff(*fast0, *again), 1e-6);
 }
 
 TEST(SamplerTimesteps, DdimStopsAtItsLastStepUnlessAskedForEveryStep) {

@@ -5,7 +5,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "absl/strings/match.h"
 #include "gtest/gtest.h"
@@ -86,6 +89,19 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
     o.decode.smooth_sigma = sigma;
     EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "smooth_sigma");
   }
+  // Sampling rules to measure: refused when the model is loaded, before the data.
+  const std::vector<std::pair<std::string, std::function<void(SamplingOverrides*)>>> rules = {
+      {"ddim_last_step", [](SamplingOverrides* s) { s->ddim_last_step = -1; }},
+      {"fast_last_step", [](SamplingOverrides* s) { s->fast_last_step = 1000; }},
+      {"fast_refine_from", [](SamplingOverrides* s) { s->fast_refine_from = 0.0; }},
+      {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = 1e308; }},
+      {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = std::nan(""); }},
+  };
+  for (const auto& [field, set] : rules) {
+    o = options_;
+    set(&o.sampling);
+    EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, field + ":");
+  }
   o = options_;
   o.decode.foot_lock.threshold = 1.5;
   EXPECT_STATUS(RunEvaluation(o), absl::StatusCode::kInvalidArgument, "foot lock threshold");
@@ -123,6 +139,9 @@ TEST(EvalToolTest, ClearMessagesAndExitCodeOne) {
   out.clear();
   EXPECT_EQ(RunTool("--sampler ddpm,ddim --steps 100,20,5", &out), 1);
   EXPECT_NE(out.find("--steps"), std::string::npos) << out;
+  out.clear();
+  EXPECT_EQ(RunTool("--fast_eta much", &out), 1);
+  EXPECT_NE(out.find("fast_eta"), std::string::npos) << out;
 }
 
 }  // namespace
