@@ -103,6 +103,9 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
     return absl::InvalidArgumentError(absl::StrCat("default_ddim_steps: ", l.default_ddim_steps, " is below 1"));
   if (l.ddim_last_step < 0 || l.ddim_last_step >= T)
     return absl::InvalidArgumentError(absl::StrCat("ddim_last_step: ", l.ddim_last_step, " is not in [0, ", T - 1, "]"));
+  if (l.transfer_ddim_last_step < 0 || l.transfer_ddim_last_step >= T)
+    return absl::InvalidArgumentError(
+        absl::StrCat("transfer_ddim_last_step: ", l.transfer_ddim_last_step, " is not in [0, ", T - 1, "]"));
   if (!in(l.default_ddim_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("default_ddim_eta: ", l.default_ddim_eta, " is not in [0, 1]"));
   if (!(std::isfinite(l.max_guidance) && l.max_guidance > 0))
@@ -779,12 +782,8 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   const int steps = s.sampler == SamplerKind::kFast
                         ? info.DefaultFastSteps()
                         : std::max(1, static_cast<int>(std::lround(info.DefaultDdimSteps() * s.strength)));
-  // A transfer runs DDIM down to step 0: along the input's path (the served mode) its body
-  // has to settle onto the path and pace imposed on every pass, and stopping at
-  // ddim_last_step measured a worse FD (364/375/358 against 332/344/360, models/EVAL.md
-  // "Where DDIM stops"). The free mode keeps the same rule; it was not measured both ways.
   SamplingLimits limits = info.sampling;
-  limits.ddim_last_step = 0;
+  limits.ddim_last_step = info.sampling.transfer_ddim_last_step;
   job->timesteps = SamplerTimesteps(s.sampler, start, steps, limits);
   job->start = input_start;
   if (s.keep_path) {

@@ -70,6 +70,11 @@ struct SamplingLimits {
   // smoothing, smooth_sigma below, raised from 0.7 to 0.85 frames to hold jitter at 1.1x
   // real).
   int ddim_last_step = 20;
+  // The same for a style transfer with DDIM. 0, down to step 0: along the input's path (the
+  // served mode) a transfer's body has to settle onto the path and pace imposed on every pass,
+  // and stopping at 20 measured a worse FD (364/375/358 against 332/344/360, models/EVAL.md
+  // "Where DDIM stops"). The free mode keeps the same rule; it was not measured both ways.
+  int transfer_ddim_last_step = 0;
   // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
   // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
   // clips' condition mix 216-226 against 309-396 and the within-condition spread back in the

@@ -41,6 +41,8 @@ ABSL_FLAG(std::optional<double>, smooth_sigma, std::nullopt,
           "unset: each sampler's as served)");
 ABSL_FLAG(std::optional<int>, ddim_last_step, std::nullopt,
           "measure another last step for DDIM (its clean prediction there is the sample; unset: the model's)");
+ABSL_FLAG(std::optional<int>, transfer_ddim_last_step, std::nullopt,
+          "measure another last step for DDIM style transfers (unset: the model's, 0)");
 ABSL_FLAG(std::optional<int>, fast_last_step, std::nullopt,
           "measure another last step for the few-step sampler's model passes (unset: the model's, 0)");
 ABSL_FLAG(std::optional<double>, fast_refine_from, std::nullopt,
@@ -130,6 +132,7 @@ int main(int argc, char** argv) {
   o.decode.foot_lock.correction_sigma = absl::GetFlag(FLAGS_lock_smooth);
   o.decode.smooth_sigma = absl::GetFlag(FLAGS_smooth_sigma);
   o.sampling.ddim_last_step = absl::GetFlag(FLAGS_ddim_last_step);
+  o.sampling.transfer_ddim_last_step = absl::GetFlag(FLAGS_transfer_ddim_last_step);
   o.sampling.fast_last_step = absl::GetFlag(FLAGS_fast_last_step);
   o.sampling.fast_refine_from = absl::GetFlag(FLAGS_fast_refine_from);
   o.sampling.fast_eta = absl::GetFlag(FLAGS_fast_eta);

@@ -192,6 +192,7 @@ int Find(const std::vector<std::string>& names, const std::string& name) {
 struct GeneratedSet {
   std::string label;  // SamplerLabel
   MotionSet set;
+  std::vector<uint64_t> seeds;  // per sample: its request's seed (walkgen-sample --seed makes it again)
   double seconds = 0;     // generation time
   SetMetrics comparable;  // on the validation conditions
   SetMetrics others;      // on the rest (--all_pairs)
@@ -264,6 +265,7 @@ class Evaluation {
   std::string StyleTable() const;
   std::string BreakdownTable() const;
   std::string SpreadSection() const;
+  std::string FarthestSamples() const;
   std::string OtherPairsTable() const;
 
   absl::StatusOr<std::string> TransferSection();
@@ -479,6 +481,7 @@ absl::StatusOr<GeneratedSet> Evaluation::Generate(const SamplerSetting& setting)
       ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(s));
       jobs.push_back(std::move(job));
       gen.labels.push_back(c);
+      out.seeds.push_back(s.seed);
     }
   }
   gen.Resize(jobs.size());
@@ -788,6 +791,59 @@ std::string Evaluation::BreakdownTable() const {
   return md;
 }
 
+// A few walks far from every real one move the Fréchet distance more than the rest together
+// (a student that fails on 2 seeds of 210 measured 579 against 131-157 on other draws), and
+// the means do not say which walks they are. So: each set's farthest samples from the real
+// clips' mean embedding, with the seed that makes each again.
+std::string Name(const std::vector<std::string>& names, int id) {
+  return id >= 0 && id < static_cast<int>(names.size()) ? names[id] : "?";
+}
+
+std::string Evaluation::FarthestSamples() const {
+  constexpr int kShown = 3;
+  const FeatureRows real = Embeddings(real_.val, AllIndices(real_.val));
+  if (real.size() < 2) return "";
+  const size_t dim = real[0].size();
+  std::vector<double> mean(dim, 0.0);
+  for (const auto& e : real)
+    for (size_t d = 0; d < dim; ++d) mean[d] += e[d] / real.size();
+  auto dist = [&](const std::vector<double>& e) {
+    double s = 0;
+    for (size_t d = 0; d < dim; ++d) s += (e[d] - mean[d]) * (e[d] - mean[d]);
+    return std::sqrt(s);
+  };
+  double rms = 0, real_max = 0;
+  for (const auto& e : real) {
+    const double x = dist(e);
+    rms += x * x / real.size();
+    real_max = std::max(real_max, x);
+  }
+  rms = std::sqrt(std::max(rms, 1e-12));
+  std::string md = "\n### The samples farthest from the real clips (validation conditions)\n\n";
+  absl::StrAppend(&md, absl::StrFormat(
+                           "Distance of a sample's classifier embedding from the real validation clips' mean, in units "
+                           "of the real clips' own root-mean-square distance from it (the farthest real clip: %.2f).\n\n",
+                           real_max / rms));
+  absl::StrAppend(&md, "| Set | Condition | Sample | Seed | Distance | Classified as |\n|---|---|---|---|---|---|\n");
+  for (const GeneratedSet& g : gens_) {
+    std::vector<std::pair<double, int>> far;
+    for (int i = 0; i < g.set.size(); ++i)
+      if (real_.val_conditions.count(g.set.labels[i])) far.emplace_back(dist(g.set.classes[i].embedding) / rms, i);
+    const size_t shown = std::min<size_t>(kShown, far.size());
+    std::partial_sort(far.begin(), far.begin() + shown, far.end(), std::greater<>());
+    for (size_t k = 0; k < shown; ++k) {
+      const int i = far[k].second;
+      const Condition& c = g.set.labels[i];
+      const Classification& cl = g.set.classes[i];
+      const int n = o_.samples_per_condition;
+      absl::StrAppend(&md, absl::StrFormat("| %s | %s/%s | %d | %d | %.2f | %s/%s |\n", g.label, ContentNames()[c.content],
+                                           StyleNames()[c.style], i % n, g.seeds[i], far[k].first,
+                                           Name(ContentNames(), cl.content), Name(StyleNames(), cl.style)));
+    }
+  }
+  return md;
+}
+
 // --all_pairs: the conditions without validation clips, which have no real counterpart.
 std::string Evaluation::OtherPairsTable() const {
   std::string md = "\n## Conditions without validation clips (dataset-1 only)\n\n";
@@ -1086,7 +1142,7 @@ absl::StatusOr<std::string> Evaluation::Run() {
   for (GeneratedSet& g : gens_) RETURN_IF_ERROR(MeasureGenerated(&g));
 
   std::string md = ReportHeader();
-  absl::StrAppend(&md, ComparisonTable(), StyleTable(), BreakdownTable(), SpreadSection());
+  absl::StrAppend(&md, ComparisonTable(), StyleTable(), BreakdownTable(), SpreadSection(), FarthestSamples());
   if (o_.all_pairs) absl::StrAppend(&md, OtherPairsTable());
   if (o_.transfer) {
     ASSIGN_OR_RETURN(std::string transfer, TransferSection());

@@ -88,6 +88,7 @@ Features CenterWindow(const Features& f, int frames) {
 std::string SamplingOverrides::Describe() const {
   std::vector<std::string> parts;
   if (ddim_last_step) parts.push_back(absl::StrCat("DDIM's last step ", *ddim_last_step));
+  if (transfer_ddim_last_step) parts.push_back(absl::StrCat("a DDIM transfer's last step ", *transfer_ddim_last_step));
   if (fast_last_step) parts.push_back(absl::StrCat("fast's last step ", *fast_last_step));
   if (fast_refine_from) parts.push_back(absl::StrFormat("fast's refinement from %g of the start", *fast_refine_from));
   if (fast_eta) parts.push_back(absl::StrFormat("fast eta %g", *fast_eta));
@@ -97,6 +98,7 @@ std::string SamplingOverrides::Describe() const {
 absl::Status ApplySamplingOverrides(const SamplingOverrides& o, MotionModel* model) {
   SamplingLimits limits = model->info().sampling;
   if (o.ddim_last_step) limits.ddim_last_step = *o.ddim_last_step;
+  if (o.transfer_ddim_last_step) limits.transfer_ddim_last_step = *o.transfer_ddim_last_step;
   if (o.fast_last_step) limits.fast_last_step = *o.fast_last_step;
   if (o.fast_refine_from) limits.fast_refine_from = *o.fast_refine_from;
   // Checked as given: a double beyond float's range would otherwise be reported as inf.

@@ -48,9 +48,11 @@ class ProgressLog {
 };
 
 // Sampling rules a run measures in place of the model's (walkgen-eval's --ddim_last_step,
-// --fast_last_step, --fast_refine_from, --fast_eta); unset ones keep the model's.
+// --transfer_ddim_last_step, --fast_last_step, --fast_refine_from, --fast_eta); unset ones
+// keep the model's.
 struct SamplingOverrides {
   std::optional<int> ddim_last_step;
+  std::optional<int> transfer_ddim_last_step;
   std::optional<int> fast_last_step;
   std::optional<double> fast_refine_from;
   std::optional<double> fast_eta;

@@ -278,6 +278,7 @@ TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
       {"default_ddim_steps", [](SamplingLimits* l) { l->default_ddim_steps = 0; }},
       {"ddim_last_step", [](SamplingLimits* l) { l->ddim_last_step = -1; }},
       {"ddim_last_step", [](SamplingLimits* l) { l->ddim_last_step = 100; }},
+      {"transfer_ddim_last_step", [](SamplingLimits* l) { l->transfer_ddim_last_step = 100; }},
       {"default_ddim_eta", [&](SamplingLimits* l) { l->default_ddim_eta = static_cast<float>(nan); }},
       {"default_ddim_eta", [](SamplingLimits* l) { l->default_ddim_eta = 1.5f; }},
       {"max_guidance", [&](SamplingLimits* l) { l->max_guidance = static_cast<float>(inf); }},
@@ -794,14 +795,15 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
   ASSERT_OK(out);
   EXPECT_EQ(out->motion.num_frames, 48);
   {
-    // With DDIM a transfer runs down to step 0, past SamplingLimits::ddim_last_step: at
-    // strength 0.1, its start and 0, where a plain sample from there would stop at once.
+    // With DDIM a transfer runs down to its own last step, 0, past SamplingLimits::ddim_last_step:
+    // at strength 0.1, its start and 0, where a plain sample from there would stop at once.
     TransferSpec d = t;
     d.sampler = SamplerKind::kDdim;
     d.strength = 0.1f;
     absl::StatusOr<std::unique_ptr<DenoiseJob>> dj = model_->NewTransferJob(d);
     ASSERT_OK(dj);
     ASSERT_GT(model_->info().sampling.ddim_last_step, 10);
+    ASSERT_EQ(model_->info().sampling.transfer_ddim_last_step, 0);
     EXPECT_EQ((*dj)->total_steps(), 2);
     ASSERT_OK(RunToEnd(*model_, dj->get()));
   }

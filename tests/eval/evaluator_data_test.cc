@@ -36,6 +36,7 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
   o.samplers = {SamplerSetting{SamplerKind::kDdim, 2}, SamplerSetting{SamplerKind::kDdim, 1}};
   o.frames = 32;
   o.max_conditions = 2;
+  o.sampling.ddim_last_step = 0;  // named in the header
   o.transfer = true;
   o.transfer_clips = 1;
   o.strengths = {0.3f};
@@ -55,7 +56,8 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | ",
         "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |",
         "## Within-condition spread, two views", "| real validation clips | ",
-        "| generated ddim-2, as many per condition as real | ", "- DDIM eta: 1 (the model's default)"})
+        "| generated ddim-2, as many per condition as real | ", "- DDIM eta: 1 (the model's default)",
+        "- sampling rules measured instead of the model's: DDIM's last step 0"})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;
   {
     // FD on the real clips' condition mix: a number for each sampler column, not "n/a".
@@ -84,6 +86,32 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         EXPECT_GT(std::atof(parts[1].c_str()), 0.0) << "jitter: " << line;
         EXPECT_GT(std::atof(parts[2].c_str()), 0.0) << "knee range: " << line;
       }
+    }
+  }
+  {
+    // The farthest samples of each set, farthest first, each with the seed that makes it
+    // again: the evaluator's own per-sample seed.
+    const size_t table = report->find("### The samples farthest from the real clips");
+    ASSERT_NE(table, std::string::npos) << *report;
+    for (const char* set : {"| ddim-2 | ", "| ddim-1 | "}) {
+      double last = 1e300;
+      int rows = 0;
+      for (size_t row = report->find(set, table); row != std::string::npos && row < report->find("\n## ", table);
+           row = report->find(set, row + 1)) {
+        const std::string line = report->substr(row, report->find('\n', row) - row);
+        const std::vector<std::string> cells = absl::StrSplit(line.substr(2, line.size() - 4), " | ");
+        ASSERT_EQ(cells.size(), 6u) << line;
+        const std::vector<std::string> cond = absl::StrSplit(cells[1], '/');
+        ASSERT_EQ(cond.size(), 2u) << line;
+        const int k = std::atoi(cells[2].c_str());
+        EXPECT_EQ(cells[3], std::to_string(SampleSeed(o.seed, ContentId(cond[0]), StyleId(cond[1]), k))) << line;
+        const double d = std::atof(cells[4].c_str());
+        EXPECT_GT(d, 0.0) << line;
+        EXPECT_LE(d, last) << line;
+        last = d;
+        ++rows;
+      }
+      EXPECT_EQ(rows, 3) << set << *report;
     }
   }
   {

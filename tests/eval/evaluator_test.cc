@@ -93,6 +93,7 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
   const std::vector<std::pair<std::string, std::function<void(SamplingOverrides*)>>> rules = {
       {"ddim_last_step", [](SamplingOverrides* s) { s->ddim_last_step = -1; }},
       {"fast_last_step", [](SamplingOverrides* s) { s->fast_last_step = 1000; }},
+      {"transfer_ddim_last_step", [](SamplingOverrides* s) { s->transfer_ddim_last_step = -3; }},
       {"fast_refine_from", [](SamplingOverrides* s) { s->fast_refine_from = 0.0; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = 1e308; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = std::nan(""); }},
