@@ -91,7 +91,7 @@ std::vector<int> SamplerTimesteps(SamplerKind sampler, int start, int steps, con
   }
   if (sampler == SamplerKind::kDdim) return Spread(start, std::clamp(limits.ddim_last_step, 0, start), steps);
   ts.push_back(start);
-  if (steps <= 1) return ts;
+  if (steps <= 1 || start == 0) return ts;
   const int from = std::clamp(static_cast<int>(std::lround(limits.fast_refine_from * start)), 0, start - 1);
   for (int t : Spread(from, std::clamp(limits.fast_last_step, 0, from), steps - 1)) ts.push_back(t);
   return ts;

@@ -57,10 +57,11 @@ using StyleMix = std::vector<std::pair<int, float>>;
 // against them and publishes them in the catalog, and the CLI and walkgen-eval read them.
 struct SamplingLimits {
   // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED). DDIM 20,
-  // decided by measurement, quality first, then cost (models/EVAL.md, "Where DDIM stops" and
-  // "A student for its one pass"; three draws): FD 166-181 against DDPM 100's 296, and
-  // against the few-step sampler's 163-195 at 3 passes, whose within-condition spread and
-  // knees are further from real. DDPM (the paper's sampler) stays available.
+  // decided by measurement, quality first, then cost (models/EVAL.md, "Without the
+  // adversarial term at the end" and "Where each sampler hands over and stops"; three draws
+  // with the weights of 2026-12-22): FD 126-146 against DDPM 100's 232 (one draw), and
+  // against the few-step sampler's 136-167 at 3 passes, better on one draw of three, whose
+  // within-condition spread stays wider. DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is
@@ -87,12 +88,16 @@ struct SamplingLimits {
   // real mix, against DDIM 20's 175/181/166 and 122/131/122; 2 passes add 55% jitter.
   int default_fast_steps = 3;
   int max_fast_steps = 8;
-  // Where the model takes over from the student, as a fraction of the start step (99 -> 85):
+  // Where the model takes over from the student, as a fraction of the start step (99 -> 89):
   // the student's x0 is carried back to that noise level along its DDIM path, and the model
   // denoises from there with deterministic DDIM over the remaining steps. The student lays
   // out the walk well in one pass but leaves a distilled regression's errors in the detail;
-  // the model's own low-noise steps restore it. 85 measured best of 75, 85 and 92.
-  double fast_refine_from = 0.86;
+  // the model's own low-noise steps restore it. With the weights of 2026-12-22 (models/EVAL.md,
+  // "Where each sampler hands over and stops"), seeds 1/2/3 at 3 passes: step 89 FD
+  // 167/136/144 and 83.7/93.5/103 on the real mix, against 171/139/145 and 92.5/104/114 at
+  // 85 (the best of 75, 85 and 92 with the weights before); 87 and 91 were between, 94 broke
+  // on one draw (FD 288).
+  double fast_refine_from = 0.90;
   // The few-step sampler's last model pass is at this step (or `from`, if lower), and its clean
   // prediction is the sample; 0 runs the refinement down to step 0.
   int fast_last_step = 0;

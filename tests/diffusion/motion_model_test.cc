@@ -248,11 +248,11 @@ TEST(SamplerTimesteps, TheFewStepSamplerHandsOverToTheModelAtItsRefinePoint) {
   const SamplingLimits limits;
   using V = std::vector<int>;
   EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 1, limits), V({99}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, limits), V({99, 85}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 85, 0}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 8, limits), V({99, 85, 71, 57, 43, 28, 14, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, limits), V({99, 89}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 89, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 8, limits), V({99, 89, 74, 59, 45, 30, 15, 0}));
   // A transfer's shorter path hands over at the same fraction of its start.
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 30, 3, limits), V({30, 26, 0}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 30, 3, limits), V({30, 27, 0}));
   // Near the clean end there are fewer distinct steps than asked for, never a repeat or a rise.
   EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 2, 8, limits), V({2, 1, 0}));
   EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 0, 3, limits), V({0}));
@@ -263,12 +263,12 @@ TEST(SamplerTimesteps, TheFewStepSamplerStopsAtItsLastStep) {
   SamplingLimits limits;
   limits.fast_last_step = 20;
   using V = std::vector<int>;
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 85, 20}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 4, limits), V({99, 85, 53, 20}));
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, limits), V({99, 85}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 89, 20}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 4, limits), V({99, 89, 55, 20}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 2, limits), V({99, 89}));
   // At or above the hand-over, the model takes one pass there.
   limits.fast_last_step = 90;
-  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 85}));
+  EXPECT_EQ(SamplerTimesteps(SamplerKind::kFast, 99, 3, limits), V({99, 89}));
 }
 
 TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
@@ -423,7 +423,7 @@ TEST_F(MotionModelTest, FastAndDdimJobsShareAPassWithoutMixingNetworks) {
   ASSERT_OK(fast_alone);
   ASSERT_OK(ddim_alone);
   // Same seed, same step count: only the first pass's network (and the fast sampler's steps,
-  // 99 and 85 against DDIM's 99 and 0) differ.
+  // 99 and 89 against DDIM's 99 and 20) differ.
   EXPECT_GT(MaxTranslationDiff(*fast_alone, *ddim_alone), 1e-2);
   std::vector<std::unique_ptr<DenoiseJob>> jobs;
   for (const SampleSpec& s : {fast, ddim}) {

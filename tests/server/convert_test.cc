@@ -621,7 +621,7 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   EXPECT_FLOAT_EQ(c.limits().max_guidance(), 10);
   EXPECT_FLOAT_EQ(c.limits().default_ddim_eta(), TestInfo().sampling.default_ddim_eta);
   EXPECT_EQ(c.limits().ddim_last_step(), 20u);
-  EXPECT_EQ(c.limits().fast_refine_step(), 85u);
+  EXPECT_EQ(c.limits().fast_refine_step(), 89u);
   EXPECT_EQ(c.model_version(), "test-model");
 }
 
