@@ -74,7 +74,8 @@ struct SamplingLimits {
   // The same for a style transfer with DDIM. 0, down to step 0: along the input's path (the
   // served mode) a transfer's body has to settle onto the path and pace imposed on every pass,
   // and stopping at 20 measured a worse FD (364/375/358 against 332/344/360, models/EVAL.md
-  // "Where DDIM stops"). The free mode keeps the same rule; it was not measured both ways.
+  // "Where DDIM stops"; with the weights of 2026-12-22 352 against 354 on one draw, no
+  // better). The free mode keeps the same rule; it was not measured both ways.
   int transfer_ddim_last_step = 0;
   // DDIM's eta when a request leaves it unset. 1, stochastic DDIM, decided by measurement
   // (models/EVAL.md, "Stochastic DDIM"): against eta 0 at the same 20 passes, FD on the real
@@ -99,10 +100,13 @@ struct SamplingLimits {
   // on one draw (FD 288).
   double fast_refine_from = 0.90;
   // The few-step sampler's last model pass is at this step (or `from`, if lower), and its clean
-  // prediction is the sample; 0 runs the refinement down to step 0.
+  // prediction is the sample; 0 runs the refinement down to step 0. Stopping at 20 measured
+  // FD 183 against 171 with 25% more jitter (models/EVAL.md, "Where each sampler hands over
+  // and stops"), unlike DDIM, whose many small steps leave less to the last one.
   int fast_last_step = 0;
   // The few-step sampler's DDIM eta, on the student's hand-over and the model's passes alike
-  // (a request cannot set it: eta is a DDIM setting).
+  // (a request cannot set it: eta is a DDIM setting). Eta 1 measured FD 126 against 92.5 on
+  // the real mix (same section): in two passes the fresh noise is not denoised away.
   float fast_eta = 0.0f;
   // Decode's Gaussian smoothing of the joint rotations over time (standard deviation,
   // frames; MotionModel::DecodeOptions::smooth_sigma overrides it), per sampler, because

@@ -249,6 +249,10 @@ TEST_F(ReliabilityTest, NeverReadingClientsHoldBoundedMemoryAndAreCancelled) {
   o.unread_timeout = absl::Seconds(6);  // longer than the jobs take: all of them finish first
   o.batching.max_batch = 16;
   Start(o);
+  // Clients that never read and never grow their window (see LoopbackChannel): one run on
+  // CI's machine, with probing on, had the client take in every preview (0 dropped).
+  channel_ = testing::LoopbackChannel(server_->port(), /*grow_window=*/false);
+  stub_ = v1::WalkGen::NewStub(channel_);
   constexpr int kStreams = 16;
   // 600 frames with joint positions: ~1.5 MiB a preview in memory. Queued unread, 40 previews
   // would hold ~60 MiB a stream (~1 GiB in all).

@@ -27,10 +27,15 @@ inline ServerOptions InProcessServerOptions(std::shared_ptr<MotionModel> model) 
 
 // A plaintext channel to an in-process server on 127.0.0.1:port that accepts 600-frame
 // finals with joint positions (gRPC's default 4 MiB receive limit does not).
-inline std::shared_ptr<grpc::Channel> LoopbackChannel(int port) {
+// `grow_window` false turns off gRPC's bandwidth-delay probing, so the client's flow-control
+// window stays at its initial size: a client that never reads then makes the server's writes
+// wait, as a stalled client on a real network does. With probing, on a fast loopback the
+// client's transport can take in whole streams unread, and the test measures the client.
+inline std::shared_ptr<grpc::Channel> LoopbackChannel(int port, bool grow_window = true) {
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(64 << 20);
   args.SetMaxSendMessageSize(64 << 20);
+  if (!grow_window) args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
   return grpc::CreateCustomChannel(absl::StrCat("127.0.0.1:", port), grpc::InsecureChannelCredentials(), args);
 }
 
