@@ -791,14 +791,14 @@ std::string Evaluation::BreakdownTable() const {
   return md;
 }
 
-// A few walks far from every real one move the Fréchet distance more than the rest together
-// (a student that fails on 2 seeds of 210 measured 579 against 131-157 on other draws), and
-// the means do not say which walks they are. So: each set's farthest samples from the real
-// clips' mean embedding, with the seed that makes each again.
 std::string Name(const std::vector<std::string>& names, int id) {
   return id >= 0 && id < static_cast<int>(names.size()) ? names[id] : "?";
 }
 
+// A few walks far from every real one move the Fréchet distance more than the rest together
+// (a student that fails on 2 seeds of 210 measured 579 against 131-157 on other draws), and
+// the means do not say which walks they are. So: each set's farthest samples from the real
+// clips' mean embedding, with the seed that makes each again.
 std::string Evaluation::FarthestSamples() const {
   constexpr int kShown = 3;
   const FeatureRows real = Embeddings(real_.val, AllIndices(real_.val));
