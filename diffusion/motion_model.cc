@@ -121,11 +121,13 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
     return absl::InvalidArgumentError(absl::StrCat("fast_last_step: ", l.fast_last_step, " is not in [0, ", T - 1, "]"));
   if (!in(l.fast_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
-  if (!in(l.smooth_sigma, 0, 30))
-    return absl::InvalidArgumentError(absl::StrCat("smooth_sigma: ", l.smooth_sigma, " frames is not in [0, 30]"));
-  if (!in(l.fast_smooth_sigma, 0, 30))
-    return absl::InvalidArgumentError(
-        absl::StrCat("fast_smooth_sigma: ", l.fast_smooth_sigma, " frames is not in [0, 30]"));
+  RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
+  return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
+}
+
+absl::Status ValidateSmoothSigma(double sigma, absl::string_view field) {
+  if (!(std::isfinite(sigma) && sigma >= 0 && sigma <= 30))
+    return absl::InvalidArgumentError(absl::StrCat(field, ": ", sigma, " frames is not in [0, 30]"));
   return absl::OkStatus();
 }
 
@@ -961,11 +963,11 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
       c_acc[r] = r == i || job->guide_style_only ? job->content : config.num_contents;
       s_acc[r] = r == i ? job->style : config.num_styles;
     }
-    const double ab = schedule.alpha_bar[t];
-    const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
     double a, b, sigma = 0;
     if (job->sampler == SamplerKind::kDdpm) {
       // Posterior q(x_{t-1} | x_t, x0) of Ho et al. with the clipped x0.
+      const double ab = schedule.alpha_bar[t];
+      const double ab_prev = t_prev >= 0 ? schedule.alpha_bar[t_prev] : 1.0;
       const double beta = schedule.beta[t];
       a = std::sqrt(ab_prev) * beta / (1 - ab);
       b = std::sqrt(1 - beta) * (1 - ab_prev) / (1 - ab);

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "batching/denoise_engine.h"
 #include "motion/features.h"
 #include "motion/foot_lock.h"
@@ -129,6 +130,8 @@ struct SamplingLimits {
 // `diffusion_steps` steps (T): step counts positive and steps in [0, T), etas in [0, 1], the refinement
 // start in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
 absl::Status ValidateSamplingLimits(const SamplingLimits& limits, int diffusion_steps);
+// A rotation smoothing sigma (frames) in [0, 30]; InvalidArgument naming `field` otherwise.
+absl::Status ValidateSmoothSigma(double sigma, absl::string_view field);
 
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
 // DDIM: `steps` indices spread evenly over [min(limits.ddim_last_step, start), start], repeats

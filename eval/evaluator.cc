@@ -173,9 +173,7 @@ absl::Status CheckOptions(const EvalOptions& o) {
     if (o.dataset1.folds < 2) return absl::InvalidArgumentError("dataset1_folds: need at least 2 folds");
     if (o.dataset1.max_clips < 0) return absl::InvalidArgumentError("dataset1_max_clips: must not be negative");
   }
-  if (o.decode.smooth_sigma && !(*o.decode.smooth_sigma >= 0 && *o.decode.smooth_sigma <= 30))
-    return absl::InvalidArgumentError(
-        absl::StrCat("smooth_sigma: ", *o.decode.smooth_sigma, " frames is not in [0, 30]"));
+  if (o.decode.smooth_sigma) RETURN_IF_ERROR(ValidateSmoothSigma(*o.decode.smooth_sigma, "smooth_sigma"));
   // Before minutes of data loading and sampling, not at the first decode.
   if (o.decode.lock_feet) return ValidateFootLockOptions(o.decode.foot_lock);
   return absl::OkStatus();
