@@ -806,6 +806,15 @@ TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {
     ASSERT_EQ(model_->info().sampling.transfer_ddim_last_step, 0);
     EXPECT_EQ((*dj)->total_steps(), 2);
     ASSERT_OK(RunToEnd(*model_, dj->get()));
+    // A transfer's last step is its own rule: at 20 the same transfer takes one pass, at 10.
+    const SamplingLimits served = model_->info().sampling;
+    SamplingLimits stop20 = served;
+    stop20.transfer_ddim_last_step = 20;
+    ASSERT_OK(model_->SetSampling(stop20));
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> dj20 = model_->NewTransferJob(d);
+    ASSERT_OK(dj20);
+    EXPECT_EQ((*dj20)->total_steps(), 1);
+    ASSERT_OK(model_->SetSampling(served));
   }
   EXPECT_EQ(out->style, 3);
   EXPECT_EQ(model_->info().contents[out->content], "walk");  // inferred
