@@ -121,6 +121,8 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
     return absl::InvalidArgumentError(absl::StrCat("fast_last_step: ", l.fast_last_step, " is not in [0, ", T - 1, "]"));
   if (!in(l.fast_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
+  if (!(in(l.noise_scale, 0, 1) && l.noise_scale > 0))
+    return absl::InvalidArgumentError(absl::StrCat("noise_scale: ", l.noise_scale, " is not in (0, 1]"));
   RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
   return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
 }
@@ -175,6 +177,7 @@ class SampleJob : public DenoiseJob {
   bool guide_style_only = false;
   SamplerKind sampler = SamplerKind::kDdpm;
   float eta = 0.0f;  // DDIM's stochasticity
+  float noise_scale = 1.0f;  // the standard deviation of every noise the job draws
   // Whether this step's pass runs on the student: the few-step sampler's first step only.
   bool StudentNow() const { return sampler == SamplerKind::kFast && done_steps == 0; }
   std::vector<int> timesteps;
@@ -507,7 +510,9 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   try {
     job->gen = SeededGenerator(s.seed);
     const int D = impl_->config.feature_dim;
+    job->noise_scale = static_cast<float>(info.sampling.noise_scale);
     job->x = torch::randn({1, D, job->frames}, job->gen);
+    if (job->noise_scale != 1.0f) job->x.mul_(job->noise_scale);
     job->x0_hat = torch::zeros_like(job->x);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating a sample failed: ", e.what()));
@@ -985,7 +990,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     // own shape, so it never depends on batch mates.
     if (sigma > 0) {
       auto z = Scratch(job_noise, {D, job->frames});
-      z.normal_(0.0, 1.0, job->gen);
+      z.normal_(0.0, job->noise_scale, job->gen);
       noise[i].narrow(1, 0, job->frames).copy_(z);
     }
   }

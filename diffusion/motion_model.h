@@ -109,6 +109,11 @@ struct SamplingLimits {
   // (a request cannot set it: eta is a DDIM setting). Eta 1 measured FD 126 against 92.5 on
   // the real mix (same section): in two passes the fresh noise is not denoised away.
   float fast_eta = 0.0f;
+  // The sampling temperature: a plain sample's starting noise and every step's fresh noise
+  // are drawn at this standard deviation instead of 1 (transfers start from their input and
+  // keep 1). Below 1 it narrows the walks of one condition toward their typical manner, the
+  // lever for a spread above the real clips' (models/EVAL.md, "Sampling temperature").
+  double noise_scale = 1.0;
   // Decode's Gaussian smoothing of the joint rotations over time (standard deviation,
   // frames; MotionModel::DecodeOptions::smooth_sigma overrides it), per sampler, because
   // each sampler's last pass leaves its own share of a high-frequency residual above the
@@ -128,7 +133,7 @@ struct SamplingLimits {
 
 // InvalidArgument naming the field when a rule is out of range for a model of
 // `diffusion_steps` steps (T): step counts positive and steps in [0, T), etas in [0, 1], the refinement
-// start in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
+// start and the noise scale in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
 absl::Status ValidateSamplingLimits(const SamplingLimits& limits, int diffusion_steps);
 // A rotation smoothing sigma (frames) in [0, 30]; InvalidArgument naming `field` otherwise.
 absl::Status ValidateSmoothSigma(double sigma, absl::string_view field);

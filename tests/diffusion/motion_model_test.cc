@@ -291,6 +291,9 @@ TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
       {"fast_last_step", [](SamplingLimits* l) { l->fast_last_step = 100; }},
       {"fast_eta", [](SamplingLimits* l) { l->fast_eta = -0.1f; }},
       {"fast_eta", [&](SamplingLimits* l) { l->fast_eta = static_cast<float>(inf); }},
+      {"noise_scale", [](SamplingLimits* l) { l->noise_scale = 0; }},
+      {"noise_scale", [](SamplingLimits* l) { l->noise_scale = 1e308; }},
+      {"noise_scale", [&](SamplingLimits* l) { l->noise_scale = nan; }},
       {"smooth_sigma", [](SamplingLimits* l) { l->smooth_sigma = 31; }},
       {"fast_smooth_sigma", [&](SamplingLimits* l) { l->fast_smooth_sigma = nan; }},
   };
@@ -779,6 +782,46 @@ TEST_F(MotionModelTest, InfersContentFromTheRootPath) {
   EXPECT_EQ(names[model_->InferContent(Travel(sk, {-2, 0, 0}, 0, 90))], "walk-right");
   EXPECT_EQ(names[model_->InferContent(Travel(sk, {0, 0, 2}, 0.02, 90))], "walk-turn-left");
   EXPECT_EQ(names[model_->InferContent(Travel(sk, {0, 0, 2}, -0.02, 90))], "walk-turn-right");
+}
+
+// The sampling temperature reaches DDIM and DDPM samples (a random network renormalises
+// its input, so how much it narrows them is measured on the trained model, models/EVAL.md);
+// a transfer, which starts from its input, keeps its noise as it was.
+TEST_F(MotionModelTest, TheNoiseScaleReachesSamplesAndLeavesTransfersAlone) {
+  const SamplingLimits served = model_->info().sampling;
+  TransferSpec t;
+  t.input = Travel(SyntheticSkeleton(), {0, 0, 2}, 0, 48);
+  t.style = 3;
+  t.strength = 0.3f;
+  t.seed = 4;
+  auto transfer = [&]() -> absl::StatusOr<GeneratedMotion> {
+    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> j, model_->NewTransferJob(t));
+    return RunToEnd(*model_, j.get());
+  };
+  SampleSpec ddim = Spec(40, 1), ddpm = Spec(40, 1);
+  ddpm.sampler = SamplerKind::kDdpm;
+  ddpm.steps = 0;
+  absl::StatusOr<GeneratedMotion> ddim1 = model_->Generate(ddim), ddpm1 = model_->Generate(ddpm), transfer1 = transfer();
+  ASSERT_OK(ddim1);
+  ASSERT_OK(ddpm1);
+  ASSERT_OK(transfer1);
+
+  SamplingLimits cool = served;
+  cool.noise_scale = 0.5;
+  ASSERT_OK(model_->SetSampling(cool));
+  absl::StatusOr<GeneratedMotion> ddim_cool = model_->Generate(ddim), ddpm_cool = model_->Generate(ddpm),
+                                  transfer_cool = transfer();
+  ASSERT_OK(ddim_cool);
+  ASSERT_OK(ddpm_cool);
+  ASSERT_OK(transfer_cool);
+  EXPECT_GT(MaxRotationDiff(*ddim1, *ddim_cool), 1e-3);
+  EXPECT_GT(MaxRotationDiff(*ddpm1, *ddpm_cool), 1e-3);
+  EXPECT_LT(MaxRotationDiff(*transfer1, *transfer_cool), 1e-6);
+
+  ASSERT_OK(model_->SetSampling(served));
+  absl::StatusOr<GeneratedMotion> again = model_->Generate(ddim);
+  ASSERT_OK(again);
+  EXPECT_LT(MaxRotationDiff(*ddim1, *again), 1e-6);
 }
 
 TEST_F(MotionModelTest, TransferKeepsLengthAndValidates) {

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -97,6 +98,8 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
       {"fast_refine_from", [](SamplingOverrides* s) { s->fast_refine_from = 0.0; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = 1e308; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = std::nan(""); }},
+      {"noise_scale", [](SamplingOverrides* s) { s->noise_scale = 1.5; }},
+      {"noise_scale", [](SamplingOverrides* s) { s->noise_scale = -std::numeric_limits<double>::infinity(); }},
   };
   for (const auto& [field, set] : rules) {
     o = options_;
