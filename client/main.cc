@@ -92,6 +92,9 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
   --guidance G            classifier-free guidance scale in [0, 10] (default 1)
   --eta E                 ddim only, in [0, 1]: 0 deterministic, 1 stochastic DDIM
                           (default: the server's, `walkgen catalog` shows it)
+  --temperature T         in (0, 1]: lower keeps the walks of a content and style closer to
+                          their typical manner, 1 is the model's full variety (default: the
+                          server's, `walkgen catalog` shows it)
   --count N               N variations with seeds seed..seed+N-1, written to OUT_000.ext ...
   --raw-feet              no foot locking: the network's poses as sampled (for your own foot IK)
   -o, --output FILE       .bvh, .json (poses and joint positions), .csv (joint positions),
@@ -121,8 +124,8 @@ constexpr char kChainHelp[] = R"(usage: walkgen chain --content C --styles S1,S2
   --seconds S             length of each segment (default 2)
   --history-frames N      frames of the previous segment sent as history (default 30)
   --start X,Z,YAW         where the first segment starts
-  --seed N  --sampler ddpm|ddim|fast  --steps N  --guidance G  --eta E  --raw-feet
-  -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
+  --seed N  --sampler ddpm|ddim|fast  --steps N  --guidance G  --eta E  --temperature T
+  --raw-feet  -o, --output FILE  --format bvh|json|csv  --preview FILE.png   as for synth
 )";
 
 constexpr char kTransferHelp[] = R"(usage: walkgen transfer --input CLIP.bvh --style S [options] -o OUT
@@ -179,11 +182,12 @@ const CliSpec& Spec() {
       {"health", {}},
       {"help", {}},
       {"synth",
-       {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "eta", "count", "output", "format",
+       {"content", "style", "seconds", "frames", "seed", "sampler", "steps", "guidance", "eta", "temperature", "count",
+        "output", "format",
         "preview", "raw-feet", "start", "after", "after-frames", "path", "final-yaw"}},
       {"chain",
        {"content", "styles", "segments", "seconds", "history-frames", "start", "seed", "sampler", "steps", "guidance",
-        "eta", "output", "format", "preview", "raw-feet"}},
+        "eta", "temperature", "output", "format", "preview", "raw-feet"}},
       {"transfer",
        {"input", "style", "strength", "content", "seed", "sampler", "guidance", "eta", "output", "format", "preview",
         "raw-feet", "start", "path"}},
@@ -384,6 +388,7 @@ int RunCatalog(Context& ctx) {
                                       l.fast_refine_step()))
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
+            << "temperature (0..1], default " << l.default_temperature() << "\n"
             << "batch     " << l.max_batch() << " requests per denoising pass\n"
             << "bvh input " << l.max_bvh_bytes() << " bytes at most\n";
   const size_t rows = std::max(cat->contents_size(), cat->styles_size());
@@ -650,6 +655,7 @@ int RunSynth(Context& ctx) {
   // Range checks on guidance (and strength below) are the server's, so its limits apply.
   if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
   if (a.Has("eta")) base.set_eta(opt.Number<float>("eta", -1e6f, 1e6f, 0.0f));
+  if (a.Has("temperature")) base.set_temperature(opt.Number<float>("temperature", -1e6f, 1e6f, 1.0f));
   base.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   // With --count and no --seed the base is random but printed, so any variation can be
   // regenerated alone.
@@ -763,6 +769,7 @@ int RunChain(Context& ctx) {
   base.set_steps(opt.Number<uint32_t>("steps", 0, 1000000, 0));
   if (a.Has("guidance")) base.set_guidance(opt.Number<float>("guidance", -1e6f, 1e6f, 1.0f));
   if (a.Has("eta")) base.set_eta(opt.Number<float>("eta", -1e6f, 1e6f, 0.0f));
+  if (a.Has("temperature")) base.set_temperature(opt.Number<float>("temperature", -1e6f, 1e6f, 1.0f));
   base.mutable_format()->set_raw_feet(a.Has("raw-feet"));
   SetStart(opt, &base);
   std::vector<v1::SynthesizeRequest> requests(segments, base);

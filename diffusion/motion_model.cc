@@ -121,8 +121,9 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
     return absl::InvalidArgumentError(absl::StrCat("fast_last_step: ", l.fast_last_step, " is not in [0, ", T - 1, "]"));
   if (!in(l.fast_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
-  if (!(in(l.noise_scale, 0, 1) && l.noise_scale > 0))
-    return absl::InvalidArgumentError(absl::StrCat("noise_scale: ", l.noise_scale, " is not in (0, 1]"));
+  for (const auto& [field, v] : {std::pair{"default_temperature", l.default_temperature},
+                                  std::pair{"fast_default_temperature", l.fast_default_temperature}})
+    if (!(in(v, 0, 1) && v > 0)) return absl::InvalidArgumentError(absl::StrCat(field, ": ", v, " is not in (0, 1]"));
   RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
   return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
 }
@@ -177,7 +178,7 @@ class SampleJob : public DenoiseJob {
   bool guide_style_only = false;
   SamplerKind sampler = SamplerKind::kDdpm;
   float eta = 0.0f;  // DDIM's stochasticity
-  float noise_scale = 1.0f;  // the standard deviation of every noise the job draws
+  float temperature = 1.0f;   // the standard deviation of every noise the job draws
   // Whether this step's pass runs on the student: the few-step sampler's first step only.
   bool StudentNow() const { return sampler == SamplerKind::kFast && done_steps == 0; }
   std::vector<int> timesteps;
@@ -449,6 +450,13 @@ absl::StatusOr<RootStart> PlacedStart(const Placement& p, double height) {
 }
 }  // namespace
 
+absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind sampler, std::optional<float> temperature) {
+  if (!temperature) return info.sampling.DefaultTemperature(sampler);
+  if (!(std::isfinite(*temperature) && *temperature > 0 && *temperature <= 1))
+    return absl::InvalidArgumentError(absl::StrCat("temperature: must be in (0, 1], got ", *temperature));
+  return *temperature;
+}
+
 absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta) {
   if (sampler != SamplerKind::kDdim) {
     if (eta) return absl::InvalidArgumentError("eta: only the DDIM sampler takes eta");
@@ -504,15 +512,15 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
   job->guidance = s.guidance;
   job->sampler = s.sampler;
   ASSIGN_OR_RETURN(job->eta, ResolveEta(info, s.sampler, s.eta));
+  ASSIGN_OR_RETURN(job->temperature, ResolveTemperature(info, s.sampler, s.temperature));
   job->timesteps = SamplerTimesteps(s.sampler, T - 1, steps, info.sampling);
   ASSIGN_OR_RETURN(job->style_weights, StyleWeights(info, s.style_mix));
   RETURN_IF_ERROR(SetUpSteering(s, job.get()));
   try {
     job->gen = SeededGenerator(s.seed);
     const int D = impl_->config.feature_dim;
-    job->noise_scale = static_cast<float>(info.sampling.noise_scale);
     job->x = torch::randn({1, D, job->frames}, job->gen);
-    if (job->noise_scale != 1.0f) job->x.mul_(job->noise_scale);
+    if (job->temperature != 1.0f) job->x.mul_(job->temperature);
     job->x0_hat = torch::zeros_like(job->x);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating a sample failed: ", e.what()));
@@ -990,7 +998,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     // own shape, so it never depends on batch mates.
     if (sigma > 0) {
       auto z = Scratch(job_noise, {D, job->frames});
-      z.normal_(0.0, job->noise_scale, job->gen);
+      z.normal_(0.0, job->temperature, job->gen);
       noise[i].narrow(1, 0, job->frames).copy_(z);
     }
   }

@@ -109,11 +109,21 @@ struct SamplingLimits {
   // (a request cannot set it: eta is a DDIM setting). Eta 1 measured FD 126 against 92.5 on
   // the real mix (same section): in two passes the fresh noise is not denoised away.
   float fast_eta = 0.0f;
-  // The sampling temperature: a plain sample's starting noise and every step's fresh noise
-  // are drawn at this standard deviation instead of 1 (transfers start from their input and
-  // keep 1). Below 1 it narrows the walks of one condition toward their typical manner, the
-  // lever for a spread above the real clips' (models/EVAL.md, "Sampling temperature").
-  double noise_scale = 1.0;
+  // The sampling temperature when a request leaves it unset, per sampler: a plain sample's
+  // starting noise and every step's fresh noise are drawn at this standard deviation instead
+  // of 1 (transfers start from their input and keep 1). Below 1 it narrows the walks of one
+  // condition toward their typical manner; the model's walks spread wider within a condition
+  // than the real clips (multimodality 23.3-26.7 against the real 19.2 and the training
+  // clips' 22.4). Measured over five draws (models/EVAL.md, "Sampling temperature"), DDIM 20
+  // at 0.85 against 1: FD with every condition alike 113-162 against 126-180 (mean 130
+  // against 147), on the real mix the same (mean 85.9 against 85.3), multimodality 20.8-24.7;
+  // 0.8 began to cost the mix (89.3). DDPM 100 at 0.85, one draw: FD 180 against 232. The
+  // few-step sampler keeps 1: its mix FD rose at 0.9 (85.3-127 against 83.7-103, three draws).
+  float default_temperature = 0.85f;
+  float fast_default_temperature = 1.0f;
+  float DefaultTemperature(SamplerKind sampler) const {
+    return sampler == SamplerKind::kFast ? fast_default_temperature : default_temperature;
+  }
   // Decode's Gaussian smoothing of the joint rotations over time (standard deviation,
   // frames; MotionModel::DecodeOptions::smooth_sigma overrides it), per sampler, because
   // each sampler's last pass leaves its own share of a high-frequency residual above the
@@ -133,7 +143,7 @@ struct SamplingLimits {
 
 // InvalidArgument naming the field when a rule is out of range for a model of
 // `diffusion_steps` steps (T): step counts positive and steps in [0, T), etas in [0, 1], the refinement
-// start and the noise scale in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
+// start and the temperature in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
 absl::Status ValidateSamplingLimits(const SamplingLimits& limits, int diffusion_steps);
 // A rotation smoothing sigma (frames) in [0, 30]; InvalidArgument naming `field` otherwise.
 absl::Status ValidateSmoothSigma(double sigma, absl::string_view field);
@@ -216,6 +226,10 @@ struct SampleSpec {
   // DDPM posterior's variance at every step). Unset: ModelInfo::sampling.default_ddim_eta.
   // Either way every draw comes from the request's seed.
   std::optional<float> eta;
+  // The sampling temperature, in (0, 1]: the standard deviation of every noise the sample
+  // draws (its start and, for stochastic samplers, each step's). Lower narrows the walks
+  // one condition gives across seeds. Unset: ModelInfo::sampling.DefaultTemperature(sampler).
+  std::optional<float> temperature;
   SteeringSpec steering;
 };
 
@@ -271,6 +285,10 @@ struct GeneratedMotion {
 // The eta a job runs with: `eta` for DDIM (InvalidArgument naming "eta" outside [0, 1]), the
 // model's default when unset; 0 for the other samplers, which refuse a set one.
 absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta);
+
+// The temperature a plain sample runs with: `temperature` (InvalidArgument naming
+// "temperature" outside (0, 1]), the sampler's default when unset.
+absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind sampler, std::optional<float> temperature);
 
 // Equal network shapes and label counts: weights of one fit the other.
 bool SameArchitecture(const ModelConfig& a, const ModelConfig& b);

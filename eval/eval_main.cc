@@ -49,9 +49,9 @@ ABSL_FLAG(std::optional<double>, fast_refine_from, std::nullopt,
           "measure another hand-over from the student, as a fraction of the start step in (0, 1] (unset: the model's)");
 ABSL_FLAG(std::optional<double>, fast_eta, std::nullopt,
           "measure the few-step sampler with this DDIM eta in [0, 1] (unset: the model's, 0)");
-ABSL_FLAG(std::optional<double>, noise_scale, std::nullopt,
+ABSL_FLAG(std::optional<double>, temperature, std::nullopt,
           "measure the samplers at this temperature in (0, 1]: the standard deviation of a sample's noise (unset: "
-          "the model's, 1)");
+          "the model's, 0.85 for DDIM and DDPM and 1 for fast)");
 ABSL_FLAG(double, lock_smooth, walkgen::FootLockOptions{}.correction_sigma,
           "foot locking: sigma (frames) of the smoothing of each leg joint's correction over time (0: off)");
 ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,
@@ -139,7 +139,7 @@ int main(int argc, char** argv) {
   o.sampling.fast_last_step = absl::GetFlag(FLAGS_fast_last_step);
   o.sampling.fast_refine_from = absl::GetFlag(FLAGS_fast_refine_from);
   o.sampling.fast_eta = absl::GetFlag(FLAGS_fast_eta);
-  o.sampling.noise_scale = absl::GetFlag(FLAGS_noise_scale);
+  o.sampling.temperature = absl::GetFlag(FLAGS_temperature);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.all_pairs = absl::GetFlag(FLAGS_all_pairs);

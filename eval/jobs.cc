@@ -92,7 +92,7 @@ std::string SamplingOverrides::Describe() const {
   if (fast_last_step) parts.push_back(absl::StrCat("fast's last step ", *fast_last_step));
   if (fast_refine_from) parts.push_back(absl::StrFormat("fast's refinement from %g of the start", *fast_refine_from));
   if (fast_eta) parts.push_back(absl::StrFormat("fast eta %g", *fast_eta));
-  if (noise_scale) parts.push_back(absl::StrFormat("noise scale %g", *noise_scale));
+  if (temperature) parts.push_back(absl::StrFormat("temperature %g", *temperature));
   return absl::StrJoin(parts, ", ");
 }
 
@@ -106,7 +106,10 @@ absl::Status ApplySamplingOverrides(const SamplingOverrides& o, MotionModel* mod
   if (o.fast_eta && !(*o.fast_eta >= 0 && *o.fast_eta <= 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", *o.fast_eta, " is not in [0, 1]"));
   if (o.fast_eta) limits.fast_eta = static_cast<float>(*o.fast_eta);
-  if (o.noise_scale) limits.noise_scale = *o.noise_scale;
+  // Checked as given, as fast_eta above.
+  if (o.temperature && !(*o.temperature > 0 && *o.temperature <= 1))
+    return absl::InvalidArgumentError(absl::StrCat("temperature: ", *o.temperature, " is not in (0, 1]"));
+  if (o.temperature) limits.default_temperature = limits.fast_default_temperature = static_cast<float>(*o.temperature);
   return model->SetSampling(limits);
 }
 

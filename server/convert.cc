@@ -296,6 +296,8 @@ absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kSynthesizeDefaultGuidance));
   if (r.has_eta()) s.eta = r.eta();
   RETURN_IF_ERROR(ResolveEta(info, s.sampler, s.eta).status());
+  if (r.has_temperature()) s.temperature = r.temperature();
+  RETURN_IF_ERROR(ResolveTemperature(info, s.sampler, s.temperature).status());
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
   out.seed_chosen = !r.has_seed();
@@ -484,6 +486,7 @@ v1::Header MakeHeader(const ModelInfo& info, const SampleSpec& spec, int total_s
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
   h.set_eta(ResolveEta(info, spec.sampler, spec.eta).value_or(0.0f));
+  h.set_temperature(ResolveTemperature(info, spec.sampler, spec.temperature).value_or(1.0f));
   h.set_model_version(info.version);
   return h;
 }
@@ -507,6 +510,7 @@ v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, i
   h.set_sampler(ToProto(spec.sampler));
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
+  h.set_temperature(1.0f);
   h.set_eta(ResolveEta(info, spec.sampler, spec.eta).value_or(0.0f));
   h.set_model_version(info.version);
   h.set_strength(spec.strength);
@@ -641,6 +645,8 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_max_guidance(info.sampling.max_guidance);
   l->set_default_ddim_steps(info.DefaultDdimSteps());
   l->set_default_ddim_eta(info.sampling.default_ddim_eta);
+  l->set_default_temperature(info.sampling.default_temperature);
+  l->set_fast_default_temperature(info.sampling.fast_default_temperature);
   l->set_default_sampler(ToProto(info.sampling.default_sampler));
   l->set_default_fast_steps(info.sampling.default_fast_steps);
   l->set_max_fast_steps(info.sampling.max_fast_steps);

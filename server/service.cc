@@ -428,10 +428,11 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Synthesize(grp
   const MotionModel::JobShape shape = model_->Shape(**job);
   const SteeringSpec& steer = s.steering;
   const std::string summary = absl::StrFormat(
-      "content=%s style=%s%s seed=%d%s frames=%d %s/%d%s guidance=%g%s%s%s", info.contents[s.content],
+      "content=%s style=%s%s seed=%d%s frames=%d %s/%d%s guidance=%g temperature=%g%s%s%s", info.contents[s.content],
       info.styles[s.style], s.style_mix.size() > 1 ? absl::StrCat("(mix of ", s.style_mix.size(), ")") : "", s.seed,
       resolved->seed_chosen ? "(picked)" : "", shape.frames, SamplerName(s.sampler), total,
-      EtaSuffix(info, s.sampler, s.eta), s.guidance, steer.start ? " placed" : "",
+      EtaSuffix(info, s.sampler, s.eta), s.guidance, ResolveTemperature(info, s.sampler, s.temperature).value_or(1.0f),
+      steer.start ? " placed" : "",
       steer.history.num_frames > 0 ? absl::StrCat(" history=", steer.history.num_frames) : "",
       steer.path.empty() ? "" : absl::StrCat(" path=", steer.path.size()));
   call->Begin(summary, MakeHeader(info, s, total, shape), std::move(job).value(), resolved->preview_every,

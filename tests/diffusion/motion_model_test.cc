@@ -291,9 +291,10 @@ TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
       {"fast_last_step", [](SamplingLimits* l) { l->fast_last_step = 100; }},
       {"fast_eta", [](SamplingLimits* l) { l->fast_eta = -0.1f; }},
       {"fast_eta", [&](SamplingLimits* l) { l->fast_eta = static_cast<float>(inf); }},
-      {"noise_scale", [](SamplingLimits* l) { l->noise_scale = 0; }},
-      {"noise_scale", [](SamplingLimits* l) { l->noise_scale = 1e308; }},
-      {"noise_scale", [&](SamplingLimits* l) { l->noise_scale = nan; }},
+      {"default_temperature", [](SamplingLimits* l) { l->default_temperature = 0; }},
+      {"default_temperature", [](SamplingLimits* l) { l->default_temperature = static_cast<float>(1e308); }},
+      {"default_temperature", [&](SamplingLimits* l) { l->default_temperature = static_cast<float>(nan); }},
+      {"fast_default_temperature", [](SamplingLimits* l) { l->fast_default_temperature = 1.5f; }},
       {"smooth_sigma", [](SamplingLimits* l) { l->smooth_sigma = 31; }},
       {"fast_smooth_sigma", [&](SamplingLimits* l) { l->fast_smooth_sigma = nan; }},
   };
@@ -807,7 +808,7 @@ TEST_F(MotionModelTest, TheNoiseScaleReachesSamplesAndLeavesTransfersAlone) {
   ASSERT_OK(transfer1);
 
   SamplingLimits cool = served;
-  cool.noise_scale = 0.5;
+  cool.default_temperature = 0.5f;
   ASSERT_OK(model_->SetSampling(cool));
   absl::StatusOr<GeneratedMotion> ddim_cool = model_->Generate(ddim), ddpm_cool = model_->Generate(ddpm),
                                   transfer_cool = transfer();

@@ -98,8 +98,8 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
       {"fast_refine_from", [](SamplingOverrides* s) { s->fast_refine_from = 0.0; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = 1e308; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = std::nan(""); }},
-      {"noise_scale", [](SamplingOverrides* s) { s->noise_scale = 1.5; }},
-      {"noise_scale", [](SamplingOverrides* s) { s->noise_scale = -std::numeric_limits<double>::infinity(); }},
+      {"temperature", [](SamplingOverrides* s) { s->temperature = 1.5; }},
+      {"temperature", [](SamplingOverrides* s) { s->temperature = -std::numeric_limits<double>::infinity(); }},
   };
   for (const auto& [field, set] : rules) {
     o = options_;

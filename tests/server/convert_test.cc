@@ -164,6 +164,28 @@ TEST(ResolveSynthesize, Guidance) {
   }
 }
 
+// temperature: unset leaves the model's default (the Header says which ran); set, (0, 1].
+TEST(ResolveSynthesize, Temperature) {
+  const ModelInfo info = TestInfo();
+  v1::SynthesizeRequest req = ValidRequest();
+  absl::StatusOr<ResolvedSynthesize> r = ResolveSynthesize(req, info, {});
+  ASSERT_OK(r);
+  EXPECT_FALSE(r->spec.temperature.has_value());
+  EXPECT_FLOAT_EQ(MakeHeader(info, r->spec, 20, MotionModel::JobShape{r->spec.frames, {}}).temperature(), info.sampling.default_temperature);
+  for (float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(), 0.0f, -0.5f,
+                    1.01f, 1e30f}) {
+    req.set_temperature(bad);
+    EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "temperature: must be in (0, 1]");
+  }
+  for (float good : {0.05f, 0.85f, 1.0f}) {
+    req.set_temperature(good);
+    r = ResolveSynthesize(req, info, {});
+    ASSERT_OK(r);
+    EXPECT_FLOAT_EQ(r->spec.temperature.value_or(-1), good);
+    EXPECT_FLOAT_EQ(MakeHeader(info, r->spec, 20, MotionModel::JobShape{r->spec.frames, {}}).temperature(), good);
+  }
+}
+
 TEST(ResolveSynthesize, PicksASeedWhenUnset) {
   v1::SynthesizeRequest req = ValidRequest();
   req.clear_seed();
@@ -620,6 +642,7 @@ TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   EXPECT_EQ(c.limits().max_bvh_bytes(), 4u << 20);
   EXPECT_FLOAT_EQ(c.limits().max_guidance(), 10);
   EXPECT_FLOAT_EQ(c.limits().default_ddim_eta(), TestInfo().sampling.default_ddim_eta);
+  EXPECT_FLOAT_EQ(c.limits().default_temperature(), TestInfo().sampling.default_temperature);
   EXPECT_EQ(c.limits().ddim_last_step(), 20u);
   EXPECT_EQ(c.limits().fast_refine_step(), 89u);
   EXPECT_EQ(c.model_version(), "test-model");

@@ -336,6 +336,27 @@ TEST_F(ServerTest, EtaIsServedReportedAndReproducible) {
   EXPECT_TRUE(absl::StrContains(log.str(), "DDPM/100 guidance=1")) << log.str();
 }
 
+// A request's temperature reaches its walk, is reported in the Header, and a bad one is
+// refused with the field named while the server goes on serving.
+TEST_F(ServerTest, TemperatureIsServedAndReported) {
+  StartServer(TestOptions(Model()));
+  v1::SynthesizeRequest r = Ddim(Request("walk", "normal", 3, 60), 10);
+  const StreamResult served = Synthesize(r);
+  r.set_temperature(1e-30f);
+  EXPECT_TRUE(Synthesize(r).status.ok());
+  r.set_temperature(NAN);
+  const StreamResult refused = Synthesize(r);
+  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(refused.status.error_message(), "temperature: must be in (0, 1], got nan"))
+      << refused.status.error_message();
+  r.set_temperature(0.5f);
+  const StreamResult cool = Synthesize(r);
+  for (const StreamResult* s : {&served, &cool}) ASSERT_TRUE(s->status.ok()) << s->status.error_message();
+  EXPECT_FLOAT_EQ(served.header()->temperature(), server_->model().info().sampling.default_temperature);
+  EXPECT_FLOAT_EQ(cool.header()->temperature(), 0.5f);
+  EXPECT_GT(MaxPoseDifference(*served.final(), *cool.final()), 1e-3);
+}
+
 TEST_F(ServerTest, DifferentSeedsDifferAndAnUnsetSeedIsReported) {
   StartServer(TestOptions(Model()));
   const StreamResult a = Synthesize(Ddim(Request("walk", "normal", 1, 60), 10));
@@ -380,6 +401,8 @@ TEST_F(ServerTest, ValidationErrorsAreInvalidArgumentNamingTheField) {
       {"NaN eta", [](auto* r) { r->set_sampler(v1::SAMPLER_DDIM), r->set_eta(NAN); }, "eta: must be in [0, 1]"},
       {"eta with DDPM", [](auto* r) { r->set_sampler(v1::SAMPLER_DDPM), r->set_eta(0.5f); },
        "eta: only the DDIM sampler takes eta"},
+      {"temperature 0", [](auto* r) { r->set_temperature(0); }, "temperature: must be in (0, 1], got 0"},
+      {"temperature high", [](auto* r) { r->set_temperature(1e30f); }, "temperature: must be in (0, 1], got 1e+30"},
   };
   for (const Case& c : cases) {
     v1::SynthesizeRequest r = Request("walk", "normal", 1, 60);
