@@ -58,11 +58,11 @@ using StyleMix = std::vector<std::pair<int, float>>;
 // against them and publishes them in the catalog, and the CLI and walkgen-eval read them.
 struct SamplingLimits {
   // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED). DDIM 20,
-  // decided by measurement, quality first, then cost (models/EVAL.md, "Without the
-  // adversarial term at the end" and "Where each sampler hands over and stops"; three draws
-  // with the weights of 2026-12-22): FD 126-146 against DDPM 100's 232 (one draw), and
-  // against the few-step sampler's 136-167 at 3 passes, better on one draw of three, whose
-  // within-condition spread stays wider. DDPM (the paper's sampler) stays available.
+  // decided by measurement, quality first, then cost (models/EVAL.md, "Sampling
+  // temperature"; five draws with the weights of 2026-12-22, each sampler at its default
+  // temperature): FD 113-162 against DDPM 100's 180 (one draw), and against the few-step
+  // sampler's 136-178 at 3 passes, worse on every draw, whose within-condition spread stays
+  // wider. DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is
