@@ -388,7 +388,8 @@ int RunCatalog(Context& ctx) {
                                       l.fast_refine_step()))
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
-            << "temperature (0..1], default " << l.default_temperature() << "\n"
+            << "temperature (0..1], default " << l.default_temperature() << " (fast " << l.fast_default_temperature()
+            << ")\n"
             << "batch     " << l.max_batch() << " requests per denoising pass\n"
             << "bvh input " << l.max_bvh_bytes() << " bytes at most\n";
   const size_t rows = std::max(cat->contents_size(), cat->styles_size());

@@ -122,7 +122,8 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
   if (!in(l.fast_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
   for (const auto& [field, v] : {std::pair{"default_temperature", l.default_temperature},
-                                  std::pair{"fast_default_temperature", l.fast_default_temperature}})
+                                  std::pair{"fast_default_temperature", l.fast_default_temperature},
+                                  std::pair{"transfer_temperature", l.transfer_temperature}})
     if (!(in(v, 0, 1) && v > 0)) return absl::InvalidArgumentError(absl::StrCat(field, ": ", v, " is not in (0, 1]"));
   RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
   return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
@@ -178,7 +179,7 @@ class SampleJob : public DenoiseJob {
   bool guide_style_only = false;
   SamplerKind sampler = SamplerKind::kDdpm;
   float eta = 0.0f;  // DDIM's stochasticity
-  float temperature = 1.0f;   // the standard deviation of every noise the job draws
+  float temperature = 1.0f;  // the standard deviation of every noise the job draws
   // Whether this step's pass runs on the student: the few-step sampler's first step only.
   bool StudentNow() const { return sampler == SamplerKind::kFast && done_steps == 0; }
   std::vector<int> timesteps;
@@ -800,6 +801,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
   SamplingLimits limits = info.sampling;
   limits.ddim_last_step = info.sampling.transfer_ddim_last_step;
   job->timesteps = SamplerTimesteps(s.sampler, start, steps, limits);
+  job->temperature = info.sampling.transfer_temperature;
   job->start = input_start;
   if (s.keep_path) {
     const int n = frames;
@@ -829,7 +831,7 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewTransferJob(const Tr
     // feat.data is frames x D; the network wants (1, D, frames).
     auto x0 = torch::from_blob(feat.data.data(), {1, job->frames, D}, torch::kFloat32).permute({0, 2, 1}).contiguous();
     auto eps = torch::randn({1, D, job->frames}, job->gen);
-    job->x = impl_->sqrt_ab[start] * x0 + impl_->sqrt_1mab[start] * eps;
+    job->x = impl_->sqrt_ab[start] * x0 + (impl_->sqrt_1mab[start] * job->temperature) * eps;
     job->x0_hat = x0.clone();
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("creating a transfer failed: ", e.what()));

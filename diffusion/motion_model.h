@@ -111,7 +111,7 @@ struct SamplingLimits {
   float fast_eta = 0.0f;
   // The sampling temperature when a request leaves it unset, per sampler: a plain sample's
   // starting noise and every step's fresh noise are drawn at this standard deviation instead
-  // of 1 (transfers start from their input and keep 1). Below 1 it narrows the walks of one
+  // of 1 (transfers have their own rule, transfer_temperature). Below 1 it narrows the walks of one
   // condition toward their typical manner; the model's walks spread wider within a condition
   // than the real clips (multimodality 23.3-26.7 against the real 19.2 and the training
   // clips' 22.4). Measured over five draws (models/EVAL.md, "Sampling temperature"), DDIM 20
@@ -121,6 +121,8 @@ struct SamplingLimits {
   // few-step sampler keeps 1: its mix FD rose at 0.9 (85.3-127 against 83.7-103, three draws).
   float default_temperature = 0.85f;
   float fast_default_temperature = 1.0f;
+  // A style transfer's: the noise its input is carried to its start with, and each step's.
+  float transfer_temperature = 1.0f;
   float DefaultTemperature(SamplerKind sampler) const {
     return sampler == SamplerKind::kFast ? fast_default_temperature : default_temperature;
   }

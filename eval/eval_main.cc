@@ -52,6 +52,8 @@ ABSL_FLAG(std::optional<double>, fast_eta, std::nullopt,
 ABSL_FLAG(std::optional<double>, temperature, std::nullopt,
           "measure the samplers at this temperature in (0, 1]: the standard deviation of a sample's noise (unset: "
           "the model's, 0.85 for DDIM and DDPM and 1 for fast)");
+ABSL_FLAG(std::optional<double>, transfer_temperature, std::nullopt,
+          "measure style transfers at this temperature in (0, 1] (unset: the model's, 1)");
 ABSL_FLAG(double, lock_smooth, walkgen::FootLockOptions{}.correction_sigma,
           "foot locking: sigma (frames) of the smoothing of each leg joint's correction over time (0: off)");
 ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,
@@ -140,6 +142,7 @@ int main(int argc, char** argv) {
   o.sampling.fast_refine_from = absl::GetFlag(FLAGS_fast_refine_from);
   o.sampling.fast_eta = absl::GetFlag(FLAGS_fast_eta);
   o.sampling.temperature = absl::GetFlag(FLAGS_temperature);
+  o.sampling.transfer_temperature = absl::GetFlag(FLAGS_transfer_temperature);
   o.seed = absl::GetFlag(FLAGS_seed);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.all_pairs = absl::GetFlag(FLAGS_all_pairs);

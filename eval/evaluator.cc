@@ -560,8 +560,8 @@ std::string Evaluation::ReportHeader() const {
   absl::StrAppend(&md, "- DDIM eta: ",
                   o_.eta >= 0 ? absl::StrFormat("%g", o_.eta)
                               : absl::StrFormat("%g (the model's default)", info().sampling.default_ddim_eta),
-                  absl::StrFormat("; temperature %g (fast: %g)", info().sampling.default_temperature,
-                                  info().sampling.fast_default_temperature),
+                  absl::StrFormat("; temperature %g (fast: %g, transfers: %g)", info().sampling.default_temperature,
+                                  info().sampling.fast_default_temperature, info().sampling.transfer_temperature),
                   "\n");
   if (const std::string changed = o_.sampling.Describe(); !changed.empty())
     absl::StrAppend(&md, "- sampling rules measured instead of the model's: ", changed, "\n");

@@ -93,6 +93,7 @@ std::string SamplingOverrides::Describe() const {
   if (fast_refine_from) parts.push_back(absl::StrFormat("fast's refinement from %g of the start", *fast_refine_from));
   if (fast_eta) parts.push_back(absl::StrFormat("fast eta %g", *fast_eta));
   if (temperature) parts.push_back(absl::StrFormat("temperature %g", *temperature));
+  if (transfer_temperature) parts.push_back(absl::StrFormat("transfer temperature %g", *transfer_temperature));
   return absl::StrJoin(parts, ", ");
 }
 
@@ -103,13 +104,17 @@ absl::Status ApplySamplingOverrides(const SamplingOverrides& o, MotionModel* mod
   if (o.fast_last_step) limits.fast_last_step = *o.fast_last_step;
   if (o.fast_refine_from) limits.fast_refine_from = *o.fast_refine_from;
   // Checked as given: a double beyond float's range would otherwise be reported as inf.
-  if (o.fast_eta && !(*o.fast_eta >= 0 && *o.fast_eta <= 1))
-    return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", *o.fast_eta, " is not in [0, 1]"));
+  const auto in_range = [](const char* field, const std::optional<double>& v, bool open_below) -> absl::Status {
+    if (v && !((open_below ? *v > 0 : *v >= 0) && *v <= 1))
+      return absl::InvalidArgumentError(absl::StrCat(field, ": ", *v, " is not in ", open_below ? "(" : "[", "0, 1]"));
+    return absl::OkStatus();
+  };
+  RETURN_IF_ERROR(in_range("fast_eta", o.fast_eta, false));
+  RETURN_IF_ERROR(in_range("temperature", o.temperature, true));
+  RETURN_IF_ERROR(in_range("transfer_temperature", o.transfer_temperature, true));
   if (o.fast_eta) limits.fast_eta = static_cast<float>(*o.fast_eta);
-  // Checked as given, as fast_eta above.
-  if (o.temperature && !(*o.temperature > 0 && *o.temperature <= 1))
-    return absl::InvalidArgumentError(absl::StrCat("temperature: ", *o.temperature, " is not in (0, 1]"));
   if (o.temperature) limits.default_temperature = limits.fast_default_temperature = static_cast<float>(*o.temperature);
+  if (o.transfer_temperature) limits.transfer_temperature = static_cast<float>(*o.transfer_temperature);
   return model->SetSampling(limits);
 }
 

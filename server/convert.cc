@@ -510,7 +510,7 @@ v1::Header MakeTransferHeader(const ModelInfo& info, const TransferSpec& spec, i
   h.set_sampler(ToProto(spec.sampler));
   h.set_steps(total_steps);
   h.set_guidance(spec.guidance);
-  h.set_temperature(1.0f);
+  h.set_temperature(info.sampling.transfer_temperature);
   h.set_eta(ResolveEta(info, spec.sampler, spec.eta).value_or(0.0f));
   h.set_model_version(info.version);
   h.set_strength(spec.strength);

@@ -295,6 +295,7 @@ TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
       {"default_temperature", [](SamplingLimits* l) { l->default_temperature = static_cast<float>(1e308); }},
       {"default_temperature", [&](SamplingLimits* l) { l->default_temperature = static_cast<float>(nan); }},
       {"fast_default_temperature", [](SamplingLimits* l) { l->fast_default_temperature = 1.5f; }},
+      {"transfer_temperature", [](SamplingLimits* l) { l->transfer_temperature = -1.0f; }},
       {"smooth_sigma", [](SamplingLimits* l) { l->smooth_sigma = 31; }},
       {"fast_smooth_sigma", [&](SamplingLimits* l) { l->fast_smooth_sigma = nan; }},
   };
@@ -787,8 +788,8 @@ TEST_F(MotionModelTest, InfersContentFromTheRootPath) {
 
 // The sampling temperature reaches DDIM and DDPM samples (a random network renormalises
 // its input, so how much it narrows them is measured on the trained model, models/EVAL.md);
-// a transfer, which starts from its input, keeps its noise as it was.
-TEST_F(MotionModelTest, TheNoiseScaleReachesSamplesAndLeavesTransfersAlone) {
+// a transfer, which starts from its input, follows its own rule.
+TEST_F(MotionModelTest, TheTemperatureReachesSamplesAndTransfersByTheirOwnRules) {
   const SamplingLimits served = model_->info().sampling;
   TransferSpec t;
   t.input = Travel(SyntheticSkeleton(), {0, 0, 2}, 0, 48);
@@ -818,6 +819,11 @@ TEST_F(MotionModelTest, TheNoiseScaleReachesSamplesAndLeavesTransfersAlone) {
   EXPECT_GT(MaxRotationDiff(*ddim1, *ddim_cool), 1e-3);
   EXPECT_GT(MaxRotationDiff(*ddpm1, *ddpm_cool), 1e-3);
   EXPECT_LT(MaxRotationDiff(*transfer1, *transfer_cool), 1e-6);
+  cool.transfer_temperature = 0.5f;
+  ASSERT_OK(model_->SetSampling(cool));
+  absl::StatusOr<GeneratedMotion> transfer_cooled = transfer();
+  ASSERT_OK(transfer_cooled);
+  EXPECT_GT(MaxRotationDiff(*transfer1, *transfer_cooled), 1e-3);
 
   ASSERT_OK(model_->SetSampling(served));
   absl::StatusOr<GeneratedMotion> again = model_->Generate(ddim);

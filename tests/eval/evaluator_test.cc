@@ -100,6 +100,8 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = std::nan(""); }},
       {"temperature", [](SamplingOverrides* s) { s->temperature = 1.5; }},
       {"temperature", [](SamplingOverrides* s) { s->temperature = -std::numeric_limits<double>::infinity(); }},
+      {"transfer_temperature", [](SamplingOverrides* s) { s->transfer_temperature = 0; }},
+      {"transfer_temperature", [](SamplingOverrides* s) { s->transfer_temperature = 1e308; }},
   };
   for (const auto& [field, set] : rules) {
     o = options_;

@@ -247,6 +247,8 @@ TEST(ResolveTransfer, ParsesAValidBvh) {
   ASSERT_OK(r);
   EXPECT_FLOAT_EQ(r->spec.eta.value_or(-1), 0.25f);
   EXPECT_FLOAT_EQ(MakeTransferHeader(TestInfo(), r->spec, 0, 20, 40, nullptr).eta(), 0.25f);
+  EXPECT_FLOAT_EQ(MakeTransferHeader(TestInfo(), r->spec, 0, 20, 40, nullptr).temperature(),
+                  TestInfo().sampling.transfer_temperature);
   req.set_eta(-0.5f);
   EXPECT_STATUS(ResolveTransfer(req, TestInfo(), {}), kInvalid, "eta: must be in [0, 1], got -0.5");
   req.set_eta(0.5f);
