@@ -92,7 +92,7 @@ constexpr char kSynthHelp[] = R"(usage: walkgen synth --content C --style S [opt
   --guidance G            classifier-free guidance scale in [0, 10] (default 1)
   --eta E                 ddim only, in [0, 1]: 0 deterministic, 1 stochastic DDIM
                           (default: the server's, `walkgen catalog` shows it)
-  --temperature T         in (0, 1]: lower keeps the walks of a content and style closer to
+  --temperature T         in [0.01, 1]: lower keeps the walks of a content and style closer to
                           their typical manner, 1 is the model's full variety (default: the
                           server's, `walkgen catalog` shows it)
   --count N               N variations with seeds seed..seed+N-1, written to OUT_000.ext ...
@@ -388,7 +388,7 @@ int RunCatalog(Context& ctx) {
                                       l.fast_refine_step()))
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
-            << "temperature (0..1], default " << l.default_temperature() << " (fast " << l.fast_default_temperature()
+            << "temperature 0.01..1, default " << l.default_temperature() << " (fast " << l.fast_default_temperature()
             << ")\n"
             << "batch     " << l.max_batch() << " requests per denoising pass\n"
             << "bvh input " << l.max_bvh_bytes() << " bytes at most\n";

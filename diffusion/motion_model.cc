@@ -124,7 +124,8 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
   for (const auto& [field, v] : {std::pair{"default_temperature", l.default_temperature},
                                   std::pair{"fast_default_temperature", l.fast_default_temperature},
                                   std::pair{"transfer_temperature", l.transfer_temperature}})
-    if (!(in(v, 0, 1) && v > 0)) return absl::InvalidArgumentError(absl::StrCat(field, ": ", v, " is not in (0, 1]"));
+    if (!in(v, kMinTemperature, 1))
+      return absl::InvalidArgumentError(absl::StrCat(field, ": ", v, " is not in [", kMinTemperature, ", 1]"));
   RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
   return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
 }
@@ -453,8 +454,8 @@ absl::StatusOr<RootStart> PlacedStart(const Placement& p, double height) {
 
 absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind sampler, std::optional<float> temperature) {
   if (!temperature) return info.sampling.DefaultTemperature(sampler);
-  if (!(std::isfinite(*temperature) && *temperature > 0 && *temperature <= 1))
-    return absl::InvalidArgumentError(absl::StrCat("temperature: must be in (0, 1], got ", *temperature));
+  if (!(std::isfinite(*temperature) && *temperature >= kMinTemperature && *temperature <= 1))
+    return absl::InvalidArgumentError(absl::StrCat("temperature: must be in [", kMinTemperature, ", 1], got ", *temperature));
   return *temperature;
 }
 

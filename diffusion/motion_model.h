@@ -145,7 +145,8 @@ struct SamplingLimits {
 
 // InvalidArgument naming the field when a rule is out of range for a model of
 // `diffusion_steps` steps (T): step counts positive and steps in [0, T), etas in [0, 1], the refinement
-// start and the temperature in (0, 1], smoothing in [0, 30] frames, guidance finite and positive.
+// start in (0, 1], temperatures in [kMinTemperature, 1], smoothing in [0, 30] frames, guidance
+// finite and positive.
 absl::Status ValidateSamplingLimits(const SamplingLimits& limits, int diffusion_steps);
 // A rotation smoothing sigma (frames) in [0, 30]; InvalidArgument naming `field` otherwise.
 absl::Status ValidateSmoothSigma(double sigma, absl::string_view field);
@@ -228,7 +229,7 @@ struct SampleSpec {
   // DDPM posterior's variance at every step). Unset: ModelInfo::sampling.default_ddim_eta.
   // Either way every draw comes from the request's seed.
   std::optional<float> eta;
-  // The sampling temperature, in (0, 1]: the standard deviation of every noise the sample
+  // The sampling temperature, in [0.01, 1]: the standard deviation of every noise the sample
   // draws (its start and, for stochastic samplers, each step's). Lower narrows the walks
   // one condition gives across seeds. Unset: ModelInfo::sampling.DefaultTemperature(sampler).
   std::optional<float> temperature;
@@ -288,8 +289,12 @@ struct GeneratedMotion {
 // model's default when unset; 0 for the other samplers, which refuse a set one.
 absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta);
 
+// The lowest sampling temperature: near 0 the noise would reach float's denormal range, whose
+// arithmetic runs many times slower on x86 (one request could slow every batch it joins),
+// and below 0.01 a walk is already its condition's mean.
+inline constexpr float kMinTemperature = 0.01f;
 // The temperature a plain sample runs with: `temperature` (InvalidArgument naming
-// "temperature" outside (0, 1]), the sampler's default when unset.
+// "temperature" outside [kMinTemperature, 1]), the sampler's default when unset.
 absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind sampler, std::optional<float> temperature);
 
 // Equal network shapes and label counts: weights of one fit the other.

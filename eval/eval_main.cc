@@ -50,10 +50,10 @@ ABSL_FLAG(std::optional<double>, fast_refine_from, std::nullopt,
 ABSL_FLAG(std::optional<double>, fast_eta, std::nullopt,
           "measure the few-step sampler with this DDIM eta in [0, 1] (unset: the model's, 0)");
 ABSL_FLAG(std::optional<double>, temperature, std::nullopt,
-          "measure the samplers at this temperature in (0, 1]: the standard deviation of a sample's noise (unset: "
+          "measure the samplers at this temperature in [0.01, 1]: the standard deviation of a sample's noise (unset: "
           "the model's, 0.85 for DDIM and DDPM and 1 for fast)");
 ABSL_FLAG(std::optional<double>, transfer_temperature, std::nullopt,
-          "measure style transfers at this temperature in (0, 1] (unset: the model's, 1)");
+          "measure style transfers at this temperature in [0.01, 1] (unset: the model's, 1)");
 ABSL_FLAG(double, lock_smooth, walkgen::FootLockOptions{}.correction_sigma,
           "foot locking: sigma (frames) of the smoothing of each leg joint's correction over time (0: off)");
 ABSL_FLAG(double, lock_max_knee, walkgen::FootLockOptions{}.max_knee_change,

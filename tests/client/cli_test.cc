@@ -210,7 +210,7 @@ TEST_F(CliTest, CatalogPrintsContentsStylesAndLimits) {
   // T = 10 here, so DDIM's default 20 steps run every step down to 0.
   EXPECT_TRUE(absl::StrContains(r.out, "steps     10 (DDPM runs all; DDIM 1..10, default 10, down to step 0)")) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "ddim eta  0..1, default 1")) << r.out;
-  EXPECT_TRUE(absl::StrContains(r.out, "temperature (0..1], default ")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, "temperature 0.01..1, default ")) << r.out;
 }
 
 TEST_F(CliTest, HealthReportsServing) {
@@ -371,7 +371,7 @@ TEST_F(CliTest, ServerRejectionsPassThroughWithExitTwo) {
   for (const char* a : {"--temperature", "1.5"}) hot.push_back(a);
   const CliRun too_hot = Cli(hot);
   EXPECT_EQ(too_hot.exit_code, 2) << Describe(too_hot);
-  EXPECT_TRUE(absl::StrContains(too_hot.err, "temperature: must be in (0, 1], got 1.5")) << too_hot.err;
+  EXPECT_TRUE(absl::StrContains(too_hot.err, "temperature: must be in [0.01, 1], got 1.5")) << too_hot.err;
   hot.back() = "warm";
   const CliRun word = Cli(hot);
   EXPECT_NE(word.exit_code, 0) << Describe(word);

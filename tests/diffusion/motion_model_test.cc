@@ -292,6 +292,7 @@ TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
       {"fast_eta", [](SamplingLimits* l) { l->fast_eta = -0.1f; }},
       {"fast_eta", [&](SamplingLimits* l) { l->fast_eta = static_cast<float>(inf); }},
       {"default_temperature", [](SamplingLimits* l) { l->default_temperature = 0; }},
+      {"default_temperature", [](SamplingLimits* l) { l->default_temperature = 0.005f; }},
       {"default_temperature", [](SamplingLimits* l) { l->default_temperature = static_cast<float>(1e308); }},
       {"default_temperature", [&](SamplingLimits* l) { l->default_temperature = static_cast<float>(nan); }},
       {"fast_default_temperature", [](SamplingLimits* l) { l->fast_default_temperature = 1.5f; }},

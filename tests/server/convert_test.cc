@@ -164,7 +164,7 @@ TEST(ResolveSynthesize, Guidance) {
   }
 }
 
-// temperature: unset leaves the model's default (the Header says which ran); set, (0, 1].
+// temperature: unset leaves the model's default (the Header says which ran); set, [0.01, 1].
 TEST(ResolveSynthesize, Temperature) {
   const ModelInfo info = TestInfo();
   v1::SynthesizeRequest req = ValidRequest();
@@ -173,11 +173,11 @@ TEST(ResolveSynthesize, Temperature) {
   EXPECT_FALSE(r->spec.temperature.has_value());
   EXPECT_FLOAT_EQ(MakeHeader(info, r->spec, 20, MotionModel::JobShape{r->spec.frames, {}}).temperature(), info.sampling.default_temperature);
   for (float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(), 0.0f, -0.5f,
-                    1.01f, 1e30f}) {
+                    1e-30f, 0.009f, 1.01f, 1e30f}) {
     req.set_temperature(bad);
-    EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "temperature: must be in (0, 1]");
+    EXPECT_STATUS(ResolveSynthesize(req, info, {}), kInvalid, "temperature: must be in [0.01, 1]");
   }
-  for (float good : {0.05f, 0.85f, 1.0f}) {
+  for (float good : {0.01f, 0.85f, 1.0f}) {
     req.set_temperature(good);
     r = ResolveSynthesize(req, info, {});
     ASSERT_OK(r);

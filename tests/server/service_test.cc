@@ -342,12 +342,15 @@ TEST_F(ServerTest, TemperatureIsServedAndReported) {
   StartServer(TestOptions(Model()));
   v1::SynthesizeRequest r = Ddim(Request("walk", "normal", 3, 60), 10);
   const StreamResult served = Synthesize(r);
-  r.set_temperature(1e-30f);
+  // The lowest is served; below it (toward float's slow denormal range) is refused.
+  r.set_temperature(kMinTemperature);
   EXPECT_TRUE(Synthesize(r).status.ok());
+  r.set_temperature(1e-30f);
+  EXPECT_EQ(Synthesize(r).status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   r.set_temperature(NAN);
   const StreamResult refused = Synthesize(r);
   EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_TRUE(absl::StrContains(refused.status.error_message(), "temperature: must be in (0, 1], got nan"))
+  EXPECT_TRUE(absl::StrContains(refused.status.error_message(), "temperature: must be in [0.01, 1], got nan"))
       << refused.status.error_message();
   r.set_temperature(0.5f);
   const StreamResult cool = Synthesize(r);
@@ -401,8 +404,8 @@ TEST_F(ServerTest, ValidationErrorsAreInvalidArgumentNamingTheField) {
       {"NaN eta", [](auto* r) { r->set_sampler(v1::SAMPLER_DDIM), r->set_eta(NAN); }, "eta: must be in [0, 1]"},
       {"eta with DDPM", [](auto* r) { r->set_sampler(v1::SAMPLER_DDPM), r->set_eta(0.5f); },
        "eta: only the DDIM sampler takes eta"},
-      {"temperature 0", [](auto* r) { r->set_temperature(0); }, "temperature: must be in (0, 1], got 0"},
-      {"temperature high", [](auto* r) { r->set_temperature(1e30f); }, "temperature: must be in (0, 1], got 1e+30"},
+      {"temperature 0", [](auto* r) { r->set_temperature(0); }, "temperature: must be in [0.01, 1], got 0"},
+      {"temperature high", [](auto* r) { r->set_temperature(1e30f); }, "temperature: must be in [0.01, 1], got 1e+30"},
   };
   for (const Case& c : cases) {
     v1::SynthesizeRequest r = Request("walk", "normal", 1, 60);
