@@ -18,7 +18,7 @@ function(walkgen_test)
                        DISCOVERY_TIMEOUT 60)
 endfunction()
 
-foreach(sub testing motion retarget formats batching diffusion eval server client deploy bench)
+foreach(sub testing motion retarget formats batching diffusion eval tools server client deploy bench)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

@@ -2,6 +2,7 @@
 //   walkgen-sample --content walk-turn-left --style elderly --frames 180 --seed 7 -o out.bvh
 //   walkgen-sample --input clip.bvh --style exhausted --strength 0.6 -o out.bvh
 #include <cstdio>
+#include <optional>
 #include <string>
 
 #include "absl/flags/flag.h"
@@ -9,6 +10,7 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
 #include "diffusion/motion_model.h"
 #include "motion/bvh.h"
 
@@ -22,6 +24,8 @@ ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for --sampler fast: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(int, steps, 0, "denoising steps (0: the sampler's default)");
 ABSL_FLAG(double, guidance, 1.0, "classifier-free guidance scale (with --input, 3 unless given)");
+ABSL_FLAG(std::optional<double>, temperature, std::nullopt,
+          "sampling temperature in [0.01, 1] (unset: the model's default for the sampler; not with --input)");
 ABSL_FLAG(std::string, input, "", "BVH to restyle (style transfer) instead of sampling");
 ABSL_FLAG(double, strength, walkgen::TransferSpec{}.strength, "style-transfer strength in (0, 1]");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
@@ -76,6 +80,8 @@ int main(int argc, char** argv) {
     t.seed = absl::GetFlag(FLAGS_seed);
     t.sampler = sampler;
     if (given("--guidance")) t.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+    if (absl::GetFlag(FLAGS_temperature))
+      return Fail("--temperature: a transfer takes the model's own (see models/EVAL.md, \"Sampling temperature\")");
     if (in->skeleton.NumJoints() != info.skeleton.NumJoints())
       return Fail("--input: the BVH skeleton is not the model's (" + std::to_string(info.skeleton.NumJoints()) + " joints)");
     const bool content_given = given("--content");
@@ -94,6 +100,12 @@ int main(int argc, char** argv) {
     s.sampler = sampler;
     s.steps = absl::GetFlag(FLAGS_steps);
     s.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
+    // Checked as given: a double beyond float's range would otherwise pass as inf.
+    if (const std::optional<double> temp = absl::GetFlag(FLAGS_temperature); temp) {
+      if (!(*temp >= walkgen::kMinTemperature && *temp <= 1))
+        return Fail(absl::StrCat("--temperature: ", *temp, " is not in [", walkgen::kMinTemperature, ", 1]"));
+      s.temperature = static_cast<float>(*temp);
+    }
     absl::StatusOr<std::unique_ptr<walkgen::DenoiseJob>> j = (*model)->NewJob(s);
     if (!j.ok()) return Fail(std::string(j.status().message()));
     job = std::move(*j);
