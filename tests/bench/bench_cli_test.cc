@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
+#include "tests/testing/test_util.h"
 
 namespace walkgen {
 namespace {
@@ -17,15 +18,9 @@ struct Result {
 };
 
 Result RunBench(const std::string& args) {
-  const std::string cmd = absl::StrCat(WALKGEN_BINARY_DIR, "/bench/walkgen-bench --model=/nonexistent.pt ", args, " 2>&1");
   Result r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (p == nullptr) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.output.append(buf, n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.exit_code = walkgen::testing::RunCommand(
+      absl::StrCat(WALKGEN_BINARY_DIR, "/bench/walkgen-bench --model=/nonexistent.pt ", args), &r.output);
   return r;
 }
 

@@ -46,15 +46,7 @@ namespace fs = std::filesystem;
 const char kScript[] = WALKGEN_SOURCE_DIR "/deploy/local-cluster.sh";
 
 // Runs a shell command, returns its exit status and appends its stdout+stderr to *output.
-int Shell(const std::string& command, std::string* output) {
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return -1;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof(buf), pipe)) > 0) output->append(buf, n);
-  const int status = pclose(pipe);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
+int Shell(const std::string& command, std::string* output) { return walkgen::testing::RunCommand(command, output); }
 
 bool NginxInstalled() {
   std::string ignored;

@@ -124,14 +124,7 @@ TEST(SamplerLabelTest, Labels) {
 
 // Runs the tool and returns its exit status, with stdout + stderr in *output.
 int RunTool(const std::string& args, std::string* output) {
-  const std::string cmd = std::string(WALKGEN_BINARY_DIR) + "/eval/walkgen-eval " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return -1;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) output->append(buf, n);
-  const int st = pclose(p);
-  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return walkgen::testing::RunCommand(std::string(WALKGEN_BINARY_DIR) + "/eval/walkgen-eval " + args, output);
 }
 
 TEST(EvalToolTest, ClearMessagesAndExitCodeOne) {

@@ -26,14 +26,7 @@ struct ToolRun {
 
 ToolRun RunTool(const std::string& args) {
   ToolRun r;
-  const std::string cmd = std::string("'") + kTool + "' " + args + " 2>&1";
-  std::FILE* p = ::popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) r.output.append(buf, n);
-  const int status = ::pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.exit_code = walkgen::testing::RunCommand(std::string("'") + kTool + "' " + args, &r.output);
   return r;
 }
 

@@ -1,9 +1,7 @@
 // walkgen-sample end to end: a walk written at a chosen temperature, bad values refused with
 // the flag named and exit status 1.
-#include <sys/wait.h>
 #include <unistd.h>
 
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -41,14 +39,8 @@ class SampleToolTest : public ::testing::Test {
   // stdout + stderr in *out.
   int Run(const std::string& args, const std::string& bvh, std::string* out) {
     const std::string cmd = Tool() + " --model " + model_ + " --content 0 --style 1 --frames 24 --seed 3 " +
-                            "--sampler ddim --steps 3 --threads 1 -o " + (dir_ / bvh).string() + " " + args + " 2>&1";
-    FILE* p = popen(cmd.c_str(), "r");
-    if (!p) return -1;
-    char buf[4096];
-    size_t n;
-    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) out->append(buf, n);
-    const int st = pclose(p);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+                            "--sampler ddim --steps 3 --threads 1 -o " + (dir_ / bvh).string() + " " + args;
+    return testing::RunCommand(cmd, out);
   }
   std::string Read(const std::string& bvh) const {
     std::ifstream in(dir_ / bvh);
