@@ -162,6 +162,7 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
     r.set_steps(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 120));
     if (rng() % 2) r.set_guidance(floats[rng() % floats.size()]);
     if (rng() % 3 == 0) r.set_eta(floats[rng() % floats.size()]);
+    if (rng() % 3 == 0) r.set_temperature(floats[rng() % floats.size()]);
     r.set_preview_every(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 10));
     absl::StatusOr<ResolvedSynthesize> s = ResolveSynthesize(r, info, {});
     if (!s.ok()) {
@@ -170,7 +171,7 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
       const absl::string_view m = s.status().message();
       bool named = false;
       for (const char* field : {"content: ", "style: ", "frames: ", "seconds: ", "length: ", "sampler: ", "steps: ",
-                                "guidance: ", "eta: ", "preview_every: "})
+                                "guidance: ", "eta: ", "temperature: ", "preview_every: "})
         named = named || absl::StartsWith(m, field);
       EXPECT_TRUE(named) << m;
       continue;
@@ -184,6 +185,9 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
     absl::StatusOr<float> eta = ResolveEta(info, spec.sampler, spec.eta);
     ASSERT_OK(eta);
     EXPECT_TRUE(*eta >= 0 && *eta <= 1) << *eta;
+    absl::StatusOr<float> temperature = ResolveTemperature(info, spec.sampler, spec.temperature);
+    ASSERT_OK(temperature);
+    EXPECT_TRUE(*temperature >= kMinTemperature && *temperature <= 1) << *temperature;
   }
 }
 
