@@ -121,13 +121,17 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
     return absl::InvalidArgumentError(absl::StrCat("fast_last_step: ", l.fast_last_step, " is not in [0, ", T - 1, "]"));
   if (!in(l.fast_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
-  for (const auto& [field, v] : {std::pair{"default_temperature", l.default_temperature},
-                                  std::pair{"fast_default_temperature", l.fast_default_temperature},
-                                  std::pair{"transfer_temperature", l.transfer_temperature}})
-    if (!in(v, kMinTemperature, 1))
-      return absl::InvalidArgumentError(absl::StrCat(field, ": ", v, " is not in [", kMinTemperature, ", 1]"));
+  RETURN_IF_ERROR(ValidateTemperature(l.default_temperature, "default_temperature"));
+  RETURN_IF_ERROR(ValidateTemperature(l.fast_default_temperature, "fast_default_temperature"));
+  RETURN_IF_ERROR(ValidateTemperature(l.transfer_temperature, "transfer_temperature"));
   RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
   return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
+}
+
+absl::Status ValidateTemperature(double temperature, absl::string_view field) {
+  if (!(std::isfinite(temperature) && temperature >= kMinTemperature && temperature <= 1))
+    return absl::InvalidArgumentError(absl::StrCat(field, ": must be in [", kMinTemperature, ", 1], got ", temperature));
+  return absl::OkStatus();
 }
 
 absl::Status ValidateSmoothSigma(double sigma, absl::string_view field) {
@@ -454,8 +458,7 @@ absl::StatusOr<RootStart> PlacedStart(const Placement& p, double height) {
 
 absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind sampler, std::optional<float> temperature) {
   if (!temperature) return info.sampling.DefaultTemperature(sampler);
-  if (!(std::isfinite(*temperature) && *temperature >= kMinTemperature && *temperature <= 1))
-    return absl::InvalidArgumentError(absl::StrCat("temperature: must be in [", kMinTemperature, ", 1], got ", *temperature));
+  RETURN_IF_ERROR(ValidateTemperature(*temperature, "temperature"));
   return *temperature;
 }
 

@@ -148,6 +148,13 @@ struct SamplingLimits {
 // start in (0, 1], temperatures in [kMinTemperature, 1], smoothing in [0, 30] frames, guidance
 // finite and positive.
 absl::Status ValidateSamplingLimits(const SamplingLimits& limits, int diffusion_steps);
+// The lowest sampling temperature: near 0 the noise would reach float's denormal range, whose
+// arithmetic runs many times slower on x86 (one request could slow every batch it joins),
+// and below 0.01 a walk is already its condition's mean.
+inline constexpr float kMinTemperature = 0.01f;
+// A sampling temperature in [kMinTemperature, 1]; InvalidArgument naming `field` otherwise.
+// A double, so that callers check what they were given before narrowing it to float.
+absl::Status ValidateTemperature(double temperature, absl::string_view field);
 // A rotation smoothing sigma (frames) in [0, 30]; InvalidArgument naming `field` otherwise.
 absl::Status ValidateSmoothSigma(double sigma, absl::string_view field);
 
@@ -289,10 +296,6 @@ struct GeneratedMotion {
 // model's default when unset; 0 for the other samplers, which refuse a set one.
 absl::StatusOr<float> ResolveEta(const ModelInfo& info, SamplerKind sampler, std::optional<float> eta);
 
-// The lowest sampling temperature: near 0 the noise would reach float's denormal range, whose
-// arithmetic runs many times slower on x86 (one request could slow every batch it joins),
-// and below 0.01 a walk is already its condition's mean.
-inline constexpr float kMinTemperature = 0.01f;
 // The temperature a plain sample runs with: `temperature` (InvalidArgument naming
 // "temperature" outside [kMinTemperature, 1]), the sampler's default when unset.
 absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind sampler, std::optional<float> temperature);

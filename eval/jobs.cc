@@ -104,14 +104,10 @@ absl::Status ApplySamplingOverrides(const SamplingOverrides& o, MotionModel* mod
   if (o.fast_last_step) limits.fast_last_step = *o.fast_last_step;
   if (o.fast_refine_from) limits.fast_refine_from = *o.fast_refine_from;
   // Checked as given: a double beyond float's range would otherwise be reported as inf.
-  const auto in_range = [](const char* field, const std::optional<double>& v, double lo) -> absl::Status {
-    if (v && !(*v >= lo && *v <= 1))
-      return absl::InvalidArgumentError(absl::StrCat(field, ": ", *v, " is not in [", lo, ", 1]"));
-    return absl::OkStatus();
-  };
-  RETURN_IF_ERROR(in_range("fast_eta", o.fast_eta, 0));
-  RETURN_IF_ERROR(in_range("temperature", o.temperature, kMinTemperature));
-  RETURN_IF_ERROR(in_range("transfer_temperature", o.transfer_temperature, kMinTemperature));
+  if (o.fast_eta && !(*o.fast_eta >= 0 && *o.fast_eta <= 1))
+    return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", *o.fast_eta, " is not in [0, 1]"));
+  if (o.temperature) RETURN_IF_ERROR(ValidateTemperature(*o.temperature, "temperature"));
+  if (o.transfer_temperature) RETURN_IF_ERROR(ValidateTemperature(*o.transfer_temperature, "transfer_temperature"));
   if (o.fast_eta) limits.fast_eta = static_cast<float>(*o.fast_eta);
   if (o.temperature) limits.default_temperature = limits.fast_default_temperature = static_cast<float>(*o.temperature);
   if (o.transfer_temperature) limits.transfer_temperature = static_cast<float>(*o.transfer_temperature);

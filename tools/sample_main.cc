@@ -10,7 +10,6 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/numbers.h"
-#include "absl/strings/str_cat.h"
 #include "diffusion/motion_model.h"
 #include "motion/bvh.h"
 
@@ -100,10 +99,9 @@ int main(int argc, char** argv) {
     s.sampler = sampler;
     s.steps = absl::GetFlag(FLAGS_steps);
     s.guidance = static_cast<float>(absl::GetFlag(FLAGS_guidance));
-    // Checked as given: a double beyond float's range would otherwise pass as inf.
     if (const std::optional<double> temp = absl::GetFlag(FLAGS_temperature); temp) {
-      if (!(*temp >= walkgen::kMinTemperature && *temp <= 1))
-        return Fail(absl::StrCat("--temperature: ", *temp, " is not in [", walkgen::kMinTemperature, ", 1]"));
+      if (absl::Status st = walkgen::ValidateTemperature(*temp, "--temperature"); !st.ok())
+        return Fail(std::string(st.message()));
       s.temperature = static_cast<float>(*temp);
     }
     absl::StatusOr<std::unique_ptr<walkgen::DenoiseJob>> j = (*model)->NewJob(s);
