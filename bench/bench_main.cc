@@ -70,6 +70,7 @@ ABSL_FLAG(int, requests_per_client, 0, "walks per client; 0: ceil(max(clients, 1
 ABSL_FLAG(double, seconds, 4.0, "walk length in seconds");
 ABSL_FLAG(int, preview_every, 10, "ask for a preview every k steps (0: none, and no time-to-first-preview column)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads (in-process servers and --peak)");
+ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
 ABSL_FLAG(int, max_wait_ms, 5, "in-process: scheduler max_wait");
 ABSL_FLAG(int, max_queue, 256, "in-process: scheduler max_queue");
 ABSL_FLAG(double, max_seconds_per_config, 120, "after this, a configuration's remaining requests are cancelled (row marked partial)");
@@ -460,10 +461,20 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   ASSIGN_OR_RETURN(DenoiserFlops flops, CountDenoiserFlops(model.config()));
   ASSIGN_OR_RETURN(double per_sample_step, FlopsPerSampleStep(model.config(), frames));
   // The denoiser first: the peak measurement changes the BLAS thread count while it runs.
-  std::vector<double> step_s;
+  // And in the other precision where the CPU has both, so the two compare in one run.
+  const ConvPrecision precision = CurrentConvPrecision();
+  const ConvPrecision other = precision == ConvPrecision::kBfloat16 ? ConvPrecision::kFloat32 : ConvPrecision::kBfloat16;
+  const bool both = CpuHasNativeBf16();
+  std::vector<double> step_s, other_s;
   for (int b : batches) {
     ASSIGN_OR_RETURN(double t, TimeStep(model, b, frames, absl::GetFlag(FLAGS_peak_steps)));
     step_s.push_back(t);
+    if (!both) continue;
+    RETURN_IF_ERROR(SetConvPrecision(other).status());
+    absl::StatusOr<double> o = TimeStep(model, b, frames, absl::GetFlag(FLAGS_peak_steps));
+    RETURN_IF_ERROR(SetConvPrecision(precision).status());
+    if (!o.ok()) return o.status();
+    other_s.push_back(*o);
   }
   double peak = 0;
   std::string out = "### Compute\n\n";
@@ -481,14 +492,18 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   // fast path (no masking ops, fused group norm) off, the thread split (1 thread), and the
   // packed oneDNN convolutions off.
   const int threads = TorchThreads();
-  const std::vector<StepVariant> variants = {
-      {"the default, timed in turn with the three below", nullptr, nullptr},
+  std::vector<StepVariant> variants = {
+      {"the default, timed in turn with those below", nullptr, nullptr},
       {"masking every layer (unpadded fast path off)", [] { SetUnpaddedFastPath(false); },
        [] { SetUnpaddedFastPath(true); }},
       {"1 LibTorch thread instead of the configured ones", [] { SetTorchThreads(1); },
        [threads] { SetTorchThreads(threads); }},
       {"convolutions as LibTorch picks them (no packed oneDNN weights)", [] { SetPackedConvolutions(false); },
        [] { SetPackedConvolutions(true); }}};
+  const std::string other_name = absl::StrCat("convolutions in ", ConvPrecisionName(other));
+  if (both)
+    variants.push_back({other_name, [other] { (void)SetConvPrecision(other); },
+                        [precision] { (void)SetConvPrecision(precision); }});
   ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, frames, absl::GetFlag(FLAGS_peak_steps), variants));
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];
@@ -498,6 +513,13 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                           "- MotionModel::Step, batch %d x %d frames: %.2f ms per step (median of %d), "
                           "%.1f GFLOP/s achieved = %.0f%% of the measured matmul peak (%.1f GFLOP/s)\n",
                           b, frames, 1e3 * t, absl::GetFlag(FLAGS_peak_steps), gflops, 100 * gflops / peak, peak);
+    if (!both) continue;
+    const double o = other_s[i];
+    absl::StrAppendFormat(&out,
+                          "- MotionModel::Step, batch %d, %s: %.2f ms per step (%.2fx the %s step), %.1f GFLOP/s = "
+                          "%.0f%% of the peak\n",
+                          b, other_name, 1e3 * o, o / t, ConvPrecisionName(precision), b * per_sample_step / o / 1e9,
+                          100 * b * per_sample_step / o / 1e9 / peak);
   }
   for (size_t v = 0; v < variants.size(); ++v) {
     const double t = variant_s[v];
@@ -515,6 +537,7 @@ struct BenchPlan {
   std::vector<int> clients_list, batch_list, finals_list;
   std::vector<SamplerChoice> samplers;
   int threads = 0;
+  ConvPrecision precision = ConvPrecision::kAuto;  // resolved once a model is loaded
 };
 
 absl::StatusOr<BenchPlan> ParsePlan() {
@@ -534,6 +557,7 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
   plan.threads = absl::GetFlag(FLAGS_threads);
+  ASSIGN_OR_RETURN(plan.precision, ParseConvPrecision(absl::GetFlag(FLAGS_precision), "--precision"));
   return plan;
 }
 
@@ -616,6 +640,7 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.listen = "127.0.0.1:0";
     so.model = model;
     so.threads = run->plan.threads;
+    so.precision = run->plan.precision;
     so.batching.max_batch = max_batch;
     so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
     so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
@@ -714,6 +739,10 @@ int Run() {
     if (!m.ok()) return Fail(1, m.status().ToString());
     model = *m;
     SetComputeThreads(plan->threads);
+    absl::StatusOr<ConvPrecision> precision = SetConvPrecision(plan->precision, "--precision");
+    if (!precision.ok()) return Fail(2, precision.status().ToString());
+    plan->precision = *precision;
+    std::printf("- convolutions: %s\n\n", std::string(ConvPrecisionName(*precision)).c_str());
   }
   const int frames = static_cast<int>(std::lround(absl::GetFlag(FLAGS_seconds) * (model ? model->info().fps : 30.0)));
 

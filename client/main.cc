@@ -374,7 +374,9 @@ int RunCatalog(Context& ctx) {
   const v1::Limits& l = cat->limits();
   const double fps = cat->fps() > 0 ? cat->fps() : 30;
   std::cout << "server    " << ctx.client->options().target << "\n"
-            << "model     " << cat->model_version() << "\n"
+            << "model     " << cat->model_version()
+            << (cat->convolution_precision().empty() ? "" : absl::StrCat(", ", cat->convolution_precision(), " convolutions"))
+            << "\n"
             << "fps       " << cat->fps() << "\n"
             << "skeleton  " << cat->skeleton_size() << " joints\n"
             << absl::StrFormat("frames    %u..%u (%.1f..%.1f s)\n", l.min_frames(), l.max_frames(),

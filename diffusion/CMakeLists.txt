@@ -2,7 +2,9 @@
 # trainer. LibTorch (walkgen::torch) is private: only its .cc files and internal headers
 # (network.h, model_impl.h) include it; motion_model.h, trainer.h and network_cost.h do not.
 add_library(walkgen_diffusion
+  group_norm.cc
   motion_model.cc
+  precision.cc
   network.cc
   trainer.cc
 )
@@ -12,3 +14,6 @@ target_link_libraries(walkgen_diffusion
   PUBLIC walkgen::motion walkgen::batching absl::status absl::statusor absl::span
   PRIVATE walkgen::base walkgen::torch absl::strings absl::str_format)
 target_compile_options(walkgen_diffusion PRIVATE -Wno-unused-parameter)
+# Float contraction into FMA could differ between the vectorised lanes and the tail loop of a
+# group norm, and the kernel promises the same bits whatever the padded length.
+set_source_files_properties(group_norm.cc PROPERTIES COMPILE_OPTIONS -ffp-contract=off)

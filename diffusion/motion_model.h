@@ -21,6 +21,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "batching/denoise_engine.h"
+#include "diffusion/precision.h"
 #include "motion/features.h"
 #include "motion/foot_lock.h"
 #include "motion/skeleton.h"
@@ -321,6 +322,17 @@ void SetUnpaddedFastPath(bool on);
 // Whether inference convolutions run oneDNN on weights packed once (on by default; results
 // equal within float rounding). Off only to measure what it saves (walkgen-bench --peak).
 void SetPackedConvolutions(bool on);
+// The inference convolutions' arithmetic for the whole process (diffusion/precision.h): auto
+// resolves by the CPU; bf16 on a CPU without it is FAILED_PRECONDITION naming `field`. Returns
+// what is now in effect. Until called, fp32 (what training, and any tool without the flag,
+// runs).
+absl::StatusOr<ConvPrecision> SetConvPrecision(ConvPrecision requested, absl::string_view field = "precision");
+ConvPrecision CurrentConvPrecision();
+// A tool's --precision flag: parsed and set, errors naming "--precision".
+absl::StatusOr<ConvPrecision> SetConvPrecisionFlag(absl::string_view value);
+inline constexpr char kPrecisionFlagHelp[] =
+    "the denoiser's convolutions: auto (bf16 where the CPU has AVX512-BF16, else fp32), fp32, or bf16 (refused "
+    "without AVX512-BF16). A seed's walk differs slightly between fp32 and bf16";
 bool SetBlasThreads(int threads);
 
 // The few-step student a --fast_model flag names: "none" -> "", "auto" -> walkgen-fast.pt in

@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "diffusion/group_norm.h"
 
 namespace walkgen {
 namespace F = torch::nn::functional;
@@ -13,6 +14,7 @@ namespace F = torch::nn::functional;
 namespace {
 std::atomic<bool> g_unpadded_fast_path{true};
 std::atomic<bool> g_packed_convolutions{true};
+std::atomic<bool> g_bf16_convolutions{false};
 
 // h with padded frames zeroed; an undefined mask means the batch has no padding.
 torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
@@ -21,31 +23,82 @@ torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return
 void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
 void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
 
+absl::StatusOr<ConvPrecision> SetConvPrecision(ConvPrecision requested, absl::string_view field) {
+  absl::StatusOr<ConvPrecision> p = ResolveConvPrecision(requested, CpuHasNativeBf16() && at::hasMKLDNN(), field);
+  if (p.ok()) g_bf16_convolutions.store(*p == ConvPrecision::kBfloat16);
+  return p;
+}
+
+absl::StatusOr<ConvPrecision> SetConvPrecisionFlag(absl::string_view value) {
+  absl::StatusOr<ConvPrecision> requested = ParseConvPrecision(value, "--precision");
+  if (!requested.ok()) return requested.status();
+  return SetConvPrecision(*requested, "--precision");
+}
+
+ConvPrecision CurrentConvPrecision() {
+  return g_bf16_convolutions.load() ? ConvPrecision::kBfloat16 : ConvPrecision::kFloat32;
+}
+
+namespace {
+// Whether an inference forward of `x` through `weight` can take a packed oneDNN route.
+// Inference tensors carry no version counter, so a packed copy of one could go stale.
+bool PackedRouteUsable(const torch::Tensor& weight, const torch::Tensor& x, int64_t dim) {
+  return g_packed_convolutions.load(std::memory_order_relaxed) && !torch::GradMode::is_enabled() &&
+         at::hasMKLDNN() && at::globalContext().userEnabledMkldnn() && !weight.is_inference() && x.device().is_cpu() &&
+         x.scalar_type() == torch::kFloat32 && x.dim() == dim;
+}
+}  // namespace
+
+PackedWeight::Copy PackedWeight::Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16,
+                                     const std::function<torch::Tensor(const torch::Tensor&)>& pack) {
+  std::lock_guard<std::mutex> lock(mu_);
+  const void* from = weight.data_ptr();
+  const uint32_t version = weight._version();
+  if (!copy_.weight.defined() || from_ != from || version_ != version || bf16_ != bf16) {
+    torch::Tensor dense = weight.detach();
+    if (bf16) dense = dense.to(torch::kBFloat16);
+    copy_.weight = pack(dense);
+    copy_.bias = bf16 && bias.defined() ? bias.detach().to(torch::kBFloat16) : bias;
+    from_ = from;
+    version_ = version;
+    bf16_ = bf16;
+  }
+  return copy_;
+}
+
 torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
   const auto& o = options;
   const auto* padding = c10::get_if<torch::ExpandingArray<1>>(&o.padding());
-  // Inference tensors carry no version counter, so a packed copy of one could go stale.
-  if (!g_packed_convolutions.load(std::memory_order_relaxed) || torch::GradMode::is_enabled() || !at::hasMKLDNN() ||
-      !at::globalContext().userEnabledMkldnn() || padding == nullptr ||
-      !c10::holds_alternative<torch::enumtype::kZeros>(o.padding_mode()) || weight.is_inference() ||
-      !x.device().is_cpu() || x.scalar_type() != torch::kFloat32 || x.dim() != 3)
+  if (!PackedRouteUsable(weight, x, 3) || padding == nullptr ||
+      !c10::holds_alternative<torch::enumtype::kZeros>(o.padding_mode()))
     return torch::nn::Conv1dImpl::forward(x);
   const int64_t pad = (*padding)->front();
   const int64_t stride = o.stride()->front(), dilation = o.dilation()->front();
-  torch::Tensor w;
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    const void* from = weight.data_ptr();
-    const uint32_t version = weight._version();
-    if (!packed_.defined() || packed_from_ != from || packed_version_ != version) {
-      packed_ = at::mkldnn_reorder_conv2d_weight(weight.detach().unsqueeze(2).to_mkldnn(), {0, pad}, {1, stride},
-                                                 {1, dilation}, o.groups());
-      packed_from_ = from;
-      packed_version_ = version;
-    }
-    w = packed_;
-  }
-  return at::mkldnn_convolution(x.unsqueeze(2), w, bias, {0, pad}, {1, stride}, {1, dilation}, o.groups()).squeeze(2);
+  const bool bf16 = g_bf16_convolutions.load(std::memory_order_relaxed);
+  const PackedWeight::Copy w = packed_.Get(weight, bias, bf16, [&](const torch::Tensor& dense) {
+    return at::mkldnn_reorder_conv2d_weight(dense.unsqueeze(2).to_mkldnn(), {0, pad}, {1, stride}, {1, dilation},
+                                            o.groups());
+  });
+  // bf16 in, float out: the layers between the convolutions (group norm, SiLU, the skips)
+  // stay float, so only the convolutions' inputs and weights are rounded.
+  if (bf16)
+    return at::mkldnn_convolution(x.unsqueeze(2).to(torch::kBFloat16), w.weight, w.bias, {0, pad}, {1, stride},
+                                  {1, dilation}, o.groups())
+        .squeeze(2)
+        .to(torch::kFloat32);
+  return at::mkldnn_convolution(x.unsqueeze(2), w.weight, w.bias, {0, pad}, {1, stride}, {1, dilation}, o.groups())
+      .squeeze(2);
+}
+
+torch::Tensor PackedLinearImpl::forward(const torch::Tensor& x) {
+  if (!PackedRouteUsable(weight, x, 2)) return torch::nn::LinearImpl::forward(x);
+  const int64_t out = weight.size(0), in = weight.size(1);
+  const PackedWeight::Copy w = packed_.Get(weight, bias, /*bf16=*/false, [](const torch::Tensor& dense) {
+    return at::mkldnn_reorder_conv2d_weight(dense.unsqueeze(2).unsqueeze(3).to_mkldnn(), {0, 0}, {1, 1}, {1, 1}, 1);
+  });
+  return at::mkldnn_convolution(x.contiguous().view({x.size(0), in, 1, 1}), w.weight, w.bias, {0, 0}, {1, 1}, {1, 1},
+                                1)
+      .view({x.size(0), out});
 }
 
 MaskedGroupNormImpl::MaskedGroupNormImpl(int g, int channels) : groups(g) {
@@ -53,7 +106,43 @@ MaskedGroupNormImpl::MaskedGroupNormImpl(int g, int channels) : groups(g) {
   bias = register_parameter("bias", torch::zeros({channels}));
 }
 
+namespace {
+// Valid frames of each row of a (B, 1, L) mask of a prefix of ones; false if a row is not one.
+bool PrefixLengths(const torch::Tensor& mask, int64_t L, std::vector<int64_t>* valid) {
+  if (!mask.defined()) return true;
+  if (mask.scalar_type() != torch::kFloat32 || mask.dim() != 3 || mask.size(2) != L) return false;
+  const auto m = mask.accessor<float, 3>();
+  for (int64_t b = 0; b < static_cast<int64_t>(valid->size()); ++b) {
+    int64_t n = 0;
+    while (n < L && m[b][0][n] > 0.5f) ++n;
+    for (int64_t l = n; l < L; ++l)
+      if (m[b][0][l] != 0.0f) return false;
+    (*valid)[b] = n;
+  }
+  return true;
+}
+}  // namespace
+
 torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::Tensor& mask) {
+  // Inference: each sample's statistics over its own valid frames, the same bits whatever its
+  // batch mates' lengths (diffusion/group_norm.h).
+  if (!torch::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && x.dim() == 3 &&
+      weight.scalar_type() == torch::kFloat32 && bias.scalar_type() == torch::kFloat32) {
+    const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
+    std::vector<int64_t> valid(B, L);
+    if (PrefixLengths(mask, L, &valid)) {
+      const torch::Tensor xc = x.contiguous(), w = weight.contiguous(), b = bias.contiguous();
+      torch::Tensor y = torch::empty_like(xc);
+      const GroupNormShape shape{C, L, groups, 1e-5f};
+      const float *xp = xc.data_ptr<float>(), *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
+      float* yp = y.data_ptr<float>();
+      at::parallel_for(0, B * groups, 1, [&](int64_t begin, int64_t end) {
+        for (int64_t i = begin; i < end; ++i)
+          GroupNormPrefix(shape, xp, wp, bp, i / groups, i % groups, valid[i / groups], yp);
+      });
+      return y;
+    }
+  }
   // Nothing to mask: the fused kernel, one op instead of eleven.
   if (!mask.defined()) return F::group_norm(x, F::GroupNormFuncOptions(groups).weight(weight).bias(bias).eps(1e-5));
   const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
@@ -80,7 +169,7 @@ ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
   conv1 = register_module("conv1", PackedConv1d(torch::nn::Conv1dOptions(in, out, 3).padding(1)));
   norm2 = register_module("norm2", MaskedGroupNorm(Groups(out), out));
   conv2 = register_module("conv2", PackedConv1d(torch::nn::Conv1dOptions(out, out, 3).padding(1)));
-  film = register_module("film", torch::nn::Linear(cond_dim, 2 * out));
+  film = register_module("film", PackedLinear(torch::nn::LinearOptions(cond_dim, 2 * out)));
   if (in != out) skip = register_module("skip", PackedConv1d(torch::nn::Conv1dOptions(in, out, 1)));
   // Start each block as (nearly) the identity: a standard trick that stabilises deep U-Nets.
   torch::NoGradGuard ng;
@@ -109,8 +198,9 @@ UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
   auto level_scale = [](size_t level) { return 1.0 / static_cast<double>(1 << level); };
   content_embed = register_module("content_embed", torch::nn::Embedding(c.num_contents + 1, E));
   style_embed = register_module("style_embed", torch::nn::Embedding(c.num_styles + 1, E));
-  cond_mlp = register_module("cond_mlp", torch::nn::Sequential(torch::nn::Linear(3 * E, 2 * E), torch::nn::SiLU(),
-                                                               torch::nn::Linear(2 * E, 2 * E)));
+  cond_mlp = register_module("cond_mlp", torch::nn::Sequential(PackedLinear(torch::nn::LinearOptions(3 * E, 2 * E)),
+                                                               torch::nn::SiLU(),
+                                                               PackedLinear(torch::nn::LinearOptions(2 * E, 2 * E))));
   const int cond_dim = 2 * E;
   in_conv = register_module(
       "in_conv", timed(PackedConv1d(torch::nn::Conv1dOptions(c.feature_dim, C, 3).padding(1)), level_scale(0)));

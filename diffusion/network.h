@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <utility>
@@ -23,26 +24,58 @@
 
 namespace walkgen {
 
+// A oneDNN copy of a module's weight (and bias), made on first use and remade when the
+// weight changes (an optimiser step, a load: its storage or version counter) or the precision
+// asked for does. Thread-safe.
+class PackedWeight {
+ public:
+  struct Copy {
+    torch::Tensor weight, bias;
+  };
+  // `pack` turns the detached weight, already in the asked dtype, into oneDNN's layout.
+  Copy Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16,
+           const std::function<torch::Tensor(const torch::Tensor&)>& pack);
+
+ private:
+  std::mutex mu_;
+  Copy copy_;
+  const void* from_ = nullptr;
+  uint32_t version_ = 0;
+  bool bf16_ = false;
+};
+
 // A Conv1d whose inference forward runs oneDNN on weights reordered once into its blocked
 // layout, instead of LibTorch's per-call choice. At batch 1, LibTorch sends every
 // convolution whose input has <= 20480 elements (all of walkgen's but the widest) to its
 // im2col + BLAS path, and oneDNN calls reorder the weights on every call; together that ran
 // the batch-1 convolutions at 75-100 GFLOP/s against 150-170 with packed weights
 // (bench/README.md, 2026-12-22). Training (grad mode) takes the ordinary path. The parameter
-// names are Conv1d's, so model files are unchanged. The packed copy follows the weight: it
-// is rebuilt when the weight's version counter or storage changes (an optimiser step, a
-// load).
+// names are Conv1d's, so model files are unchanged. With bf16 convolutions
+// (SetConvPrecision) the copy is bfloat16.
 struct PackedConv1dImpl : torch::nn::Conv1dImpl {
   explicit PackedConv1dImpl(const torch::nn::Conv1dOptions& options) : torch::nn::Conv1dImpl(options) {}
   torch::Tensor forward(const torch::Tensor& x);
 
  private:
-  std::mutex mu_;
-  torch::Tensor packed_;  // oneDNN tensor, (out, in, 1, k)
-  const void* packed_from_ = nullptr;
-  uint32_t packed_version_ = 0;
+  PackedWeight packed_;
 };
 TORCH_MODULE(PackedConv1d);
+
+// A Linear whose inference forward is a 1x1 oneDNN convolution over the rows as its
+// minibatch, always in float. Not for speed: a row's result must not depend on how many rows
+// share the call, or a seed would give one walk alone and another among batch mates. OpenBLAS's
+// sgemm changes its kernel with the row count (rows of 16-row products differed from the
+// 1-row product in the last bits, and bf16 convolutions downstream turned that into walks
+// 17 cm apart), while oneDNN's minibatch loop gives every row the same arithmetic. Parameter
+// names are Linear's.
+struct PackedLinearImpl : torch::nn::LinearImpl {
+  explicit PackedLinearImpl(const torch::nn::LinearOptions& options) : torch::nn::LinearImpl(options) {}
+  torch::Tensor forward(const torch::Tensor& x);
+
+ private:
+  PackedWeight packed_;
+};
+TORCH_MODULE(PackedLinear);
 
 // Group norm whose statistics ignore masked frames. x: (B, C, L), mask: (B, 1, L).
 struct MaskedGroupNormImpl : torch::nn::Module {
@@ -60,7 +93,7 @@ struct ResBlockImpl : torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask);
   MaskedGroupNorm norm1{nullptr}, norm2{nullptr};
   PackedConv1d conv1{nullptr}, conv2{nullptr}, skip{nullptr};
-  torch::nn::Linear film{nullptr};
+  PackedLinear film{nullptr};
 };
 TORCH_MODULE(ResBlock);
 

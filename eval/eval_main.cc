@@ -97,6 +97,7 @@ ABSL_FLAG(int, dataset1_classifier_steps, walkgen::eval::Dataset1Options{}.class
           "dataset-1 classifier training steps (batch: --classifier_batch)");
 ABSL_FLAG(int, dataset1_max_clips, 0, "dataset-1: only this many clips, spread over the styles and contents (0: all; smoke runs)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
 ABSL_FLAG(std::string, out, "", "also write the Markdown report to this file");
 ABSL_FLAG(bool, control, false,
           "evaluate steering instead (paths, chains, continuation; eval/control.h), with --sampler/--steps' first entry");
@@ -115,6 +116,10 @@ int main(int argc, char** argv) {
       "walkgen-eval --model FILE [--sampler ddpm,ddim --steps 100,20] [--n 10] [--transfer] [--out report.md]");
   absl::ParseCommandLine(argc, argv);
   walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));
+  if (absl::StatusOr<walkgen::ConvPrecision> p = walkgen::SetConvPrecisionFlag(absl::GetFlag(FLAGS_precision)); !p.ok()) {
+    std::fprintf(stderr, "walkgen-eval: %s\n", std::string(p.status().message()).c_str());
+    return 1;
+  }
 
   walkgen::eval::EvalOptions o;
   o.data_dir = absl::GetFlag(FLAGS_data);

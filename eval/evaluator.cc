@@ -562,7 +562,7 @@ std::string Evaluation::ReportHeader() const {
                               : absl::StrFormat("%g (the model's default)", info().sampling.default_ddim_eta),
                   absl::StrFormat("; temperature %g (fast: %g, transfers: %g)", info().sampling.default_temperature,
                                   info().sampling.fast_default_temperature, info().sampling.transfer_temperature),
-                  "\n");
+                  "; convolutions in ", ConvPrecisionName(CurrentConvPrecision()), "\n");
   if (const std::string changed = o_.sampling.Describe(); !changed.empty())
     absl::StrAppend(&md, "- sampling rules measured instead of the model's: ", changed, "\n");
   for (const GeneratedSet& g : gens_)

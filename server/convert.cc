@@ -615,7 +615,7 @@ const char kTransferSkeletons[] =
     "from min_bvh_fps to max_bvh_fps is resampled. Other joints (fingers, twist bones, extra spine joints) are "
     "not used and come back with their input rotations.";
 
-v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
+v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits, ConvPrecision precision) {
   v1::Catalog c;
   for (size_t i = 0; i < info.contents.size(); ++i) {
     v1::Label* l = c.add_contents();
@@ -665,6 +665,7 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits) {
   l->set_min_bvh_fps(static_cast<float>(kMinBvhFps));
   l->set_max_bvh_fps(static_cast<float>(kMaxBvhFps));
   c.set_transfer_skeletons(kTransferSkeletons);
+  c.set_convolution_precision(std::string(ConvPrecisionName(precision)));
   return c;
 }
 

@@ -112,6 +112,6 @@ absl::Status AddGlb(const GeneratedMotion& motion, const ModelInfo& info, v1::Fi
 // What a Transfer needs of a foreign skeleton (Catalog.transfer_skeletons).
 extern const char kTransferSkeletons[];
 
-v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits);
+v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits, ConvPrecision precision);
 
 }  // namespace walkgen

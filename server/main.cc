@@ -42,6 +42,7 @@ ABSL_FLAG(int, max_wait_ms, 5, "how long a lone request waits for company before
 ABSL_FLAG(bool, finals_thread, walkgen::BatchScheduler::Options{}.finals_thread,
           "decode and send finished walks on a second thread, so the next denoiser pass need not wait for them");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
 ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain; with --tls_key enables TLS");
 ABSL_FLAG(std::string, tls_key, "", "PEM private key");
 ABSL_FLAG(double, grace_s, 10, "on SIGTERM/SIGINT, seconds in-flight streams get to finish");
@@ -128,6 +129,13 @@ int main(int argc, char** argv) {
   options.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
   options.batching.finals_thread = absl::GetFlag(FLAGS_finals_thread);
   options.threads = absl::GetFlag(FLAGS_threads);
+  if (absl::StatusOr<walkgen::ConvPrecision> p = walkgen::ParseConvPrecision(absl::GetFlag(FLAGS_precision), "--precision");
+      p.ok()) {
+    options.precision = *p;
+  } else {
+    std::fprintf(stderr, "walkgen-server: %s\n", std::string(p.status().message()).c_str());
+    return 1;
+  }
   options.tls_cert_path = absl::GetFlag(FLAGS_tls_cert);
   options.tls_key_path = absl::GetFlag(FLAGS_tls_key);
   options.grace = absl::Seconds(absl::GetFlag(FLAGS_grace_s));

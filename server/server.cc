@@ -78,6 +78,9 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
                  s->model_->info().sampling.default_fast_steps);
   }
   SetComputeThreads(options.threads);
+  ASSIGN_OR_RETURN(const ConvPrecision precision, SetConvPrecision(options.precision));
+  spdlog::info("convolutions in {} (this CPU {} bf16 natively)", std::string(ConvPrecisionName(precision)),
+               CpuHasNativeBf16() ? "multiplies" : "does not multiply");
   // Before any call: path requests without a length need the styles' paces, and the
   // calibration runs the denoiser on this thread (the scheduler does not exist yet).
   const absl::Time c0 = absl::Now();

@@ -44,6 +44,9 @@ struct ServerOptions {
   std::string student_path;
   BatchScheduler::Options batching;    // on_pass, if set, is called after the metrics hook
   int threads = 2;                     // LibTorch intra-op threads (process-wide, set once)
+  // The convolutions' arithmetic (process-wide, diffusion/precision.h): auto takes bf16 where
+  // the CPU has it; an explicit bf16 on a CPU without it fails the start.
+  ConvPrecision precision = ConvPrecision::kAuto;
   int metrics_port = -1;               // -1: no metrics endpoint; 0: ephemeral
   std::string metrics_host = "0.0.0.0";
   std::string tls_cert_path, tls_key_path;  // both or neither; PEM files

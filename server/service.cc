@@ -343,7 +343,7 @@ void StreamCall::Begin(const std::string& summary, v1::Header header, std::uniqu
 WalkGenService::WalkGenService(const MotionModel* model, BatchScheduler* scheduler, ServerMetrics* metrics,
                                const ServiceOptions& options)
     : model_(model), scheduler_(scheduler), metrics_(metrics), options_(options),
-      catalog_(MakeCatalog(model->info(), options.limits)), reaper_([this] { ReapUnread(); }) {}
+      catalog_(MakeCatalog(model->info(), options.limits, CurrentConvPrecision())), reaper_([this] { ReapUnread(); }) {}
 
 WalkGenService::~WalkGenService() {
   {

@@ -28,6 +28,7 @@ ABSL_FLAG(std::optional<double>, temperature, std::nullopt,
 ABSL_FLAG(std::string, input, "", "BVH to restyle (style transfer) instead of sampling");
 ABSL_FLAG(double, strength, walkgen::TransferSpec{}.strength, "style-transfer strength in (0, 1]");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
 ABSL_FLAG(std::string, o, "out.bvh", "output BVH file");
 
 namespace {
@@ -50,6 +51,8 @@ int main(int argc, char** argv) {
   walkgen::InitFlagsUsage("walkgen-sample --content C --style S --frames N --seed K -o out.bvh");
   absl::ParseCommandLine(argc, argv);
   walkgen::SetComputeThreads(absl::GetFlag(FLAGS_threads));
+  if (absl::StatusOr<walkgen::ConvPrecision> p = walkgen::SetConvPrecisionFlag(absl::GetFlag(FLAGS_precision)); !p.ok())
+    return Fail(std::string(p.status().message()));
   absl::StatusOr<std::unique_ptr<walkgen::MotionModel>> model = walkgen::MotionModel::Load(absl::GetFlag(FLAGS_model));
   if (!model.ok()) return Fail(std::string(model.status().message()));
   if (const std::string student = walkgen::ResolveStudentPath(absl::GetFlag(FLAGS_fast_model), absl::GetFlag(FLAGS_model));

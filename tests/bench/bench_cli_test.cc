@@ -6,6 +6,7 @@
 #include <string>
 
 #include "absl/strings/str_cat.h"
+#include "diffusion/precision.h"
 #include "gtest/gtest.h"
 #include "tests/testing/test_util.h"
 
@@ -44,6 +45,11 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   EXPECT_NE(r.output.find("- max_batch=1, 4 clients, ddim/3: "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("fp32 matmul 1024x1024"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("MotionModel::Step, batch 2 x 30 frames"), std::string::npos) << r.output;
+  // Both precisions in one run where the CPU has bf16, the run's own (auto) in the header.
+  EXPECT_NE(r.output.find(CpuHasNativeBf16() ? "- convolutions: bf16" : "- convolutions: fp32"), std::string::npos)
+      << r.output;
+  if (CpuHasNativeBf16())
+    EXPECT_NE(r.output.find("MotionModel::Step, batch 2, convolutions in fp32: "), std::string::npos) << r.output;
   EXPECT_EQ(r.output.find("partial"), std::string::npos) << r.output;
 }
 
@@ -72,6 +78,9 @@ TEST(BenchCliTest, BadFlagsExitTwoNamingTheFlag) {
   r = RunBench("--tiny --finals_thread_list=0,2");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--finals_thread_list"), std::string::npos) << r.output;
+  r = RunBench("--tiny --precision=half");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--precision: must be auto, fp32 or bf16"), std::string::npos) << r.output;
 }
 
 }  // namespace

@@ -211,6 +211,7 @@ TEST_F(CliTest, CatalogPrintsContentsStylesAndLimits) {
   EXPECT_TRUE(absl::StrContains(r.out, "steps     10 (DDPM runs all; DDIM 1..10, default 10, down to step 0)")) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "ddim eta  0..1, default 1")) << r.out;
   EXPECT_TRUE(absl::StrContains(r.out, "temperature 0.01..1, default ")) << r.out;
+  EXPECT_TRUE(absl::StrContains(r.out, CpuHasNativeBf16() ? ", bf16 convolutions\n" : ", fp32 convolutions\n")) << r.out;
 }
 
 TEST_F(CliTest, HealthReportsServing) {

@@ -11,6 +11,7 @@
 #include <utility>
 #include <vector>
 
+#include "absl/strings/match.h"
 #include "base/status_macros.h"
 #include "motion/dataset.h"
 #include "motion/features.h"
@@ -492,6 +493,104 @@ TEST_F(MotionModelTest, PackedConvolutionsGiveLibTorchsResult) {
   EXPECT_LT(MaxRotationDiff(*packed, *plain), 1e-5);
   EXPECT_LT(MaxRootDiff(*packed, *again), 1e-9);  // the packed weights are reused, not rebuilt differently
   EXPECT_GT(MaxTranslationDiff(*packed, *other), 100 * MaxTranslationDiff(*packed, *plain));
+}
+
+// bf16 convolutions change the numbers by rounding only; a seed is still one walk, alone or
+// among batch mates of its length (bit for bit); and fp32 comes back exactly when switched
+// back.
+TEST_F(MotionModelTest, Bf16ConvolutionsRoundButKeepASeedsWalk) {
+  if (!CpuHasNativeBf16()) GTEST_SKIP() << "this CPU has no AVX512-BF16; bf16 convolutions are refused here";
+  ASSERT_EQ(CurrentConvPrecision(), ConvPrecision::kFloat32);
+  absl::StatusOr<GeneratedMotion> fp32 = model_->Generate(Spec(40, 7));
+  absl::StatusOr<ConvPrecision> set = SetConvPrecision(ConvPrecision::kAuto);
+  ASSERT_OK(set);
+  EXPECT_EQ(*set, ConvPrecision::kBfloat16);
+  EXPECT_EQ(CurrentConvPrecision(), ConvPrecision::kBfloat16);
+  absl::StatusOr<GeneratedMotion> bf16 = model_->Generate(Spec(40, 7));
+  absl::StatusOr<GeneratedMotion> bf16_again = model_->Generate(Spec(40, 7));
+  absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(40, 8));
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  SampleSpec guided = Spec(40, 12);  // two network rows
+  guided.guidance = 2.5f;
+  for (const SampleSpec& s : {Spec(40, 7), guided, Spec(40, 13)}) {
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
+    ASSERT_OK(j);
+    jobs.push_back(std::move(*j));
+  }
+  RunTogether({jobs[0].get(), jobs[1].get(), jobs[2].get()});
+  absl::StatusOr<GeneratedMotion> bf16_batched = model_->Decode(*jobs[0]);
+  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+  absl::StatusOr<GeneratedMotion> fp32_again = model_->Generate(Spec(40, 7));
+  for (const auto* m : {&fp32, &bf16, &bf16_again, &other, &bf16_batched, &fp32_again}) ASSERT_OK(*m);
+
+  const double rounding = MaxTranslationDiff(*bf16, *fp32);
+  EXPECT_GT(rounding, 0) << "the bf16 path did not run";
+  EXPECT_GT(MaxTranslationDiff(*bf16, *other), 20 * rounding) << "bf16 moved the walk as far as another seed does";
+  EXPECT_LT(MaxRootDiff(*bf16, *bf16_again), 1e-9);
+  EXPECT_EQ(MaxTranslationDiff(*bf16, *bf16_batched), 0);
+  EXPECT_LT(MaxRotationDiff(*bf16, *bf16_batched), 1e-12);  // 1 - |q.q| of one quaternion is not always 0
+  EXPECT_LT(MaxRootDiff(*fp32, *fp32_again), 1e-9) << "fp32 weights were not restored";
+}
+
+TEST(ConvPrecision, ParsesNamesAndResolvesByTheCpu) {
+  EXPECT_EQ(*ParseConvPrecision("auto", "p"), ConvPrecision::kAuto);
+  EXPECT_EQ(*ParseConvPrecision("fp32", "p"), ConvPrecision::kFloat32);
+  EXPECT_EQ(*ParseConvPrecision("bf16", "p"), ConvPrecision::kBfloat16);
+  for (const char* bad : {"", "BF16", "fp16", "float", "bf16 ", "Auto"}) {
+    absl::StatusOr<ConvPrecision> p = ParseConvPrecision(bad, "--precision");
+    ASSERT_FALSE(p.ok()) << bad;
+    EXPECT_EQ(p.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_TRUE(absl::StrContains(p.status().message(), "--precision: must be auto, fp32 or bf16")) << p.status();
+  }
+  for (ConvPrecision p : {ConvPrecision::kAuto, ConvPrecision::kFloat32, ConvPrecision::kBfloat16})
+    EXPECT_EQ(*ParseConvPrecision(ConvPrecisionName(p), "p"), p);
+
+  EXPECT_EQ(*ResolveConvPrecision(ConvPrecision::kAuto, true, "p"), ConvPrecision::kBfloat16);
+  EXPECT_EQ(*ResolveConvPrecision(ConvPrecision::kAuto, false, "p"), ConvPrecision::kFloat32);
+  EXPECT_EQ(*ResolveConvPrecision(ConvPrecision::kFloat32, true, "p"), ConvPrecision::kFloat32);
+  EXPECT_EQ(*ResolveConvPrecision(ConvPrecision::kFloat32, false, "p"), ConvPrecision::kFloat32);
+  EXPECT_EQ(*ResolveConvPrecision(ConvPrecision::kBfloat16, true, "p"), ConvPrecision::kBfloat16);
+  absl::StatusOr<ConvPrecision> refused = ResolveConvPrecision(ConvPrecision::kBfloat16, false, "precision");
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(absl::StrContains(refused.status().message(), "precision: bf16 needs a CPU with AVX512-BF16"))
+      << refused.status();
+  // The process-wide setter obeys the same rule on this CPU.
+  absl::StatusOr<ConvPrecision> here = SetConvPrecision(ConvPrecision::kBfloat16);
+  EXPECT_EQ(here.ok(), CpuHasNativeBf16()) << here.status();
+  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+  EXPECT_EQ(CurrentConvPrecision(), ConvPrecision::kFloat32);
+}
+
+// Among batch mates of its own length a job's walk is the same to the bit, at 16 mates too,
+// where OpenBLAS's sgemm took another kernel for the condition layers (PackedLinear).
+TEST_F(MotionModelTest, EqualLengthBatchMatesLeaveEveryBitAlone) {
+  SampleSpec spec = Spec(40, 7);
+  spec.steps = 4;
+  absl::StatusOr<GeneratedMotion> alone = model_->Generate(spec);
+  ASSERT_OK(alone);
+  std::vector<std::unique_ptr<DenoiseJob>> jobs;
+  std::vector<DenoiseJob*> ptrs;
+  for (int i = 0; i < 17; ++i) {
+    SampleSpec s = spec;
+    if (i > 0) {
+      s.seed = 100 + i;
+      s.style = i % 16;
+      s.content = i % 6;
+    }
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
+    ASSERT_OK(j);
+    jobs.push_back(std::move(*j));
+    ptrs.push_back(jobs.back().get());
+  }
+  RunTogether(ptrs);
+  absl::StatusOr<GeneratedMotion> batched = model_->Decode(*jobs[0]);
+  ASSERT_OK(batched);
+  EXPECT_EQ(MaxTranslationDiff(*alone, *batched), 0);
+  EXPECT_LT(MaxRotationDiff(*alone, *batched), 1e-12);  // 1 - |q.q| of one quaternion is not always 0
+  absl::StatusOr<GeneratedMotion> mate = model_->Decode(*jobs[16]);
+  ASSERT_OK(mate);
+  EXPECT_GT(MaxRootDiff(*alone, *mate), 1e-3);
 }
 
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {

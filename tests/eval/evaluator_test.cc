@@ -141,6 +141,9 @@ TEST(EvalToolTest, ClearMessagesAndExitCodeOne) {
   out.clear();
   EXPECT_EQ(RunTool("--fast_eta much", &out), 1);
   EXPECT_NE(out.find("fast_eta"), std::string::npos) << out;
+  out.clear();
+  EXPECT_EQ(RunTool("--precision fp16", &out), 1);
+  EXPECT_NE(out.find("walkgen-eval: --precision: must be auto, fp32 or bf16, got \"fp16\""), std::string::npos) << out;
 }
 
 }  // namespace

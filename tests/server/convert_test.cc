@@ -619,7 +619,9 @@ TEST(Poses, RootRotationsContactsAndJointPositions) {
 TEST(Catalog, ListsLabelsSkeletonAndLimits) {
   RequestLimits limits;
   limits.max_batch = 8;
-  const v1::Catalog c = MakeCatalog(TestInfo(), limits);
+  const v1::Catalog c = MakeCatalog(TestInfo(), limits, ConvPrecision::kBfloat16);
+  EXPECT_EQ(c.convolution_precision(), "bf16");
+  EXPECT_EQ(MakeCatalog(TestInfo(), limits, ConvPrecision::kFloat32).convolution_precision(), "fp32");
   ASSERT_EQ(c.contents_size(), 6);
   EXPECT_EQ(c.contents(1).name(), "walk-turn-left");
   EXPECT_EQ(c.contents(1).id(), 1u);

@@ -373,7 +373,7 @@ TEST(FlagsHelp, ServerHelpListsItsFlags) {
   for (size_t n; (n = fread(buf, 1, sizeof(buf), pipe)) > 0;) out.append(buf, n);
   pclose(pipe);
   EXPECT_FALSE(absl::StrContains(out, "No flags matched")) << out;
-  for (const char* flag : {"--listen", "--stall_timeout_s", "--unread_timeout_s", "--metrics_host"})
+  for (const char* flag : {"--listen", "--stall_timeout_s", "--unread_timeout_s", "--metrics_host", "--precision"})
     EXPECT_TRUE(absl::StrContains(out, flag)) << flag << " missing from\n" << out;
 }
 

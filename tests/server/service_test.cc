@@ -360,6 +360,46 @@ TEST_F(ServerTest, TemperatureIsServedAndReported) {
   EXPECT_GT(MaxPoseDifference(*served.final(), *cool.final()), 1e-3);
 }
 
+// The convolutions' precision is the server's choice, published in the catalog; a seed is one
+// walk at either, the two a rounding apart.
+TEST_F(ServerTest, ConvolutionPrecisionIsChosenAtStartAndPublished) {
+  ServerOptions fp32 = TestOptions(Model());
+  fp32.precision = ConvPrecision::kFloat32;
+  StartServer(fp32);
+  const v1::SynthesizeRequest r = Ddim(Request("walk", "normal", 3, 60), 10);
+  const auto catalog = [this] {
+    grpc::ClientContext ctx;
+    v1::Catalog c;
+    EXPECT_TRUE(stub_->GetCatalog(&ctx, v1::GetCatalogRequest(), &c).ok());
+    return c.convolution_precision();
+  };
+  EXPECT_EQ(catalog(), "fp32");
+  const StreamResult a = Synthesize(r);
+  const StreamResult other_seed = Synthesize(Ddim(Request("walk", "normal", 4, 60), 10));
+  server_->Shutdown();
+
+  ServerOptions bf16 = TestOptions(Model());
+  bf16.precision = ConvPrecision::kBfloat16;
+  absl::StatusOr<std::unique_ptr<WalkGenServer>> refused = WalkGenServer::Start(bf16);
+  if (!CpuHasNativeBf16()) {
+    ASSERT_FALSE(refused.ok());
+    EXPECT_EQ(refused.status().code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_TRUE(absl::StrContains(refused.status().message(), "precision: bf16 needs a CPU with AVX512-BF16"))
+        << refused.status();
+    GTEST_SKIP() << "this CPU has no AVX512-BF16";
+  }
+  ASSERT_OK(refused);
+  refused->reset();
+  StartServer(bf16);
+  EXPECT_EQ(catalog(), "bf16");
+  const StreamResult b = Synthesize(r);
+  const StreamResult b_again = Synthesize(r);
+  for (const StreamResult* s : {&a, &other_seed, &b, &b_again}) ASSERT_TRUE(s->status.ok()) << s->status.error_message();
+  EXPECT_GT(MaxPoseDifference(*a.final(), *b.final()), 0);
+  EXPECT_LT(MaxPoseDifference(*a.final(), *b.final()), 0.05 * MaxPoseDifference(*a.final(), *other_seed.final()));
+  EXPECT_EQ(MaxPoseDifference(*b.final(), *b_again.final()), 0);
+}
+
 TEST_F(ServerTest, DifferentSeedsDifferAndAnUnsetSeedIsReported) {
   StartServer(TestOptions(Model()));
   const StreamResult a = Synthesize(Ddim(Request("walk", "normal", 1, 60), 10));
@@ -519,7 +559,12 @@ double WorstJointCm(const Skeleton& sk, const Motion& a, const Motion& b) {
 // motion to 24 fps and back, is only checked for shape (the library's tests bound the
 // interpolation on smooth motion).
 TEST_F(ServerTest, TransferOnAForeignSkeletonMatchesTheModelSkeletonTransfer) {
-  StartServer(TestOptions(Model()));
+  // In float: the retargeted input differs from the model-skeleton one by rounding (~1e-5 cm),
+  // and bf16 convolutions, which round every layer's input to 8 bits, carried that into
+  // transfers 7 cm apart; the retargeting itself is what is under test here.
+  ServerOptions options = TestOptions(Model());
+  options.precision = ConvPrecision::kFloat32;
+  StartServer(options);
   v1::SynthesizeRequest src = Ddim(Request("walk", "normal", 5, 60), 5);
   src.mutable_format()->set_include_bvh(true);
   const StreamResult walk = Synthesize(src);
@@ -807,6 +852,7 @@ TEST_F(ServerTest, CatalogHealthAndReflection) {
   EXPECT_EQ(c.limits().max_batch(), 16u);
   EXPECT_EQ(c.limits().max_steps(), 100u);
   EXPECT_EQ(c.model_version(), server_->model().info().version);
+  EXPECT_EQ(c.convolution_precision(), CpuHasNativeBf16() ? "bf16" : "fp32") << "the default is auto";
 
   for (const std::string service : {"", "walkgen.v1.WalkGen"}) {
     int status = -1;

@@ -73,5 +73,25 @@ TEST_F(SampleToolTest, BadTemperaturesAreRefusedWithTheFlagNamed) {
   }
 }
 
+// Either precision gives the walk its seed asks for; only rounding separates them.
+TEST_F(SampleToolTest, PrecisionIsAFlagAndBadValuesAreRefused) {
+  std::string out;
+  ASSERT_EQ(Run("--precision fp32", "fp32.bvh", &out), 0) << out;
+  ASSERT_EQ(Run("", "default.bvh", &out), 0) << out;  // auto
+  if (CpuHasNativeBf16()) {
+    ASSERT_EQ(Run("--precision bf16", "bf16.bvh", &out), 0) << out;
+    EXPECT_FALSE(Read("bf16.bvh").empty());
+    EXPECT_NE(Read("fp32.bvh"), Read("bf16.bvh"));
+    EXPECT_EQ(Read("default.bvh"), Read("bf16.bvh"));
+  } else {
+    EXPECT_EQ(Read("default.bvh"), Read("fp32.bvh"));
+    EXPECT_EQ(Run("--precision bf16", "bf16.bvh", &out), 1) << out;
+    EXPECT_NE(out.find("--precision: bf16 needs a CPU with AVX512-BF16"), std::string::npos) << out;
+  }
+  EXPECT_EQ(Run("--precision fp16", "bad.bvh", &out), 1) << out;
+  EXPECT_NE(out.find("--precision: must be auto, fp32 or bf16"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir_ / "bad.bvh"));
+}
+
 }  // namespace
 }  // namespace walkgen

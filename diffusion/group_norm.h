@@ -1,0 +1,28 @@
+// Group norm over each sample's valid frames only, in an order fixed by those frames alone.
+//
+// Why not LibTorch's: a padded batch needs masked statistics, and summing a longer, zero-
+// padded row reduces in another order than the same sample's own row does alone, so a job's
+// walk moved with its batch mates' lengths: by 0.0003 cm in float, and by 2 cm once bf16
+// convolutions rounded those last-bit differences (bench/README.md, 2026-12-22). Here every
+// sum runs over the valid frames of one (sample, group) in the same lanes whatever the padded
+// length, so a sample's result is the same bits alone, batched, padded or not. Torch-free:
+// the caller hands out (sample, group) pairs to threads; each pair is computed by one.
+#pragma once
+
+#include <cstdint>
+
+namespace walkgen {
+
+struct GroupNormShape {
+  int64_t channels = 0, frames = 0;  // C and padded L of x (B, C, L), contiguous
+  int64_t groups = 1;                // C % groups == 0
+  float eps = 1e-5f;
+};
+
+// Normalises group `group` of sample `sample` of x into y over its first `valid` frames
+// (scaled by weight[c], shifted by bias[c]) and zeroes its frames from `valid` on.
+// valid <= frames; a sample with none is all zeros.
+void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
+                     int64_t sample, int64_t group, int64_t valid, float* y);
+
+}  // namespace walkgen
