@@ -1,12 +1,13 @@
 #include "diffusion/group_norm.h"
 
-#include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <vector>
 
 namespace walkgen {
 namespace {
-// Partial sums in fixed lanes: frame l of every channel adds into lane l % kLanes, so the
-// order depends on the valid frames alone. The compiler vectorises the lanes.
+// Partial sums in fixed lanes: value i of a group's valid run adds into lane i % kLanes, so
+// the order depends on the valid frames alone. The compiler vectorises the lanes.
 constexpr int kLanes = 16;
 
 double Sum(const float* lanes) {
@@ -32,31 +33,39 @@ void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* w
     for (int64_t i = 0; i < per_group * L; ++i) yg[i] = 0.0f;
     return;
   }
-  const int64_t full = valid - valid % kLanes;
-
-  // One pass for both moments, about the group's first value: shifted data keeps
-  // E[d^2] - E[d]^2 from cancelling when the mean is large against the spread.
-  const float pivot = xg[0];
-  float sums[kLanes] = {}, squares[kLanes] = {};
-  for (int64_t c = 0; c < per_group; ++c) {
-    const float* row = xg + c * L;
-    for (int64_t l = 0; l < full; l += kLanes)
-      for (int k = 0; k < kLanes; ++k) {
-        const float d = row[l + k] - pivot;
-        sums[k] += d;
-        squares[k] += d * d;
-      }
-    for (int64_t l = full; l < valid; ++l) {
-      const float d = row[l] - pivot;
-      sums[l - full] += d;
-      squares[l - full] += d * d;
-    }
+  // The group's valid values as one run, rows end to end: in place when the rows are not
+  // padded, else copied, so that one sample's values meet the lanes in the same order either
+  // way, with a single short tail per group rather than one per row.
+  const int64_t n = per_group * valid;
+  const float* run = xg;
+  if (valid < L) {
+    thread_local std::vector<float> scratch;
+    if (static_cast<int64_t>(scratch.size()) < n) scratch.resize(n);
+    for (int64_t c = 0; c < per_group; ++c) std::memcpy(&scratch[c * valid], xg + c * L, valid * sizeof(float));
+    run = scratch.data();
   }
-  const double count = static_cast<double>(per_group * valid);
-  const double shift_mean = Sum(sums) / count;
-  const double var = std::max(0.0, Sum(squares) / count - shift_mean * shift_mean);
-  const float mean = static_cast<float>(pivot + shift_mean);
-  const float rstd = static_cast<float>(1.0 / std::sqrt(var + shape.eps));
+  const int64_t full = n - n % kLanes;
+
+  float lanes[kLanes] = {};
+  for (int64_t i = 0; i < full; i += kLanes)
+    for (int k = 0; k < kLanes; ++k) lanes[k] += run[i + k];
+  for (int64_t i = full; i < n; ++i) lanes[i - full] += run[i];
+  const double count = static_cast<double>(n);
+  const float mean = static_cast<float>(Sum(lanes) / count);
+
+  // A second pass over the centred values: the variance keeps its precision when the mean
+  // is large against the spread.
+  float squares[kLanes] = {};
+  for (int64_t i = 0; i < full; i += kLanes)
+    for (int k = 0; k < kLanes; ++k) {
+      const float d = run[i + k] - mean;
+      squares[k] += d * d;
+    }
+  for (int64_t i = full; i < n; ++i) {
+    const float d = run[i] - mean;
+    squares[i - full] += d * d;
+  }
+  const float rstd = static_cast<float>(1.0 / std::sqrt(Sum(squares) / count + shape.eps));
 
   for (int64_t c = 0; c < per_group; ++c) {
     const float* row = xg + c * L;
