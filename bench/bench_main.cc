@@ -489,8 +489,8 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         "(%.1f MFLOP for one %d-frame sample)\n",
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
   // The single-request levers against the default, taking turns step by step: the unpadded
-  // fast path (no masking ops, fused group norm) off, the thread split (1 thread), and the
-  // packed oneDNN convolutions off.
+  // fast path (no masking ops) off, the thread split (1 thread), the packed oneDNN weights off
+  // (convolutions and condition layers), and the other precision where the CPU has bf16.
   const int threads = TorchThreads();
   std::vector<StepVariant> variants = {
       {"the default, timed in turn with those below", nullptr, nullptr},

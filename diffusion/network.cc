@@ -5,6 +5,7 @@
 #include <mutex>
 #include <utility>
 
+#include "absl/container/inlined_vector.h"
 #include "absl/strings/str_cat.h"
 #include "diffusion/group_norm.h"
 
@@ -108,7 +109,7 @@ MaskedGroupNormImpl::MaskedGroupNormImpl(int g, int channels) : groups(g) {
 
 namespace {
 // Valid frames of each row of a (B, 1, L) mask of a prefix of ones; false if a row is not one.
-bool PrefixLengths(const torch::Tensor& mask, int64_t L, std::vector<int64_t>* valid) {
+bool PrefixLengths(const torch::Tensor& mask, int64_t L, absl::InlinedVector<int64_t, 64>* valid) {
   if (!mask.defined()) return true;
   if (mask.scalar_type() != torch::kFloat32 || mask.dim() != 3 || mask.size(2) != L) return false;
   const auto m = mask.accessor<float, 3>();
@@ -129,7 +130,7 @@ torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::
   if (!torch::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && x.dim() == 3 &&
       weight.scalar_type() == torch::kFloat32 && bias.scalar_type() == torch::kFloat32) {
     const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
-    std::vector<int64_t> valid(B, L);
+    absl::InlinedVector<int64_t, 64> valid(B, L);  // no heap allocation per norm up to 64 rows
     if (PrefixLengths(mask, L, &valid)) {
       const torch::Tensor xc = x.contiguous(), w = weight.contiguous(), b = bias.contiguous();
       torch::Tensor y = torch::empty_like(xc);
@@ -143,7 +144,7 @@ torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::
       return y;
     }
   }
-  // Nothing to mask: the fused kernel, one op instead of eleven.
+  // Training. Nothing to mask: the fused kernel, one op instead of eleven.
   if (!mask.defined()) return F::group_norm(x, F::GroupNormFuncOptions(groups).weight(weight).bias(bias).eps(1e-5));
   const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
   auto xg = x.view({B, groups, C / groups, L});
@@ -259,8 +260,9 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
   cond = torch::silu(cond);
 
   // A batch without padding (every batch of one, and batches of equal lengths) needs no
-  // masking at all: the undefined mask skips several hundred small elementwise ops per pass and lets
-  // the group norms use the fused kernel (bench/README.md, "Single-request efficiency").
+  // masking at all: the undefined mask skips several hundred small elementwise ops per pass
+  // (bench/README.md, "Single-request efficiency"). The group norms give the same bits either
+  // way (GroupNormPrefix).
   const bool unpadded = g_unpadded_fast_path.load(std::memory_order_relaxed) && mask.min().item<float>() > 0.5f;
   std::vector<torch::Tensor> masks = {unpadded ? torch::Tensor() : mask};
   std::vector<torch::Tensor> skips;
