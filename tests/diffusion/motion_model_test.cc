@@ -594,53 +594,61 @@ TEST_F(MotionModelTest, EqualLengthBatchMatesLeaveEveryBitAlone) {
 }
 
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
-  // Alone: a 37-frame DDIM sample.
-  absl::StatusOr<std::unique_ptr<DenoiseJob>> alone = model_->NewJob(Spec(37, 11));
-  ASSERT_OK(alone);
-  RunTogether({alone->get()});
-  absl::StatusOr<GeneratedMotion> ref = model_->Decode(**alone);
-  ASSERT_OK(ref);
+  std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
+  if (CpuHasNativeBf16()) precisions.push_back(ConvPrecision::kBfloat16);
+  for (ConvPrecision precision : precisions) {
+    SCOPED_TRACE(ConvPrecisionName(precision));
+    ASSERT_OK(SetConvPrecision(precision));
+    // Alone: a 37-frame DDIM sample.
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> alone = model_->NewJob(Spec(37, 11));
+    ASSERT_OK(alone);
+    RunTogether({alone->get()});
+    absl::StatusOr<GeneratedMotion> ref = model_->Decode(**alone);
+    ASSERT_OK(ref);
 
-  // The same request among longer and shorter ones, guided ones, and a DDPM job that
-  // is at a different step in every pass.
-  std::vector<std::unique_ptr<DenoiseJob>> jobs;
-  SampleSpec other = Spec(120, 12);
-  other.guidance = 2.5f;
-  SampleSpec ddpm = Spec(16, 13);
-  ddpm.sampler = SamplerKind::kDdpm;
-  ddpm.steps = 0;
-  for (const SampleSpec& s : {Spec(37, 11), other, ddpm, Spec(64, 14)}) {
-    absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
-    ASSERT_OK(j);
-    jobs.push_back(std::move(*j));
-  }
-  // Start the DDPM job a few steps early so the batch mixes timesteps.
-  for (int i = 0; i < 3; ++i) {
-    DenoiseJob* p = jobs[2].get();
-    ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
-  }
-  RunTogether({jobs[0].get(), jobs[1].get(), jobs[2].get(), jobs[3].get()});
-  absl::StatusOr<GeneratedMotion> batched = model_->Decode(*jobs[0]);
-  ASSERT_OK(batched);
-  // Float rounding only (oneDNN picks other kernels for other batch shapes; measured
-  // ~1e-6 cm). A padding leak, such as a norm bias reaching padded frames, measured
-  // 1e-4 cm and 3 degrees here before it was fixed.
-  EXPECT_LT(MaxTranslationDiff(*ref, *batched), 1e-4);
-  EXPECT_LT(MaxRotationDiff(*ref, *batched), 1e-6);
-  absl::StatusOr<GeneratedMotion> other_seed = model_->Generate(Spec(37, 99));
-  ASSERT_OK(other_seed);
-  EXPECT_GT(MaxTranslationDiff(*ref, *other_seed), 100 * MaxTranslationDiff(*ref, *batched));
+    // The same request among longer and shorter ones, guided ones, and a DDPM job that
+    // is at a different step in every pass.
+    std::vector<std::unique_ptr<DenoiseJob>> jobs;
+    SampleSpec other = Spec(120, 12);
+    other.guidance = 2.5f;
+    SampleSpec ddpm = Spec(16, 13);
+    ddpm.sampler = SamplerKind::kDdpm;
+    ddpm.steps = 0;
+    for (const SampleSpec& s : {Spec(37, 11), other, ddpm, Spec(64, 14)}) {
+      absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
+      ASSERT_OK(j);
+      jobs.push_back(std::move(*j));
+    }
+    // Start the DDPM job a few steps early so the batch mixes timesteps.
+    for (int i = 0; i < 3; ++i) {
+      DenoiseJob* p = jobs[2].get();
+      ASSERT_OK(model_->Step(absl::MakeSpan(&p, 1)));
+    }
+    RunTogether({jobs[0].get(), jobs[1].get(), jobs[2].get(), jobs[3].get()});
+    absl::StatusOr<GeneratedMotion> batched = model_->Decode(*jobs[0]);
+    ASSERT_OK(batched);
+    // The same bits: every layer gives a sample the same arithmetic whatever shares its pass
+    // (PackedLinear, GroupNormPrefix). Before, LibTorch's layers left ~1e-6 cm, which bf16
+    // rounding magnified to centimetres; a padding leak, such as a norm bias reaching padded
+    // frames, measured 1e-4 cm and 3 degrees here before it was fixed.
+    EXPECT_EQ(MaxTranslationDiff(*ref, *batched), 0);
+    EXPECT_LT(MaxRotationDiff(*ref, *batched), 1e-12);  // 1 - |q.q| of one quaternion is not always 0
+    absl::StatusOr<GeneratedMotion> other_seed = model_->Generate(Spec(37, 99));
+    ASSERT_OK(other_seed);
+    EXPECT_GT(MaxTranslationDiff(*ref, *other_seed), 1e-3);
 
-  // The guided job (two network rows, the batch-wide guidance mix) and the DDPM job (its
-  // own ancestral noise) are also what they would be alone.
-  for (const auto& [index, spec] : {std::pair<int, SampleSpec>{1, other}, std::pair<int, SampleSpec>{2, ddpm}}) {
-    absl::StatusOr<GeneratedMotion> solo = model_->Generate(spec);
-    ASSERT_OK(solo);
-    absl::StatusOr<GeneratedMotion> mate = model_->Decode(*jobs[index]);
-    ASSERT_OK(mate);
-    EXPECT_LT(MaxTranslationDiff(*solo, *mate), 1e-4) << "job " << index;
-    EXPECT_LT(MaxRotationDiff(*solo, *mate), 1e-6) << "job " << index;
+    // The guided job (two network rows, the batch-wide guidance mix) and the DDPM job (its
+    // own ancestral noise) are also what they would be alone.
+    for (const auto& [index, spec] : {std::pair<int, SampleSpec>{1, other}, std::pair<int, SampleSpec>{2, ddpm}}) {
+      absl::StatusOr<GeneratedMotion> solo = model_->Generate(spec);
+      ASSERT_OK(solo);
+      absl::StatusOr<GeneratedMotion> mate = model_->Decode(*jobs[index]);
+      ASSERT_OK(mate);
+      EXPECT_EQ(MaxTranslationDiff(*solo, *mate), 0) << "job " << index;
+      EXPECT_LT(MaxRotationDiff(*solo, *mate), 1e-12) << "job " << index;
+    }
   }
+  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
 }
 
 // The batch buffers persist and only grow, so a request that follows a longer one runs in

@@ -292,7 +292,9 @@ TEST_F(ServerTest, SameSeedSamePosesAloneOrAmongEightOthers) {
     EXPECT_NE(o.final(), nullptr);
   }
   EXPECT_GE(max_batch.load(), 5) << "the target did not share passes";
-  EXPECT_LE(MaxPoseDifference(*alone.final(), *among.final()), 1e-4);
+  // The same bits (PackedLinear, GroupNormPrefix), at the default precision (bf16 where the
+  // CPU has it, where rounding would magnify any last-bit difference).
+  EXPECT_EQ(MaxPoseDifference(*alone.final(), *among.final()), 0);
   // And a DDIM request is likewise independent of its neighbours.
   EXPECT_EQ(alone.header()->seed(), 1234u);
 }
@@ -836,7 +838,7 @@ TEST_F(ServerTest, SixtyFourConcurrentClientsGetCorrectFinals) {
     ASSERT_TRUE(r.status.ok()) << i << ": " << r.status.error_message();
     ASSERT_NE(r.final(), nullptr) << i;
     EXPECT_EQ(r.final()->poses_size(), 32 + 16 * (i % kSeeds)) << i;
-    EXPECT_LE(MaxPoseDifference(*reference[i % kSeeds].final(), *r.final()), 1e-4) << i;
+    EXPECT_EQ(MaxPoseDifference(*reference[i % kSeeds].final(), *r.final()), 0) << i;
   }
   EXPECT_EQ(server_->metrics()->requests("Synthesize"), static_cast<uint64_t>(kSeeds + kClients));
 }
