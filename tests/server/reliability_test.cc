@@ -377,5 +377,15 @@ TEST(FlagsHelp, ServerHelpListsItsFlags) {
     EXPECT_TRUE(absl::StrContains(out, flag)) << flag << " missing from\n" << out;
 }
 
+// A bad --precision stops the server before it loads anything, naming the flag.
+TEST(FlagsHelp, ServerRefusesAnUnknownPrecision) {
+  const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
+  std::string out;
+  EXPECT_EQ(testing::RunCommand(binary + " --precision=fp16 --model=/nonexistent.pt --metrics_port=-1", &out), 1)
+      << out;
+  EXPECT_TRUE(absl::StrContains(out, "--precision: must be auto, fp32 or bf16, got \"fp16\"")) << out;
+  EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+}
+
 }  // namespace
 }  // namespace walkgen
