@@ -51,7 +51,7 @@ bool PackedRouteUsable(const torch::Tensor& weight, const torch::Tensor& x, int6
 }  // namespace
 
 PackedWeight::Copy PackedWeight::Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16,
-                                     const std::function<torch::Tensor(const torch::Tensor&)>& pack) {
+                                     absl::FunctionRef<torch::Tensor(const torch::Tensor&)> pack) {
   std::lock_guard<std::mutex> lock(mu_);
   const void* from = weight.data_ptr();
   const uint32_t version = weight._version();

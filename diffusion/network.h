@@ -12,12 +12,12 @@
 #pragma once
 
 #include <cstdint>
-#include <functional>
 #include <memory>
 #include <mutex>
 #include <utility>
 #include <vector>
 
+#include "absl/functional/function_ref.h"
 #include "diffusion/motion_model.h"
 #include "diffusion/network_cost.h"
 #include "libtorch/torch_includes.h"
@@ -32,9 +32,11 @@ class PackedWeight {
   struct Copy {
     torch::Tensor weight, bias;
   };
-  // `pack` turns the detached weight, already in the asked dtype, into oneDNN's layout.
+  // `pack` turns the detached weight, already in the asked dtype, into oneDNN's layout. A
+  // FunctionRef: every inference convolution calls Get, and a std::function of its capturing
+  // lambda would be a heap allocation per call.
   Copy Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16,
-           const std::function<torch::Tensor(const torch::Tensor&)>& pack);
+           absl::FunctionRef<torch::Tensor(const torch::Tensor&)> pack);
 
  private:
   std::mutex mu_;
