@@ -14,6 +14,9 @@ set(WALKGEN_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data/bandai-namco" CACHE PAT
 
 find_package(absl CONFIG REQUIRED)
 find_package(Torch REQUIRED)
+# LibTorch runs its intra-op work on OpenMP; at::parallel_for in our own code is only parallel
+# when compiled with OpenMP too (without it the header falls back to a plain loop).
+find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(spdlog REQUIRED)

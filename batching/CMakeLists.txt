@@ -7,5 +7,6 @@ add_library(walkgen_batching
 add_library(walkgen::batching ALIAS walkgen_batching)
 walkgen_component(walkgen_batching batching)
 target_link_libraries(walkgen_batching
-  PUBLIC absl::status absl::statusor absl::synchronization absl::time absl::span
-  PRIVATE absl::strings absl::core_headers Threads::Threads)
+  PUBLIC absl::status absl::statusor absl::synchronization absl::time absl::span absl::function_ref
+  PRIVATE absl::inlined_vector
+          absl::strings absl::core_headers Threads::Threads)

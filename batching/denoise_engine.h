@@ -1,5 +1,5 @@
 // The contract between the batch scheduler and whatever runs the denoiser. The scheduler
-// sees only these two interfaces: it knows nothing about tensors, models or the network.
+// sees only these two interfaces: it knows nothing about tensors, models or gRPC.
 #pragma once
 
 #include "absl/status/status.h"
@@ -16,11 +16,16 @@ class DenoiseJob {
   virtual int total_steps() const = 0;
   virtual int steps_done() const = 0;
   bool done() const { return steps_done() >= total_steps(); }
+  // Which of the engine's networks the job's next step runs on (0: its main one; the
+  // few-step sampler's first step runs on a student). One forward cannot serve two
+  // networks, so the scheduler gives each Step call the jobs of one network.
+  virtual int network() const { return 0; }
 };
 
-// Runs denoising passes. Step() must advance every job by exactly one step using ONE
-// forward of the network for the whole batch (each job at its own timestep and length),
-// and each job's result must not depend on its batch mates beyond float rounding.
+// Runs denoising passes. Step() must advance every job by exactly one step, using one
+// forward for the whole batch (each job at its own timestep and length) when the jobs share
+// a network(); an engine may accept a mix and run one forward per network. Each job's
+// result must not depend on its batch mates beyond float rounding.
 // A non-OK status fails every job of the pass.
 class DenoiseEngine {
  public:

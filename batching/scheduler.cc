@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
+#include "absl/container/inlined_vector.h"
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/types/span.h"
@@ -62,6 +63,8 @@ class Entry {
 
   // Set by the scheduler thread after a pass: the entry leaves the active set.
   bool leaving = false;
+  // Passes in a row this entry was active but not stepped (its network waited).
+  int skipped = 0;
 
  private:
   ScheduleRequest request_;
@@ -244,13 +247,63 @@ class BatchScheduler::Impl {
     }
   }
 
-  void RunPass(const std::vector<Entry*>& batch, int depth) {
+  // Keeps in `batch` the jobs of the one network this pass steps (Options::max_network_skips).
+  void ChooseNetwork(std::vector<Entry*>* batch) const {
+    if (options_.max_network_skips == 0 || batch->size() < 2) return;
+    struct Group {
+      int network, size, most_skipped;
+    };
+    absl::InlinedVector<Group, 2> groups;
+    for (Entry* entry : *batch) {
+      const int network = entry->job()->network();
+      auto it = std::find_if(groups.begin(), groups.end(), [&](const Group& g) { return g.network == network; });
+      if (it == groups.end()) it = groups.insert(groups.end(), Group{network, 0, 0});
+      ++it->size;
+      it->most_skipped = std::max(it->most_skipped, entry->skipped);
+    }
+    if (groups.size() == 1) return;
+    // A group with a job that has waited long enough goes first (the longest wait); else the
+    // largest. Ties keep the group seen first, whose oldest job was admitted first.
+    auto better = [&](const Group& a, const Group& b) {
+      const bool a_due = a.most_skipped >= options_.max_network_skips;
+      const bool b_due = b.most_skipped >= options_.max_network_skips;
+      if (a_due != b_due) return a_due;
+      if (a_due && a.most_skipped != b.most_skipped) return a.most_skipped > b.most_skipped;
+      return a.size > b.size;
+    };
+    const Group* chosen = &groups[0];
+    for (const Group& g : groups)
+      if (better(g, *chosen)) chosen = &g;
+    const int network = chosen->network;
+    auto waiting = std::stable_partition(batch->begin(), batch->end(),
+                                         [&](Entry* e) { return e->job()->network() == network; });
+    for (auto it = waiting; it != batch->end(); ++it) ++(*it)->skipped;
+    batch->erase(waiting, batch->end());
+  }
+
+  // One entry's callback after a pass, if it has one.
+  static bool HasCallback(const Entry& entry, bool pass_ok, bool finals_thread) {
+    return !pass_ok || (entry.leaving ? !finals_thread : entry.PreviewDue());
+  }
+  void Deliver(Entry* entry, const absl::Status& status) {
+    if (!status.ok()) {
+      entry->Fail(status);
+    } else if (entry->leaving) {
+      entry->Finish();
+    } else {
+      entry->Preview();
+    }
+  }
+
+  void RunPass(std::vector<Entry*>& batch, int depth) {
     // Cleared on every way out, so a pass that ends is never reported as running.
     busy_since_ns_.store(absl::ToUnixNanos(absl::Now()), std::memory_order_release);
     struct Idle {
       std::atomic<int64_t>* since;
       ~Idle() { since->store(0, std::memory_order_release); }
     } idle{&busy_since_ns_};
+    ChooseNetwork(&batch);
+    for (Entry* entry : batch) entry->skipped = 0;
     std::vector<DenoiseJob*> jobs;
     jobs.reserve(batch.size());
     for (Entry* entry : batch) jobs.push_back(entry->job());
@@ -278,15 +331,21 @@ class BatchScheduler::Impl {
     }
     // `batch` still points at the leaving entries: `leaving` owns them until the end.
     const absl::Time callbacks = absl::Now();
-    for (Entry* entry : batch) {
-      if (!status.ok()) {
-        entry->Fail(status);
-      } else if (entry->leaving) {
-        if (!options_.finals_thread) entry->Finish();
-      } else if (entry->PreviewDue()) {
-        entry->Preview();
-      }
+    due_.clear();
+    for (Entry* entry : batch)
+      if (HasCallback(*entry, status.ok(), options_.finals_thread)) due_.push_back(entry);
+    if (options_.parallel && due_.size() > 1) {
+      options_.parallel(static_cast<int>(due_.size()), [&](int i) {
+        // Whichever thread runs it, a callback is the scheduler's (see Shutdown).
+        const void* outer = current_scheduler;
+        current_scheduler = this;
+        Deliver(due_[i], status);
+        current_scheduler = outer;
+      });
+    } else {
+      for (Entry* entry : due_) Deliver(entry, status);
     }
+    due_.clear();
     if (options_.finals_thread && status.ok() && !leaving.empty()) {
       absl::MutexLock lock(&finals_mu_);
       for (auto& entry : leaving) finals_.push_back(std::move(entry));
@@ -310,6 +369,7 @@ class BatchScheduler::Impl {
   bool drain_ ABSL_GUARDED_BY(mu_) = true;
 
   std::atomic<int64_t> busy_since_ns_{0};  // Unix ns when the running pass began; 0 when idle
+  std::vector<Entry*> due_;  // the scheduler thread's: a pass's entries with a callback
   absl::Mutex join_mu_;  // concurrent Shutdown calls: one joins, the others wait for it
 
   // Finished requests waiting for the finals thread (Options::finals_thread).
@@ -331,6 +391,10 @@ absl::StatusOr<std::unique_ptr<BatchScheduler>> BatchScheduler::Create(const Opt
   }
   if (options.max_queue < 0) {
     return absl::InvalidArgumentError(absl::StrCat("max_queue must be >= 0, got ", options.max_queue));
+  }
+  if (options.max_network_skips < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_network_skips must be >= 0, got ", options.max_network_skips));
   }
   if (options.max_wait < absl::ZeroDuration()) {
     return absl::InvalidArgumentError(

@@ -3,7 +3,8 @@
 // Requests enter a bounded queue. One scheduler thread runs passes; each pass
 //   1. drops active and queued requests that were cancelled or whose deadline passed,
 //   2. admits queued requests into free slots (up to max_batch active),
-//   3. calls DenoiseEngine::Step once for all active jobs (each at its own step),
+//   3. calls DenoiseEngine::Step once for the active jobs (each at its own step) that
+//      share a network (DenoiseJob::network; usually all of them),
 //   4. tells each request's sink about a preview (every `preview_every` steps) and
 //      completes finished requests, freeing their slots.
 // Requests join and leave between passes, so a late arrival never waits for a whole
@@ -11,9 +12,10 @@
 // `max_wait` for company before the first pass (or less, if max_batch fill up sooner).
 //
 // Thread-safety: Submit, Shutdown, queue_depth, active and busy_for may be called from any thread. Sink callbacks
-// run on the scheduler thread, one at a time, except OnFinal with `finals_thread` (below),
-// which runs on a second thread, one at a time; they must not block for long and must not
-// call back into the scheduler. A sink's previews always come before its final.
+// run on the scheduler thread, one at a time, unless `parallel` is given (a pass's callbacks,
+// one per request, may then run concurrently) or `finals_thread` is set (OnFinal then runs
+// on a second thread, one at a time); they must not block for long and must not call back
+// into the scheduler. A sink's previews always come before its final.
 #pragma once
 
 #include <atomic>
@@ -21,6 +23,7 @@
 #include <functional>
 #include <memory>
 
+#include "absl/functional/function_ref.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -79,6 +82,19 @@ class BatchScheduler {
     // the denoiser (bench/README.md). At most max_batch finals wait for that thread; past
     // that the next pass waits, so memory stays bounded when decoding cannot keep up.
     bool finals_thread = false;
+    // When active jobs need different networks (DenoiseJob::network), a pass steps the
+    // jobs of one: the largest group, unless a job has waited `max_network_skips` passes,
+    // whose group then goes first (with two networks no job waits longer). The waiting
+    // jobs' group grows meanwhile, so forwards are fewer and fuller: one forward of 14
+    // costs 19 ms where forwards of 5 and 9 cost 23, and the few-step sampler serves
+    // 1.1-1.2x the walks at 16 clients (bench/README.md). 0 steps every active job each
+    // pass (the engine then runs one forward per network). >= 0.
+    int max_network_skips = 1;
+    // Runs fn(0) ... fn(n - 1), possibly concurrently, and returns when all are done. Given,
+    // a pass's previews and finals (each a different request) are delivered through it; the
+    // server passes LibTorch's thread pool, whose threads idle between passes. A request's
+    // own callbacks still never overlap. None: one at a time on the scheduler thread.
+    std::function<void(int n, absl::FunctionRef<void(int)> fn)> parallel;
     // Injected for tests; defaults to absl::Now.
     std::function<absl::Time()> now;
   };

@@ -62,6 +62,11 @@ ABSL_FLAG(std::string, max_batch_list, "1,16", "in-process: one fresh server per
 ABSL_FLAG(std::string, finals_thread_list, "0",
           "in-process: 0 and/or 1, whether finals are decoded on the scheduler's finals thread (one server per entry "
           "and max_batch)");
+ABSL_FLAG(std::string, network_skips_list, absl::StrCat(walkgen::BatchScheduler::Options{}.max_network_skips),
+          "in-process: the scheduler's max_network_skips per server (0: the student's and the model's jobs share "
+          "every pass as two forwards)");
+ABSL_FLAG(std::string, parallel_decode_list, "1",
+          "in-process: 0 and/or 1, whether a pass's walks are decoded on the LibTorch threads");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
 ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
 ABSL_FLAG(std::string, fast_model, "auto",
@@ -194,9 +199,19 @@ struct PassTally {
   }
 };
 
+// How an in-process server schedules; -1 everywhere: a --target's own settings.
+struct Scheduling {
+  int finals_thread = -1;    // 0 or 1
+  int network_skips = -1;    // BatchScheduler::Options::max_network_skips
+  int parallel_decode = -1;  // 0 or 1
+  bool SameBesidesFinals(const Scheduling& o) const {
+    return network_skips == o.network_skips && parallel_decode == o.parallel_decode;
+  }
+};
+
 struct Row {
   int max_batch = 0;
-  int finals_thread = -1;  // in-process: 0 or 1; -1: a --target's own setting
+  Scheduling scheduling;
   int clients = 0;
   std::string sampler;
   int requested = 0, completed = 0, cancelled = 0, failed = 0;
@@ -275,11 +290,11 @@ std::string SamplerLabel(const SamplerChoice& s, const v1::Catalog& catalog) {
   return absl::StrCat(s.sampler == v1::SAMPLER_DDPM ? "ddpm" : s.sampler == v1::SAMPLER_FAST ? "fast" : "ddim", "/", steps);
 }
 
-Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, int finals_thread, int clients,
-              const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
+Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, const Scheduling& scheduling,
+              int clients, const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
   Row row;
   row.max_batch = max_batch;
-  row.finals_thread = finals_thread;
+  row.scheduling = scheduling;
   row.clients = clients;
   row.sampler = SamplerLabel(sampler, catalog);
   int per_client = absl::GetFlag(FLAGS_requests_per_client);
@@ -316,21 +331,25 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
 
 std::string TableHeader() {
   return "| max_batch | finals thread | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
-         "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | note |\n"
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+         "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | network skips | parallel decode | note |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
 std::string TableRow(const Row& r) {
   std::string note;
   if (r.partial()) note = absl::StrCat("partial: ", r.cancelled, " cancelled at the time budget");
   if (r.failed > 0) absl::StrAppend(&note, note.empty() ? "" : "; ", r.failed, " failed");
-  return absl::StrCat("| ", r.max_batch, " | ", r.finals_thread < 0 ? "-" : r.finals_thread ? "on" : "off", " | ",
+  const Scheduling& v = r.scheduling;
+  auto on_off = [](int x) -> std::string { return x < 0 ? "-" : x ? "on" : "off"; };
+  return absl::StrCat("| ", r.max_batch, " | ", on_off(v.finals_thread), " | ",
                       r.clients, " | ", r.sampler, " | ", r.completed, "/", r.requested, " | ",
                       Fmt(r.completed / r.wall_s, "%.2f"), " | ", Fmt(r.frames / r.wall_s, "%.0f"), " | ",
                       Fmt(Percentile(r.latency_s, 50)), " | ", Fmt(Percentile(r.latency_s, 95)), " | ",
                       Fmt(Percentile(r.latency_s, 99)), " | ", Fmt(Percentile(r.first_preview_s, 50)), " | ",
                       Fmt(Percentile(r.first_preview_s, 95)), " | ", Fmt(r.mean_batch, "%.2f"), " | ",
-                      Fmt(r.mean_pass_ms, "%.1f"), " | ", Fmt(r.mean_callbacks_ms, "%.1f"), " | ", note, " |");
+                      Fmt(r.mean_pass_ms, "%.1f"), " | ", Fmt(r.mean_callbacks_ms, "%.1f"), " | ",
+                      v.network_skips < 0 ? "-" : absl::StrCat(v.network_skips), " | ", on_off(v.parallel_decode),
+                      " | ", note, " |");
 }
 
 absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
@@ -534,7 +553,7 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
 struct BenchPlan {
   std::string target;  // empty: in-process servers
   bool in_process = true;
-  std::vector<int> clients_list, batch_list, finals_list;
+  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list;
   std::vector<SamplerChoice> samplers;
   int threads = 0;
   ConvPrecision precision = ConvPrecision::kAuto;  // resolved once a model is loaded
@@ -548,11 +567,19 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   absl::StatusOr<std::vector<int>> batch_list = ParseIntList("max_batch_list", absl::GetFlag(FLAGS_max_batch_list));
   absl::StatusOr<std::vector<SamplerChoice>> samplers = ParseSamplers(absl::GetFlag(FLAGS_samplers));
   absl::StatusOr<std::vector<int>> finals_list = ParseIntList("finals_thread_list", absl::GetFlag(FLAGS_finals_thread_list), 0);
-  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status()})
+  absl::StatusOr<std::vector<int>> skips_list = ParseIntList("network_skips_list", absl::GetFlag(FLAGS_network_skips_list), 0);
+  absl::StatusOr<std::vector<int>> parallel_list =
+      ParseIntList("parallel_decode_list", absl::GetFlag(FLAGS_parallel_decode_list), 0);
+  for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status(),
+                                skips_list.status(), parallel_list.status()})
     if (!s.ok()) return s;
   for (int f : *finals_list)
     if (f != 0 && f != 1) return absl::InvalidArgumentError("--finals_thread_list: each entry is 0 or 1");
+  for (int f : *parallel_list)
+    if (f != 0 && f != 1) return absl::InvalidArgumentError("--parallel_decode_list: each entry is 0 or 1");
   plan.finals_list = *std::move(finals_list);
+  plan.skips_list = *std::move(skips_list);
+  plan.parallel_list = *std::move(parallel_list);
   plan.clients_list = *std::move(clients_list);
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
@@ -602,7 +629,7 @@ absl::Status WarmUp(WalkGenClient& client, const v1::Catalog& catalog) {
 
 // Every (sampler, clients) configuration against the server at `address`; `max_batch_label`
 // 0 takes the server's own max_batch from its catalog. Returns the exit status.
-int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, int finals_thread,
+int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, const Scheduling& scheduling,
                const CounterSource& counters) {
   WalkGenClient::Options co;
   co.target = address;
@@ -622,7 +649,7 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, in
     for (int c : run->plan.clients_list) {
       std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s ...\n", max_batch, c,
                    SamplerLabel(s, *catalog).c_str());
-      Row row = RunConfig(**client, *catalog, max_batch, finals_thread, c, s, counters, &run->next_seed);
+      Row row = RunConfig(**client, *catalog, max_batch, scheduling, c, s, counters, &run->next_seed);
       if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
       std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
       run->rows.push_back(std::move(row));
@@ -631,10 +658,15 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, in
   return 0;
 }
 
-// One fresh in-process server per --max_batch_list and --finals_thread_list entry, its pass
-// counters from the scheduler's on_pass hook. Returns the exit status.
+// One fresh in-process server per entry of --max_batch_list, --finals_thread_list,
+// --network_skips_list and --parallel_decode_list, its pass counters from the scheduler's
+// on_pass hook. Returns the exit status.
 int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
-  for (int max_batch : run->plan.batch_list) for (int finals_thread : run->plan.finals_list) {
+  std::vector<Scheduling> schedulings;
+  for (int finals_thread : run->plan.finals_list)
+    for (int skips : run->plan.skips_list)
+      for (int parallel : run->plan.parallel_list) schedulings.push_back(Scheduling{finals_thread, skips, parallel});
+  for (int max_batch : run->plan.batch_list) for (const Scheduling& scheduling : schedulings) {
     auto tally = std::make_shared<PassTally>();
     ServerOptions so;
     so.listen = "127.0.0.1:0";
@@ -644,13 +676,15 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.max_batch = max_batch;
     so.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
     so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
-    so.batching.finals_thread = finals_thread == 1;
+    so.batching.finals_thread = scheduling.finals_thread == 1;
+    so.batching.max_network_skips = scheduling.network_skips;
+    so.parallel_decode = scheduling.parallel_decode == 1;
     so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
     so.batching.on_callbacks = [tally](absl::Duration d) { tally->AddCallbacks(d); };
     so.grace = absl::Seconds(1);
     absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
     if (!server.ok()) return Fail(1, absl::StrCat("server: ", server.status().ToString()));
-    const int rc = RunAgainst(run, absl::StrCat("127.0.0.1:", (*server)->port()), max_batch, finals_thread,
+    const int rc = RunAgainst(run, absl::StrCat("127.0.0.1:", (*server)->port()), max_batch, scheduling,
                               [tally]() -> absl::StatusOr<PassCounters> { return tally->Snapshot(); });
     (*server)->Shutdown();
     if (rc != 0) return rc;
@@ -670,7 +704,7 @@ int RunAgainstTarget(LoadRun* run) {
     if (absl::StatusOr<PassCounters> probe = counters(); !probe.ok())
       std::fprintf(stderr, "walkgen-bench: %s (the batch column stays empty)\n", probe.status().ToString().c_str());
   }
-  return RunAgainst(run, run->plan.target, 0, -1, counters);
+  return RunAgainst(run, run->plan.target, 0, Scheduling{}, counters);
 }
 
 void PrintLoadTable(const std::vector<Row>& rows, int frames) {
@@ -687,10 +721,12 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
   for (const Row& r : rows) {
     if (r.max_batch == base) continue;
     for (const Row& b : rows) {
-      if (b.max_batch == base && b.finals_thread == r.finals_thread && b.clients == r.clients &&
-          b.sampler == r.sampler && b.completed > 0 && r.completed > 0) {
-        std::printf("- max_batch=%d, finals thread %s, %d clients, %s: %.2fx walks/s%s\n", r.max_batch,
-                    r.finals_thread ? "on" : "off", r.clients, r.sampler.c_str(),
+      if (b.max_batch == base && b.scheduling.finals_thread == r.scheduling.finals_thread &&
+          b.scheduling.SameBesidesFinals(r.scheduling) && b.clients == r.clients && b.sampler == r.sampler &&
+          b.completed > 0 && r.completed > 0) {
+        std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s, %d clients, %s: %.2fx walks/s%s\n",
+                    r.max_batch, r.scheduling.finals_thread ? "on" : "off", r.scheduling.network_skips,
+                    r.scheduling.parallel_decode ? "on" : "off", r.clients, r.sampler.c_str(),
                     (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
       }
@@ -702,13 +738,36 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
 void PrintFinalsThreadSpeedup(const std::vector<Row>& rows) {
   std::printf("\n### Throughput with the finals thread vs without\n\n");
   for (const Row& r : rows) {
-    if (r.finals_thread != 1) continue;
+    if (r.scheduling.finals_thread != 1) continue;
     for (const Row& b : rows) {
-      if (b.finals_thread == 0 && b.max_batch == r.max_batch && b.clients == r.clients && b.sampler == r.sampler &&
-          b.completed > 0 && r.completed > 0) {
+      if (b.scheduling.finals_thread == 0 && b.scheduling.SameBesidesFinals(r.scheduling) &&
+          b.max_batch == r.max_batch && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 &&
+          r.completed > 0) {
         std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s, latency p50 %.2fx%s\n", r.max_batch, r.clients,
                     r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50),
+                    r.partial() || b.partial() ? " (a partial row is involved)" : "");
+      }
+    }
+  }
+}
+
+// The scheduler's levers: each row against the same row with the first entries of
+// --network_skips_list and --parallel_decode_list.
+void PrintSchedulingSpeedup(const std::vector<Row>& rows, const Scheduling& base) {
+  std::printf("\n### Throughput against network skips %d, parallel decode %s\n\n", base.network_skips,
+              base.parallel_decode ? "on" : "off");
+  for (const Row& r : rows) {
+    if (r.scheduling.SameBesidesFinals(base)) continue;
+    for (const Row& b : rows) {
+      if (b.scheduling.SameBesidesFinals(base) && b.scheduling.finals_thread == r.scheduling.finals_thread &&
+          b.max_batch == r.max_batch && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 &&
+          r.completed > 0) {
+        std::printf("- network skips %d, parallel decode %s; max_batch=%d, %d clients, %s: %.2fx walks/s, "
+                    "latency p50 %.2fx, mean batch %.2f against %.2f%s\n",
+                    r.scheduling.network_skips, r.scheduling.parallel_decode ? "on" : "off", r.max_batch, r.clients,
+                    r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
+                    Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50), r.mean_batch, b.mean_batch,
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
       }
     }
@@ -752,6 +811,8 @@ int Run() {
   PrintLoadTable(run.rows, frames);
   if (plan->in_process && plan->batch_list.size() > 1) PrintBatchingSpeedup(run.rows, plan->batch_list);
   if (plan->in_process && plan->finals_list.size() > 1) PrintFinalsThreadSpeedup(run.rows);
+  if (plan->in_process && plan->skips_list.size() * plan->parallel_list.size() > 1)
+    PrintSchedulingSpeedup(run.rows, Scheduling{-1, plan->skips_list[0], plan->parallel_list[0]});
   if (absl::GetFlag(FLAGS_peak)) {
     // After the in-process servers have stopped, so nothing else competes for the cores, and
     // so that the peak measurement's BLAS threads cannot disturb the load rows.

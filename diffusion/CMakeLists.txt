@@ -11,8 +11,8 @@ add_library(walkgen_diffusion
 add_library(walkgen::diffusion ALIAS walkgen_diffusion)
 walkgen_component(walkgen_diffusion diffusion)
 target_link_libraries(walkgen_diffusion
-  PUBLIC walkgen::motion walkgen::batching absl::status absl::statusor absl::span
-  PRIVATE walkgen::base walkgen::torch absl::function_ref absl::inlined_vector absl::strings absl::str_format)
+  PUBLIC walkgen::motion walkgen::batching absl::status absl::statusor absl::span absl::function_ref
+  PRIVATE walkgen::base walkgen::torch absl::inlined_vector absl::strings absl::str_format)
 target_compile_options(walkgen_diffusion PRIVATE -Wno-unused-parameter)
 # Float contraction into FMA could differ between the vectorised lanes and the tail loop of a
 # group norm, and the kernel promises the same bits whatever the padded length.

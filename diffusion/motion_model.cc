@@ -187,6 +187,7 @@ class SampleJob : public DenoiseJob {
   float temperature = 1.0f;  // the standard deviation of every noise the job draws
   // Whether this step's pass runs on the student: the few-step sampler's first step only.
   bool StudentNow() const { return sampler == SamplerKind::kFast && done_steps == 0; }
+  int network() const override { return StudentNow() ? 1 : 0; }
   std::vector<int> timesteps;
   int done_steps = 0;
   at::Generator gen;
@@ -247,6 +248,13 @@ void SetComputeThreads(int threads) {
     // Inter-op parallelism is unused (one forward at a time) and may only be set once.
     at::set_num_interop_threads(1);
     SetBlasThreads(1);
+  });
+}
+
+void ParallelFor(int n, absl::FunctionRef<void(int)> fn) {
+  if (n <= 0) return;
+  at::parallel_for(0, n, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) fn(static_cast<int>(i));
   });
 }
 
@@ -847,8 +855,9 @@ absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
   if (jobs.empty()) return absl::OkStatus();
   try {
     c10::InferenceMode guard;
-    // One forward per network: a student's step cannot share the model's pass, but a
-    // few-step job's refining steps do.
+    // One forward per network: a student's step cannot share the model's forward, but a
+    // few-step job's refining steps do. The scheduler sends one network at a time
+    // (DenoiseJob::network); other callers may mix.
     Impl& m = *impl_;
     m.slow_jobs.clear();
     m.fast_jobs.clear();

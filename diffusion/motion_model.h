@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/functional/function_ref.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "batching/denoise_engine.h"
@@ -311,6 +312,12 @@ bool SameArchitecture(const ModelConfig& a, const ModelConfig& b);
 // (measured on 2 cores: 16-job denoiser passes 92 -> 48 ms, 1-job passes 41 -> 11 ms in
 // serving; bench/README.md).
 void SetComputeThreads(int threads);
+
+// Runs fn(0) ... fn(n - 1) on LibTorch's intra-op threads (those SetComputeThreads sets), a
+// contiguous share each, and returns when all are done. Between denoiser passes those
+// threads only spin, so work handed to them there (decoding a pass's walks) takes no core
+// from a pass. fn must not throw; LibTorch ops inside it run single-threaded.
+void ParallelFor(int n, absl::FunctionRef<void(int)> fn);
 
 // The BLAS library's own thread count, where the library lets itself be asked (OpenBLAS);
 // -1 elsewhere. SetBlasThreads returns false where it cannot be set. For measurements that

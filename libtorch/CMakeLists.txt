@@ -5,4 +5,4 @@
 add_library(walkgen_torch INTERFACE)
 add_library(walkgen::torch ALIAS walkgen_torch)
 walkgen_component(walkgen_torch libtorch)
-target_link_libraries(walkgen_torch INTERFACE ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
+target_link_libraries(walkgen_torch INTERFACE ${TORCH_LIBRARIES} OpenMP::OpenMP_CXX ${CMAKE_DL_LIBS})

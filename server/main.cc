@@ -41,6 +41,10 @@ ABSL_FLAG(int, max_queue, 256, "requests waiting for a slot before RESOURCE_EXHA
 ABSL_FLAG(int, max_wait_ms, 5, "how long a lone request waits for company before its first pass");
 ABSL_FLAG(bool, finals_thread, walkgen::BatchScheduler::Options{}.finals_thread,
           "decode and send finished walks on a second thread, so the next denoiser pass need not wait for them");
+ABSL_FLAG(int, max_network_skips, walkgen::BatchScheduler::Options{}.max_network_skips,
+          "passes a job may wait while another network's jobs (the few-step student's first steps, or the "
+          "model's) are stepped, so that each pass runs one forward; 0: every job every pass");
+ABSL_FLAG(bool, parallel_decode, true, "decode a pass's walks on the LibTorch threads, which idle between passes");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
 ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
 ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain; with --tls_key enables TLS");
@@ -128,6 +132,13 @@ int main(int argc, char** argv) {
   options.batching.max_queue = absl::GetFlag(FLAGS_max_queue);
   options.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
   options.batching.finals_thread = absl::GetFlag(FLAGS_finals_thread);
+  options.batching.max_network_skips = absl::GetFlag(FLAGS_max_network_skips);
+  if (options.batching.max_network_skips < 0) {  // before the model loads, as --precision
+    std::fprintf(stderr, "walkgen-server: --max_network_skips: must be >= 0, got %d\n",
+                 options.batching.max_network_skips);
+    return 1;
+  }
+  options.parallel_decode = absl::GetFlag(FLAGS_parallel_decode);
   options.threads = absl::GetFlag(FLAGS_threads);
   if (absl::StatusOr<walkgen::ConvPrecision> p = walkgen::ParseConvPrecision(absl::GetFlag(FLAGS_precision), "--precision");
       p.ok()) {

@@ -110,6 +110,7 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
     metrics->ObservePassCallbacks(d);
     if (user) user(d);
   };
+  if (options.parallel_decode && !batching.parallel) batching.parallel = ParallelFor;
   ASSIGN_OR_RETURN(s->scheduler_, BatchScheduler::Create(batching, s->model_.get()));
   BatchScheduler* scheduler = s->scheduler_.get();
   metrics->SetGauges([scheduler] { return scheduler->queue_depth(); }, [scheduler] { return scheduler->active(); });

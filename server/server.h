@@ -44,6 +44,9 @@ struct ServerOptions {
   std::string student_path;
   BatchScheduler::Options batching;    // on_pass, if set, is called after the metrics hook
   int threads = 2;                     // LibTorch intra-op threads (process-wide, set once)
+  // Decode a pass's walks on the LibTorch threads (ParallelFor), which idle between passes,
+  // unless `batching.parallel` is given already.
+  bool parallel_decode = true;
   // The convolutions' arithmetic (process-wide, diffusion/precision.h): auto takes bf16 where
   // the CPU has it; an explicit bf16 on a CPU without it fails the start.
   ConvPrecision precision = ConvPrecision::kAuto;

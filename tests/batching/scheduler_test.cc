@@ -38,19 +38,24 @@ struct JobLog {
   std::atomic<int> steps{0};
   absl::Mutex mu;
   std::vector<int> batch_sizes ABSL_GUARDED_BY(mu);
+  std::vector<int> passes ABSL_GUARDED_BY(mu);  // the engine's pass number of each step
 };
 
 class FakeJob : public DenoiseJob {
  public:
-  FakeJob(int id, int total, std::shared_ptr<JobLog> log) : id_(id), total_(total), log_(std::move(log)) {}
+  // `networks[k]`: the network step k runs on (0 past its end).
+  FakeJob(int id, int total, std::shared_ptr<JobLog> log, std::vector<int> networks = {})
+      : id_(id), total_(total), log_(std::move(log)), networks_(std::move(networks)) {}
   int total_steps() const override { return total_; }
   int steps_done() const override { return steps_; }
+  int network() const override { return steps_ < static_cast<int>(networks_.size()) ? networks_[steps_] : 0; }
   int id() const { return id_; }
-  void Advance(int batch_size) {
+  void Advance(int batch_size, int pass) {
     ++steps_;
     log_->steps.fetch_add(1);
     absl::MutexLock lock(&log_->mu);
     log_->batch_sizes.push_back(batch_size);
+    log_->passes.push_back(pass);
   }
 
  private:
@@ -58,6 +63,7 @@ class FakeJob : public DenoiseJob {
   const int total_;
   int steps_ = 0;
   std::shared_ptr<JobLog> log_;
+  const std::vector<int> networks_;
 };
 
 // Records every pass's job ids. A gate lets passes 1..allowed run; later passes block inside
@@ -67,22 +73,26 @@ class FakeEngine : public DenoiseEngine {
   absl::Status Step(absl::Span<DenoiseJob* const> jobs) override {
     std::vector<int> ids;
     bool stepped_done = false;
+    bool one_network = true;
     for (DenoiseJob* job : jobs) {
       ids.push_back(static_cast<FakeJob*>(job)->id());
       stepped_done |= job->done();
+      one_network &= job->network() == jobs[0]->network();
     }
     bool fail = false;
+    int pass = 0;
     {
       absl::MutexLock lock(&mu_);
       passes_.push_back(ids);
       stepped_done_job_ |= stepped_done;
-      const int pass = static_cast<int>(passes_.size());
+      mixed_networks_ |= !one_network;
+      pass = static_cast<int>(passes_.size());
       auto allowed = [this, pass]() ABSL_NO_THREAD_SAFETY_ANALYSIS { return pass <= allowed_; };
       mu_.Await(absl::Condition(&allowed));
       fail = pass == fail_on_pass_;
     }
     if (fail) return absl::InternalError("engine exploded");
-    for (DenoiseJob* job : jobs) static_cast<FakeJob*>(job)->Advance(static_cast<int>(jobs.size()));
+    for (DenoiseJob* job : jobs) static_cast<FakeJob*>(job)->Advance(static_cast<int>(jobs.size()), pass);
     return absl::OkStatus();
   }
 
@@ -114,6 +124,11 @@ class FakeEngine : public DenoiseEngine {
     absl::MutexLock lock(&mu_);
     return stepped_done_job_;
   }
+  // Whether a Step call was given jobs of more than one network.
+  bool mixed_networks() {
+    absl::MutexLock lock(&mu_);
+    return mixed_networks_;
+  }
 
  private:
   absl::Mutex mu_;
@@ -121,6 +136,7 @@ class FakeEngine : public DenoiseEngine {
   int allowed_ ABSL_GUARDED_BY(mu_) = INT_MAX;
   int fail_on_pass_ ABSL_GUARDED_BY(mu_) = -1;
   bool stepped_done_job_ ABSL_GUARDED_BY(mu_) = false;
+  bool mixed_networks_ ABSL_GUARDED_BY(mu_) = false;
 };
 
 std::atomic<int> terminal_sequence{0};
@@ -240,10 +256,10 @@ class SchedulerTest : public ::testing::Test {
   }
 
   absl::Status Submit(Client* client, int id, int steps, int preview_every = 0,
-                      absl::Time deadline = absl::InfiniteFuture()) {
+                      absl::Time deadline = absl::InfiniteFuture(), std::vector<int> networks = {}) {
     client->id = id;
     ScheduleRequest request;
-    request.job = std::make_unique<FakeJob>(id, steps, client->log);
+    request.job = std::make_unique<FakeJob>(id, steps, client->log, std::move(networks));
     request.sink = client->sink;
     request.preview_every = preview_every;
     request.deadline = deadline;
@@ -364,6 +380,134 @@ TEST_F(SchedulerTest, OneStepCallPerPassWithAllActiveJobs) {
     absl::MutexLock lock(&c.log->mu);
     EXPECT_THAT(c.log->batch_sizes, ElementsAre(8, 8, 8));
   }
+}
+
+// Jobs whose next step needs another network wait for a pass of their own, and the groups
+// merge once they need the same one: the shape of the few-step student's first step.
+TEST_F(SchedulerTest, PassesStepOneNetworkAndGroupsMerge) {
+  options_.max_network_skips = 1;
+  engine_.HoldAfter(0);
+  Start();
+  Client first;
+  ASSERT_OK(Submit(&first, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  std::vector<Client> clients(8);
+  for (int i = 0; i < 3; ++i)  // the student first, then the model
+    ASSERT_OK(Submit(&clients[i], i + 1, 3, 0, absl::InfiniteFuture(), {1, 0, 0}));
+  for (int i = 3; i < 8; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 3));
+  engine_.Release();
+  for (auto& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+
+  EXPECT_FALSE(engine_.mixed_networks());
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 5u) << "[0], the larger group, the waiting one, then all eight twice";
+  EXPECT_THAT(Sorted(passes[1]), ElementsAre(4, 5, 6, 7, 8));
+  EXPECT_THAT(Sorted(passes[2]), ElementsAre(1, 2, 3));
+  for (int p = 3; p < 5; ++p) EXPECT_THAT(Sorted(passes[p]), ElementsAre(1, 2, 3, 4, 5, 6, 7, 8));
+  for (auto& c : clients) EXPECT_EQ(c.sink->finals(), 1);
+}
+
+// max_network_skips = 0 keeps the old shape: every active job in every Step, networks mixed.
+TEST_F(SchedulerTest, ZeroNetworkSkipsStepsEveryJobEveryPass) {
+  options_.max_network_skips = 0;
+  engine_.HoldAfter(0);
+  Start();
+  Client first;
+  ASSERT_OK(Submit(&first, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  std::vector<Client> clients(4);
+  for (int i = 0; i < 4; ++i)
+    ASSERT_OK(Submit(&clients[i], i + 1, 2, 0, absl::InfiniteFuture(), {i % 2, 0}));
+  engine_.Release();
+  for (auto& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+  EXPECT_TRUE(engine_.mixed_networks());
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 3u);
+  for (int p = 1; p < 3; ++p) EXPECT_THAT(Sorted(passes[p]), ElementsAre(1, 2, 3, 4));
+}
+
+// With two networks, a job never waits more than max_network_skips passes in a row, however
+// the groups' sizes fall (random step plans, arrivals while passes run).
+class NetworkSkipsTest : public SchedulerTest, public ::testing::WithParamInterface<int> {};
+
+TEST_P(NetworkSkipsTest, NoJobWaitsLongerThanTheBound) {
+  const int skips = GetParam();
+  options_.max_network_skips = skips;
+  options_.max_batch = 6;
+  engine_.HoldAfter(0);
+  Start();
+  Client first;
+  ASSERT_OK(Submit(&first, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  std::mt19937 rng(static_cast<unsigned>(skips));
+  std::vector<Client> clients(40);
+  auto submit = [&](int i) {
+    const int steps = 1 + static_cast<int>(rng() % 5);
+    std::vector<int> networks(steps);
+    for (int& n : networks) n = static_cast<int>(rng() % 4 == 0);  // a quarter on network 1
+    return Submit(&clients[i], i + 1, steps, 0, absl::InfiniteFuture(), networks);
+  };
+  for (int i = 0; i < 20; ++i) ASSERT_OK(submit(i));
+  engine_.HoldAfter(6);
+  ASSERT_TRUE(engine_.WaitForPass(7));
+  for (int i = 20; i < 40; ++i) ASSERT_OK(submit(i));  // these join mid-run
+  engine_.Release();
+  for (auto& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+
+  EXPECT_FALSE(engine_.mixed_networks());
+  // Once a job has stepped, it is active until done: its steps' passes are at most `skips`
+  // apart beyond the one it needs.
+  int longest = 0;
+  for (auto& c : clients) {
+    EXPECT_EQ(c.sink->finals(), 1);
+    absl::MutexLock lock(&c.log->mu);
+    for (size_t k = 1; k < c.log->passes.size(); ++k)
+      longest = std::max(longest, c.log->passes[k] - c.log->passes[k - 1] - 1);
+  }
+  EXPECT_LE(longest, skips);
+  EXPECT_GE(longest, 1) << "the plans should have made some job wait";
+}
+
+INSTANTIATE_TEST_SUITE_P(OneTwoThree, NetworkSkipsTest, ::testing::Values(1, 2, 3));
+
+// Given `parallel`, a pass's callbacks go through it, each request's exactly once, and a
+// request's previews still come before its final.
+TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
+  absl::Mutex hook_mu;
+  std::vector<int> calls;  // n of each call
+  options_.parallel = [&](int n, absl::FunctionRef<void(int)> fn) {
+    {
+      absl::MutexLock lock(&hook_mu);
+      calls.push_back(n);
+    }
+    std::thread other([&] {
+      for (int i = 1; i < n; i += 2) fn(i);
+    });
+    for (int i = 0; i < n; i += 2) fn(i);
+    other.join();
+  };
+  engine_.HoldAfter(0);
+  Start();
+  Client first;
+  ASSERT_OK(Submit(&first, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  std::vector<Client> clients(6);
+  for (int i = 0; i < 6; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 3, /*preview_every=*/1));
+  engine_.Release();
+  for (auto& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
+  scheduler_->Shutdown();
+  for (auto& c : clients) {
+    EXPECT_EQ(c.sink->terminal(), 1);
+    EXPECT_EQ(c.sink->finals(), 1);
+    EXPECT_THAT(c.sink->previews(), ElementsAre(1, 2));
+    EXPECT_FALSE(c.sink->preview_after_terminal());
+  }
+  absl::MutexLock lock(&hook_mu);
+  // The lone first job's final went inline; then two preview passes and the finals' pass.
+  EXPECT_THAT(calls, ElementsAre(6, 6, 6));
 }
 
 TEST_F(SchedulerTest, MaxBatchIsRespected) {
@@ -718,6 +862,9 @@ TEST_F(SchedulerTest, InvalidOptionsAreRejected) {
   bad = options_;
   bad.max_queue = -1;
   EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_queue");
+  bad = options_;
+  bad.max_network_skips = -1;
+  EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_network_skips");
   bad = options_;
   bad.max_wait = absl::Milliseconds(-1);
   EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_wait");

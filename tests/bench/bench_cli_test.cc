@@ -38,8 +38,12 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
         const std::string row = absl::StrCat("| ", max_batch, " | ", finals, " | ", rest);
         EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
       }
-  EXPECT_NE(r.output.find("max_batch=4, finals thread on, 4 clients, ddim/3:"), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find("max_batch=4, finals thread off, 4 clients, ddim/3:"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("max_batch=4, finals thread on, network skips 1, parallel decode on, 4 clients, ddim/3:"),
+            std::string::npos)
+      << r.output;
+  EXPECT_NE(r.output.find("max_batch=4, finals thread off, network skips 1, parallel decode on, 4 clients, ddim/3:"),
+            std::string::npos)
+      << r.output;
   // The finals thread against none, row by row.
   EXPECT_NE(r.output.find("### Throughput with the finals thread vs without"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("- max_batch=1, 4 clients, ddim/3: "), std::string::npos) << r.output;
@@ -51,6 +55,22 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   if (CpuHasNativeBf16())
     EXPECT_NE(r.output.find("MotionModel::Step, batch 2, convolutions in fp32: "), std::string::npos) << r.output;
   EXPECT_EQ(r.output.find("partial"), std::string::npos) << r.output;
+}
+
+// The scheduler's levers as rows of one run, each against the first entries' row.
+TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
+  Result r = RunBench(
+      "--tiny --threads=1 --max_batch_list=4 --network_skips_list=1,0 --parallel_decode_list=1,0 --clients_list=4 "
+      "--samplers=ddim:2 --requests_per_client=1 --seconds=1 --preview_every=0");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* columns : {"| 1 | on |", "| 1 | off |", "| 0 | on |", "| 0 | off |"})
+    EXPECT_NE(r.output.find(columns), std::string::npos) << columns << "\n" << r.output;
+  EXPECT_NE(r.output.find("### Throughput against network skips 1, parallel decode on"), std::string::npos) << r.output;
+  for (const char* line : {"- network skips 0, parallel decode off; max_batch=4, 4 clients, ddim/2: ",
+                           "- network skips 1, parallel decode off; max_batch=4, 4 clients, ddim/2: ",
+                           "- network skips 0, parallel decode on; max_batch=4, 4 clients, ddim/2: "})
+    EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
+  EXPECT_EQ(r.output.find("- network skips 1, parallel decode on;"), std::string::npos) << "the base against itself";
 }
 
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
@@ -78,6 +98,12 @@ TEST(BenchCliTest, BadFlagsExitTwoNamingTheFlag) {
   r = RunBench("--tiny --finals_thread_list=0,2");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--finals_thread_list"), std::string::npos) << r.output;
+  r = RunBench("--tiny --parallel_decode_list=1,2");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--parallel_decode_list"), std::string::npos) << r.output;
+  r = RunBench("--tiny --network_skips_list=-1");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--network_skips_list: \"-1\" is not an integer >= 0"), std::string::npos) << r.output;
   r = RunBench("--tiny --precision=half");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--precision: must be auto, fp32 or bf16"), std::string::npos) << r.output;

@@ -9,9 +9,13 @@
 #include <functional>
 #include <string>
 #include <utility>
+#include <set>
+#include <thread>
 #include <vector>
 
 #include "absl/strings/match.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/clock.h"
 #include "base/status_macros.h"
 #include "motion/dataset.h"
 #include "motion/features.h"
@@ -243,6 +247,55 @@ TEST_F(MotionModelTest, FastSamplerNeedsAStudentAndValidatesSteps) {
   }
   s.steps = model_->info().sampling.max_fast_steps + 1;
   EXPECT_STATUS(model_->NewJob(s), absl::StatusCode::kInvalidArgument, "steps");
+}
+
+// The scheduler batches by DenoiseJob::network: the few-step job's first step is the
+// student's (1), its refining steps and every other sampler's are the model's (0).
+TEST_F(MotionModelTest, OnlyTheFewStepJobsFirstStepRunsOnTheStudent) {
+  ASSERT_OK(model_->AttachStudent(MakeStudent(9)));
+  SampleSpec s = Spec(16, 1);
+  s.sampler = SamplerKind::kFast;
+  s.steps = 3;
+  absl::StatusOr<std::unique_ptr<DenoiseJob>> fast = model_->NewJob(s);
+  ASSERT_OK(fast);
+  std::vector<int> networks;
+  while (!(*fast)->done()) {
+    networks.push_back((*fast)->network());
+    DenoiseJob* j = fast->get();
+    ASSERT_OK(model_->Step(absl::MakeSpan(&j, 1)));
+  }
+  EXPECT_EQ(networks, (std::vector<int>{1, 0, 0}));
+  for (SamplerKind kind : {SamplerKind::kDdim, SamplerKind::kDdpm}) {
+    SampleSpec other = Spec(16, 2);
+    other.sampler = kind;
+    other.steps = kind == SamplerKind::kDdim ? 4 : 0;
+    absl::StatusOr<std::unique_ptr<DenoiseJob>> job = model_->NewJob(other);
+    ASSERT_OK(job);
+    EXPECT_EQ((*job)->network(), 0);
+  }
+}
+
+// ParallelFor must really use the compute threads: without OpenMP in our own translation
+// units, at::parallel_for compiles to a plain loop on the caller (it did, until 2026-12-24).
+TEST(ParallelFor, RunsEachIndexOnceAcrossTheComputeThreads) {
+  SetComputeThreads(2);
+  absl::Mutex mu;
+  std::vector<int> seen(8, 0);
+  std::set<std::thread::id> threads;
+  ParallelFor(8, [&](int i) {
+    absl::SleepFor(absl::Milliseconds(5));  // long enough that one thread cannot take it all
+    absl::MutexLock lock(&mu);
+    ++seen[i];
+    threads.insert(std::this_thread::get_id());
+  });
+  EXPECT_EQ(seen, std::vector<int>(8, 1));
+  if (std::thread::hardware_concurrency() >= 2) {
+    EXPECT_EQ(threads.size(), 2u);
+  }
+  int calls = 0;
+  ParallelFor(0, [&](int) { ++calls; });
+  ParallelFor(1, [&](int) { ++calls; });
+  EXPECT_EQ(calls, 1);
 }
 
 TEST(SamplerTimesteps, TheFewStepSamplerHandsOverToTheModelAtItsRefinePoint) {

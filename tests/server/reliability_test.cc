@@ -373,7 +373,8 @@ TEST(FlagsHelp, ServerHelpListsItsFlags) {
   for (size_t n; (n = fread(buf, 1, sizeof(buf), pipe)) > 0;) out.append(buf, n);
   pclose(pipe);
   EXPECT_FALSE(absl::StrContains(out, "No flags matched")) << out;
-  for (const char* flag : {"--listen", "--stall_timeout_s", "--unread_timeout_s", "--metrics_host", "--precision"})
+  for (const char* flag : {"--listen", "--stall_timeout_s", "--unread_timeout_s", "--metrics_host", "--precision",
+                           "--max_network_skips", "--parallel_decode"})
     EXPECT_TRUE(absl::StrContains(out, flag)) << flag << " missing from\n" << out;
 }
 
@@ -384,6 +385,15 @@ TEST(FlagsHelp, ServerRefusesAnUnknownPrecision) {
   EXPECT_EQ(testing::RunCommand(binary + " --precision=fp16 --model=/nonexistent.pt --metrics_port=-1", &out), 1)
       << out;
   EXPECT_TRUE(absl::StrContains(out, "--precision: must be auto, fp32 or bf16, got \"fp16\"")) << out;
+  EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+}
+
+TEST(FlagsHelp, ServerRefusesNegativeNetworkSkips) {
+  const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
+  std::string out;
+  EXPECT_EQ(testing::RunCommand(binary + " --max_network_skips=-1 --model=/nonexistent.pt --metrics_port=-1", &out), 1)
+      << out;
+  EXPECT_TRUE(absl::StrContains(out, "--max_network_skips: must be >= 0, got -1")) << out;
   EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
 }
 

@@ -994,6 +994,62 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kNotFound, "few-step student");
 }
 
+// Few-step and DDIM requests at once: the scheduler steps the student's first steps and the
+// model's in passes of their own (max_network_skips), and decodes on the compute threads.
+// Neither may change a walk: each final has the bits it has alone.
+TEST_F(ServerTest, FastAndDdimTogetherKeepTheWalksTheyHaveAlone) {
+  absl::StatusOr<std::shared_ptr<MotionModel>> teacher = MakeTestModel({100, 1});
+  absl::StatusOr<std::shared_ptr<MotionModel>> student = MakeTestModel({100, 7});
+  ASSERT_OK(teacher);
+  ASSERT_OK(student);
+  const std::string student_path = ::testing::TempDir() + "/service-mixed-student.pt";
+  ASSERT_OK((*student)->Save(student_path));
+  ServerOptions o = TestOptions(*teacher);
+  o.student_path = student_path;
+  absl::Mutex mu;
+  int passes = 0, largest = 0;
+  o.batching.on_pass = [&](const PassStats& p) {
+    absl::MutexLock lock(&mu);
+    ++passes;
+    largest = std::max(largest, p.batch_size);
+  };
+  StartServer(o);
+  std::vector<v1::SynthesizeRequest> requests;
+  for (int i = 0; i < 10; ++i) {
+    v1::SynthesizeRequest r = Request(i % 2 ? "walk" : "walk-left", i % 3 ? "happy" : "elderly", 500 + i, 30 + 12 * i);
+    if (i % 2) {
+      r.set_sampler(v1::SAMPLER_FAST);
+    } else {
+      r = Ddim(r, 6);
+    }
+    r.set_preview_every(i % 4 == 0 ? 1 : 0);
+    requests.push_back(r);
+  }
+  std::vector<StreamResult> alone;
+  for (const auto& r : requests) {
+    alone.push_back(Synthesize(r));
+    ASSERT_TRUE(alone.back().status.ok()) << alone.back().status.error_message();
+    ASSERT_NE(alone.back().final(), nullptr);
+  }
+  {
+    absl::MutexLock lock(&mu);
+    EXPECT_EQ(largest, 1);
+    largest = 0;
+  }
+  std::vector<StreamResult> together(requests.size());
+  std::vector<std::thread> threads;
+  for (size_t i = 0; i < requests.size(); ++i)
+    threads.emplace_back([&, i] { together[i] = Synthesize(requests[i]); });
+  for (auto& t : threads) t.join();
+  for (size_t i = 0; i < requests.size(); ++i) {
+    ASSERT_TRUE(together[i].status.ok()) << i << ": " << together[i].status.error_message();
+    ASSERT_NE(together[i].final(), nullptr) << i;
+    EXPECT_EQ(MaxPoseDifference(*alone[i].final(), *together[i].final()), 0) << "request " << i;
+  }
+  absl::MutexLock lock(&mu);
+  EXPECT_GE(largest, 3) << "the requests did not share passes";
+}
+
 // The shipped model end to end (skips until it has been trained and committed).
 TEST_F(ServerTest, ShippedModelServesAWalk) {
   const std::string path = WALKGEN_SOURCE_DIR "/models/walkgen.pt";
