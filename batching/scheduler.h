@@ -84,12 +84,13 @@ class BatchScheduler {
     bool finals_thread = false;
     // When active jobs need different networks (DenoiseJob::network), a pass steps the
     // jobs of one: the largest group, unless a job has waited `max_network_skips` passes,
-    // whose group then goes first (with two networks no job waits longer). The waiting
-    // jobs' group grows meanwhile, so forwards are fewer and fuller: one forward of 14
-    // costs 19 ms where forwards of 5 and 9 cost 23, and the few-step sampler serves
-    // 1.1-1.2x the walks at 16 clients (bench/README.md). 0 steps every active job each
-    // pass (the engine then runs one forward per network). >= 0.
-    int max_network_skips = 1;
+    // whose group then goes first (with two networks no job waits longer). Meanwhile the
+    // waiting group grows, so the few-step student's first steps run in fewer, fuller
+    // forwards: at 16 clients fast 3 served 1.06-1.10x the walks/s of 0 and of 1 in paired
+    // runs of both orders (p50 latency 0.8-0.9x, p95 up to 1.15x; bench/README.md). 1 gained
+    // nothing over 0: it only moves the student's small forward into a pass of its own.
+    // 0 steps every active job each pass (the engine then runs one forward per network). >= 0.
+    int max_network_skips = 2;
     // Runs fn(0) ... fn(n - 1), possibly concurrently, and returns when all are done. Given,
     // a pass's previews and finals (each a different request) are delivered through it; the
     // server passes LibTorch's thread pool, whose threads idle between passes. A request's

@@ -436,23 +436,25 @@ absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int t
   return Percentile(times, 50);
 }
 
-// A batch-1 lever: what to switch on before its step and back after.
+constexpr char kOneThreadNorms[] = "group norms on one thread";
+
+// A step lever: what to switch on before its step and back after.
 struct StepVariant {
   std::string name;
   std::function<void()> on, off;
 };
 
-// Median batch-1 step time of each variant, the variants taking turns in short blocks (2
+// Median step time of each variant at `batch`, the variants taking turns in short blocks (2
 // untimed steps after each switch, then 3 timed), so that drift falls on all alike. Timed one
 // whole variant after the other, whichever ran second looked up to 20% faster; switched every
 // step, each change of the thread count cost about 10 ms (bench/README.md).
-absl::StatusOr<std::vector<double>> TimeVariants(MotionModel& model, int frames, int timed,
+absl::StatusOr<std::vector<double>> TimeVariants(MotionModel& model, int batch, int frames, int timed,
                                                  const std::vector<StepVariant>& variants) {
   constexpr int kWarm = 2, kTimed = 3;
   const int rounds = std::max(1, (timed + kTimed - 1) / kTimed);
   std::vector<StepJobs> jobs;
   for (size_t v = 0; v < variants.size(); ++v) {
-    ASSIGN_OR_RETURN(StepJobs j, MakeStepJobs(model, 1, frames, rounds * (kWarm + kTimed)));
+    ASSIGN_OR_RETURN(StepJobs j, MakeStepJobs(model, batch, frames, rounds * (kWarm + kTimed)));
     jobs.push_back(std::move(j));
   }
   std::vector<std::vector<double>> times(variants.size());
@@ -509,7 +511,8 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
   // The single-request levers against the default, taking turns step by step: the unpadded
   // fast path (no masking ops) off, the thread split (1 thread), the packed oneDNN weights off
-  // (convolutions and condition layers), and the other precision where the CPU has bf16.
+  // (convolutions and condition layers), the group norms on one thread, and the other
+  // precision where the CPU has bf16.
   const int threads = TorchThreads();
   std::vector<StepVariant> variants = {
       {"the default, timed in turn with those below", nullptr, nullptr},
@@ -518,12 +521,23 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
       {"1 LibTorch thread instead of the configured ones", [] { SetTorchThreads(1); },
        [threads] { SetTorchThreads(threads); }},
       {"convolutions as LibTorch picks them (no packed oneDNN weights)", [] { SetPackedConvolutions(false); },
-       [] { SetPackedConvolutions(true); }}};
+       [] { SetPackedConvolutions(true); }},
+      {kOneThreadNorms, [] { SetParallelGroupNorms(false); }, [] { SetParallelGroupNorms(true); }}};
   const std::string other_name = absl::StrCat("convolutions in ", ConvPrecisionName(other));
   if (both)
     variants.push_back({other_name, [other] { (void)SetConvPrecision(other); },
                         [precision] { (void)SetConvPrecision(precision); }});
-  ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, frames, absl::GetFlag(FLAGS_peak_steps), variants));
+  ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, 1, frames, absl::GetFlag(FLAGS_peak_steps), variants));
+  // The group norms' thread split matters most for a full batch.
+  const int largest = *std::max_element(batches.begin(), batches.end());
+  std::vector<double> norms_s;
+  if (largest > 1) {
+    ASSIGN_OR_RETURN(norms_s, TimeVariants(model, largest, frames, absl::GetFlag(FLAGS_peak_steps),
+                                           {variants.front(), *std::find_if(variants.begin(), variants.end(),
+                                                                            [](const StepVariant& v) {
+                                                                              return v.name == kOneThreadNorms;
+                                                                            })}));
+  }
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];
     const double t = step_s[i];
@@ -546,6 +560,9 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
     absl::StrAppendFormat(&out, "- MotionModel::Step, batch 1, %s: %.2f ms per step (%.2fx the default's), %.0f%% of the peak\n",
                           variants[v].name, 1e3 * t, t / variant_s[0], 100 * gflops / peak);
   }
+  if (norms_s.size() == 2)
+    absl::StrAppendFormat(&out, "- MotionModel::Step, batch %d, %s: %.2f ms per step against %.2f (%.2fx), in turns\n",
+                          largest, kOneThreadNorms, 1e3 * norms_s[1], 1e3 * norms_s[0], norms_s[1] / norms_s[0]);
   return out;
 }
 

@@ -329,6 +329,9 @@ void SetUnpaddedFastPath(bool on);
 // Whether inference convolutions run oneDNN on weights packed once (on by default; results
 // equal within float rounding). Off only to measure what it saves (walkgen-bench --peak).
 void SetPackedConvolutions(bool on);
+// Whether inference group norms split their (sample, group) units over the compute threads
+// (on by default; the same bits either way). Off only to measure what it saves.
+void SetParallelGroupNorms(bool on);
 // The inference convolutions' arithmetic for the whole process (diffusion/precision.h): auto
 // resolves by the CPU; bf16 on a CPU without it is FAILED_PRECONDITION naming `field`. Returns
 // what is now in effect. Until called, fp32 (what training, and any tool without the flag,

@@ -16,6 +16,7 @@ namespace {
 std::atomic<bool> g_unpadded_fast_path{true};
 std::atomic<bool> g_packed_convolutions{true};
 std::atomic<bool> g_bf16_convolutions{false};
+std::atomic<bool> g_parallel_group_norms{true};
 
 // h with padded frames zeroed; an undefined mask means the batch has no padding.
 torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
@@ -23,6 +24,7 @@ torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return
 
 void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
 void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
+void SetParallelGroupNorms(bool on) { g_parallel_group_norms.store(on); }
 
 absl::StatusOr<ConvPrecision> SetConvPrecision(ConvPrecision requested, absl::string_view field) {
   absl::StatusOr<ConvPrecision> p = ResolveConvPrecision(requested, CpuHasNativeBf16() && at::hasMKLDNN(), field);
@@ -137,10 +139,19 @@ torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::
       const GroupNormShape shape{C, L, groups, 1e-5f};
       const float *xp = xc.data_ptr<float>(), *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
       float* yp = y.data_ptr<float>();
-      at::parallel_for(0, B * groups, 1, [&](int64_t begin, int64_t end) {
+      auto norm = [&](int64_t begin, int64_t end) {
         for (int64_t i = begin; i < end; ++i)
           GroupNormPrefix(shape, xp, wp, bp, i / groups, i % groups, valid[i / groups], yp);
-      });
+      };
+      // Each (sample, group) is computed alone, so splitting them over threads keeps the bits.
+      // A thread's share is at least ~64k values: below that (a batch of 1-4) forking the
+      // threads cost more than it saved (batch 1: 0.92x the time on one thread).
+      if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
+        at::parallel_for(0, B * groups, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, C / groups * L)),
+                         norm);
+      } else {
+        norm(0, B * groups);
+      }
       return y;
     }
   }

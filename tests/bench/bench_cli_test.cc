@@ -38,10 +38,10 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
         const std::string row = absl::StrCat("| ", max_batch, " | ", finals, " | ", rest);
         EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
       }
-  EXPECT_NE(r.output.find("max_batch=4, finals thread on, network skips 1, parallel decode on, 4 clients, ddim/3:"),
+  EXPECT_NE(r.output.find("max_batch=4, finals thread on, network skips 2, parallel decode on, 4 clients, ddim/3:"),
             std::string::npos)
       << r.output;
-  EXPECT_NE(r.output.find("max_batch=4, finals thread off, network skips 1, parallel decode on, 4 clients, ddim/3:"),
+  EXPECT_NE(r.output.find("max_batch=4, finals thread off, network skips 2, parallel decode on, 4 clients, ddim/3:"),
             std::string::npos)
       << r.output;
   // The finals thread against none, row by row.

@@ -646,6 +646,43 @@ TEST_F(MotionModelTest, EqualLengthBatchMatesLeaveEveryBitAlone) {
   EXPECT_GT(MaxRootDiff(*alone, *mate), 1e-3);
 }
 
+// The group norms split their (sample, group) units over the threads only for batches big
+// enough (40 x 128 frames here, for the tiny model); each unit is computed alone, so the
+// split leaves every bit as on one thread.
+TEST_F(MotionModelTest, ParallelGroupNormsKeepEveryBit) {
+  auto run = [&](bool parallel) {
+    SetParallelGroupNorms(parallel);
+    std::vector<std::unique_ptr<DenoiseJob>> jobs;
+    std::vector<DenoiseJob*> ptrs;
+    for (int i = 0; i < 40; ++i) {
+      SampleSpec s = Spec(i % 3 ? 128 : 97, 300 + i);
+      s.steps = 2;
+      absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
+      EXPECT_OK(j);
+      if (!j.ok()) return std::vector<GeneratedMotion>{};
+      jobs.push_back(std::move(*j));
+      ptrs.push_back(jobs.back().get());
+    }
+    RunTogether(ptrs);
+    std::vector<GeneratedMotion> out;
+    for (auto& j : jobs) {
+      absl::StatusOr<GeneratedMotion> m = model_->Decode(*j);
+      EXPECT_OK(m);
+      if (m.ok()) out.push_back(*std::move(m));
+    }
+    SetParallelGroupNorms(true);
+    return out;
+  };
+  SetComputeThreads(2);
+  const std::vector<GeneratedMotion> split = run(true), one = run(false);
+  ASSERT_EQ(split.size(), 40u);
+  ASSERT_EQ(one.size(), 40u);
+  for (size_t i = 0; i < split.size(); ++i) {
+    EXPECT_EQ(MaxTranslationDiff(split[i], one[i]), 0) << i;
+    EXPECT_EQ(MaxRotationDiff(split[i], one[i]), 0) << i;
+  }
+}
+
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
   if (CpuHasNativeBf16()) precisions.push_back(ConvPrecision::kBfloat16);
