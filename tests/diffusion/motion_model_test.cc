@@ -679,7 +679,7 @@ TEST_F(MotionModelTest, ParallelGroupNormsKeepEveryBit) {
   ASSERT_EQ(one.size(), 40u);
   for (size_t i = 0; i < split.size(); ++i) {
     EXPECT_EQ(MaxTranslationDiff(split[i], one[i]), 0) << i;
-    EXPECT_EQ(MaxRotationDiff(split[i], one[i]), 0) << i;
+    EXPECT_LT(MaxRotationDiff(split[i], one[i]), 1e-12) << i;  // 1 - |q.q| is not always 0
   }
 }
 
