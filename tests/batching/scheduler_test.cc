@@ -267,6 +267,15 @@ class SchedulerTest : public ::testing::Test {
     return scheduler_->Submit(std::move(request));
   }
 
+  // Starts the scheduler with a one-step job (id 0) held inside its pass, so that everything
+  // submitted next is queued and admitted together when the engine is released.
+  void StartHeldInAFirstPass(Client* first) {
+    engine_.HoldAfter(0);
+    Start();
+    ASSERT_OK(Submit(first, 0, 1));
+    ASSERT_TRUE(engine_.WaitForPass(1));
+  }
+
   // Polls Submit until it reports UNAVAILABLE: shutdown has begun on another thread.
   // Probes accepted before that carry job id kProbe and run like any request.
   static constexpr int kProbe = 999;
@@ -358,11 +367,8 @@ TEST_F(SchedulerTest, BusyForMeasuresTheRunningPassOnly) {
 }
 
 TEST_F(SchedulerTest, OneStepCallPerPassWithAllActiveJobs) {
-  engine_.HoldAfter(0);
-  Start();
   Client first;
-  ASSERT_OK(Submit(&first, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
   std::vector<Client> clients(8);
   for (int i = 0; i < 8; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 3));
   EXPECT_EQ(scheduler_->queue_depth(), 8);
@@ -386,11 +392,8 @@ TEST_F(SchedulerTest, OneStepCallPerPassWithAllActiveJobs) {
 // merge once they need the same one: the shape of the few-step student's first step.
 TEST_F(SchedulerTest, PassesStepOneNetworkAndGroupsMerge) {
   options_.max_network_skips = 1;
-  engine_.HoldAfter(0);
-  Start();
   Client first;
-  ASSERT_OK(Submit(&first, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
   std::vector<Client> clients(8);
   for (int i = 0; i < 3; ++i)  // the student first, then the model
     ASSERT_OK(Submit(&clients[i], i + 1, 3, 0, absl::InfiniteFuture(), {1, 0, 0}));
@@ -411,11 +414,8 @@ TEST_F(SchedulerTest, PassesStepOneNetworkAndGroupsMerge) {
 // max_network_skips = 0 keeps the old shape: every active job in every Step, networks mixed.
 TEST_F(SchedulerTest, ZeroNetworkSkipsStepsEveryJobEveryPass) {
   options_.max_network_skips = 0;
-  engine_.HoldAfter(0);
-  Start();
   Client first;
-  ASSERT_OK(Submit(&first, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
   std::vector<Client> clients(4);
   for (int i = 0; i < 4; ++i)
     ASSERT_OK(Submit(&clients[i], i + 1, 2, 0, absl::InfiniteFuture(), {i % 2, 0}));
@@ -436,11 +436,8 @@ TEST_P(NetworkSkipsTest, NoJobWaitsLongerThanTheBound) {
   const int skips = GetParam();
   options_.max_network_skips = skips;
   options_.max_batch = 6;
-  engine_.HoldAfter(0);
-  Start();
   Client first;
-  ASSERT_OK(Submit(&first, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
   std::mt19937 rng(static_cast<unsigned>(skips));
   std::vector<Client> clients(40);
   auto submit = [&](int i) {
@@ -489,11 +486,8 @@ TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
     for (int i = 0; i < n; i += 2) fn(i);
     other.join();
   };
-  engine_.HoldAfter(0);
-  Start();
   Client first;
-  ASSERT_OK(Submit(&first, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
   std::vector<Client> clients(6);
   for (int i = 0; i < 6; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 3, /*preview_every=*/1));
   engine_.Release();
@@ -512,11 +506,8 @@ TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
 
 TEST_F(SchedulerTest, MaxBatchIsRespected) {
   options_.max_batch = 3;
-  engine_.HoldAfter(0);
-  Start();
   Client first;
-  ASSERT_OK(Submit(&first, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
   std::vector<Client> clients(7);
   for (int i = 0; i < 7; ++i) ASSERT_OK(Submit(&clients[i], i + 1, 2));
   engine_.Release();

@@ -17,6 +17,7 @@
 #include <grpcpp/impl/client_unary_call.h>
 
 #include "absl/strings/match.h"
+#include "base/status_macros.h"
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/notification.h"
 #include "absl/time/clock.h"
@@ -53,6 +54,17 @@ ServerOptions TestOptions(std::shared_ptr<MotionModel> model) {
   o.batching.max_batch = 16;
   o.batching.max_queue = 256;
   o.batching.max_wait = absl::Milliseconds(5);
+  return o;
+}
+
+// A random model (100 steps) with a random few-step student, saved under `file` in the test
+// temp folder, as a server attaches it.
+absl::StatusOr<ServerOptions> TestOptionsWithStudent(const std::string& file) {
+  ASSIGN_OR_RETURN(std::shared_ptr<MotionModel> teacher, MakeTestModel({100, 1}));
+  ASSIGN_OR_RETURN(std::shared_ptr<MotionModel> student, MakeTestModel({100, 7}));
+  ServerOptions o = TestOptions(teacher);
+  o.student_path = ::testing::TempDir() + "/" + file;
+  RETURN_IF_ERROR(student->Save(o.student_path));
   return o;
 }
 
@@ -941,14 +953,10 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_TRUE(absl::StrContains(none.status.error_message(), "sampler: SAMPLER_FAST")) << none.status.error_message();
   server_.reset();
 
-  absl::StatusOr<std::shared_ptr<MotionModel>> teacher = MakeTestModel({100, 1});
-  absl::StatusOr<std::shared_ptr<MotionModel>> student = MakeTestModel({100, 7});
-  ASSERT_OK(teacher);
-  ASSERT_OK(student);
-  const std::string student_path = ::testing::TempDir() + "/service-student.pt";
-  ASSERT_OK((*student)->Save(student_path));
-  ServerOptions o = TestOptions(*teacher);
-  o.student_path = student_path;
+  absl::StatusOr<ServerOptions> with_student = TestOptionsWithStudent("service-student.pt");
+  ASSERT_OK(with_student);
+  ServerOptions o = *with_student;
+  const std::string student_path = o.student_path;
   StartServer(o);
   grpc::ClientContext cctx;
   v1::Catalog catalog;
@@ -998,19 +1006,13 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
 // model's in passes of their own (max_network_skips), and decodes on the compute threads.
 // Neither may change a walk: each final has the bits it has alone.
 TEST_F(ServerTest, FastAndDdimTogetherKeepTheWalksTheyHaveAlone) {
-  absl::StatusOr<std::shared_ptr<MotionModel>> teacher = MakeTestModel({100, 1});
-  absl::StatusOr<std::shared_ptr<MotionModel>> student = MakeTestModel({100, 7});
-  ASSERT_OK(teacher);
-  ASSERT_OK(student);
-  const std::string student_path = ::testing::TempDir() + "/service-mixed-student.pt";
-  ASSERT_OK((*student)->Save(student_path));
-  ServerOptions o = TestOptions(*teacher);
-  o.student_path = student_path;
+  absl::StatusOr<ServerOptions> with_student = TestOptionsWithStudent("service-mixed-student.pt");
+  ASSERT_OK(with_student);
+  ServerOptions o = *with_student;
   absl::Mutex mu;
-  int passes = 0, largest = 0;
+  int largest = 0;
   o.batching.on_pass = [&](const PassStats& p) {
     absl::MutexLock lock(&mu);
-    ++passes;
     largest = std::max(largest, p.batch_size);
   };
   StartServer(o);
