@@ -176,10 +176,12 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   }
   s->ready_.store(true);
   if (!s->stalled_.load()) s->SetServing(true);
-  spdlog::info("walkgen-server listening on port {} ({}), metrics on {}, max_batch={} max_queue={} max_wait={}",
-               s->port_, s->options_.tls_cert_path.empty() ? "plaintext" : "TLS", s->metrics_port(),
-               s->options_.batching.max_batch, s->options_.batching.max_queue,
-               absl::FormatDuration(s->options_.batching.max_wait));
+  spdlog::info(
+      "walkgen-server listening on port {} ({}), metrics on {}, max_batch={} max_queue={} max_wait={} "
+      "max_network_skips={} parallel_decode={}",
+      s->port_, s->options_.tls_cert_path.empty() ? "plaintext" : "TLS", s->metrics_port(),
+      s->options_.batching.max_batch, s->options_.batching.max_queue, absl::FormatDuration(s->options_.batching.max_wait),
+      s->options_.batching.max_network_skips, s->options_.parallel_decode ? "on" : "off");
   return s;
 }
 
