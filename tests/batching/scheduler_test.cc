@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <climits>
+#include <cstdlib>
 #include <memory>
 #include <random>
 #include <thread>
@@ -502,6 +503,54 @@ TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
   absl::MutexLock lock(&hook_mu);
   // The lone first job's final went inline; then two preview passes and the finals' pass.
   EXPECT_THAT(calls, ElementsAre(6, 6, 6));
+}
+
+// A sink that shuts the scheduler down from its final, as a server's last request might.
+class ShutdownSink : public RequestSink {
+ public:
+  ShutdownSink(BatchScheduler** scheduler, std::atomic<int>* returned) : scheduler_(scheduler), returned_(returned) {}
+  void OnPreview(const DenoiseJob&) override {}
+  void OnFinal(const DenoiseJob&) override {
+    (*scheduler_)->Shutdown(/*drain=*/true);  // must not join the thread it runs for
+    returned_->fetch_add(1);
+  }
+  void OnError(const absl::Status&) override { returned_->fetch_add(1); }
+
+ private:
+  BatchScheduler** scheduler_;
+  std::atomic<int>* returned_;
+};
+
+// Through `parallel`, a callback may run on another thread than the scheduler's; a Shutdown
+// from it must still be recognised as the scheduler's own (else it joins the thread that is
+// waiting for it).
+TEST_F(SchedulerTest, ShutdownFromACallbackOnAParallelThreadReturns) {
+  options_.parallel = [](int n, absl::FunctionRef<void(int)> fn) {
+    std::thread other([&] {
+      for (int i = 1; i < n; i += 2) fn(i);
+    });
+    for (int i = 0; i < n; i += 2) fn(i);
+    other.join();
+  };
+  Client first;
+  ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
+  BatchScheduler* scheduler = scheduler_.get();
+  std::atomic<int> returned{0};
+  for (int i = 0; i < 2; ++i) {
+    ScheduleRequest request;
+    request.job = std::make_unique<FakeJob>(i + 1, 1, std::make_shared<JobLog>());
+    request.sink = std::make_shared<ShutdownSink>(&scheduler, &returned);
+    ASSERT_OK(scheduler_->Submit(std::move(request)));
+  }
+  engine_.Release();
+  const absl::Time give_up = absl::Now() + kTimeout;
+  while (returned.load() < 2 && absl::Now() < give_up) absl::SleepFor(absl::Milliseconds(1));
+  if (returned.load() < 2) {
+    ADD_FAILURE() << "a Shutdown from a parallel callback did not return";
+    std::_Exit(1);  // the scheduler is deadlocked; its destructor would hang too
+  }
+  scheduler_->Shutdown();
+  EXPECT_EQ(engine_.passes().size(), 2u);
 }
 
 TEST_F(SchedulerTest, MaxBatchIsRespected) {
