@@ -332,7 +332,8 @@ absl::Status Trainer::CreateNetworks() {
     model_->impl()->info.distilled_from =
         absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps,
                      o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "",
-                     o_.teacher_eta > 0 ? absl::StrCat(" eta ", o_.teacher_eta) : "");
+                     o_.teacher_eta > 0 ? absl::StrCat(" eta ", o_.teacher_eta) : "",
+                     o_.teacher_temperature != 1.0 ? absl::StrCat(" temperature ", o_.teacher_temperature) : "");
     // A student starts from its teacher, or from an earlier student given as --init.
     if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
@@ -522,7 +523,7 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
   torch::NoGradGuard ng;
   MotionModel::Impl* ti = teacher_->impl();
   auto mask = torch::ones({B, 1, length});
-  auto z = torch::randn({B, cfg_.feature_dim, length});
+  auto z = torch::randn({B, cfg_.feature_dim, length}) * o_.teacher_temperature;
   auto x = z;
   const int steps = std::clamp(o_.teacher_steps, 1, T);
   // The served DDIM (x0 clipped, eps re-derived from it) over its schedule, whose last pass's
@@ -554,7 +555,8 @@ absl::Status Trainer::PreparePairs() {
   const int groups = std::max(1, (o_.distill_pairs + o_.batch - 1) / o_.batch);
   const std::string key = absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch,
                                        "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "",
-                                       o_.teacher_eta > 0 ? absl::StrCat("/eta", o_.teacher_eta) : "");
+                                       o_.teacher_eta > 0 ? absl::StrCat("/eta", o_.teacher_eta) : "",
+                                       o_.teacher_temperature != 1.0 ? absl::StrCat("/temp", o_.teacher_temperature) : "");
   try {
     torch::serialize::InputArchive ar;
     ar.load_from(path);
@@ -730,6 +732,9 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (o.teacher_last_step < 0 || o.teacher_last_step >= o.model.diffusion_steps)
     return absl::InvalidArgumentError(absl::StrCat("teacher_last_step: must be in [0, ", o.model.diffusion_steps - 1,
                                                    "], got ", o.teacher_last_step));
+  if (!(o.teacher_temperature > 0 && o.teacher_temperature <= 1))
+    return absl::InvalidArgumentError(
+        absl::StrCat("teacher_temperature: must be in (0, 1], got ", o.teacher_temperature));
   if (!(o.distill_start_share >= 0 && o.distill_start_share <= 1))
     return absl::InvalidArgumentError("distill_start_share: must be in [0, 1]");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)

@@ -66,6 +66,9 @@ struct TrainOptions {
   // DDPM posterior's variance, as the served DDIM runs. With eta > 0 a start x_T no longer
   // fixes the sample, so the student learns the mean of the walks the teacher makes from it.
   double teacher_eta = 0.0;
+  // With a teacher: the standard deviation of the noise its samples start from (and the
+  // student's x_T rows with them); a student for a sampler served at that temperature.
+  double teacher_temperature = 1.0;
   int distill_pairs = 6144;
   // The share of a distillation batch's rows at x_T itself (the rest anywhere on the line).
   // Since the few-step sampler uses the student for its first pass only (from x_T), a

@@ -23,6 +23,8 @@ ABSL_FLAG(int, teacher_last_step, 0,
           "with --teacher: the step whose clean prediction is the teacher's sample (20 as served; 0: down to step 0)");
 ABSL_FLAG(double, teacher_eta, 0,
           "with --teacher: the teacher's DDIM eta in [0, 1] (0: deterministic; 1 as the served DDIM)");
+ABSL_FLAG(double, teacher_temperature, 1,
+          "with --teacher: the standard deviation in (0, 1] of the noise the teacher's samples start from");
 ABSL_FLAG(int, distill_pairs, 6144, "with --teacher: how many teacher samples to learn from");
 ABSL_FLAG(double, distill_start_share, 0.3,
           "with --teacher: share of the rows at x_T, the step the few-step sampler uses the student for");
@@ -67,6 +69,7 @@ int main(int argc, char** argv) {
   o.teacher_steps = absl::GetFlag(FLAGS_teacher_steps);
   o.teacher_last_step = absl::GetFlag(FLAGS_teacher_last_step);
   o.teacher_eta = absl::GetFlag(FLAGS_teacher_eta);
+  o.teacher_temperature = absl::GetFlag(FLAGS_teacher_temperature);
   o.distill_pairs = absl::GetFlag(FLAGS_distill_pairs);
   o.distill_start_share = absl::GetFlag(FLAGS_distill_start_share);
   o.steps = absl::GetFlag(FLAGS_steps);

@@ -68,6 +68,11 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
     EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_eta");
   }
   o.teacher_eta = 0;
+  for (double bad : {0.0, -0.1, 1.5, std::nan(""), std::numeric_limits<double>::infinity(), 1e308}) {
+    o.teacher_temperature = bad;
+    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_temperature");
+  }
+  o.teacher_temperature = 1;
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
@@ -224,20 +229,24 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
   ASSERT_OK(walk);
   EXPECT_EQ(walk->total_steps, (*teacher)->info().sampling.default_fast_steps);
 
-  // A teacher stopping at a later step (the served DDIM's clean prediction there), or a
-  // stochastic one (its own draws), gives other pairs, so the same untrained student starts
+  // A teacher stopping at a later step (the served DDIM's clean prediction there), a
+  // stochastic one (its own draws) or a colder one (its noise scaled) gives other pairs, so
+  // the same untrained student starts
   // from another error, and the file says which teacher it learned from.
   struct Variant {
     int last_step;
-    double eta;
+    double eta, temperature;
     const char* suffix;
   };
-  for (const Variant& v : {Variant{50, 0.0, " to step 50"}, Variant{0, 1.0, " eta 1"}}) {
+  for (const Variant& v : {Variant{50, 0.0, 1.0, " to step 50"}, Variant{0, 1.0, 1.0, " eta 1"},
+                           Variant{0, 0.0, 0.85, " temperature 0.85"}}) {
     TrainOptions other = d;
     other.teacher_last_step = v.last_step;
     other.teacher_eta = v.eta;
+    other.teacher_temperature = v.temperature;
     other.steps = 2;
-    other.out_path = absl::StrCat(::testing::TempDir(), "/distill-student", v.last_step, "-", v.eta, ".pt");
+    other.out_path = absl::StrCat(::testing::TempDir(), "/distill-student", v.last_step, "-", v.eta, "-",
+                                  v.temperature, ".pt");
     absl::StatusOr<TrainReport> o = Train(other);
     ASSERT_OK(o);
     EXPECT_GT(std::abs(o->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before)
