@@ -392,9 +392,9 @@ absl::StatusOr<std::unique_ptr<BatchScheduler>> BatchScheduler::Create(const Opt
   if (options.max_queue < 0) {
     return absl::InvalidArgumentError(absl::StrCat("max_queue must be >= 0, got ", options.max_queue));
   }
-  if (options.max_network_skips < 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("max_network_skips must be >= 0, got ", options.max_network_skips));
+  if (options.max_network_skips < 0 || options.max_network_skips > Options::kMaxNetworkSkips) {
+    return absl::InvalidArgumentError(absl::StrCat("max_network_skips must be in [0, ", Options::kMaxNetworkSkips,
+                                                   "], got ", options.max_network_skips));
   }
   if (options.max_wait < absl::ZeroDuration()) {
     return absl::InvalidArgumentError(

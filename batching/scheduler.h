@@ -89,8 +89,11 @@ class BatchScheduler {
     // forwards: at 16 clients fast 3 served 1.06-1.10x the walks/s of 0 and of 1 in paired
     // runs of both orders (p50 latency 0.8-0.9x, p95 up to 1.15x; bench/README.md). 1 gained
     // nothing over 0: it only moves the student's small forward into a pass of its own.
-    // 0 steps every active job each pass (the engine then runs one forward per network). >= 0.
+    // 0 steps every active job each pass (the engine then runs one forward per network). In
+    // [0, kMaxNetworkSkips]: beyond a few passes a job's wait only adds latency, and an
+    // unbounded one would let a steady stream of the other network's jobs starve it.
     int max_network_skips = 2;
+    static constexpr int kMaxNetworkSkips = 16;
     // Runs fn(0) ... fn(n - 1), possibly concurrently, and returns when all are done. Given,
     // a pass's previews and finals (each a different request) are delivered through it; the
     // server passes LibTorch's thread pool, whose threads idle between passes. A request's

@@ -594,6 +594,10 @@ absl::StatusOr<BenchPlan> ParsePlan() {
     if (f != 0 && f != 1) return absl::InvalidArgumentError("--finals_thread_list: each entry is 0 or 1");
   for (int f : *parallel_list)
     if (f != 0 && f != 1) return absl::InvalidArgumentError("--parallel_decode_list: each entry is 0 or 1");
+  for (int k : *skips_list)
+    if (k > BatchScheduler::Options::kMaxNetworkSkips)
+      return absl::InvalidArgumentError(absl::StrCat("--network_skips_list: each entry is at most ",
+                                                     BatchScheduler::Options::kMaxNetworkSkips, ", got ", k));
   plan.finals_list = *std::move(finals_list);
   plan.skips_list = *std::move(skips_list);
   plan.parallel_list = *std::move(parallel_list);

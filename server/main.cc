@@ -133,9 +133,10 @@ int main(int argc, char** argv) {
   options.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
   options.batching.finals_thread = absl::GetFlag(FLAGS_finals_thread);
   options.batching.max_network_skips = absl::GetFlag(FLAGS_max_network_skips);
-  if (options.batching.max_network_skips < 0) {  // before the model loads, as --precision
-    std::fprintf(stderr, "walkgen-server: --max_network_skips: must be >= 0, got %d\n",
-                 options.batching.max_network_skips);
+  if (options.batching.max_network_skips < 0 ||  // before the model loads, as --precision
+      options.batching.max_network_skips > walkgen::BatchScheduler::Options::kMaxNetworkSkips) {
+    std::fprintf(stderr, "walkgen-server: --max_network_skips: must be in [0, %d], got %d\n",
+                 walkgen::BatchScheduler::Options::kMaxNetworkSkips, options.batching.max_network_skips);
     return 1;
   }
   options.parallel_decode = absl::GetFlag(FLAGS_parallel_decode);

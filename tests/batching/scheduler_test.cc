@@ -903,8 +903,13 @@ TEST_F(SchedulerTest, InvalidOptionsAreRejected) {
   bad.max_queue = -1;
   EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_queue");
   bad = options_;
-  bad.max_network_skips = -1;
-  EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_network_skips");
+  for (int skips : {-1, BatchScheduler::Options::kMaxNetworkSkips + 1, INT_MAX}) {
+    bad.max_network_skips = skips;
+    EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument,
+                     "max_network_skips must be in [0, 16]");
+  }
+  bad.max_network_skips = BatchScheduler::Options::kMaxNetworkSkips;
+  EXPECT_OK(BatchScheduler::Create(bad, &engine_));
   bad = options_;
   bad.max_wait = absl::Milliseconds(-1);
   EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument, "max_wait");

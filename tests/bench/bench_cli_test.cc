@@ -101,6 +101,9 @@ TEST(BenchCliTest, BadFlagsExitTwoNamingTheFlag) {
   r = RunBench("--tiny --parallel_decode_list=1,2");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--parallel_decode_list"), std::string::npos) << r.output;
+  r = RunBench("--tiny --network_skips_list=2,17");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("--network_skips_list: each entry is at most 16, got 17"), std::string::npos) << r.output;
   r = RunBench("--tiny --network_skips_list=-1");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("--network_skips_list: \"-1\" is not an integer >= 0"), std::string::npos) << r.output;

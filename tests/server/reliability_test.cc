@@ -388,13 +388,18 @@ TEST(FlagsHelp, ServerRefusesAnUnknownPrecision) {
   EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
 }
 
-TEST(FlagsHelp, ServerRefusesNegativeNetworkSkips) {
+TEST(FlagsHelp, ServerRefusesNetworkSkipsOutOfRange) {
   const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
-  std::string out;
-  EXPECT_EQ(testing::RunCommand(binary + " --max_network_skips=-1 --model=/nonexistent.pt --metrics_port=-1", &out), 1)
-      << out;
-  EXPECT_TRUE(absl::StrContains(out, "--max_network_skips: must be >= 0, got -1")) << out;
-  EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+  for (const char* skips : {"-1", "17", "2147483647"}) {
+    std::string out;
+    EXPECT_EQ(testing::RunCommand(absl::StrCat(binary, " --max_network_skips=", skips,
+                                               " --model=/nonexistent.pt --metrics_port=-1"),
+                                  &out),
+              1)
+        << out;
+    EXPECT_TRUE(absl::StrContains(out, absl::StrCat("--max_network_skips: must be in [0, 16], got ", skips))) << out;
+    EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+  }
 }
 
 }  // namespace
