@@ -108,6 +108,15 @@ absl::StatusOr<std::vector<int>> ParseIntList(const std::string& flag, const std
   return out;
 }
 
+// A list of 0s and 1s (a switch per in-process server).
+absl::StatusOr<std::vector<int>> ParseOnOffList(const std::string& flag, const std::string& text) {
+  absl::StatusOr<std::vector<int>> out = ParseIntList(flag, text, 0);
+  if (!out.ok()) return out;
+  for (int v : *out)
+    if (v != 0 && v != 1) return absl::InvalidArgumentError(absl::StrCat("--", flag, ": each entry is 0 or 1"));
+  return out;
+}
+
 absl::StatusOr<std::vector<SamplerChoice>> ParseSamplers(const std::string& text) {
   std::vector<SamplerChoice> out;
   for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
@@ -583,17 +592,13 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   absl::StatusOr<std::vector<int>> clients_list = ParseIntList("clients_list", absl::GetFlag(FLAGS_clients_list));
   absl::StatusOr<std::vector<int>> batch_list = ParseIntList("max_batch_list", absl::GetFlag(FLAGS_max_batch_list));
   absl::StatusOr<std::vector<SamplerChoice>> samplers = ParseSamplers(absl::GetFlag(FLAGS_samplers));
-  absl::StatusOr<std::vector<int>> finals_list = ParseIntList("finals_thread_list", absl::GetFlag(FLAGS_finals_thread_list), 0);
+  absl::StatusOr<std::vector<int>> finals_list = ParseOnOffList("finals_thread_list", absl::GetFlag(FLAGS_finals_thread_list));
   absl::StatusOr<std::vector<int>> skips_list = ParseIntList("network_skips_list", absl::GetFlag(FLAGS_network_skips_list), 0);
   absl::StatusOr<std::vector<int>> parallel_list =
-      ParseIntList("parallel_decode_list", absl::GetFlag(FLAGS_parallel_decode_list), 0);
+      ParseOnOffList("parallel_decode_list", absl::GetFlag(FLAGS_parallel_decode_list));
   for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status(),
                                 skips_list.status(), parallel_list.status()})
     if (!s.ok()) return s;
-  for (int f : *finals_list)
-    if (f != 0 && f != 1) return absl::InvalidArgumentError("--finals_thread_list: each entry is 0 or 1");
-  for (int f : *parallel_list)
-    if (f != 0 && f != 1) return absl::InvalidArgumentError("--parallel_decode_list: each entry is 0 or 1");
   for (int k : *skips_list)
     if (k > BatchScheduler::Options::kMaxNetworkSkips)
       return absl::InvalidArgumentError(absl::StrCat("--network_skips_list: each entry is at most ",
@@ -735,6 +740,11 @@ void PrintLoadTable(const std::vector<Row>& rows, int frames) {
   for (const Row& r : rows) std::printf("%s\n", TableRow(r).c_str());
 }
 
+// Whether `b` can stand as `a`'s baseline: the same sampler and clients, both with walks done.
+bool Comparable(const Row& a, const Row& b) {
+  return a.clients == b.clients && a.sampler == b.sampler && a.completed > 0 && b.completed > 0;
+}
+
 // Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
 void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& batch_list) {
   const int base = *std::min_element(batch_list.begin(), batch_list.end());
@@ -743,8 +753,7 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
     if (r.max_batch == base) continue;
     for (const Row& b : rows) {
       if (b.max_batch == base && b.scheduling.finals_thread == r.scheduling.finals_thread &&
-          b.scheduling.SameBesidesFinals(r.scheduling) && b.clients == r.clients && b.sampler == r.sampler &&
-          b.completed > 0 && r.completed > 0) {
+          b.scheduling.SameBesidesFinals(r.scheduling) && Comparable(r, b)) {
         std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s, %d clients, %s: %.2fx walks/s%s\n",
                     r.max_batch, r.scheduling.finals_thread ? "on" : "off", r.scheduling.network_skips,
                     r.scheduling.parallel_decode ? "on" : "off", r.clients, r.sampler.c_str(),
@@ -762,8 +771,7 @@ void PrintFinalsThreadSpeedup(const std::vector<Row>& rows) {
     if (r.scheduling.finals_thread != 1) continue;
     for (const Row& b : rows) {
       if (b.scheduling.finals_thread == 0 && b.scheduling.SameBesidesFinals(r.scheduling) &&
-          b.max_batch == r.max_batch && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 &&
-          r.completed > 0) {
+          b.max_batch == r.max_batch && Comparable(r, b)) {
         std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s, latency p50 %.2fx%s\n", r.max_batch, r.clients,
                     r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50),
@@ -782,8 +790,7 @@ void PrintSchedulingSpeedup(const std::vector<Row>& rows, const Scheduling& base
     if (r.scheduling.SameBesidesFinals(base)) continue;
     for (const Row& b : rows) {
       if (b.scheduling.SameBesidesFinals(base) && b.scheduling.finals_thread == r.scheduling.finals_thread &&
-          b.max_batch == r.max_batch && b.clients == r.clients && b.sampler == r.sampler && b.completed > 0 &&
-          r.completed > 0) {
+          b.max_batch == r.max_batch && Comparable(r, b)) {
         std::printf("- network skips %d, parallel decode %s; max_batch=%d, %d clients, %s: %.2fx walks/s, "
                     "latency p50 %.2fx, mean batch %.2f against %.2f%s\n",
                     r.scheduling.network_skips, r.scheduling.parallel_decode ? "on" : "off", r.max_batch, r.clients,

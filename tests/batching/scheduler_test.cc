@@ -471,6 +471,15 @@ TEST_P(NetworkSkipsTest, NoJobWaitsLongerThanTheBound) {
 
 INSTANTIATE_TEST_SUITE_P(OneTwoThree, NetworkSkipsTest, ::testing::Values(1, 2, 3));
 
+// A `parallel` hook for the tests: odd indices on a second thread, even ones on the caller.
+void OddOnASecondThread(int n, absl::FunctionRef<void(int)> fn) {
+  std::thread other([&] {
+    for (int i = 1; i < n; i += 2) fn(i);
+  });
+  for (int i = 0; i < n; i += 2) fn(i);
+  other.join();
+}
+
 // Given `parallel`, a pass's callbacks go through it, each request's exactly once, and a
 // request's previews still come before its final.
 TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
@@ -481,11 +490,7 @@ TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
       absl::MutexLock lock(&hook_mu);
       calls.push_back(n);
     }
-    std::thread other([&] {
-      for (int i = 1; i < n; i += 2) fn(i);
-    });
-    for (int i = 0; i < n; i += 2) fn(i);
-    other.join();
+    OddOnASecondThread(n, fn);
   };
   Client first;
   ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
@@ -508,16 +513,16 @@ TEST_F(SchedulerTest, ParallelDeliversEveryCallbackOnceThroughTheHook) {
 // A sink that shuts the scheduler down from its final, as a server's last request might.
 class ShutdownSink : public RequestSink {
  public:
-  ShutdownSink(BatchScheduler** scheduler, std::atomic<int>* returned) : scheduler_(scheduler), returned_(returned) {}
+  ShutdownSink(BatchScheduler* scheduler, std::atomic<int>* returned) : scheduler_(scheduler), returned_(returned) {}
   void OnPreview(const DenoiseJob&) override {}
   void OnFinal(const DenoiseJob&) override {
-    (*scheduler_)->Shutdown(/*drain=*/true);  // must not join the thread it runs for
+    scheduler_->Shutdown(/*drain=*/true);  // must not join the thread it runs for
     returned_->fetch_add(1);
   }
   void OnError(const absl::Status&) override { returned_->fetch_add(1); }
 
  private:
-  BatchScheduler** scheduler_;
+  BatchScheduler* scheduler_;
   std::atomic<int>* returned_;
 };
 
@@ -525,21 +530,14 @@ class ShutdownSink : public RequestSink {
 // from it must still be recognised as the scheduler's own (else it joins the thread that is
 // waiting for it).
 TEST_F(SchedulerTest, ShutdownFromACallbackOnAParallelThreadReturns) {
-  options_.parallel = [](int n, absl::FunctionRef<void(int)> fn) {
-    std::thread other([&] {
-      for (int i = 1; i < n; i += 2) fn(i);
-    });
-    for (int i = 0; i < n; i += 2) fn(i);
-    other.join();
-  };
+  options_.parallel = OddOnASecondThread;
   Client first;
   ASSERT_NO_FATAL_FAILURE(StartHeldInAFirstPass(&first));
-  BatchScheduler* scheduler = scheduler_.get();
   std::atomic<int> returned{0};
   for (int i = 0; i < 2; ++i) {
     ScheduleRequest request;
     request.job = std::make_unique<FakeJob>(i + 1, 1, std::make_shared<JobLog>());
-    request.sink = std::make_shared<ShutdownSink>(&scheduler, &returned);
+    request.sink = std::make_shared<ShutdownSink>(scheduler_.get(), &returned);
     ASSERT_OK(scheduler_->Submit(std::move(request)));
   }
   engine_.Release();
