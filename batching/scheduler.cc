@@ -274,11 +274,17 @@ class BatchScheduler::Impl {
     const Group* chosen = &groups[0];
     for (const Group& g : groups)
       if (better(g, *chosen)) chosen = &g;
+    // In place and in order (std::stable_partition would take a buffer from the heap each pass).
     const int network = chosen->network;
-    auto waiting = std::stable_partition(batch->begin(), batch->end(),
-                                         [&](Entry* e) { return e->job()->network() == network; });
-    for (auto it = waiting; it != batch->end(); ++it) ++(*it)->skipped;
-    batch->erase(waiting, batch->end());
+    auto keep = batch->begin();
+    for (auto it = batch->begin(); it != batch->end(); ++it) {
+      if ((*it)->job()->network() == network) {
+        *keep++ = *it;
+      } else {
+        ++(*it)->skipped;
+      }
+    }
+    batch->erase(keep, batch->end());
   }
 
   // One entry's callback after a pass, if it has one.
