@@ -3,6 +3,7 @@
 # (network.h, model_impl.h) include it; motion_model.h, trainer.h and network_cost.h do not.
 add_library(walkgen_diffusion
   group_norm.cc
+  outliers.cc
   motion_model.cc
   precision.cc
   network.cc

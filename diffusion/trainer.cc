@@ -12,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "diffusion/model_impl.h"
+#include "diffusion/outliers.h"
 #include "motion/dataset.h"
 #include "base/status_macros.h"
 
@@ -135,6 +136,11 @@ class Trainer {
   // and one held-out group for the validation column of the loss log.
   absl::Status PreparePairs();
   PairGroup TeacherPairs(int length, std::mt19937_64* rng);
+  // The real training windows' reference for distill_outlier_margin.
+  StyleOutlierReference RealWindowReference() const;
+  // Replaces the group's samples beyond distill_outlier_margin by copies of its other rows;
+  // the number replaced, or -1 when every row was beyond it. Appends each row's ratio.
+  int DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::vector<double>* ratios) const;
   bool distilling() const { return !o_.teacher_path.empty(); }
   void UpdateEma(int step);
   void ShowProgressBar(const Pace& p, const StepLosses& l) const;
@@ -333,7 +339,8 @@ absl::Status Trainer::CreateNetworks() {
         absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps,
                      o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "",
                      o_.teacher_eta > 0 ? absl::StrCat(" eta ", o_.teacher_eta) : "",
-                     o_.teacher_temperature != 1.0 ? absl::StrCat(" temperature ", o_.teacher_temperature) : "");
+                     o_.teacher_temperature != 1.0 ? absl::StrCat(" temperature ", o_.teacher_temperature) : "",
+                     o_.distill_outlier_margin > 0 ? absl::StrCat(" outliers ", o_.distill_outlier_margin) : "");
     // A student starts from its teacher, or from an earlier student given as --init.
     if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
@@ -548,6 +555,45 @@ PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
   return g;
 }
 
+StyleOutlierReference Trainer::RealWindowReference() const {
+  // Windows as short as the shortest pair: their means vary the most, so the reference errs
+  // on the side of keeping a sample.
+  const int w = std::max(1, o_.window_min), stride = std::max(1, w / 2);
+  std::vector<float> rows;
+  std::vector<int> styles;
+  torch::NoGradGuard ng;
+  for (int c : train_) {
+    const torch::Tensor& x = clip_tensors_[c];
+    const int frames = static_cast<int>(x.size(1));
+    for (int start = 0; start == 0 || start + w <= frames; start += stride) {
+      torch::Tensor m = x.narrow(1, start, std::min(w, frames - start)).mean(1).contiguous();
+      rows.insert(rows.end(), m.data_ptr<float>(), m.data_ptr<float>() + m.numel());
+      styles.push_back(ds_.clips[c].info.style);
+      if (frames <= w) break;
+    }
+  }
+  return StyleOutlierReference(cfg_.feature_dim, cfg_.num_styles, rows, styles);
+}
+
+int Trainer::DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::vector<double>* ratios) const {
+  const torch::Tensor means = g->x0.mean(2).contiguous();  // (B, D)
+  const int B = static_cast<int>(means.size(0)), D = static_cast<int>(means.size(1));
+  const float* p = means.data_ptr<float>();
+  std::vector<int> kept, beyond;
+  for (int i = 0; i < B; ++i) {
+    const double r = ref.Ratio(absl::MakeConstSpan(p + static_cast<size_t>(i) * D, D), g->style[i].item<int>());
+    ratios->push_back(r);
+    // Not "r > margin": a sample with a non-finite mean is left out too.
+    (r <= o_.distill_outlier_margin ? kept : beyond).push_back(i);
+  }
+  if (kept.empty()) return -1;
+  for (size_t k = 0; k < beyond.size(); ++k) {
+    const int i = beyond[k], j = kept[k % kept.size()];
+    for (torch::Tensor* t : {&g->x0, &g->eps, &g->content, &g->style}) (*t)[i].copy_((*t)[j]);
+  }
+  return static_cast<int>(beyond.size());
+}
+
 // The distillation pairs: loaded when an earlier run of the same teacher left them next to
 // the checkpoint, otherwise generated (DDIM at the teacher's steps) and saved there.
 absl::Status Trainer::PreparePairs() {
@@ -556,7 +602,8 @@ absl::Status Trainer::PreparePairs() {
   const std::string key = absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch,
                                        "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "",
                                        o_.teacher_eta > 0 ? absl::StrCat("/eta", o_.teacher_eta) : "",
-                                       o_.teacher_temperature != 1.0 ? absl::StrCat("/temp", o_.teacher_temperature) : "");
+                                       o_.teacher_temperature != 1.0 ? absl::StrCat("/temp", o_.teacher_temperature) : "",
+                                       o_.distill_outlier_margin > 0 ? absl::StrCat("/outliers", o_.distill_outlier_margin) : "");
   try {
     torch::serialize::InputArchive ar;
     ar.load_from(path);
@@ -582,8 +629,26 @@ absl::Status Trainer::PreparePairs() {
   std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
   const auto t0 = std::chrono::steady_clock::now();
   pairs_.clear();
+  const bool filter = o_.distill_outlier_margin > 0;
+  const StyleOutlierReference ref = filter ? RealWindowReference() : StyleOutlierReference(0, 0, {}, {});
+  std::vector<double> ratios;
+  int dropped = 0;
   for (int i = 0; i <= groups; ++i) {
-    PairGroup g = TeacherPairs(PaddedLength(len_dist(rng)), &rng);
+    const int length = PaddedLength(len_dist(rng));
+    PairGroup g = TeacherPairs(length, &rng);
+    // A group whose every sample lies beyond the margin is drawn again, a few times.
+    for (int tries = 1; filter; ++tries) {
+      const int n = DropOutliers(ref, &g, &ratios);
+      if (n >= 0) {
+        dropped += n;
+        break;
+      }
+      if (tries == 4)
+        return absl::FailedPreconditionError(absl::StrCat(
+            "distill_outlier_margin: every teacher sample of a group lay beyond ", o_.distill_outlier_margin,
+            " times the farthest real window of its style, ", tries, " times; raise it"));
+      g = TeacherPairs(length, &rng);
+    }
     if (i == groups) {
       held_out_ = std::move(g);
     } else {
@@ -594,6 +659,14 @@ absl::Status Trainer::PreparePairs() {
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   }
   if (o_.progress) std::fprintf(stderr, "\n");
+  if (filter && !ratios.empty()) {
+    std::sort(ratios.begin(), ratios.end());
+    auto at = [&](double q) { return ratios[std::min(ratios.size() - 1, static_cast<size_t>(q * ratios.size()))]; };
+    std::fprintf(stderr,
+                 "outliers: replaced %d of %zu teacher samples beyond %.2f times the farthest real window of their "
+                 "style (ratio p50 %.2f, p99 %.2f, p99.9 %.2f, max %.2f)\n",
+                 dropped, ratios.size(), o_.distill_outlier_margin, at(0.5), at(0.99), at(0.999), ratios.back());
+  }
   torch::serialize::OutputArchive ar;
   ar.write("key", c10::IValue(key));
   auto write = [&](const std::string& name, const PairGroup& g) {
@@ -735,6 +808,9 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (!(o.teacher_temperature > 0 && o.teacher_temperature <= 1))
     return absl::InvalidArgumentError(
         absl::StrCat("teacher_temperature: must be in (0, 1], got ", o.teacher_temperature));
+  if (!(o.distill_outlier_margin == 0 || (o.distill_outlier_margin >= 1 && o.distill_outlier_margin <= 1e6)))
+    return absl::InvalidArgumentError(absl::StrCat(
+        "distill_outlier_margin: must be 0 (keep every sample) or in [1, 1e6], got ", o.distill_outlier_margin));
   if (!(o.distill_start_share >= 0 && o.distill_start_share <= 1))
     return absl::InvalidArgumentError("distill_start_share: must be in [0, 1]");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)

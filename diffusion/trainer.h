@@ -74,6 +74,11 @@ struct TrainOptions {
   // Since the few-step sampler uses the student for its first pass only (from x_T), a
   // student can be fine-tuned for that one step.
   double distill_start_share = 0.3;
+  // With a teacher: leave out (and replace by copies of the group's other rows) each teacher
+  // sample whose per-channel time means lie farther from the real training windows of its
+  // style than this many times the farthest such window does (StyleOutlierReference);
+  // 0 keeps every sample. Otherwise at least 1.
+  double distill_outlier_margin = 0;
   int log_every = 25;
   int checkpoint_every = 500;
   bool progress = true;  // a progress bar on stderr when it is a terminal

@@ -28,6 +28,9 @@ ABSL_FLAG(double, teacher_temperature, 1,
 ABSL_FLAG(int, distill_pairs, 6144, "with --teacher: how many teacher samples to learn from");
 ABSL_FLAG(double, distill_start_share, 0.3,
           "with --teacher: share of the rows at x_T, the step the few-step sampler uses the student for");
+ABSL_FLAG(double, distill_outlier_margin, 0,
+          "with --teacher: leave out teacher samples farther from their style's real windows than this many "
+          "times the farthest of them (0: keep all; else >= 1)");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
 ABSL_FLAG(int, window_min, 48, "shortest training window (frames)");
@@ -72,6 +75,7 @@ int main(int argc, char** argv) {
   o.teacher_temperature = absl::GetFlag(FLAGS_teacher_temperature);
   o.distill_pairs = absl::GetFlag(FLAGS_distill_pairs);
   o.distill_start_share = absl::GetFlag(FLAGS_distill_start_share);
+  o.distill_outlier_margin = absl::GetFlag(FLAGS_distill_outlier_margin);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.window_min = absl::GetFlag(FLAGS_window_min);

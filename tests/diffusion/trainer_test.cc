@@ -73,6 +73,11 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
     EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_temperature");
   }
   o.teacher_temperature = 1;
+  for (double bad : {-1.0, 0.5, std::nan(""), std::numeric_limits<double>::infinity(), 1e308}) {
+    o.distill_outlier_margin = bad;
+    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "distill_outlier_margin");
+  }
+  o.distill_outlier_margin = 0;
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
@@ -254,6 +259,26 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
     absl::StatusOr<std::unique_ptr<MotionModel>> student = MotionModel::Load(other.out_path);
     ASSERT_OK(student);
     EXPECT_EQ((*student)->info().distilled_from, (*teacher)->info().version + " ddim-4" + v.suffix);
+  }
+
+  // The outlier filter: a margin nothing reaches keeps the same pairs (the same start error)
+  // and is named in the file; the tightest margin, 1, against a teacher of five steps, whose
+  // samples lie far from every real window, finds no group to keep.
+  {
+    TrainOptions wide = d;
+    wide.distill_outlier_margin = 1e6;
+    wide.steps = 2;
+    wide.out_path = ::testing::TempDir() + "/distill-student-wide.pt";
+    absl::StatusOr<TrainReport> o = Train(wide);
+    ASSERT_OK(o);
+    EXPECT_DOUBLE_EQ(o->fixed_batch_loss_before, r->fixed_batch_loss_before);
+    absl::StatusOr<std::unique_ptr<MotionModel>> student = MotionModel::Load(wide.out_path);
+    ASSERT_OK(student);
+    EXPECT_EQ((*student)->info().distilled_from, (*teacher)->info().version + " ddim-4 outliers 1e+06");
+    TrainOptions tight = wide;
+    tight.distill_outlier_margin = 1;
+    tight.out_path = ::testing::TempDir() + "/distill-student-tight.pt";
+    EXPECT_STATUS(Train(tight), absl::StatusCode::kFailedPrecondition, "distill_outlier_margin");
   }
 
   // Resuming reuses the saved pairs (same teacher, same options) and continues.
