@@ -514,6 +514,26 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                           p.threads, p.gflops, 1e3 * p.best_s);
     peak = std::max(peak, p.gflops);
   }
+  // The peaks of the denoiser's own kernels, per precision: the step's honest reference. A
+  // bf16 step is judged against the better of both (it could have run in fp32).
+  double conv_peak[2] = {0, 0};  // fp32, bf16
+  for (int bf16 = 0; bf16 <= (both ? 1 : 0); ++bf16) {
+    constexpr int kChannels = 1024, kFrames = 4096;
+    ASSIGN_OR_RETURN(MatmulPeak p, MeasureConvPeak(kChannels, kFrames, 5, bf16 == 1));
+    absl::StrAppendFormat(&out,
+                          "- %s 1x1 convolution (oneDNN), %d channels x %d frames, %d threads, best of 5: "
+                          "%.1f GFLOP/s (%.2f ms)\n",
+                          bf16 ? "bf16" : "fp32", kChannels, kFrames, p.threads, p.gflops, 1e3 * p.best_s);
+    conv_peak[bf16] = p.gflops;
+  }
+  const double fp32_peak = std::max(peak, conv_peak[0]);
+  auto precision_peak = [&](ConvPrecision p) {
+    return p == ConvPrecision::kBfloat16 ? std::max(fp32_peak, conv_peak[1]) : fp32_peak;
+  };
+  auto against_precision = [&](ConvPrecision p, double gflops) {
+    return absl::StrFormat("; %.0f%% of the %s peak (%.1f GFLOP/s)", 100 * gflops / precision_peak(p),
+                           ConvPrecisionName(p), precision_peak(p));
+  };
   absl::StrAppendFormat(&out,
                         "- denoiser FLOPs per step: %.3f MFLOP per frame + %.3f MFLOP per sample "
                         "(%.1f MFLOP for one %d-frame sample)\n",
@@ -553,15 +573,16 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
     const double gflops = b * per_sample_step / t / 1e9;
     absl::StrAppendFormat(&out,
                           "- MotionModel::Step, batch %d x %d frames: %.2f ms per step (median of %d), "
-                          "%.1f GFLOP/s achieved = %.0f%% of the measured matmul peak (%.1f GFLOP/s)\n",
-                          b, frames, 1e3 * t, absl::GetFlag(FLAGS_peak_steps), gflops, 100 * gflops / peak, peak);
+                          "%.1f GFLOP/s achieved = %.0f%% of the measured matmul peak (%.1f GFLOP/s)%s\n",
+                          b, frames, 1e3 * t, absl::GetFlag(FLAGS_peak_steps), gflops, 100 * gflops / peak, peak,
+                          against_precision(precision, gflops));
     if (!both) continue;
     const double o = other_s[i];
     absl::StrAppendFormat(&out,
                           "- MotionModel::Step, batch %d, %s: %.2f ms per step (%.2fx the %s step), %.1f GFLOP/s = "
-                          "%.0f%% of the peak\n",
+                          "%.0f%% of the peak%s\n",
                           b, other_name, 1e3 * o, o / t, ConvPrecisionName(precision), b * per_sample_step / o / 1e9,
-                          100 * b * per_sample_step / o / 1e9 / peak);
+                          100 * b * per_sample_step / o / 1e9 / peak, against_precision(other, b * per_sample_step / o / 1e9));
   }
   for (size_t v = 0; v < variants.size(); ++v) {
     const double t = variant_s[v];

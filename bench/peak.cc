@@ -38,6 +38,30 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
   return p;
 }
 
+absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats, bool bf16) {
+  if (channels < 1 || frames < 1)
+    return absl::InvalidArgumentError(absl::StrCat("channels and frames: must be >= 1, got ", channels, " and ", frames));
+  if (repeats < 1) return absl::InvalidArgumentError(absl::StrCat("repeats: must be >= 1, got ", repeats));
+  at::InferenceMode guard;
+  const auto type = bf16 ? at::kBFloat16 : at::kFloat;
+  const at::Tensor x = at::randn({1, channels, frames}).to(type);
+  const at::Tensor w = at::randn({channels, channels, 1}).to(type);
+  at::Tensor y = at::conv1d(x, w);  // warm-up: oneDNN picks and caches its kernel
+  double best = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < repeats; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    y = at::conv1d(x, w);
+    const auto t1 = std::chrono::steady_clock::now();
+    best = std::min(best, std::chrono::duration<double>(t1 - t0).count());
+  }
+  MatmulPeak p;
+  p.n = channels;
+  p.threads = at::get_num_threads();
+  p.best_s = best;
+  p.gflops = 2.0 * channels * static_cast<double>(channels) * frames / best / 1e9;
+  return p;
+}
+
 int TorchThreads() { return at::get_num_threads(); }
 void SetTorchThreads(int threads) { at::set_num_threads(threads); }
 

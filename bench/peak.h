@@ -1,6 +1,9 @@
-// The machine's fp32 matrix-product peak as LibTorch reaches it (the same BLAS and thread
-// pool the denoiser uses), measured in the bench's own run so that achieved GFLOP/s can be
-// compared against it. The only bench file that includes LibTorch.
+// The machine's matrix-product peaks as LibTorch reaches them, measured in the bench's own run
+// so that achieved GFLOP/s can be compared against them: fp32 `mm` (OpenBLAS, the reference
+// issue 12 was filed against) and a large 1x1 convolution in fp32 and bf16 (oneDNN, the
+// kernels the denoiser's convolutions run on; on this CPU oneDNN's fp32 beats OpenBLAS's, and
+// its bf16 has twice the multiply rate, so a bf16 step is judged against the bf16 peak).
+// The only bench file that includes LibTorch.
 #pragma once
 
 #include "absl/status/statusor.h"
@@ -19,6 +22,11 @@ struct MatmulPeak {
 // on that many threads for the duration. InvalidArgument for
 // n < 1 or repeats < 1.
 absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats);
+
+// Times `repeats` 1x1 convolutions (a matrix product of `channels` x `channels` weights with
+// a `channels` x `frames` input, 2 channels^2 frames FLOPs) through LibTorch's conv1d, in
+// bf16 or fp32; `n` in the result is `channels`. InvalidArgument for sizes or repeats < 1.
+absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats, bool bf16);
 
 // LibTorch's intra-op thread count now, and a change of it (for comparing thread splits in
 // one run; the process's setting is SetComputeThreads').

@@ -49,6 +49,12 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   EXPECT_NE(r.output.find("- max_batch=1, 4 clients, ddim/3: "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("fp32 matmul 1024x1024"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("MotionModel::Step, batch 2 x 30 frames"), std::string::npos) << r.output;
+  // The denoiser's own kernels' peak, per precision, and each step against its precision's.
+  EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames"), std::string::npos)
+      << r.output;
+  EXPECT_EQ(r.output.find("- bf16 1x1 convolution (oneDNN)") != std::string::npos, CpuHasNativeBf16()) << r.output;
+  EXPECT_NE(r.output.find(CpuHasNativeBf16() ? "of the bf16 peak (" : "of the fp32 peak ("), std::string::npos)
+      << r.output;
   // Both precisions in one run where the CPU has bf16, the run's own (auto) in the header.
   EXPECT_NE(r.output.find(CpuHasNativeBf16() ? "- convolutions: bf16" : "- convolutions: fp32"), std::string::npos)
       << r.output;
