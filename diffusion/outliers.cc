@@ -46,6 +46,34 @@ StyleOutlierReference::StyleOutlierReference(int dim, int num_styles, absl::Span
     for (size_t i : m) farthest = std::max(farthest, Distance(summaries.subspan(i * dim_, dim_), s));
     st.limit = std::max(farthest, 1e-12);
   }
+  // Every style's mean exists now; the confusion of a style's own windows sets its limit.
+  for (int s = 0; s < num_styles; ++s) {
+    Style& st = styles_[s];
+    if (st.limit <= 0) continue;
+    double most = 0;
+    for (size_t i = 0; i < rows; ++i)
+      if (styles[i] == s) most = std::max(most, Confusion(summaries.subspan(i * dim_, dim_), s));
+    st.confusion_limit = most;
+  }
+}
+
+double StyleOutlierReference::Confusion(absl::Span<const float> summary, int style) const {
+  const int null_style = static_cast<int>(styles_.size()) - 1;
+  if (style < 0 || style >= null_style || styles_[style].limit <= 0) return 0;
+  double nearest_other = -1;
+  for (int s = 0; s < null_style; ++s) {
+    if (s == style || styles_[s].limit <= 0) continue;
+    const double d = Distance(summary, s);
+    // Not "d < nearest_other": a NaN distance must not be skipped as if it were far.
+    if (nearest_other < 0 || !(d >= nearest_other)) nearest_other = d;
+  }
+  if (nearest_other < 0) return 0;
+  return Distance(summary, style) / std::max(nearest_other, 1e-12);
+}
+
+double StyleOutlierReference::StyleRatio(absl::Span<const float> summary, int style) const {
+  if (style < 0 || style >= static_cast<int>(styles_.size()) || styles_[style].confusion_limit <= 0) return 0;
+  return Confusion(summary, style) / styles_[style].confusion_limit;
 }
 
 double StyleOutlierReference::Distance(absl::Span<const float> summary, int style) const {
@@ -68,6 +96,19 @@ double StyleOutlierReference::Limit(int style) const {
 double StyleOutlierReference::Ratio(absl::Span<const float> summary, int style) const {
   const double limit = Limit(style);
   return limit > 0 ? Distance(summary, style) / limit : 0;
+}
+
+std::vector<int> ReplacementRows(absl::Span<const double> far, absl::Span<const double> styled, double margin) {
+  const size_t n = std::min(far.size(), styled.size());
+  std::vector<int> kept;
+  for (size_t i = 0; i < n; ++i)
+    if (far[i] <= margin && styled[i] <= margin) kept.push_back(static_cast<int>(i));
+  if (kept.empty()) return {};
+  std::vector<int> from(n);
+  size_t next = 0;
+  for (size_t i = 0; i < n; ++i)
+    from[i] = (far[i] <= margin && styled[i] <= margin) ? static_cast<int>(i) : kept[next++ % kept.size()];
+  return from;
 }
 
 }  // namespace walkgen

@@ -138,9 +138,18 @@ class Trainer {
   PairGroup TeacherPairs(int length, std::mt19937_64* rng);
   // The real training windows' reference for distill_outlier_margin.
   StyleOutlierReference RealWindowReference() const;
-  // Replaces the group's samples beyond distill_outlier_margin by copies of its other rows;
-  // the number replaced, or -1 when every row was beyond it. Appends each row's ratio.
-  int DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::vector<double>* ratios) const;
+  // Replaces the group's samples beyond distill_outlier_margin (by either of the reference's
+  // ratios) by copies of its other rows; the number replaced, or -1 when every row was beyond
+  // it. Appends each row's two ratios.
+  int DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::vector<double>* far,
+                   std::vector<double>* styled) const;
+  absl::Status FilterPairs();
+  std::vector<PairGroup*> PairGroups() {
+    std::vector<PairGroup*> all;
+    for (PairGroup& g : pairs_) all.push_back(&g);
+    all.push_back(&held_out_);
+    return all;
+  }
   bool distilling() const { return !o_.teacher_path.empty(); }
   void UpdateEma(int step);
   void ShowProgressBar(const Pace& p, const StepLosses& l) const;
@@ -575,23 +584,29 @@ StyleOutlierReference Trainer::RealWindowReference() const {
   return StyleOutlierReference(cfg_.feature_dim, cfg_.num_styles, rows, styles);
 }
 
-int Trainer::DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::vector<double>* ratios) const {
+int Trainer::DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::vector<double>* far,
+                          std::vector<double>* styled) const {
   const torch::Tensor means = g->x0.mean(2).contiguous();  // (B, D)
   const int B = static_cast<int>(means.size(0)), D = static_cast<int>(means.size(1));
   const float* p = means.data_ptr<float>();
-  std::vector<int> kept, beyond;
+  std::vector<double> r(B), c(B);
   for (int i = 0; i < B; ++i) {
-    const double r = ref.Ratio(absl::MakeConstSpan(p + static_cast<size_t>(i) * D, D), g->style[i].item<int>());
-    ratios->push_back(r);
-    // Not "r > margin": a sample with a non-finite mean is left out too.
-    (r <= o_.distill_outlier_margin ? kept : beyond).push_back(i);
+    const absl::Span<const float> row(p + static_cast<size_t>(i) * D, D);
+    const int style = g->style[i].item<int>();
+    r[i] = ref.Ratio(row, style);
+    c[i] = ref.StyleRatio(row, style);
   }
-  if (kept.empty()) return -1;
-  for (size_t k = 0; k < beyond.size(); ++k) {
-    const int i = beyond[k], j = kept[k % kept.size()];
-    for (torch::Tensor* t : {&g->x0, &g->eps, &g->content, &g->style}) (*t)[i].copy_((*t)[j]);
+  far->insert(far->end(), r.begin(), r.end());
+  styled->insert(styled->end(), c.begin(), c.end());
+  const std::vector<int> from = ReplacementRows(r, c, o_.distill_outlier_margin);
+  if (from.empty()) return -1;
+  int replaced = 0;
+  for (int i = 0; i < B; ++i) {
+    if (from[i] == i) continue;
+    for (torch::Tensor* t : {&g->x0, &g->eps, &g->content, &g->style}) (*t)[i].copy_((*t)[from[i]]);
+    ++replaced;
   }
-  return static_cast<int>(beyond.size());
+  return replaced;
 }
 
 // The distillation pairs: loaded when an earlier run of the same teacher left them next to
@@ -602,8 +617,7 @@ absl::Status Trainer::PreparePairs() {
   const std::string key = absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch,
                                        "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "",
                                        o_.teacher_eta > 0 ? absl::StrCat("/eta", o_.teacher_eta) : "",
-                                       o_.teacher_temperature != 1.0 ? absl::StrCat("/temp", o_.teacher_temperature) : "",
-                                       o_.distill_outlier_margin > 0 ? absl::StrCat("/outliers", o_.distill_outlier_margin) : "");
+                                       o_.teacher_temperature != 1.0 ? absl::StrCat("/temp", o_.teacher_temperature) : "");
   try {
     torch::serialize::InputArchive ar;
     ar.load_from(path);
@@ -619,7 +633,7 @@ absl::Status Trainer::PreparePairs() {
       for (int i = 0; i < groups; ++i) read(absl::StrCat("g", i), &pairs_[i]);
       read("held_out", &held_out_);
       std::fprintf(stderr, "loaded %d distillation pairs from %s\n", groups * o_.batch, path.c_str());
-      return absl::OkStatus();
+      return FilterPairs();
     }
   } catch (const std::exception&) {
     // No pairs file yet (or another run's): generate them.
@@ -629,26 +643,8 @@ absl::Status Trainer::PreparePairs() {
   std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
   const auto t0 = std::chrono::steady_clock::now();
   pairs_.clear();
-  const bool filter = o_.distill_outlier_margin > 0;
-  const StyleOutlierReference ref = filter ? RealWindowReference() : StyleOutlierReference(0, 0, {}, {});
-  std::vector<double> ratios;
-  int dropped = 0;
   for (int i = 0; i <= groups; ++i) {
-    const int length = PaddedLength(len_dist(rng));
-    PairGroup g = TeacherPairs(length, &rng);
-    // A group whose every sample lies beyond the margin is drawn again, a few times.
-    for (int tries = 1; filter; ++tries) {
-      const int n = DropOutliers(ref, &g, &ratios);
-      if (n >= 0) {
-        dropped += n;
-        break;
-      }
-      if (tries == 4)
-        return absl::FailedPreconditionError(absl::StrCat(
-            "distill_outlier_margin: every teacher sample of a group lay beyond ", o_.distill_outlier_margin,
-            " times the farthest real window of its style, ", tries, " times; raise it"));
-      g = TeacherPairs(length, &rng);
-    }
+    PairGroup g = TeacherPairs(PaddedLength(len_dist(rng)), &rng);
     if (i == groups) {
       held_out_ = std::move(g);
     } else {
@@ -659,14 +655,6 @@ absl::Status Trainer::PreparePairs() {
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   }
   if (o_.progress) std::fprintf(stderr, "\n");
-  if (filter && !ratios.empty()) {
-    std::sort(ratios.begin(), ratios.end());
-    auto at = [&](double q) { return ratios[std::min(ratios.size() - 1, static_cast<size_t>(q * ratios.size()))]; };
-    std::fprintf(stderr,
-                 "outliers: replaced %d of %zu teacher samples beyond %.2f times the farthest real window of their "
-                 "style (ratio p50 %.2f, p99 %.2f, p99.9 %.2f, max %.2f)\n",
-                 dropped, ratios.size(), o_.distill_outlier_margin, at(0.5), at(0.99), at(0.999), ratios.back());
-  }
   torch::serialize::OutputArchive ar;
   ar.write("key", c10::IValue(key));
   auto write = [&](const std::string& name, const PairGroup& g) {
@@ -679,6 +667,36 @@ absl::Status Trainer::PreparePairs() {
   write("held_out", held_out_);
   ar.save_to(path + ".tmp");
   std::rename((path + ".tmp").c_str(), path.c_str());
+  return FilterPairs();
+}
+
+// After the pairs file is written or read, so that another margin reuses the same teacher
+// samples.
+absl::Status Trainer::FilterPairs() {
+  if (o_.distill_outlier_margin <= 0) return absl::OkStatus();
+  const StyleOutlierReference ref = RealWindowReference();
+  std::vector<double> far, styled;
+  int replaced = 0, rows = 0;
+  for (PairGroup* g : PairGroups()) {
+    const int n = DropOutliers(ref, g, &far, &styled);
+    if (n < 0)
+      return absl::FailedPreconditionError(absl::StrCat(
+          "distill_outlier_margin: every teacher sample of a group lay beyond ", o_.distill_outlier_margin,
+          " times its style's most extreme real window; raise it"));
+    replaced += n;
+    rows += static_cast<int>(g->x0.size(0));
+  }
+  if (o_.progress) {
+    auto quantiles = [](std::vector<double> v) {
+      std::sort(v.begin(), v.end());
+      auto at = [&](double q) { return v[std::min(v.size() - 1, static_cast<size_t>(q * v.size()))]; };
+      return absl::StrFormat("p50 %.2f, p99 %.2f, p99.9 %.2f, max %.2f", at(0.5), at(0.99), at(0.999), v.back());
+    };
+    std::fprintf(stderr,
+                 "outliers: replaced %d of %d teacher samples beyond %.2f times their style's most extreme real "
+                 "window (distance %s; leaning to another style %s)\n",
+                 replaced, rows, o_.distill_outlier_margin, quantiles(far).c_str(), quantiles(styled).c_str());
+  }
   return absl::OkStatus();
 }
 

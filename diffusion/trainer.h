@@ -76,8 +76,9 @@ struct TrainOptions {
   double distill_start_share = 0.3;
   // With a teacher: leave out (and replace by copies of the group's other rows) each teacher
   // sample whose per-channel time means lie farther from the real training windows of its
-  // style than this many times the farthest such window does (StyleOutlierReference);
-  // 0 keeps every sample. Otherwise at least 1.
+  // style, or lean further towards another style, than this many times the most extreme such
+  // window does (StyleOutlierReference); 0 keeps every sample, otherwise at least 1. Applied
+  // to the pairs after they are generated or loaded, so another margin reuses them.
   double distill_outlier_margin = 0;
   int log_every = 25;
   int checkpoint_every = 500;

@@ -55,6 +55,37 @@ TEST(StyleOutlierReference, ARowOfAnotherStylesMannerIsFarBeyond) {
   EXPECT_NEAR(ref.Distance(mean0, 0), 0.0, 1e-6);
 }
 
+// A sample in another style's manner, measured by how much nearer that style's mean is.
+TEST(StyleOutlierReference, LeaningToAnotherStyleIsMeasuredAgainstTheRealWindows) {
+  const Rows r = TwoStyles();
+  const StyleOutlierReference ref(3, 2, r.values, r.styles);
+  for (size_t i = 0; i < r.styles.size(); ++i) {
+    const absl::Span<const float> row(r.values.data() + 3 * i, 3);
+    EXPECT_LE(ref.StyleRatio(row, r.styles[i]), 1.0 + 1e-9) << i;
+    EXPECT_LT(ref.Confusion(row, r.styles[i]), 1.0) << i;  // the two styles lie apart
+  }
+  // Halfway to style 1, then at its mean, labelled style 0: the lean grows past every real
+  // style-0 window's.
+  const std::vector<float> halfway = {2.5f, 2.5f, 1.0f}, like1 = {5.0f, 5.0f, 1.0f};
+  EXPECT_GT(ref.Confusion(like1, 0), ref.Confusion(halfway, 0));
+  EXPECT_GT(ref.StyleRatio(like1, 0), 1.0);
+  EXPECT_LT(ref.StyleRatio(like1, 1), 1e-6);
+  // The null style has no other style to lean to.
+  EXPECT_EQ(ref.Confusion(like1, 2), 0);
+  EXPECT_EQ(ref.StyleRatio(like1, 2), 0);
+  const std::vector<float> bad = {std::numeric_limits<float>::quiet_NaN(), 0, 1};
+  EXPECT_FALSE(ref.StyleRatio(bad, 0) <= 1e6);
+}
+
+TEST(StyleOutlierReference, OneStyleHasNothingToLeanTo) {
+  Rows r;
+  for (int i = 0; i < 10; ++i) r.Add(0, static_cast<float>(i), 0);
+  const StyleOutlierReference ref(3, 1, r.values, r.styles);
+  EXPECT_GT(ref.Limit(0), 0);
+  EXPECT_EQ(ref.Confusion(std::vector<float>{100, 100, 1}, 0), 0);
+  EXPECT_EQ(ref.StyleRatio(std::vector<float>{100, 100, 1}, 0), 0);
+}
+
 TEST(StyleOutlierReference, AConstantChannelCannotDominate) {
   const Rows r = TwoStyles();
   const StyleOutlierReference ref(3, 2, r.values, r.styles);
@@ -82,6 +113,18 @@ TEST(StyleOutlierReference, NoReferenceRejectsNothingAndBadRowsAreNotWithin) {
   EXPECT_FALSE(ref.Ratio(bad, 0) <= 1e6);
   const std::vector<float> huge = {std::numeric_limits<float>::infinity(), 0, 1};
   EXPECT_FALSE(ref.Ratio(huge, 0) <= 1e6);
+}
+
+TEST(ReplacementRows, KeptRowsStandInForTheRestInTurn) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  // Rows 1 (far), 3 (leaning to another style) and 4 (NaN) are beyond 1.5.
+  const std::vector<int> from = ReplacementRows({0.5, 3.0, 1.0, 0.2, nan}, {0.4, 0.1, 1.5, 2.0, 0.1}, 1.5);
+  EXPECT_EQ(from, (std::vector<int>{0, 0, 2, 2, 0}));
+  // Nothing beyond: every row keeps its own.
+  EXPECT_EQ(ReplacementRows({0.1, 0.2}, {0.3, 0.4}, 1.0), (std::vector<int>{0, 1}));
+  // Every row beyond, or none given: nothing to stand in.
+  EXPECT_TRUE(ReplacementRows({2.0, 3.0}, {0.1, 0.1}, 1.0).empty());
+  EXPECT_TRUE(ReplacementRows({}, {}, 1.0).empty());
 }
 
 TEST(StyleOutlierReference, EmptyInputHasNoReference) {

@@ -263,7 +263,7 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
 
   // The outlier filter: a margin nothing reaches keeps the same pairs (the same start error)
   // and is named in the file; the tightest margin, 1, against a teacher of five steps, whose
-  // samples lie far from every real window, finds no group to keep.
+  // samples lie far from the real windows, replaces some (another start error).
   {
     TrainOptions wide = d;
     wide.distill_outlier_margin = 1e6;
@@ -278,7 +278,9 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
     TrainOptions tight = wide;
     tight.distill_outlier_margin = 1;
     tight.out_path = ::testing::TempDir() + "/distill-student-tight.pt";
-    EXPECT_STATUS(Train(tight), absl::StatusCode::kFailedPrecondition, "distill_outlier_margin");
+    absl::StatusOr<TrainReport> t = Train(tight);
+    ASSERT_OK(t);
+    EXPECT_GT(std::abs(t->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before);
   }
 
   // Resuming reuses the saved pairs (same teacher, same options) and continues.
