@@ -63,8 +63,9 @@ struct SamplingLimits {
   // decided by measurement, quality first, then cost (models/EVAL.md, "Sampling
   // temperature"; five draws with the weights of 2026-12-22, each sampler at its default
   // temperature): FD 113-162 against DDPM 100's 180 (one draw), and against the few-step
-  // sampler's 136-178 at 3 passes, worse on every draw, whose within-condition spread stays
-  // wider. DDPM (the paper's sampler) stays available.
+  // sampler's 131-154 at 3 passes (the student of 2026-12-24, "A student taught without the
+  // teacher's outliers"; mean 138 against 130, on the real mix 95.7 against 86.8), whose
+  // within-condition spread stays wider. DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is
