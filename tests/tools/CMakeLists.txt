@@ -1,7 +1,9 @@
-# The tools' command lines (walkgen-sample), run as a user would, on a random model file.
+# The tools' command lines (walkgen-sample, walkgen-train), run as a user would.
 walkgen_test(NAME tools_test LABEL unit
-  SOURCES sample_tool_test.cc
+  SOURCES sample_tool_test.cc train_tool_test.cc
   LIBS walkgen::diffusion walkgen::motion absl::strings)
-if(TARGET walkgen-sample)
-  add_dependencies(tools_test walkgen-sample)
-endif()
+foreach(tool walkgen-sample walkgen-train)
+  if(TARGET ${tool})
+    add_dependencies(tools_test ${tool})
+  endif()
+endforeach()
