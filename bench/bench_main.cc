@@ -446,6 +446,7 @@ absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int t
 }
 
 constexpr char kOneThreadNorms[] = "group norms on one thread";
+constexpr char kSeparateFilm[] = "FiLM in passes of its own (not in the group norm's)";
 
 // A step lever: what to switch on before its step and back after.
 struct StepVariant {
@@ -551,21 +552,21 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
        [threads] { SetTorchThreads(threads); }},
       {"convolutions as LibTorch picks them (no packed oneDNN weights)", [] { SetPackedConvolutions(false); },
        [] { SetPackedConvolutions(true); }},
-      {kOneThreadNorms, [] { SetParallelGroupNorms(false); }, [] { SetParallelGroupNorms(true); }}};
+      {kOneThreadNorms, [] { SetParallelGroupNorms(false); }, [] { SetParallelGroupNorms(true); }},
+      {kSeparateFilm, [] { SetFusedFilm(false); }, [] { SetFusedFilm(true); }}};
   const std::string other_name = absl::StrCat("convolutions in ", ConvPrecisionName(other));
   if (both)
     variants.push_back({other_name, [other] { (void)SetConvPrecision(other); },
                         [precision] { (void)SetConvPrecision(precision); }});
   ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, 1, frames, absl::GetFlag(FLAGS_peak_steps), variants));
-  // The group norms' thread split matters most for a full batch.
+  // The group norms' levers (thread split, FiLM in their pass) matter most for a full batch.
   const int largest = *std::max_element(batches.begin(), batches.end());
-  std::vector<double> norms_s;
+  std::vector<StepVariant> batch_levers = {variants.front()};
+  for (const StepVariant& v : variants)
+    if (v.name == kOneThreadNorms || v.name == kSeparateFilm) batch_levers.push_back(v);
+  std::vector<double> levers_s;
   if (largest > 1) {
-    ASSIGN_OR_RETURN(norms_s, TimeVariants(model, largest, frames, absl::GetFlag(FLAGS_peak_steps),
-                                           {variants.front(), *std::find_if(variants.begin(), variants.end(),
-                                                                            [](const StepVariant& v) {
-                                                                              return v.name == kOneThreadNorms;
-                                                                            })}));
+    ASSIGN_OR_RETURN(levers_s, TimeVariants(model, largest, frames, absl::GetFlag(FLAGS_peak_steps), batch_levers));
   }
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];
@@ -590,9 +591,9 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
     absl::StrAppendFormat(&out, "- MotionModel::Step, batch 1, %s: %.2f ms per step (%.2fx the default's), %.0f%% of the peak\n",
                           variants[v].name, 1e3 * t, t / variant_s[0], 100 * gflops / peak);
   }
-  if (norms_s.size() == 2)
+  for (size_t v = 1; v < levers_s.size(); ++v)
     absl::StrAppendFormat(&out, "- MotionModel::Step, batch %d, %s: %.2f ms per step against %.2f (%.2fx), in turns\n",
-                          largest, kOneThreadNorms, 1e3 * norms_s[1], 1e3 * norms_s[0], norms_s[1] / norms_s[0]);
+                          largest, batch_levers[v].name, 1e3 * levers_s[v], 1e3 * levers_s[0], levers_s[v] / levers_s[0]);
   return out;
 }
 

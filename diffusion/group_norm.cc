@@ -23,7 +23,7 @@ double Sum(const float* lanes) {
 // does not depend on the CPU's width either.
 __attribute__((target_clones("avx512f", "avx2", "default")))
 void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
-                     int64_t sample, int64_t group, int64_t valid, float* y) {
+                     int64_t sample, int64_t group, int64_t valid, float* y, FilmRows film) {
   const int64_t per_group = shape.channels / shape.groups, L = shape.frames;
   const int64_t first = group * per_group;
   const int64_t offset = (sample * shape.channels + first) * L;
@@ -72,7 +72,17 @@ void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* w
     float* out = yg + c * L;
     const float scale = rstd * weight[first + c];
     const float shift = bias[first + c];
-    for (int64_t l = 0; l < valid; ++l) out[l] = (row[l] - mean) * scale + shift;
+    if (film.scale != nullptr) {
+      // Rounded as LibTorch rounds y * (1 + s) + t: the norm's value first, then each op.
+      const float film_scale = 1.0f + film.scale[sample * shape.channels + first + c];
+      const float film_shift = film.shift[sample * shape.channels + first + c];
+      for (int64_t l = 0; l < valid; ++l) {
+        const float normed = (row[l] - mean) * scale + shift;
+        out[l] = normed * film_scale + film_shift;
+      }
+    } else {
+      for (int64_t l = 0; l < valid; ++l) out[l] = (row[l] - mean) * scale + shift;
+    }
     for (int64_t l = valid; l < L; ++l) out[l] = 0.0f;
   }
 }

@@ -19,10 +19,18 @@ struct GroupNormShape {
   float eps = 1e-5f;
 };
 
+// A residual block's FiLM, applied in the norm's own pass instead of two more over the batch:
+// y * (1 + scale[c]) + shift[c], with (B, C) rows of scale and shift per sample, in the same
+// float operations, and so the same bits, as doing it afterwards.
+struct FilmRows {
+  const float* scale = nullptr;  // (B, C), contiguous; nullptr: no FiLM
+  const float* shift = nullptr;
+};
+
 // Normalises group `group` of sample `sample` of x into y over its first `valid` frames
-// (scaled by weight[c], shifted by bias[c]) and zeroes its frames from `valid` on.
-// valid <= frames; a sample with none is all zeros.
+// (scaled by weight[c], shifted by bias[c], then FiLM where given) and zeroes its frames from
+// `valid` on. valid <= frames; a sample with none is all zeros.
 void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
-                     int64_t sample, int64_t group, int64_t valid, float* y);
+                     int64_t sample, int64_t group, int64_t valid, float* y, FilmRows film = {});
 
 }  // namespace walkgen

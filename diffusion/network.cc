@@ -17,6 +17,7 @@ std::atomic<bool> g_unpadded_fast_path{true};
 std::atomic<bool> g_packed_convolutions{true};
 std::atomic<bool> g_bf16_convolutions{false};
 std::atomic<bool> g_parallel_group_norms{true};
+std::atomic<bool> g_fused_film{true};
 
 // h with padded frames zeroed; an undefined mask means the batch has no padding.
 torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
@@ -25,6 +26,7 @@ torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return
 void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
 void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
 void SetParallelGroupNorms(bool on) { g_parallel_group_norms.store(on); }
+void SetFusedFilm(bool on) { g_fused_film.store(on); }
 
 absl::StatusOr<ConvPrecision> SetConvPrecision(ConvPrecision requested, absl::string_view field) {
   absl::StatusOr<ConvPrecision> p = ResolveConvPrecision(requested, CpuHasNativeBf16() && at::hasMKLDNN(), field);
@@ -126,34 +128,66 @@ bool PrefixLengths(const torch::Tensor& mask, int64_t L, absl::InlinedVector<int
 }
 }  // namespace
 
+namespace {
+// The inference norm (diffusion/group_norm.h) of x, with the FiLM rows where given; an
+// undefined tensor where it does not apply (training, another dtype, a mask that is not a
+// prefix of ones).
+torch::Tensor InferenceGroupNorm(const MaskedGroupNormImpl& n, const torch::Tensor& x, const torch::Tensor& mask,
+                                 const torch::Tensor& film_scale, const torch::Tensor& film_shift) {
+  if (torch::GradMode::is_enabled() || !x.device().is_cpu() || x.scalar_type() != torch::kFloat32 || x.dim() != 3 ||
+      n.weight.scalar_type() != torch::kFloat32 || n.bias.scalar_type() != torch::kFloat32)
+    return {};
+  const int64_t B = x.size(0), C = x.size(1), L = x.size(2), groups = n.groups;
+  absl::InlinedVector<int64_t, 64> valid(B, L);  // no heap allocation per norm up to 64 rows
+  if (!PrefixLengths(mask, L, &valid)) return {};
+  torch::Tensor fs, ft;
+  FilmRows film;
+  if (film_scale.defined()) {
+    if (film_scale.scalar_type() != torch::kFloat32 || film_shift.scalar_type() != torch::kFloat32 ||
+        film_scale.numel() != B * C || film_shift.numel() != B * C)
+      return {};
+    fs = film_scale.contiguous();
+    ft = film_shift.contiguous();
+    film = FilmRows{fs.data_ptr<float>(), ft.data_ptr<float>()};
+  }
+  const torch::Tensor xc = x.contiguous(), w = n.weight.contiguous(), b = n.bias.contiguous();
+  torch::Tensor y = torch::empty_like(xc);
+  const GroupNormShape shape{C, L, groups, 1e-5f};
+  const float *xp = xc.data_ptr<float>(), *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
+  float* yp = y.data_ptr<float>();
+  auto norm = [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i)
+      GroupNormPrefix(shape, xp, wp, bp, i / groups, i % groups, valid[i / groups], yp, film);
+  };
+  // Each (sample, group) is computed alone, so splitting them over threads keeps the bits.
+  // A thread's share is at least ~64k values: below that (a batch of 1-4) forking the
+  // threads cost more than it saved (batch 1: 0.92x the time on one thread).
+  if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
+    at::parallel_for(0, B * groups, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, C / groups * L)),
+                     norm);
+  } else {
+    norm(0, B * groups);
+  }
+  return y;
+}
+}  // namespace
+
+torch::Tensor MaskedGroupNormImpl::forward_film(const torch::Tensor& x, const torch::Tensor& mask,
+                                                const torch::Tensor& scale, const torch::Tensor& shift) {
+  if (g_fused_film.load(std::memory_order_relaxed)) {
+    torch::Tensor y = InferenceGroupNorm(*this, x, mask, scale, shift);
+    if (y.defined()) return y;
+  }
+  // The FiLM shift must not reach padding.
+  return Masked(forward(x, mask) * (1 + scale.unsqueeze(-1)) + shift.unsqueeze(-1), mask);
+}
+
 torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::Tensor& mask) {
   // Inference: each sample's statistics over its own valid frames, the same bits whatever its
   // batch mates' lengths (diffusion/group_norm.h).
-  if (!torch::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && x.dim() == 3 &&
-      weight.scalar_type() == torch::kFloat32 && bias.scalar_type() == torch::kFloat32) {
-    const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
-    absl::InlinedVector<int64_t, 64> valid(B, L);  // no heap allocation per norm up to 64 rows
-    if (PrefixLengths(mask, L, &valid)) {
-      const torch::Tensor xc = x.contiguous(), w = weight.contiguous(), b = bias.contiguous();
-      torch::Tensor y = torch::empty_like(xc);
-      const GroupNormShape shape{C, L, groups, 1e-5f};
-      const float *xp = xc.data_ptr<float>(), *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
-      float* yp = y.data_ptr<float>();
-      auto norm = [&](int64_t begin, int64_t end) {
-        for (int64_t i = begin; i < end; ++i)
-          GroupNormPrefix(shape, xp, wp, bp, i / groups, i % groups, valid[i / groups], yp);
-      };
-      // Each (sample, group) is computed alone, so splitting them over threads keeps the bits.
-      // A thread's share is at least ~64k values: below that (a batch of 1-4) forking the
-      // threads cost more than it saved (batch 1: 0.92x the time on one thread).
-      if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
-        at::parallel_for(0, B * groups, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, C / groups * L)),
-                         norm);
-      } else {
-        norm(0, B * groups);
-      }
-      return y;
-    }
+  {
+    torch::Tensor y = InferenceGroupNorm(*this, x, mask, {}, {});
+    if (y.defined()) return y;
   }
   // Training. Nothing to mask: the fused kernel, one op instead of eleven.
   if (!mask.defined()) return F::group_norm(x, F::GroupNormFuncOptions(groups).weight(weight).bias(bias).eps(1e-5));
@@ -192,8 +226,8 @@ ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
 
 torch::Tensor ResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask) {
   auto h = Masked(conv1(torch::silu(norm1(x, mask))), mask);
-  auto ss = film(cond).unsqueeze(-1).chunk(2, 1);
-  h = Masked(norm2(h, mask) * (1 + ss[0]) + ss[1], mask);  // the FiLM shift must not reach padding
+  auto ss = film(cond).chunk(2, 1);  // (B, out) each
+  h = norm2->forward_film(h, mask, ss[0], ss[1]);
   h = Masked(conv2(torch::silu(h)), mask);
   auto s = skip ? skip(x) : x;
   return Masked(s + h, mask);

@@ -83,6 +83,10 @@ TORCH_MODULE(PackedLinear);
 struct MaskedGroupNormImpl : torch::nn::Module {
   MaskedGroupNormImpl(int groups, int channels);
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& mask);
+  // The norm followed by a FiLM, y * (1 + scale) + shift, with scale and shift (B, C): in
+  // inference in the norm's own pass (FilmRows), the same bits as the ops one by one.
+  torch::Tensor forward_film(const torch::Tensor& x, const torch::Tensor& mask, const torch::Tensor& scale,
+                             const torch::Tensor& shift);
   int groups;
   torch::Tensor weight, bias;
 };

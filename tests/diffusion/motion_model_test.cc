@@ -649,9 +649,13 @@ TEST_F(MotionModelTest, EqualLengthBatchMatesLeaveEveryBitAlone) {
 // The group norms split their (sample, group) units over the threads only for batches big
 // enough (40 x 128 frames here, for the tiny model); each unit is computed alone, so the
 // split leaves every bit as on one thread.
-TEST_F(MotionModelTest, ParallelGroupNormsKeepEveryBit) {
-  auto run = [&](bool parallel) {
-    SetParallelGroupNorms(parallel);
+// A lever that promises the same bits either way (the norms' thread split, the FiLM inside the
+// norm's pass) keeps every walk's bits: forty two-step jobs, 97 and 128 frames, so padded
+// passes too.
+class SameBitsLeverTest : public MotionModelTest, public ::testing::WithParamInterface<void (*)(bool)> {
+ protected:
+  std::vector<GeneratedMotion> FortyJobs(bool on) {
+    GetParam()(on);
     std::vector<std::unique_ptr<DenoiseJob>> jobs;
     std::vector<DenoiseJob*> ptrs;
     for (int i = 0; i < 40; ++i) {
@@ -659,7 +663,7 @@ TEST_F(MotionModelTest, ParallelGroupNormsKeepEveryBit) {
       s.steps = 2;
       absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(s);
       EXPECT_OK(j);
-      if (!j.ok()) return std::vector<GeneratedMotion>{};
+      if (!j.ok()) break;
       jobs.push_back(std::move(*j));
       ptrs.push_back(jobs.back().get());
     }
@@ -670,18 +674,26 @@ TEST_F(MotionModelTest, ParallelGroupNormsKeepEveryBit) {
       EXPECT_OK(m);
       if (m.ok()) out.push_back(*std::move(m));
     }
-    SetParallelGroupNorms(true);
+    GetParam()(true);
     return out;
-  };
+  }
+};
+
+TEST_P(SameBitsLeverTest, KeepsEveryBit) {
   SetComputeThreads(2);
-  const std::vector<GeneratedMotion> split = run(true), one = run(false);
-  ASSERT_EQ(split.size(), 40u);
-  ASSERT_EQ(one.size(), 40u);
-  for (size_t i = 0; i < split.size(); ++i) {
-    EXPECT_EQ(MaxTranslationDiff(split[i], one[i]), 0) << i;
-    EXPECT_LT(MaxRotationDiff(split[i], one[i]), 1e-12) << i;  // 1 - |q.q| is not always 0
+  const std::vector<GeneratedMotion> on = FortyJobs(true), off = FortyJobs(false);
+  ASSERT_EQ(on.size(), 40u);
+  ASSERT_EQ(off.size(), 40u);
+  for (size_t i = 0; i < on.size(); ++i) {
+    EXPECT_EQ(MaxTranslationDiff(on[i], off[i]), 0) << i;
+    EXPECT_LT(MaxRotationDiff(on[i], off[i]), 1e-12) << i;  // 1 - |q.q| is not always 0
   }
 }
+
+INSTANTIATE_TEST_SUITE_P(Levers, SameBitsLeverTest, ::testing::Values(&SetParallelGroupNorms, &SetFusedFilm),
+                         [](const ::testing::TestParamInfo<void (*)(bool)>& info) {
+                           return std::string(info.param == &SetFusedFilm ? "FilmInTheNorm" : "ParallelGroupNorms");
+                         });
 
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
