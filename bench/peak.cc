@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <functional>
 #include <limits>
 
 #include "absl/strings/str_cat.h"
@@ -9,6 +10,25 @@
 #include "libtorch/torch_includes.h"
 
 namespace walkgen {
+namespace {
+// The fastest of `repeats` timed calls of `op` (after the caller's warm-up), as a peak of
+// `flops` per call.
+MatmulPeak BestOf(int repeats, double flops, int n, const std::function<void()>& op) {
+  double best = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < repeats; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    op();
+    const auto t1 = std::chrono::steady_clock::now();
+    best = std::min(best, std::chrono::duration<double>(t1 - t0).count());
+  }
+  MatmulPeak p;
+  p.n = n;
+  p.threads = at::get_num_threads();
+  p.best_s = best;
+  p.gflops = flops / best / 1e9;
+  return p;
+}
+}  // namespace
 
 absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
   if (n < 1) return absl::InvalidArgumentError(absl::StrCat("n: must be >= 1, got ", n));
@@ -22,19 +42,8 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
   at::Tensor b = at::randn({n, n}, at::kFloat);
   at::Tensor c = at::empty({n, n}, at::kFloat);
   at::mm_out(c, a, b);  // warm-up: first-touch pages, BLAS thread start-up
-  double best = std::numeric_limits<double>::infinity();
-  for (int i = 0; i < repeats; ++i) {
-    const auto t0 = std::chrono::steady_clock::now();
-    at::mm_out(c, a, b);
-    const auto t1 = std::chrono::steady_clock::now();
-    best = std::min(best, std::chrono::duration<double>(t1 - t0).count());
-  }
+  const MatmulPeak p = BestOf(repeats, 2.0 * n * n * static_cast<double>(n), n, [&] { at::mm_out(c, a, b); });
   if (blas_before > 0) SetBlasThreads(blas_before);
-  MatmulPeak p;
-  p.n = n;
-  p.threads = at::get_num_threads();
-  p.best_s = best;
-  p.gflops = 2.0 * n * n * static_cast<double>(n) / best / 1e9;
   return p;
 }
 
@@ -47,19 +56,8 @@ absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats
   const at::Tensor x = at::randn({1, channels, frames}).to(type);
   const at::Tensor w = at::randn({channels, channels, 1}).to(type);
   at::Tensor y = at::conv1d(x, w);  // warm-up: oneDNN picks and caches its kernel
-  double best = std::numeric_limits<double>::infinity();
-  for (int i = 0; i < repeats; ++i) {
-    const auto t0 = std::chrono::steady_clock::now();
-    y = at::conv1d(x, w);
-    const auto t1 = std::chrono::steady_clock::now();
-    best = std::min(best, std::chrono::duration<double>(t1 - t0).count());
-  }
-  MatmulPeak p;
-  p.n = channels;
-  p.threads = at::get_num_threads();
-  p.best_s = best;
-  p.gflops = 2.0 * channels * static_cast<double>(channels) * frames / best / 1e9;
-  return p;
+  return BestOf(repeats, 2.0 * channels * static_cast<double>(channels) * frames, channels,
+                [&] { y = at::conv1d(x, w); });
 }
 
 int TorchThreads() { return at::get_num_threads(); }

@@ -126,9 +126,7 @@ bool PrefixLengths(const torch::Tensor& mask, int64_t L, absl::InlinedVector<int
   }
   return true;
 }
-}  // namespace
 
-namespace {
 // The inference norm (diffusion/group_norm.h) of x, with the FiLM rows where given; an
 // undefined tensor where it does not apply (training, another dtype, a mask that is not a
 // prefix of ones).

@@ -30,6 +30,16 @@ TrainOptions SmallRun(const std::string& out_name, int steps) {
   return o;
 }
 
+// Each of `bad` in `field` (the rest of `o` valid) is INVALID_ARGUMENT naming `name`.
+template <typename T>
+void ExpectEachRejected(TrainOptions o, T TrainOptions::*field, std::initializer_list<T> bad, const char* name) {
+  for (T v : bad) {
+    SCOPED_TRACE(v);
+    o.*field = v;
+    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, name);
+  }
+}
+
 TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   TrainOptions o;
   o.out_path = ::testing::TempDir() + "/never.pt";
@@ -53,31 +63,12 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.teacher_steps = 0;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_steps");
   o.teacher_steps = 20;
-  for (double bad : {-0.1, 1.5, std::nan(""), std::numeric_limits<double>::infinity(), 1e308}) {
-    o.distill_start_share = bad;
-    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "distill_start_share");
-  }
-  o.distill_start_share = 0.3;
-  for (int bad : {-1, 100}) {
-    o.teacher_last_step = bad;
-    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_last_step");
-  }
-  o.teacher_last_step = 0;
-  for (double bad : {-0.5, 1.5, std::nan("")}) {
-    o.teacher_eta = bad;
-    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_eta");
-  }
-  o.teacher_eta = 0;
-  for (double bad : {0.0, -0.1, 1.5, std::nan(""), std::numeric_limits<double>::infinity(), 1e308}) {
-    o.teacher_temperature = bad;
-    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_temperature");
-  }
-  o.teacher_temperature = 1;
-  for (double bad : {-1.0, 0.5, std::nan(""), std::numeric_limits<double>::infinity(), 1e308}) {
-    o.distill_outlier_margin = bad;
-    EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "distill_outlier_margin");
-  }
-  o.distill_outlier_margin = 0;
+  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  ExpectEachRejected(o, &TrainOptions::distill_start_share, {-0.1, 1.5, nan, inf, 1e308}, "distill_start_share");
+  ExpectEachRejected(o, &TrainOptions::teacher_last_step, {-1, 100}, "teacher_last_step");
+  ExpectEachRejected(o, &TrainOptions::teacher_eta, {-0.5, 1.5, nan}, "teacher_eta");
+  ExpectEachRejected(o, &TrainOptions::teacher_temperature, {0.0, -0.1, 1.5, nan, inf, 1e308}, "teacher_temperature");
+  ExpectEachRejected(o, &TrainOptions::distill_outlier_margin, {-1.0, 0.5, nan, inf, 1e308}, "distill_outlier_margin");
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");
