@@ -67,6 +67,9 @@ ABSL_FLAG(std::string, network_skips_list, absl::StrCat(walkgen::BatchScheduler:
           "every pass as two forwards)");
 ABSL_FLAG(std::string, parallel_decode_list, "1",
           "in-process: 0 and/or 1, whether a pass's walks are decoded on the LibTorch threads");
+ABSL_FLAG(std::string, rows_per_thread_list, "1",
+          "in-process: 0 and/or 1, whether a pass's rows are shared out between the LibTorch threads, each share "
+          "through the whole network on one core (SetRowsPerThread)");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
 ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
 ABSL_FLAG(std::string, fast_model, "auto",
@@ -213,8 +216,10 @@ struct Scheduling {
   int finals_thread = -1;    // 0 or 1
   int network_skips = -1;    // BatchScheduler::Options::max_network_skips
   int parallel_decode = -1;  // 0 or 1
+  int rows_per_thread = -1;  // 0 or 1 (SetRowsPerThread)
   bool SameBesidesFinals(const Scheduling& o) const {
-    return network_skips == o.network_skips && parallel_decode == o.parallel_decode;
+    return network_skips == o.network_skips && parallel_decode == o.parallel_decode &&
+           rows_per_thread == o.rows_per_thread;
   }
 };
 
@@ -340,8 +345,9 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
 
 std::string TableHeader() {
   return "| max_batch | finals thread | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
-         "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | network skips | parallel decode | note |\n"
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+         "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | network skips | parallel decode | "
+         "rows per thread | note |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
 std::string TableRow(const Row& r) {
@@ -358,7 +364,7 @@ std::string TableRow(const Row& r) {
                       Fmt(Percentile(r.first_preview_s, 95)), " | ", Fmt(r.mean_batch, "%.2f"), " | ",
                       Fmt(r.mean_pass_ms, "%.1f"), " | ", Fmt(r.mean_callbacks_ms, "%.1f"), " | ",
                       v.network_skips < 0 ? "-" : absl::StrCat(v.network_skips), " | ", on_off(v.parallel_decode),
-                      " | ", note, " |");
+                      " | ", on_off(v.rows_per_thread), " | ", note, " |");
 }
 
 absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
@@ -447,6 +453,7 @@ absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int t
 
 constexpr char kOneThreadNorms[] = "group norms on one thread";
 constexpr char kSeparateFilm[] = "FiLM in passes of its own (not in the group norm's)";
+constexpr char kWholeBatch[] = "every layer over the whole batch on all threads (rows not shared out)";
 
 // A step lever: what to switch on before its step and back after.
 struct StepVariant {
@@ -559,14 +566,18 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
     variants.push_back({other_name, [other] { (void)SetConvPrecision(other); },
                         [precision] { (void)SetConvPrecision(precision); }});
   ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, 1, frames, absl::GetFlag(FLAGS_peak_steps), variants));
-  // The group norms' levers (thread split, FiLM in their pass) matter most for a full batch.
-  const int largest = *std::max_element(batches.begin(), batches.end());
+  // The levers of a batch of several rows (the norms' thread split, FiLM in their pass, the rows
+  // shared out between the threads), at every batch size asked for above 1: sharing rows out
+  // gains most where a batch is a few rows, the norms' split where it is full.
   std::vector<StepVariant> batch_levers = {variants.front()};
   for (const StepVariant& v : variants)
     if (v.name == kOneThreadNorms || v.name == kSeparateFilm) batch_levers.push_back(v);
-  std::vector<double> levers_s;
-  if (largest > 1) {
-    ASSIGN_OR_RETURN(levers_s, TimeVariants(model, largest, frames, absl::GetFlag(FLAGS_peak_steps), batch_levers));
+  batch_levers.push_back({kWholeBatch, [] { SetRowsPerThread(false); }, [] { SetRowsPerThread(true); }});
+  std::vector<std::pair<int, std::vector<double>>> levers_s;
+  for (int b : batches) {
+    if (b <= 1) continue;
+    ASSIGN_OR_RETURN(std::vector<double> t, TimeVariants(model, b, frames, absl::GetFlag(FLAGS_peak_steps), batch_levers));
+    levers_s.emplace_back(b, std::move(t));
   }
   for (size_t i = 0; i < batches.size(); ++i) {
     const int b = batches[i];
@@ -591,9 +602,10 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
     absl::StrAppendFormat(&out, "- MotionModel::Step, batch 1, %s: %.2f ms per step (%.2fx the default's), %.0f%% of the peak\n",
                           variants[v].name, 1e3 * t, t / variant_s[0], 100 * gflops / peak);
   }
-  for (size_t v = 1; v < levers_s.size(); ++v)
-    absl::StrAppendFormat(&out, "- MotionModel::Step, batch %d, %s: %.2f ms per step against %.2f (%.2fx), in turns\n",
-                          largest, batch_levers[v].name, 1e3 * levers_s[v], 1e3 * levers_s[0], levers_s[v] / levers_s[0]);
+  for (const auto& [b, t] : levers_s)
+    for (size_t v = 1; v < t.size(); ++v)
+      absl::StrAppendFormat(&out, "- MotionModel::Step, batch %d, %s: %.2f ms per step against %.2f (%.2fx), in turns\n",
+                            b, batch_levers[v].name, 1e3 * t[v], 1e3 * t[0], t[v] / t[0]);
   return out;
 }
 
@@ -601,7 +613,7 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
 struct BenchPlan {
   std::string target;  // empty: in-process servers
   bool in_process = true;
-  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list;
+  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list;
   std::vector<SamplerChoice> samplers;
   int threads = 0;
   ConvPrecision precision = ConvPrecision::kAuto;  // resolved once a model is loaded
@@ -618,8 +630,10 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   absl::StatusOr<std::vector<int>> skips_list = ParseIntList("network_skips_list", absl::GetFlag(FLAGS_network_skips_list), 0);
   absl::StatusOr<std::vector<int>> parallel_list =
       ParseOnOffList("parallel_decode_list", absl::GetFlag(FLAGS_parallel_decode_list));
+  absl::StatusOr<std::vector<int>> rows_list =
+      ParseOnOffList("rows_per_thread_list", absl::GetFlag(FLAGS_rows_per_thread_list));
   for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status(),
-                                skips_list.status(), parallel_list.status()})
+                                skips_list.status(), parallel_list.status(), rows_list.status()})
     if (!s.ok()) return s;
   for (int k : *skips_list)
     if (k > BatchScheduler::Options::kMaxNetworkSkips)
@@ -628,6 +642,7 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   plan.finals_list = *std::move(finals_list);
   plan.skips_list = *std::move(skips_list);
   plan.parallel_list = *std::move(parallel_list);
+  plan.rows_list = *std::move(rows_list);
   plan.clients_list = *std::move(clients_list);
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
@@ -713,7 +728,8 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
   std::vector<Scheduling> schedulings;
   for (int finals_thread : run->plan.finals_list)
     for (int skips : run->plan.skips_list)
-      for (int parallel : run->plan.parallel_list) schedulings.push_back(Scheduling{finals_thread, skips, parallel});
+      for (int parallel : run->plan.parallel_list)
+        for (int rows : run->plan.rows_list) schedulings.push_back(Scheduling{finals_thread, skips, parallel, rows});
   for (int max_batch : run->plan.batch_list) for (const Scheduling& scheduling : schedulings) {
     auto tally = std::make_shared<PassTally>();
     ServerOptions so;
@@ -727,6 +743,7 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.finals_thread = scheduling.finals_thread == 1;
     so.batching.max_network_skips = scheduling.network_skips;
     so.parallel_decode = scheduling.parallel_decode == 1;
+    SetRowsPerThread(scheduling.rows_per_thread != 0);  // a process-wide switch: one server runs at a time
     so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
     so.batching.on_callbacks = [tally](absl::Duration d) { tally->AddCallbacks(d); };
     so.grace = absl::Seconds(1);
@@ -767,6 +784,10 @@ bool Comparable(const Row& a, const Row& b) {
   return a.clients == b.clients && a.sampler == b.sampler && a.completed > 0 && b.completed > 0;
 }
 
+// ", rows not shared out" where a row ran with SetRowsPerThread(false); nothing by default, so
+// the lines of the runs before the switch read as they did.
+const char* RowsPerThreadLabel(const Scheduling& s) { return s.rows_per_thread == 0 ? ", rows not shared out" : ""; }
+
 // Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
 void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& batch_list) {
   const int base = *std::min_element(batch_list.begin(), batch_list.end());
@@ -776,9 +797,10 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
     for (const Row& b : rows) {
       if (b.max_batch == base && b.scheduling.finals_thread == r.scheduling.finals_thread &&
           b.scheduling.SameBesidesFinals(r.scheduling) && Comparable(r, b)) {
-        std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s, %d clients, %s: %.2fx walks/s%s\n",
+        std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s%s, %d clients, %s: %.2fx walks/s%s\n",
                     r.max_batch, r.scheduling.finals_thread ? "on" : "off", r.scheduling.network_skips,
-                    r.scheduling.parallel_decode ? "on" : "off", r.clients, r.sampler.c_str(),
+                    r.scheduling.parallel_decode ? "on" : "off", RowsPerThreadLabel(r.scheduling), r.clients,
+                    r.sampler.c_str(),
                     (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
       }
@@ -806,16 +828,17 @@ void PrintFinalsThreadSpeedup(const std::vector<Row>& rows) {
 // The scheduler's levers: each row against the same row with the first entries of
 // --network_skips_list and --parallel_decode_list.
 void PrintSchedulingSpeedup(const std::vector<Row>& rows, const Scheduling& base) {
-  std::printf("\n### Throughput against network skips %d, parallel decode %s\n\n", base.network_skips,
-              base.parallel_decode ? "on" : "off");
+  std::printf("\n### Throughput against network skips %d, parallel decode %s%s\n\n", base.network_skips,
+              base.parallel_decode ? "on" : "off", RowsPerThreadLabel(base));
   for (const Row& r : rows) {
     if (r.scheduling.SameBesidesFinals(base)) continue;
     for (const Row& b : rows) {
       if (b.scheduling.SameBesidesFinals(base) && b.scheduling.finals_thread == r.scheduling.finals_thread &&
           b.max_batch == r.max_batch && Comparable(r, b)) {
-        std::printf("- network skips %d, parallel decode %s; max_batch=%d, %d clients, %s: %.2fx walks/s, "
+        std::printf("- network skips %d, parallel decode %s%s; max_batch=%d, %d clients, %s: %.2fx walks/s, "
                     "latency p50 %.2fx, mean batch %.2f against %.2f%s\n",
-                    r.scheduling.network_skips, r.scheduling.parallel_decode ? "on" : "off", r.max_batch, r.clients,
+                    r.scheduling.network_skips, r.scheduling.parallel_decode ? "on" : "off",
+                    RowsPerThreadLabel(r.scheduling), r.max_batch, r.clients,
                     r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50), r.mean_batch, b.mean_batch,
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
@@ -861,8 +884,9 @@ int Run() {
   PrintLoadTable(run.rows, frames);
   if (plan->in_process && plan->batch_list.size() > 1) PrintBatchingSpeedup(run.rows, plan->batch_list);
   if (plan->in_process && plan->finals_list.size() > 1) PrintFinalsThreadSpeedup(run.rows);
-  if (plan->in_process && plan->skips_list.size() * plan->parallel_list.size() > 1)
-    PrintSchedulingSpeedup(run.rows, Scheduling{-1, plan->skips_list[0], plan->parallel_list[0]});
+  if (plan->in_process && plan->skips_list.size() * plan->parallel_list.size() * plan->rows_list.size() > 1)
+    PrintSchedulingSpeedup(run.rows,
+                           Scheduling{-1, plan->skips_list[0], plan->parallel_list[0], plan->rows_list[0]});
   if (absl::GetFlag(FLAGS_peak)) {
     // After the in-process servers have stopped, so nothing else competes for the cores, and
     // so that the peak measurement's BLAS threads cannot disturb the load rows.

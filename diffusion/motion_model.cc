@@ -1035,7 +1035,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
       }
     }
   }
-  auto out = network->forward(x, ts, cs, ss, mask, weights);
+  auto out = ForwardRowsPerThread(*network, x, ts, cs, ss, mask, weights);
 
   x0.copy_(out.narrow(0, 0, n));
   // Guidance in x0 space equals guidance in eps space (the map between them is affine):

@@ -336,6 +336,9 @@ void SetParallelGroupNorms(bool on);
 // Whether inference applies each residual block's FiLM inside its group norm's pass (on by
 // default; the same bits either way). Off only to measure what it saves.
 void SetFusedFilm(bool on);
+// Whether a pass of several rows runs each compute thread's share of the rows through the
+// whole network on its own core (on by default; the same bits either way). Off only to measure it.
+void SetRowsPerThread(bool on);
 // The inference convolutions' arithmetic for the whole process (diffusion/precision.h): auto
 // resolves by the CPU; bf16 on a CPU without it is FAILED_PRECONDITION naming `field`. Returns
 // what is now in effect. Until called, fp32 (what training, and any tool without the flag,

@@ -18,6 +18,7 @@ std::atomic<bool> g_packed_convolutions{true};
 std::atomic<bool> g_bf16_convolutions{false};
 std::atomic<bool> g_parallel_group_norms{true};
 std::atomic<bool> g_fused_film{true};
+std::atomic<bool> g_rows_per_thread{true};
 
 // h with padded frames zeroed; an undefined mask means the batch has no padding.
 torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
@@ -27,6 +28,7 @@ void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
 void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
 void SetParallelGroupNorms(bool on) { g_parallel_group_norms.store(on); }
 void SetFusedFilm(bool on) { g_fused_film.store(on); }
+void SetRowsPerThread(bool on) { g_rows_per_thread.store(on); }
 
 absl::StatusOr<ConvPrecision> SetConvPrecision(ConvPrecision requested, absl::string_view field) {
   absl::StatusOr<ConvPrecision> p = ResolveConvPrecision(requested, CpuHasNativeBf16() && at::hasMKLDNN(), field);
@@ -343,6 +345,28 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
     }
   }
   return Masked(out_conv(torch::silu(out_norm(h, masks[0]))), masks[0]);
+}
+
+torch::Tensor ForwardRowsPerThread(UNet1DImpl& net, const torch::Tensor& x, const torch::Tensor& t,
+                                   const torch::Tensor& content, const torch::Tensor& style, const torch::Tensor& mask,
+                                   const torch::Tensor& style_weights) {
+  const int64_t rows = x.size(0);
+  const int64_t shares = std::min<int64_t>(at::get_num_threads(), rows);
+  if (!g_rows_per_thread.load(std::memory_order_relaxed) || shares < 2 || torch::GradMode::is_enabled() ||
+      at::in_parallel_region())
+    return net.forward(x, t, content, style, mask, style_weights);
+  absl::InlinedVector<torch::Tensor, 4> parts(shares);
+  auto rows_of = [&](const torch::Tensor& v, int64_t begin, int64_t n) { return v.defined() ? v.narrow(0, begin, n) : v; };
+  // Inside the parallel region every LibTorch op, and oneDNN, runs on the calling thread alone.
+  at::parallel_for(0, shares, 1, [&](int64_t first, int64_t last) {
+    c10::InferenceMode guard;  // thread-local: the team's other threads do not inherit it
+    for (int64_t k = first; k < last; ++k) {
+      const int64_t begin = rows * k / shares, n = rows * (k + 1) / shares - begin;
+      parts[k] = net.forward(rows_of(x, begin, n), rows_of(t, begin, n), rows_of(content, begin, n),
+                             rows_of(style, begin, n), rows_of(mask, begin, n), rows_of(style_weights, begin, n));
+    }
+  });
+  return torch::cat(std::vector<torch::Tensor>(parts.begin(), parts.end()), 0);
 }
 
 NoiseSchedule::NoiseSchedule(int steps) : T(steps) {

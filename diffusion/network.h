@@ -130,6 +130,18 @@ struct UNet1DImpl : torch::nn::Module {
 };
 TORCH_MODULE(UNet1D);
 
+// The network's inference forward with the batch's rows shared out between the compute
+// threads: each thread runs its own contiguous share of the rows through the whole network on
+// one core, instead of both threads working on every layer of the whole batch. Why: between the
+// convolutions a pass is a few hundred small ops, each a fork and join of the OpenMP team (the
+// profile of a 16-client run had the threads waiting in libgomp for 18% of the CPU), and
+// LibTorch's dispatch of those ops ran on one thread while the other waited. A row's result
+// does not depend on its batch mates (every layer is per row), so the shares give the same bits
+// as one forward. Batches with fewer rows than threads, and grad mode, take one forward.
+torch::Tensor ForwardRowsPerThread(UNet1DImpl& net, const torch::Tensor& x, const torch::Tensor& t,
+                                   const torch::Tensor& content, const torch::Tensor& style, const torch::Tensor& mask,
+                                   const torch::Tensor& style_weights = {});
+
 // Cosine schedule (Nichol & Dhariwal 2021) with T steps: betas clipped at 0.999.
 struct NoiseSchedule {
   explicit NoiseSchedule(int T);

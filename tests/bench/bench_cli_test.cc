@@ -49,6 +49,12 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   EXPECT_NE(r.output.find("- max_batch=1, 4 clients, ddim/3: "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("fp32 matmul 1024x1024"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("MotionModel::Step, batch 2 x 30 frames"), std::string::npos) << r.output;
+  // The levers of a batch of several rows, timed at every batch above 1.
+  EXPECT_NE(r.output.find("- MotionModel::Step, batch 2, every layer over the whole batch on all threads (rows not "
+                          "shared out): "),
+            std::string::npos)
+      << r.output;
+  EXPECT_EQ(r.output.find("batch 1, every layer over the whole batch"), std::string::npos) << r.output;
   // The denoiser's own kernels' peak, per precision, and each step against its precision's.
   EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames"), std::string::npos)
       << r.output;
@@ -69,7 +75,7 @@ TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
       "--tiny --threads=1 --max_batch_list=4 --network_skips_list=1,0 --parallel_decode_list=1,0 --clients_list=4 "
       "--samplers=ddim:2 --requests_per_client=1 --seconds=1 --preview_every=0");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  for (const char* columns : {"| 1 | on |", "| 1 | off |", "| 0 | on |", "| 0 | off |"})
+  for (const char* columns : {"| 1 | on | on |", "| 1 | off | on |", "| 0 | on | on |", "| 0 | off | on |"})
     EXPECT_NE(r.output.find(columns), std::string::npos) << columns << "\n" << r.output;
   EXPECT_NE(r.output.find("### Throughput against network skips 1, parallel decode on"), std::string::npos) << r.output;
   for (const char* line : {"- network skips 0, parallel decode off; max_batch=4, 4 clients, ddim/2: ",
@@ -77,6 +83,18 @@ TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
                            "- network skips 0, parallel decode on; max_batch=4, 4 clients, ddim/2: "})
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
   EXPECT_EQ(r.output.find("- network skips 1, parallel decode on;"), std::string::npos) << "the base against itself";
+
+  // The rows' share-out is a list of its own, its rows compared with the first entry's.
+  r = RunBench("--tiny --threads=2 --max_batch_list=4 --rows_per_thread_list=1,0 --clients_list=4 --samplers=ddim:2 "
+               "--requests_per_client=1 --seconds=1 --preview_every=0");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("| 2 | on | off |"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("- network skips 2, parallel decode on, rows not shared out; max_batch=4, 4 clients, ddim/2: "),
+            std::string::npos)
+      << r.output;
+  r = RunBench("--tiny --rows_per_thread_list=2");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("rows_per_thread_list"), std::string::npos) << r.output;
 }
 
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
