@@ -826,9 +826,9 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
   if (!(o.teacher_temperature > 0 && o.teacher_temperature <= 1))
     return absl::InvalidArgumentError(
         absl::StrCat("teacher_temperature: must be in (0, 1], got ", o.teacher_temperature));
-  if (!(o.distill_outlier_margin == 0 || (o.distill_outlier_margin >= 1 && o.distill_outlier_margin <= 1e6)))
+  if (!(o.distill_outlier_margin == 0 || (o.distill_outlier_margin >= 0.25 && o.distill_outlier_margin <= 1e6)))
     return absl::InvalidArgumentError(absl::StrCat(
-        "distill_outlier_margin: must be 0 (keep every sample) or in [1, 1e6], got ", o.distill_outlier_margin));
+        "distill_outlier_margin: must be 0 (keep every sample) or in [0.25, 1e6], got ", o.distill_outlier_margin));
   if (!(o.distill_start_share >= 0 && o.distill_start_share <= 1))
     return absl::InvalidArgumentError("distill_start_share: must be in [0, 1]");
   if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)

@@ -77,8 +77,10 @@ struct TrainOptions {
   // With a teacher: leave out (and replace by copies of the group's other rows) each teacher
   // sample whose per-channel time means lie farther from the real training windows of its
   // style, or lean further towards another style, than this many times the most extreme such
-  // window does (StyleOutlierReference); 0 keeps every sample, otherwise at least 1. Applied
-  // to the pairs after they are generated or loaded, so another margin reuses them.
+  // window does (StyleOutlierReference); 0 keeps every sample, otherwise in [0.25, 1e6] (below
+  // 1 it also leaves out samples inside the real windows' range: models/EVAL.md, "A tighter
+  // margin"). Applied to the pairs after they are generated or loaded, so another margin
+  // reuses them.
   double distill_outlier_margin = 0;
   int log_every = 25;
   int checkpoint_every = 500;

@@ -30,7 +30,7 @@ ABSL_FLAG(double, distill_start_share, 0.3,
           "with --teacher: share of the rows at x_T, the step the few-step sampler uses the student for");
 ABSL_FLAG(double, distill_outlier_margin, 0,
           "with --teacher: leave out teacher samples farther from their style's real windows, or nearer another "
-          "style's, than this many times the most extreme of those windows (0: keep all; else >= 1)");
+          "style's, than this many times the most extreme of those windows (0: keep all; else in [0.25, 1e6])");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
 ABSL_FLAG(int, window_min, 48, "shortest training window (frames)");

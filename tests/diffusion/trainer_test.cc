@@ -68,7 +68,7 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   ExpectEachRejected(o, &TrainOptions::teacher_last_step, {-1, 100}, "teacher_last_step");
   ExpectEachRejected(o, &TrainOptions::teacher_eta, {-0.5, 1.5, nan}, "teacher_eta");
   ExpectEachRejected(o, &TrainOptions::teacher_temperature, {0.0, -0.1, 1.5, nan, inf, 1e308}, "teacher_temperature");
-  ExpectEachRejected(o, &TrainOptions::distill_outlier_margin, {-1.0, 0.5, nan, inf, 1e308}, "distill_outlier_margin");
+  ExpectEachRejected(o, &TrainOptions::distill_outlier_margin, {-1.0, 0.1, nan, inf, 1e308}, "distill_outlier_margin");
   o.teacher_path = "";
   o.out_path = "";
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "out");

@@ -24,7 +24,7 @@ TEST(TrainToolTest, BadDistillationSettingsExitOneNamingThem) {
     const char* flag;
     const char* value;
   };
-  for (const Bad& b : {Bad{"distill_outlier_margin", "0.5"}, Bad{"distill_outlier_margin", "-1"},
+  for (const Bad& b : {Bad{"distill_outlier_margin", "0.1"}, Bad{"distill_outlier_margin", "-1"},
                        Bad{"distill_outlier_margin", "nan"}, Bad{"distill_outlier_margin", "1e308"},
                        Bad{"distill_outlier_margin", "abc"}, Bad{"teacher_temperature", "0"},
                        Bad{"teacher_temperature", "inf"}, Bad{"distill_start_share", "2"}}) {
