@@ -61,11 +61,11 @@ using StyleMix = std::vector<std::pair<int, float>>;
 struct SamplingLimits {
   // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED). DDIM 20,
   // decided by measurement, quality first, then cost (models/EVAL.md, "Sampling
-  // temperature"; five draws with the weights of 2026-12-22, each sampler at its default
-  // temperature): FD 113-162 against DDPM 100's 180 (one draw), and against the few-step
-  // sampler's 131-154 at 3 passes (the student of 2026-12-24, "A student taught without the
-  // teacher's outliers"; mean 138 against 130, on the real mix 95.7 against 86.8), whose
-  // within-condition spread stays wider. DDPM (the paper's sampler) stays available.
+  // temperature"; the weights of 2026-12-22, each sampler at its default temperature): FD
+  // 113-162 against DDPM 100's 180 (one draw); the few-step sampler's at 3 passes is the same
+  // within the draws' spread (ten paired draws, "Ten draws": 136 against 130, on the real mix
+  // 90.0 against 87.6), but its within-condition spread is wider on every draw (27.4 against
+  // 22.9, real 19.2). DDPM (the paper's sampler) stays available.
   SamplerKind default_sampler = SamplerKind::kDdim;
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is
