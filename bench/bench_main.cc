@@ -524,16 +524,20 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   }
   // The peaks of the denoiser's own kernels, per precision: the step's honest reference. A
   // bf16 step is judged against the better of both (it could have run in fp32).
+  // In both layouts: the activations' plain one, and channels-last, which oneDNN runs faster;
+  // the better of the two is the peak a step is judged against.
   double conv_peak[2] = {0, 0};  // fp32, bf16
-  for (int bf16 = 0; bf16 <= (both ? 1 : 0); ++bf16) {
-    constexpr int kChannels = 1024, kFrames = 4096;
-    ASSIGN_OR_RETURN(MatmulPeak p, MeasureConvPeak(kChannels, kFrames, 5, bf16 == 1));
-    absl::StrAppendFormat(&out,
-                          "- %s 1x1 convolution (oneDNN), %d channels x %d frames, %d threads, best of 5: "
-                          "%.1f GFLOP/s (%.2f ms)\n",
-                          bf16 ? "bf16" : "fp32", kChannels, kFrames, p.threads, p.gflops, 1e3 * p.best_s);
-    conv_peak[bf16] = p.gflops;
-  }
+  for (int bf16 = 0; bf16 <= (both ? 1 : 0); ++bf16)
+    for (bool channels_last : {false, true}) {
+      constexpr int kChannels = 1024, kFrames = 4096;
+      ASSIGN_OR_RETURN(MatmulPeak p, MeasureConvPeak(kChannels, kFrames, 5, bf16 == 1, channels_last));
+      absl::StrAppendFormat(&out,
+                            "- %s 1x1 convolution (oneDNN), %d channels x %d frames, %s layout, %d threads, best of "
+                            "5: %.1f GFLOP/s (%.2f ms)\n",
+                            bf16 ? "bf16" : "fp32", kChannels, kFrames, channels_last ? "channels-last" : "plain",
+                            p.threads, p.gflops, 1e3 * p.best_s);
+      conv_peak[bf16] = std::max(conv_peak[bf16], p.gflops);
+    }
   const double fp32_peak = std::max(peak, conv_peak[0]);
   auto precision_peak = [&](ConvPrecision p) {
     return p == ConvPrecision::kBfloat16 ? std::max(fp32_peak, conv_peak[1]) : fp32_peak;

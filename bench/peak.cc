@@ -47,17 +47,18 @@ absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats) {
   return p;
 }
 
-absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats, bool bf16) {
+absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats, bool bf16, bool channels_last) {
   if (channels < 1 || frames < 1)
     return absl::InvalidArgumentError(absl::StrCat("channels and frames: must be >= 1, got ", channels, " and ", frames));
   if (repeats < 1) return absl::InvalidArgumentError(absl::StrCat("repeats: must be >= 1, got ", repeats));
   at::InferenceMode guard;
   const auto type = bf16 ? at::kBFloat16 : at::kFloat;
-  const at::Tensor x = at::randn({1, channels, frames}).to(type);
-  const at::Tensor w = at::randn({channels, channels, 1}).to(type);
-  at::Tensor y = at::conv1d(x, w);  // warm-up: oneDNN picks and caches its kernel
+  const auto layout = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
+  const at::Tensor x = at::randn({1, channels, 1, frames}).to(type).contiguous(layout);
+  const at::Tensor w = at::randn({channels, channels, 1, 1}).to(type).contiguous(layout);
+  at::Tensor y = at::conv2d(x, w);  // warm-up: oneDNN picks and caches its kernel
   return BestOf(repeats, 2.0 * channels * static_cast<double>(channels) * frames, channels,
-                [&] { y = at::conv1d(x, w); });
+                [&] { y = at::conv2d(x, w); });
 }
 
 int TorchThreads() { return at::get_num_threads(); }

@@ -24,9 +24,12 @@ struct MatmulPeak {
 absl::StatusOr<MatmulPeak> MeasureMatmulPeak(int n, int repeats);
 
 // Times `repeats` 1x1 convolutions (a matrix product of `channels` x `channels` weights with
-// a `channels` x `frames` input, 2 channels^2 frames FLOPs) through LibTorch's conv1d, in
-// bf16 or fp32; `n` in the result is `channels`. InvalidArgument for sizes or repeats < 1.
-absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats, bool bf16);
+// a `channels` x `frames` input, 2 channels^2 frames FLOPs) through LibTorch's convolution, in
+// bf16 or fp32, with the input and weights in the plain layout the denoiser's activations have
+// or channels-last (oneDNN's bf16 kernels reached 1.6x the plain layout's rate with it on this
+// CPU, bench/README.md "2026-12-24 (eighth session)"); `n` in the result is `channels`.
+// InvalidArgument for sizes or repeats < 1.
+absl::StatusOr<MatmulPeak> MeasureConvPeak(int channels, int frames, int repeats, bool bf16, bool channels_last = false);
 
 // LibTorch's intra-op thread count now, and a change of it (for comparing thread splits in
 // one run; the process's setting is SetComputeThreads').
