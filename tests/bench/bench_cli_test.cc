@@ -56,7 +56,11 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
       << r.output;
   EXPECT_EQ(r.output.find("batch 1, every layer over the whole batch"), std::string::npos) << r.output;
   // The denoiser's own kernels' peak, per precision, and each step against its precision's.
-  EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames"), std::string::npos)
+  EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, plain layout"),
+            std::string::npos)
+      << r.output;
+  EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, channels-last layout"),
+            std::string::npos)
       << r.output;
   EXPECT_EQ(r.output.find("- bf16 1x1 convolution (oneDNN)") != std::string::npos, CpuHasNativeBf16()) << r.output;
   EXPECT_NE(r.output.find(CpuHasNativeBf16() ? "of the bf16 peak (" : "of the fp32 peak ("), std::string::npos)
