@@ -697,6 +697,9 @@ INSTANTIATE_TEST_SUITE_P(Levers, SameBitsLeverTest, ::testing::Values(&SetParall
                          });
 
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
+  // Two threads, as served: a pass of several rows then shares them out (ForwardRowsPerThread).
+  // Without it LibTorch may take one (its default is the physical cores).
+  SetComputeThreads(2);
   std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
   if (CpuHasNativeBf16()) precisions.push_back(ConvPrecision::kBfloat16);
   for (ConvPrecision precision : precisions) {
