@@ -366,7 +366,7 @@ torch::Tensor ForwardRowsPerThread(UNet1DImpl& net, const torch::Tensor& x, cons
                              rows_of(style, begin, n), rows_of(mask, begin, n), rows_of(style_weights, begin, n));
     }
   });
-  return torch::cat(std::vector<torch::Tensor>(parts.begin(), parts.end()), 0);
+  return torch::cat(at::TensorList(parts.data(), parts.size()), 0);
 }
 
 NoiseSchedule::NoiseSchedule(int steps) : T(steps) {
