@@ -522,10 +522,10 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                           p.threads, p.gflops, 1e3 * p.best_s);
     peak = std::max(peak, p.gflops);
   }
-  // The peaks of the denoiser's own kernels, per precision: the step's honest reference. A
-  // bf16 step is judged against the better of both (it could have run in fp32).
-  // In both layouts: the activations' plain one, and channels-last, which oneDNN runs faster;
-  // the better of the two is the peak a step is judged against.
+  // The peaks of the denoiser's own kernels, per precision and in both layouts (the
+  // activations' plain one, and channels-last, which oneDNN runs faster): the step's honest
+  // reference is the best of them. A bf16 step is judged against the better of both
+  // precisions (it could have run in fp32).
   double conv_peak[2] = {0, 0};  // fp32, bf16
   for (int bf16 = 0; bf16 <= (both ? 1 : 0); ++bf16)
     for (bool channels_last : {false, true}) {

@@ -38,30 +38,20 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
         const std::string row = absl::StrCat("| ", max_batch, " | ", finals, " | ", rest);
         EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
       }
-  EXPECT_NE(r.output.find("max_batch=4, finals thread on, network skips 2, parallel decode on, 4 clients, ddim/3:"),
-            std::string::npos)
-      << r.output;
-  EXPECT_NE(r.output.find("max_batch=4, finals thread off, network skips 2, parallel decode on, 4 clients, ddim/3:"),
-            std::string::npos)
-      << r.output;
-  // The finals thread against none, row by row.
-  EXPECT_NE(r.output.find("### Throughput with the finals thread vs without"), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find("- max_batch=1, 4 clients, ddim/3: "), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find("fp32 matmul 1024x1024"), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find("MotionModel::Step, batch 2 x 30 frames"), std::string::npos) << r.output;
-  // The levers of a batch of several rows, timed at every batch above 1.
-  EXPECT_NE(r.output.find("- MotionModel::Step, batch 2, every layer over the whole batch on all threads (rows not "
-                          "shared out): "),
-            std::string::npos)
-      << r.output;
+  // The batching ratios of both finals-thread settings, the finals thread against none row by
+  // row, the peaks, the steps, the levers of a batch of several rows at every batch above 1,
+  // and the denoiser's own kernels' peak in both layouts.
+  for (const char* line : {"max_batch=4, finals thread on, network skips 2, parallel decode on, 4 clients, ddim/3:",
+                           "max_batch=4, finals thread off, network skips 2, parallel decode on, 4 clients, ddim/3:",
+                           "### Throughput with the finals thread vs without", "- max_batch=1, 4 clients, ddim/3: ",
+                           "fp32 matmul 1024x1024", "MotionModel::Step, batch 2 x 30 frames",
+                           "- MotionModel::Step, batch 2, every layer over the whole batch on all threads (rows not "
+                           "shared out): ",
+                           "- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, plain layout",
+                           "- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, channels-last layout"})
+    EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
   EXPECT_EQ(r.output.find("batch 1, every layer over the whole batch"), std::string::npos) << r.output;
-  // The denoiser's own kernels' peak, per precision, and each step against its precision's.
-  EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, plain layout"),
-            std::string::npos)
-      << r.output;
-  EXPECT_NE(r.output.find("- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, channels-last layout"),
-            std::string::npos)
-      << r.output;
+  // The bf16 peak where the CPU has it, and each step against its precision's peak.
   EXPECT_EQ(r.output.find("- bf16 1x1 convolution (oneDNN)") != std::string::npos, CpuHasNativeBf16()) << r.output;
   EXPECT_NE(r.output.find(CpuHasNativeBf16() ? "of the bf16 peak (" : "of the fp32 peak ("), std::string::npos)
       << r.output;
