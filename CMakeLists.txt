@@ -17,6 +17,9 @@ find_package(Torch REQUIRED)
 # LibTorch runs its intra-op work on OpenMP; at::parallel_for in our own code is only parallel
 # when compiled with OpenMP too (without it the header falls back to a plain loop).
 find_package(OpenMP REQUIRED COMPONENTS CXX)
+# oneDNN, the library LibTorch's convolutions already run on, called directly for the
+# channels-last ones (diffusion/channels_last_conv.h).
+find_package(dnnl CONFIG REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(spdlog REQUIRED)

@@ -70,6 +70,9 @@ ABSL_FLAG(std::string, parallel_decode_list, "1",
 ABSL_FLAG(std::string, rows_per_thread_list, "1",
           "in-process: 0 and/or 1, whether a pass's rows are shared out between the LibTorch threads, each share "
           "through the whole network on one core (SetRowsPerThread)");
+ABSL_FLAG(std::string, channels_last_list, "1",
+          "in-process: 0 and/or 1, whether the denoiser keeps its activations channels-last (SetChannelsLast; "
+          "0 is the plain layout, a rounding apart)");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
 ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
 ABSL_FLAG(std::string, fast_model, "auto",
@@ -217,9 +220,10 @@ struct Scheduling {
   int network_skips = -1;    // BatchScheduler::Options::max_network_skips
   int parallel_decode = -1;  // 0 or 1
   int rows_per_thread = -1;  // 0 or 1 (SetRowsPerThread)
+  int channels_last = -1;    // 0 or 1 (SetChannelsLast)
   bool SameBesidesFinals(const Scheduling& o) const {
     return network_skips == o.network_skips && parallel_decode == o.parallel_decode &&
-           rows_per_thread == o.rows_per_thread;
+           rows_per_thread == o.rows_per_thread && channels_last == o.channels_last;
   }
 };
 
@@ -346,8 +350,8 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
 std::string TableHeader() {
   return "| max_batch | finals thread | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
          "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | network skips | parallel decode | "
-         "rows per thread | note |\n"
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+         "rows per thread | channels-last | note |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
 std::string TableRow(const Row& r) {
@@ -364,7 +368,7 @@ std::string TableRow(const Row& r) {
                       Fmt(Percentile(r.first_preview_s, 95)), " | ", Fmt(r.mean_batch, "%.2f"), " | ",
                       Fmt(r.mean_pass_ms, "%.1f"), " | ", Fmt(r.mean_callbacks_ms, "%.1f"), " | ",
                       v.network_skips < 0 ? "-" : absl::StrCat(v.network_skips), " | ", on_off(v.parallel_decode),
-                      " | ", on_off(v.rows_per_thread), " | ", note, " |");
+                      " | ", on_off(v.rows_per_thread), " | ", on_off(v.channels_last), " | ", note, " |");
 }
 
 absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
@@ -454,6 +458,7 @@ absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int t
 constexpr char kOneThreadNorms[] = "group norms on one thread";
 constexpr char kSeparateFilm[] = "FiLM in passes of its own (not in the group norm's)";
 constexpr char kWholeBatch[] = "every layer over the whole batch on all threads (rows not shared out)";
+constexpr char kPlainLayout[] = "activations in the plain layout (not channels-last; other bits)";
 
 // A step lever: what to switch on before its step and back after.
 struct StepVariant {
@@ -552,8 +557,8 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
                         flops.per_frame / 1e6, flops.per_sample / 1e6, per_sample_step / 1e6, frames);
   // The single-request levers against the default, taking turns step by step: the unpadded
   // fast path (no masking ops) off, the thread split (1 thread), the packed oneDNN weights off
-  // (convolutions and condition layers), the group norms on one thread, and the other
-  // precision where the CPU has bf16.
+  // (convolutions and condition layers), the group norms on one thread, FiLM apart, the plain
+  // activation layout, and the other precision where the CPU has bf16.
   const int threads = TorchThreads();
   std::vector<StepVariant> variants = {
       {"the default, timed in turn with those below", nullptr, nullptr},
@@ -564,18 +569,19 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
       {"convolutions as LibTorch picks them (no packed oneDNN weights)", [] { SetPackedConvolutions(false); },
        [] { SetPackedConvolutions(true); }},
       {kOneThreadNorms, [] { SetParallelGroupNorms(false); }, [] { SetParallelGroupNorms(true); }},
-      {kSeparateFilm, [] { SetFusedFilm(false); }, [] { SetFusedFilm(true); }}};
+      {kSeparateFilm, [] { SetFusedFilm(false); }, [] { SetFusedFilm(true); }},
+      {kPlainLayout, [] { SetChannelsLast(false); }, [] { SetChannelsLast(true); }}};
   const std::string other_name = absl::StrCat("convolutions in ", ConvPrecisionName(other));
   if (both)
     variants.push_back({other_name, [other] { (void)SetConvPrecision(other); },
                         [precision] { (void)SetConvPrecision(precision); }});
   ASSIGN_OR_RETURN(std::vector<double> variant_s, TimeVariants(model, 1, frames, absl::GetFlag(FLAGS_peak_steps), variants));
-  // The levers of a batch of several rows (the norms' thread split, FiLM in their pass, the rows
-  // shared out between the threads), at every batch size asked for above 1: sharing rows out
-  // gains most where a batch is a few rows, the norms' split where it is full.
+  // The levers of a batch of several rows (the norms' thread split, FiLM in their pass, the
+  // layout, the rows shared out between the threads), at every batch size asked for above 1:
+  // sharing rows out gains most where a batch is a few rows, the norms' split where it is full.
   std::vector<StepVariant> batch_levers = {variants.front()};
   for (const StepVariant& v : variants)
-    if (v.name == kOneThreadNorms || v.name == kSeparateFilm) batch_levers.push_back(v);
+    if (v.name == kOneThreadNorms || v.name == kSeparateFilm || v.name == kPlainLayout) batch_levers.push_back(v);
   batch_levers.push_back({kWholeBatch, [] { SetRowsPerThread(false); }, [] { SetRowsPerThread(true); }});
   std::vector<std::pair<int, std::vector<double>>> levers_s;
   for (int b : batches) {
@@ -617,7 +623,7 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
 struct BenchPlan {
   std::string target;  // empty: in-process servers
   bool in_process = true;
-  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list;
+  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list, layout_list;
   std::vector<SamplerChoice> samplers;
   int threads = 0;
   ConvPrecision precision = ConvPrecision::kAuto;  // resolved once a model is loaded
@@ -636,8 +642,10 @@ absl::StatusOr<BenchPlan> ParsePlan() {
       ParseOnOffList("parallel_decode_list", absl::GetFlag(FLAGS_parallel_decode_list));
   absl::StatusOr<std::vector<int>> rows_list =
       ParseOnOffList("rows_per_thread_list", absl::GetFlag(FLAGS_rows_per_thread_list));
+  absl::StatusOr<std::vector<int>> layout_list =
+      ParseOnOffList("channels_last_list", absl::GetFlag(FLAGS_channels_last_list));
   for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status(),
-                                skips_list.status(), parallel_list.status(), rows_list.status()})
+                                skips_list.status(), parallel_list.status(), rows_list.status(), layout_list.status()})
     if (!s.ok()) return s;
   for (int k : *skips_list)
     if (k > BatchScheduler::Options::kMaxNetworkSkips)
@@ -647,6 +655,7 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   plan.skips_list = *std::move(skips_list);
   plan.parallel_list = *std::move(parallel_list);
   plan.rows_list = *std::move(rows_list);
+  plan.layout_list = *std::move(layout_list);
   plan.clients_list = *std::move(clients_list);
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
@@ -733,7 +742,9 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
   for (int finals_thread : run->plan.finals_list)
     for (int skips : run->plan.skips_list)
       for (int parallel : run->plan.parallel_list)
-        for (int rows : run->plan.rows_list) schedulings.push_back(Scheduling{finals_thread, skips, parallel, rows});
+        for (int rows : run->plan.rows_list)
+          for (int layout : run->plan.layout_list)
+            schedulings.push_back(Scheduling{finals_thread, skips, parallel, rows, layout});
   for (int max_batch : run->plan.batch_list) for (const Scheduling& scheduling : schedulings) {
     auto tally = std::make_shared<PassTally>();
     ServerOptions so;
@@ -747,7 +758,8 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.finals_thread = scheduling.finals_thread == 1;
     so.batching.max_network_skips = scheduling.network_skips;
     so.parallel_decode = scheduling.parallel_decode == 1;
-    SetRowsPerThread(scheduling.rows_per_thread != 0);  // a process-wide switch: one server runs at a time
+    SetRowsPerThread(scheduling.rows_per_thread != 0);  // process-wide switches: one server runs at a time
+    SetChannelsLast(scheduling.channels_last != 0);
     so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
     so.batching.on_callbacks = [tally](absl::Duration d) { tally->AddCallbacks(d); };
     so.grace = absl::Seconds(1);
@@ -758,6 +770,8 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     (*server)->Shutdown();
     if (rc != 0) return rc;
   }
+  SetRowsPerThread(true);  // the defaults again, for --peak
+  SetChannelsLast(true);
   return 0;
 }
 
@@ -788,9 +802,12 @@ bool Comparable(const Row& a, const Row& b) {
   return a.clients == b.clients && a.sampler == b.sampler && a.completed > 0 && b.completed > 0;
 }
 
-// ", rows not shared out" where a row ran with SetRowsPerThread(false); nothing by default, so
-// the lines of the runs before the switch read as they did.
-const char* RowsPerThreadLabel(const Scheduling& s) { return s.rows_per_thread == 0 ? ", rows not shared out" : ""; }
+// ", rows not shared out" where a row ran with SetRowsPerThread(false), ", plain layout" with
+// SetChannelsLast(false); nothing by default, so the lines of the runs before the switches read
+// as they did.
+std::string DenoiserLabel(const Scheduling& s) {
+  return absl::StrCat(s.rows_per_thread == 0 ? ", rows not shared out" : "", s.channels_last == 0 ? ", plain layout" : "");
+}
 
 // Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
 void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& batch_list) {
@@ -803,7 +820,7 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
           b.scheduling.SameBesidesFinals(r.scheduling) && Comparable(r, b)) {
         std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s%s, %d clients, %s: %.2fx walks/s%s\n",
                     r.max_batch, r.scheduling.finals_thread ? "on" : "off", r.scheduling.network_skips,
-                    r.scheduling.parallel_decode ? "on" : "off", RowsPerThreadLabel(r.scheduling), r.clients,
+                    r.scheduling.parallel_decode ? "on" : "off", DenoiserLabel(r.scheduling).c_str(), r.clients,
                     r.sampler.c_str(),
                     (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
@@ -833,7 +850,7 @@ void PrintFinalsThreadSpeedup(const std::vector<Row>& rows) {
 // --network_skips_list and --parallel_decode_list.
 void PrintSchedulingSpeedup(const std::vector<Row>& rows, const Scheduling& base) {
   std::printf("\n### Throughput against network skips %d, parallel decode %s%s\n\n", base.network_skips,
-              base.parallel_decode ? "on" : "off", RowsPerThreadLabel(base));
+              base.parallel_decode ? "on" : "off", DenoiserLabel(base).c_str());
   for (const Row& r : rows) {
     if (r.scheduling.SameBesidesFinals(base)) continue;
     for (const Row& b : rows) {
@@ -842,7 +859,7 @@ void PrintSchedulingSpeedup(const std::vector<Row>& rows, const Scheduling& base
         std::printf("- network skips %d, parallel decode %s%s; max_batch=%d, %d clients, %s: %.2fx walks/s, "
                     "latency p50 %.2fx, mean batch %.2f against %.2f%s\n",
                     r.scheduling.network_skips, r.scheduling.parallel_decode ? "on" : "off",
-                    RowsPerThreadLabel(r.scheduling), r.max_batch, r.clients,
+                    DenoiserLabel(r.scheduling).c_str(), r.max_batch, r.clients,
                     r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50), r.mean_batch, b.mean_batch,
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
@@ -888,9 +905,10 @@ int Run() {
   PrintLoadTable(run.rows, frames);
   if (plan->in_process && plan->batch_list.size() > 1) PrintBatchingSpeedup(run.rows, plan->batch_list);
   if (plan->in_process && plan->finals_list.size() > 1) PrintFinalsThreadSpeedup(run.rows);
-  if (plan->in_process && plan->skips_list.size() * plan->parallel_list.size() * plan->rows_list.size() > 1)
-    PrintSchedulingSpeedup(run.rows,
-                           Scheduling{-1, plan->skips_list[0], plan->parallel_list[0], plan->rows_list[0]});
+  if (plan->in_process &&
+      plan->skips_list.size() * plan->parallel_list.size() * plan->rows_list.size() * plan->layout_list.size() > 1)
+    PrintSchedulingSpeedup(run.rows, Scheduling{-1, plan->skips_list[0], plan->parallel_list[0], plan->rows_list[0],
+                                                plan->layout_list[0]});
   if (absl::GetFlag(FLAGS_peak)) {
     // After the in-process servers have stopped, so nothing else competes for the cores, and
     // so that the peak measurement's BLAS threads cannot disturb the load rows.

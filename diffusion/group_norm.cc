@@ -1,5 +1,6 @@
 #include "diffusion/group_norm.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <vector>
@@ -85,6 +86,60 @@ void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* w
     }
     for (int64_t l = valid; l < L; ++l) out[l] = 0.0f;
   }
+}
+
+__attribute__((target_clones("avx512f", "avx2", "default")))
+void GroupNormPrefixChannelsLast(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
+                                 int64_t sample, int64_t valid, float* y, FilmRows film) {
+  const int64_t C = shape.channels, L = shape.frames, per_group = C / shape.groups;
+  const float* xs = x + sample * L * C;
+  float* ys = y + sample * L * C;
+  if (valid > 0) {
+    // Per-channel vectors, reused by the thread: no allocation per norm once warm.
+    thread_local std::vector<float> scratch;
+    if (static_cast<int64_t>(scratch.size()) < 5 * C) scratch.resize(5 * C);
+    float *acc = scratch.data(), *mean = acc + C, *scale = acc + 2 * C, *film_scale = acc + 3 * C,
+          *film_shift = acc + 4 * C;
+    const double count = static_cast<double>(valid * per_group);
+    auto per_group_total = [&](int64_t g) {
+      double s = 0;
+      for (int64_t c = g * per_group; c < (g + 1) * per_group; ++c) s += acc[c];
+      return s;
+    };
+    for (int64_t c = 0; c < C; ++c) acc[c] = 0.0f;
+    for (int64_t l = 0; l < valid; ++l)
+      for (int64_t c = 0; c < C; ++c) acc[c] += xs[l * C + c];
+    for (int64_t g = 0; g < shape.groups; ++g) {
+      const float m = static_cast<float>(per_group_total(g) / count);
+      for (int64_t c = g * per_group; c < (g + 1) * per_group; ++c) mean[c] = m;
+    }
+    // A second pass over the centred values, as GroupNormPrefix.
+    for (int64_t c = 0; c < C; ++c) acc[c] = 0.0f;
+    for (int64_t l = 0; l < valid; ++l)
+      for (int64_t c = 0; c < C; ++c) {
+        const float d = xs[l * C + c] - mean[c];
+        acc[c] += d * d;
+      }
+    for (int64_t g = 0; g < shape.groups; ++g) {
+      const float rstd = static_cast<float>(1.0 / std::sqrt(per_group_total(g) / count + shape.eps));
+      for (int64_t c = g * per_group; c < (g + 1) * per_group; ++c) scale[c] = rstd * weight[c];
+    }
+    if (film.scale != nullptr) {
+      for (int64_t c = 0; c < C; ++c) {
+        film_scale[c] = 1.0f + film.scale[sample * C + c];
+        film_shift[c] = film.shift[sample * C + c];
+      }
+      for (int64_t l = 0; l < valid; ++l)
+        for (int64_t c = 0; c < C; ++c) {
+          const float normed = (xs[l * C + c] - mean[c]) * scale[c] + bias[c];
+          ys[l * C + c] = normed * film_scale[c] + film_shift[c];
+        }
+    } else {
+      for (int64_t l = 0; l < valid; ++l)
+        for (int64_t c = 0; c < C; ++c) ys[l * C + c] = (xs[l * C + c] - mean[c]) * scale[c] + bias[c];
+    }
+  }
+  for (int64_t i = std::max<int64_t>(valid, 0) * C; i < L * C; ++i) ys[i] = 0.0f;
 }
 
 }  // namespace walkgen

@@ -33,4 +33,13 @@ struct FilmRows {
 void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
                      int64_t sample, int64_t group, int64_t valid, float* y, FilmRows film = {});
 
+// The same norm for activations stored channels-last, x and y (B, L, C) with each frame's C
+// channels contiguous (SetChannelsLast, diffusion/network.h): every group of sample `sample`
+// at once, since a group's values are strided there while a frame's channels are one vector.
+// Each channel sums its valid frames in order, then each group its channels in order, so a
+// sample's result again depends on its own valid frames alone (not on its batch mates or its
+// padding), though its last bits differ from GroupNormPrefix's.
+void GroupNormPrefixChannelsLast(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
+                                 int64_t sample, int64_t valid, float* y, FilmRows film = {});
+
 }  // namespace walkgen

@@ -339,6 +339,11 @@ void SetFusedFilm(bool on);
 // Whether a pass of several rows runs each compute thread's share of the rows through the
 // whole network on its own core (on by default; the same bits either way). Off only to measure it.
 void SetRowsPerThread(bool on);
+// Whether inference keeps the activations channels-last (each frame's channels contiguous)
+// from the first convolution to the last, the layout oneDNN's convolutions run without
+// reordering (on by default). A walk's bits differ from the plain layout's by rounding (its
+// group norms sum in another order), but not with its batch mates. Off only to measure it.
+void SetChannelsLast(bool on);
 // The inference convolutions' arithmetic for the whole process (diffusion/precision.h): auto
 // resolves by the CPU; bf16 on a CPU without it is FAILED_PRECONDITION naming `field`. Returns
 // what is now in effect. Until called, fp32 (what training, and any tool without the flag,

@@ -3,6 +3,7 @@
 #include <atomic>
 #include <cmath>
 #include <mutex>
+#include <stdexcept>
 #include <utility>
 
 #include "absl/container/inlined_vector.h"
@@ -20,9 +21,24 @@ std::atomic<bool> g_parallel_group_norms{true};
 std::atomic<bool> g_fused_film{true};
 std::atomic<bool> g_rows_per_thread{true};
 
-// h with padded frames zeroed; an undefined mask means the batch has no padding.
+std::atomic<bool> g_channels_last{true};
+
+// h with padded frames zeroed; an undefined mask means the batch has no padding. The result
+// keeps h's layout (TensorIterator orders the dimensions by the first operand's strides).
 torch::Tensor Masked(const torch::Tensor& h, const torch::Tensor& mask) { return mask.defined() ? h * mask : h; }
+
+// Whether h (B, C, L) is stored channels-last: as a dense (B, L, C), each frame's channels
+// contiguous.
+bool IsChannelsLast(const torch::Tensor& h) {
+  if (h.dim() != 3 || h.size(1) < 2 || h.stride(1) != 1) return false;
+  const int64_t C = h.size(1), L = h.size(2);
+  return (L == 1 || h.stride(2) == C) && (h.size(0) == 1 || h.stride(0) == C * L);
+}
+
+torch::Tensor ToChannelsLast(const torch::Tensor& h) { return h.transpose(1, 2).contiguous().transpose(1, 2); }
 }  // namespace
+
+void SetChannelsLast(bool on) { g_channels_last.store(on); }
 
 void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
 void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
@@ -56,22 +72,27 @@ bool PackedRouteUsable(const torch::Tensor& weight, const torch::Tensor& x, int6
 }
 }  // namespace
 
-PackedWeight::Copy PackedWeight::Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16,
-                                     absl::FunctionRef<torch::Tensor(const torch::Tensor&)> pack) {
+PackedWeight::Copy PackedWeight::Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16, int layout,
+                                     absl::FunctionRef<Copy(const torch::Tensor&, const torch::Tensor&)> pack) {
   std::lock_guard<std::mutex> lock(mu_);
   const void* from = weight.data_ptr();
   const uint32_t version = weight._version();
-  if (!copy_.weight.defined() || from_ != from || version_ != version || bf16_ != bf16) {
-    torch::Tensor dense = weight.detach();
-    if (bf16) dense = dense.to(torch::kBFloat16);
-    copy_.weight = pack(dense);
-    copy_.bias = bf16 && bias.defined() ? bias.detach().to(torch::kBFloat16) : bias;
+  if (!packed_ || from_ != from || version_ != version || bf16_ != bf16 || layout_ != layout) {
+    copy_ = pack(weight.detach(), bias.defined() ? bias.detach() : bias);
+    packed_ = true;
     from_ = from;
     version_ = version;
     bf16_ = bf16;
+    layout_ = layout;
   }
   return copy_;
 }
+
+namespace {
+enum WeightLayout : int { kBlockedWeights = 0, kChannelsLastConv = 1 };
+
+torch::Tensor Rounded(const torch::Tensor& t, bool bf16) { return bf16 && t.defined() ? t.to(torch::kBFloat16) : t; }
+}  // namespace
 
 torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
   const auto& o = options;
@@ -82,10 +103,33 @@ torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
   const int64_t pad = (*padding)->front();
   const int64_t stride = o.stride()->front(), dilation = o.dilation()->front();
   const bool bf16 = g_bf16_convolutions.load(std::memory_order_relaxed);
-  const PackedWeight::Copy w = packed_.Get(weight, bias, bf16, [&](const torch::Tensor& dense) {
-    return at::mkldnn_reorder_conv2d_weight(dense.unsqueeze(2).to_mkldnn(), {0, pad}, {1, stride}, {1, dilation},
-                                            o.groups());
-  });
+  if (IsChannelsLast(x)) {
+    // oneDNN's own layout for these activations: no call reorders its input, output or weight
+    // (diffusion/channels_last_conv.h).
+    const PackedWeight::Copy w =
+        packed_.Get(weight, bias, bf16, kChannelsLastConv, [&](const torch::Tensor& dense, const torch::Tensor& b) {
+          const torch::Tensor wc = dense.contiguous(), bc = b.defined() ? b.contiguous() : b;
+          absl::StatusOr<std::unique_ptr<ChannelsLastConv1d>> conv = ChannelsLastConv1d::Create(
+              Conv1dShape{o.in_channels(), o.out_channels(), o.kernel_size()->front(), stride, pad, dilation,
+                          o.groups()},
+              wc.data_ptr<float>(), bc.defined() ? bc.data_ptr<float>() : nullptr, bf16);
+          if (!conv.ok()) throw std::runtime_error(std::string(conv.status().message()));
+          return PackedWeight::Copy{{}, {}, std::move(*conv)};
+        });
+    const int64_t B = x.size(0), L = x.size(2);
+    torch::Tensor in = bf16 ? x.to(torch::kBFloat16) : x;
+    if (!IsChannelsLast(in)) in = ToChannelsLast(in);
+    torch::Tensor y = torch::empty({B, w.conv->shape().OutFrames(L), o.out_channels()}, x.options());
+    if (absl::Status s = w.conv->Run(in.data_ptr(), B, L, y.data_ptr<float>()); !s.ok())
+      throw std::runtime_error(std::string(s.message()));
+    return y.transpose(1, 2);
+  }
+  const PackedWeight::Copy w =
+      packed_.Get(weight, bias, bf16, kBlockedWeights, [&](const torch::Tensor& dense, const torch::Tensor& b) {
+        return PackedWeight::Copy{at::mkldnn_reorder_conv2d_weight(Rounded(dense, bf16).unsqueeze(2).to_mkldnn(),
+                                                                   {0, pad}, {1, stride}, {1, dilation}, o.groups()),
+                                  Rounded(b, bf16), {}};
+      });
   // bf16 in, float out: the layers between the convolutions (group norm, SiLU, the skips)
   // stay float, so only the convolutions' inputs and weights are rounded.
   if (bf16)
@@ -100,9 +144,12 @@ torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
 torch::Tensor PackedLinearImpl::forward(const torch::Tensor& x) {
   if (!PackedRouteUsable(weight, x, 2)) return torch::nn::LinearImpl::forward(x);
   const int64_t out = weight.size(0), in = weight.size(1);
-  const PackedWeight::Copy w = packed_.Get(weight, bias, /*bf16=*/false, [](const torch::Tensor& dense) {
-    return at::mkldnn_reorder_conv2d_weight(dense.unsqueeze(2).unsqueeze(3).to_mkldnn(), {0, 0}, {1, 1}, {1, 1}, 1);
-  });
+  const PackedWeight::Copy w =
+      packed_.Get(weight, bias, /*bf16=*/false, kBlockedWeights, [](const torch::Tensor& dense, const torch::Tensor& b) {
+        return PackedWeight::Copy{
+            at::mkldnn_reorder_conv2d_weight(dense.unsqueeze(2).unsqueeze(3).to_mkldnn(), {0, 0}, {1, 1}, {1, 1}, 1), b,
+            {}};
+      });
   return at::mkldnn_convolution(x.contiguous().view({x.size(0), in, 1, 1}), w.weight, w.bias, {0, 0}, {1, 1}, {1, 1},
                                 1)
       .view({x.size(0), out});
@@ -150,10 +197,27 @@ torch::Tensor InferenceGroupNorm(const MaskedGroupNormImpl& n, const torch::Tens
     ft = film_shift.contiguous();
     film = FilmRows{fs.data_ptr<float>(), ft.data_ptr<float>()};
   }
-  const torch::Tensor xc = x.contiguous(), w = n.weight.contiguous(), b = n.bias.contiguous();
-  torch::Tensor y = torch::empty_like(xc);
+  const torch::Tensor w = n.weight.contiguous(), b = n.bias.contiguous();
   const GroupNormShape shape{C, L, groups, 1e-5f};
-  const float *xp = xc.data_ptr<float>(), *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
+  const float *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
+  if (IsChannelsLast(x)) {
+    torch::Tensor y = torch::empty({B, L, C}, x.options()).transpose(1, 2);
+    const float* xp = x.data_ptr<float>();
+    float* yp = y.data_ptr<float>();
+    auto norm = [&](int64_t begin, int64_t end) {
+      for (int64_t i = begin; i < end; ++i) GroupNormPrefixChannelsLast(shape, xp, wp, bp, i, valid[i], yp, film);
+    };
+    // Samples are independent, so splitting them over threads keeps the bits.
+    if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
+      at::parallel_for(0, B, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, C * L)), norm);
+    } else {
+      norm(0, B);
+    }
+    return y;
+  }
+  const torch::Tensor xc = x.contiguous();
+  torch::Tensor y = torch::empty_like(xc);
+  const float* xp = xc.data_ptr<float>();
   float* yp = y.data_ptr<float>();
   auto norm = [&](int64_t begin, int64_t end) {
     for (int64_t i = begin; i < end; ++i)
@@ -192,7 +256,7 @@ torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::
   // Training. Nothing to mask: the fused kernel, one op instead of eleven.
   if (!mask.defined()) return F::group_norm(x, F::GroupNormFuncOptions(groups).weight(weight).bias(bias).eps(1e-5));
   const int64_t B = x.size(0), C = x.size(1), L = x.size(2);
-  auto xg = x.view({B, groups, C / groups, L});
+  auto xg = x.contiguous().view({B, groups, C / groups, L});  // contiguous: channels-last input too
   auto m = mask.view({B, 1, 1, L});
   auto count = (m.sum({2, 3}, true) * (C / groups)).clamp_min(1.0);
   auto mean = (xg * m).sum({2, 3}, true) / count;
@@ -287,6 +351,26 @@ UNet1DImpl::UNet1DImpl(const ModelConfig& c) : config(c) {
   out_conv->bias.zero_();
 }
 
+namespace {
+// a and b (B, *, L) side by side in channels, in a's layout.
+torch::Tensor CatChannels(const torch::Tensor& a, const torch::Tensor& b) {
+  if (IsChannelsLast(a) && IsChannelsLast(b)) return torch::cat({a.transpose(1, 2), b.transpose(1, 2)}, 2).transpose(1, 2);
+  return torch::cat({a, b}, 1);
+}
+
+// Each frame of h twice, cut to `frames` frames, in h's layout.
+torch::Tensor UpsampleNearest2x(const torch::Tensor& h, int64_t frames) {
+  if (IsChannelsLast(h)) {
+    const int64_t B = h.size(0), C = h.size(1), L = h.size(2);
+    return h.transpose(1, 2).unsqueeze(2).expand({B, L, 2, C}).reshape({B, 2 * L, C}).narrow(1, 0, frames)
+        .contiguous()
+        .transpose(1, 2);
+  }
+  return F::interpolate(h, F::InterpolateFuncOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest))
+      .narrow(2, 0, frames);
+}
+}  // namespace
+
 static torch::Tensor TimestepEmbedding(const torch::Tensor& t, int dim) {
   const int half = dim / 2;
   auto freqs = torch::exp(-std::log(10000.0) * torch::arange(half, torch::kFloat32) / half);
@@ -311,7 +395,8 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
   const bool unpadded = g_unpadded_fast_path.load(std::memory_order_relaxed) && mask.min().item<float>() > 0.5f;
   std::vector<torch::Tensor> masks = {unpadded ? torch::Tensor() : mask};
   std::vector<torch::Tensor> skips;
-  auto h = Masked(in_conv(x), masks[0]);
+  const bool channels_last = g_channels_last.load(std::memory_order_relaxed) && !torch::GradMode::is_enabled();
+  auto h = Masked(in_conv(channels_last ? ToChannelsLast(x) : x), masks[0]);
   size_t bi = 0;
   const size_t levels = widths.size();
   for (size_t level = 0; level < levels; ++level) {
@@ -334,17 +419,16 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
   for (int level = static_cast<int>(levels) - 1; level >= 0; --level) {
     const auto& m = masks[level];
     for (int b = 0; b < config.blocks_per_level; ++b) {
-      if (b == 0) h = torch::cat({h, skips[level]}, 1);
+      if (b == 0) h = CatChannels(h, skips[level]);
       h = up_blocks[bi++]->as<ResBlock>()->forward(h, cond, m);
     }
     if (level > 0) {
       const auto& finer = masks[level - 1];
-      h = F::interpolate(h, F::InterpolateFuncOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest));
-      h = h.narrow(2, 0, skips[level - 1].size(2));
+      h = UpsampleNearest2x(h, skips[level - 1].size(2));
       h = Masked(upsamples[ui++]->as<PackedConv1d>()->forward(h), finer);
     }
   }
-  return Masked(out_conv(torch::silu(out_norm(h, masks[0]))), masks[0]);
+  return Masked(out_conv(torch::silu(out_norm(h, masks[0]))), masks[0]).contiguous();
 }
 
 torch::Tensor ForwardRowsPerThread(UNet1DImpl& net, const torch::Tensor& x, const torch::Tensor& t,

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "absl/functional/function_ref.h"
+#include "diffusion/channels_last_conv.h"
 #include "diffusion/motion_model.h"
 #include "diffusion/network_cost.h"
 #include "libtorch/torch_includes.h"
@@ -31,23 +32,29 @@ class PackedWeight {
  public:
   struct Copy {
     torch::Tensor weight, bias;
+    std::shared_ptr<ChannelsLastConv1d> conv;  // or a channels-last convolution holding both
   };
-  // `pack` turns the detached weight, already in the asked dtype, into oneDNN's layout. A
-  // FunctionRef: every inference convolution calls Get, and a std::function of its capturing
-  // lambda would be a heap allocation per call.
-  Copy Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16,
-           absl::FunctionRef<torch::Tensor(const torch::Tensor&)> pack);
+  // `pack` turns the detached float weight and bias into oneDNN's layout, in bf16 where asked;
+  // `layout` names which of its caller's layouts, so that a change remakes the copy.
+  // A FunctionRef: every inference convolution calls Get, and a std::function of its
+  // capturing lambda would be a heap allocation per call.
+  Copy Get(const torch::Tensor& weight, const torch::Tensor& bias, bool bf16, int layout,
+           absl::FunctionRef<Copy(const torch::Tensor&, const torch::Tensor&)> pack);
 
  private:
   std::mutex mu_;
   Copy copy_;
+  bool packed_ = false;
   const void* from_ = nullptr;
   uint32_t version_ = 0;
   bool bf16_ = false;
+  int layout_ = 0;
 };
 
 // A Conv1d whose inference forward runs oneDNN on weights reordered once into its blocked
-// layout, instead of LibTorch's per-call choice. At batch 1, LibTorch sends every
+// layout, instead of LibTorch's per-call choice: channels-last input (SetChannelsLast, the
+// default) through ChannelsLastConv1d, whose primitives read and write that layout and whose
+// bf16 convolutions write float; plain input through LibTorch's oneDNN call. At batch 1, LibTorch sends every
 // convolution whose input has <= 20480 elements (all of walkgen's but the widest) to its
 // im2col + BLAS path, and oneDNN calls reorder the weights on every call; together that ran
 // the batch-1 convolutions at 75-100 GFLOP/s against 150-170 with packed weights

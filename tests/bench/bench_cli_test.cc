@@ -39,14 +39,19 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
         EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
       }
   // The batching ratios of both finals-thread settings, the finals thread against none row by
-  // row, the peaks, the steps, the levers of a batch of several rows at every batch above 1,
-  // and the denoiser's own kernels' peak in both layouts.
+  // row, the peaks, the steps, the levers of a batch of several rows at every batch above 1
+  // (the activations' layout among them, at batch 1 too), and the denoiser's own kernels' peak
+  // in both layouts.
   for (const char* line : {"max_batch=4, finals thread on, network skips 2, parallel decode on, 4 clients, ddim/3:",
                            "max_batch=4, finals thread off, network skips 2, parallel decode on, 4 clients, ddim/3:",
                            "### Throughput with the finals thread vs without", "- max_batch=1, 4 clients, ddim/3: ",
                            "fp32 matmul 1024x1024", "MotionModel::Step, batch 2 x 30 frames",
                            "- MotionModel::Step, batch 2, every layer over the whole batch on all threads (rows not "
                            "shared out): ",
+                           "- MotionModel::Step, batch 1, activations in the plain layout (not channels-last; other "
+                           "bits): ",
+                           "- MotionModel::Step, batch 2, activations in the plain layout (not channels-last; other "
+                           "bits): ",
                            "- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, plain layout",
                            "- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, channels-last layout"})
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
@@ -58,8 +63,9 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   // Both precisions in one run where the CPU has bf16, the run's own (auto) in the header.
   EXPECT_NE(r.output.find(CpuHasNativeBf16() ? "- convolutions: bf16" : "- convolutions: fp32"), std::string::npos)
       << r.output;
-  if (CpuHasNativeBf16())
+  if (CpuHasNativeBf16()) {
     EXPECT_NE(r.output.find("MotionModel::Step, batch 2, convolutions in fp32: "), std::string::npos) << r.output;
+  }
   EXPECT_EQ(r.output.find("partial"), std::string::npos) << r.output;
 }
 
@@ -78,17 +84,26 @@ TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
   EXPECT_EQ(r.output.find("- network skips 1, parallel decode on;"), std::string::npos) << "the base against itself";
 
-  // The rows' share-out is a list of its own, its rows compared with the first entry's.
-  r = RunBench("--tiny --threads=2 --max_batch_list=4 --rows_per_thread_list=1,0 --clients_list=4 --samplers=ddim:2 "
-               "--requests_per_client=1 --seconds=1 --preview_every=0");
-  ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("| 2 | on | off |"), std::string::npos) << r.output;
-  EXPECT_NE(r.output.find("- network skips 2, parallel decode on, rows not shared out; max_batch=4, 4 clients, ddim/2: "),
-            std::string::npos)
-      << r.output;
-  r = RunBench("--tiny --rows_per_thread_list=2");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("rows_per_thread_list"), std::string::npos) << r.output;
+  // The denoiser's switches (the rows' share-out, the activations' layout) are lists of their
+  // own, their rows compared with the first entries'.
+  struct Switch {
+    const char *flag, *row, *label;
+  };
+  for (const Switch& sw : {Switch{"rows_per_thread_list", "| 2 | on | off | on |", "rows not shared out"},
+                           Switch{"channels_last_list", "| 2 | on | on | off |", "plain layout"}}) {
+    SCOPED_TRACE(sw.flag);
+    r = RunBench(absl::StrCat("--tiny --threads=2 --max_batch_list=4 --", sw.flag,
+                              "=1,0 --clients_list=4 --samplers=ddim:2 --requests_per_client=1 --seconds=1 "
+                              "--preview_every=0"));
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find(sw.row), std::string::npos) << r.output;
+    const std::string line =
+        absl::StrCat("- network skips 2, parallel decode on, ", sw.label, "; max_batch=4, 4 clients, ddim/2: ");
+    EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
+    r = RunBench(absl::StrCat("--tiny --", sw.flag, "=2"));
+    EXPECT_EQ(r.exit_code, 2) << r.output;
+    EXPECT_NE(r.output.find(sw.flag), std::string::npos) << r.output;
+  }
 }
 
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {

@@ -1279,5 +1279,29 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
       << "cm from where the input ends";
 }
 
+// Channels-last activations (the default) are the plain layout's walk up to rounding, in both
+// precisions: the same seed lands far nearer itself than another seed does.
+TEST_F(MotionModelTest, ChannelsLastIsThePlainLayoutsWalkUpToRounding) {
+  SetComputeThreads(2);
+  std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
+  if (CpuHasNativeBf16()) precisions.push_back(ConvPrecision::kBfloat16);
+  for (ConvPrecision precision : precisions) {
+    SCOPED_TRACE(ConvPrecisionName(precision));
+    ASSERT_OK(SetConvPrecision(precision));
+    SetChannelsLast(false);
+    absl::StatusOr<GeneratedMotion> plain = model_->Generate(Spec(60, 7));
+    SetChannelsLast(true);
+    absl::StatusOr<GeneratedMotion> last = model_->Generate(Spec(60, 7));
+    absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(60, 8));
+    for (const auto* m : {&plain, &last, &other}) ASSERT_OK(*m);
+    const double rounding = MaxRootDiff(*plain, *last);
+    if (precision == ConvPrecision::kFloat32) {  // bf16 may round both to the same bits
+      EXPECT_GT(MaxTranslationDiff(*plain, *last), 0) << "the channels-last path did not run";
+    }
+    EXPECT_GT(MaxRootDiff(*plain, *other), 20 * rounding);
+  }
+  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+}
+
 }  // namespace
 }  // namespace walkgen
