@@ -1,6 +1,14 @@
 #include "diffusion/channels_last_conv.h"
 
+#include <atomic>
 #include <exception>
+#include <iterator>
+#include <list>
+#include <map>
+#include <mutex>
+#include <tuple>
+#include <unordered_map>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "oneapi/dnnl/dnnl.hpp"
@@ -21,22 +29,77 @@ dnnl::stream& ThreadStream() {
   return stream;
 }
 
-// Bounds on what one layer keeps: primitives per (rows, frames) and weight layouts. Past them
-// the layer starts over (a primitive costs tens of microseconds to make again), so a stream of
-// ever new shapes cannot grow memory.
-constexpr size_t kMaxPlans = 256;
+// A layer keeps at most this many weight layouts; past it, it starts over (a plan keeps its
+// own), so that shapes asking for ever new layouts cannot grow memory.
 constexpr size_t kMaxWeightLayouts = 8;
+
+// A primitive for one layer at one (rows, frames), with the weights in its layout.
+struct Plan {
+  dnnl::convolution_forward primitive;
+  dnnl::memory::desc src, dst, scratchpad;
+  std::shared_ptr<dnnl::memory> weights;
+};
+
+// The plans of every layer, least recently used first out past kMaxCachedPlans: each holds
+// oneDNN's code for its shape (about 0.1 MB), and a server meets a new (rows, frames) with
+// nearly every new mix of request lengths, so a cache per layer without a common bound grew by
+// 0.6 GB over 147 lengths. (LibTorch's own oneDNN calls stay within oneDNN's primitive cache,
+// of the same capacity.)
+class PlanCache {
+ public:
+  using Key = std::tuple<uint64_t, int64_t, int64_t>;  // layer, rows, frames
+
+  std::shared_ptr<const Plan> Find(const Key& key) {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = index_.find(key);
+    if (it == index_.end()) return nullptr;
+    lru_.splice(lru_.end(), lru_, it->second);
+    return it->second->second;
+  }
+  void Insert(const Key& key, std::shared_ptr<const Plan> plan) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (index_.count(key) > 0) return;
+    lru_.emplace_back(key, std::move(plan));
+    index_.emplace(key, std::prev(lru_.end()));
+    while (lru_.size() > ChannelsLastConv1d::kMaxCachedPlans) {
+      index_.erase(lru_.front().first);
+      lru_.pop_front();
+    }
+  }
+  void Erase(uint64_t layer) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto it = lru_.begin(); it != lru_.end();) {
+      if (std::get<0>(it->first) != layer) {
+        ++it;
+        continue;
+      }
+      index_.erase(it->first);
+      it = lru_.erase(it);
+    }
+  }
+  size_t size() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return lru_.size();
+  }
+
+ private:
+  std::mutex mu_;
+  std::list<std::pair<Key, std::shared_ptr<const Plan>>> lru_;
+  std::map<Key, std::list<std::pair<Key, std::shared_ptr<const Plan>>>::iterator> index_;
+};
+
+PlanCache& Plans() {
+  static PlanCache* cache = new PlanCache();
+  return *cache;
+}
+
+std::atomic<uint64_t> g_next_layer{1};
 }  // namespace
 
 struct ChannelsLastConv1d::State {
-  struct Plan {
-    dnnl::convolution_forward primitive;
-    dnnl::memory::desc src, dst, scratchpad;
-    std::shared_ptr<dnnl::memory> weights;
-  };
-  std::vector<float> weight, bias;  // as given: (out, in, kernel) and out (or empty)
-  std::mutex mu;
-  std::map<std::pair<int64_t, int64_t>, std::shared_ptr<const Plan>> plans;
+  uint64_t id = g_next_layer.fetch_add(1);  // never reused, so a plan cannot outlive its layer's key
+  std::vector<float> weight, bias;          // as given: (out, in, kernel) and out (or empty)
+  std::mutex mu;                            // making plans, and the layouts
   std::vector<std::pair<dnnl::memory::desc, std::shared_ptr<dnnl::memory>>> layouts;
   std::shared_ptr<dnnl::memory> bias_memory;
 };
@@ -44,7 +107,9 @@ struct ChannelsLastConv1d::State {
 ChannelsLastConv1d::ChannelsLastConv1d(const Conv1dShape& shape, bool bf16, std::unique_ptr<State> state)
     : shape_(shape), bf16_(bf16), state_(std::move(state)) {}
 
-ChannelsLastConv1d::~ChannelsLastConv1d() = default;
+ChannelsLastConv1d::~ChannelsLastConv1d() { Plans().Erase(state_->id); }
+
+size_t ChannelsLastConv1d::CachedPlans() { return Plans().size(); }
 
 absl::StatusOr<std::unique_ptr<ChannelsLastConv1d>> ChannelsLastConv1d::Create(const Conv1dShape& s,
                                                                                const float* weight, const float* bias,
@@ -74,14 +139,12 @@ absl::Status ChannelsLastConv1d::Run(const void* src, int64_t rows, int64_t fram
     return absl::InvalidArgumentError(absl::StrCat("ChannelsLastConv1d: ", rows, " rows of ", frames, " frames"));
   State& st = *state_;
   try {
-    std::shared_ptr<const State::Plan> plan;
-    {
+    const PlanCache::Key key{st.id, rows, frames};
+    std::shared_ptr<const Plan> plan = Plans().Find(key);
+    if (plan == nullptr) {
       std::lock_guard<std::mutex> lock(st.mu);
-      auto it = st.plans.find({rows, frames});
-      if (it != st.plans.end()) {
-        plan = it->second;
-      } else {
-        if (st.plans.size() >= kMaxPlans) st.plans.clear();
+      plan = Plans().Find(key);  // made by the other thread meanwhile?
+      if (plan == nullptr) {
         const dt input = bf16_ ? dt::bf16 : dt::f32;
         const dnnl::memory::desc src_md({rows, shape_.in, frames}, input, tag::nwc);
         const dnnl::memory::desc dst_md({rows, shape_.out, out_frames}, dt::f32, tag::nwc);
@@ -115,9 +178,9 @@ absl::Status ChannelsLastConv1d::Run(const void* src, int64_t rows, int64_t fram
           ThreadStream().wait();
           st.layouts.emplace_back(pd.weights_desc(), weights);
         }
-        auto made = std::make_shared<State::Plan>(State::Plan{dnnl::convolution_forward(pd), pd.src_desc(),
-                                                              pd.dst_desc(), pd.scratchpad_desc(), std::move(weights)});
-        st.plans.emplace(std::make_pair(rows, frames), made);
+        auto made = std::make_shared<const Plan>(
+            Plan{dnnl::convolution_forward(pd), pd.src_desc(), pd.dst_desc(), pd.scratchpad_desc(), std::move(weights)});
+        Plans().Insert(key, made);
         plan = std::move(made);
       }
     }

@@ -10,12 +10,9 @@
 // reordered once and kept. bf16 convolutions write float directly, which saves a pass.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
-#include <map>
 #include <memory>
-#include <mutex>
-#include <utility>
-#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -39,6 +36,11 @@ class ChannelsLastConv1d {
   // src: (rows, frames, in), bfloat16 bits (uint16) with bf16, else float; dst: (rows,
   // shape.OutFrames(frames), out) float. Thread-safe; calls from several threads run at once.
   absl::Status Run(const void* src, int64_t rows, int64_t frames, float* dst);
+
+  // The process keeps the primitives of at most this many (layer, rows, frames), the least
+  // recently used dropped first (oneDNN's own primitive cache has the same capacity).
+  static constexpr size_t kMaxCachedPlans = 1024;
+  static size_t CachedPlans();
 
   const Conv1dShape& shape() const { return shape_; }
   bool bf16() const { return bf16_; }

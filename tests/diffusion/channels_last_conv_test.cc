@@ -129,20 +129,27 @@ TEST(ChannelsLastConv1d, ConcurrentCallsOfOneShapeKeepTheirBits) {
   }
 }
 
-// Past its bound on kept shapes a layer starts over and still computes.
-TEST(ChannelsLastConv1d, ManyShapesStayCorrect) {
+// More shapes than the process keeps primitives for: the least recent go, every call still
+// computes, and a layer's own go with it.
+TEST(ChannelsLastConv1d, ManyShapesStayCorrectWithinTheBound) {
+  const size_t before = ChannelsLastConv1d::CachedPlans();
   const Conv1dShape s{4, 4, 3, 1, 1, 1, 1};
   const std::vector<float> w = RandomValues(48, 6);
   absl::StatusOr<std::unique_ptr<ChannelsLastConv1d>> conv = ChannelsLastConv1d::Create(s, w.data(), nullptr, false);
   ASSERT_OK(conv);
-  for (int64_t frames = 1; frames <= 300; ++frames) {
-    const std::vector<float> x = RandomValues(frames * 4, static_cast<uint32_t>(frames));
-    std::vector<float> y(frames * 4);
-    ASSERT_OK((*conv)->Run(x.data(), 1, frames, y.data()));
-    if (frames % 50 != 0) continue;
-    const std::vector<double> want = Reference(s, x, 1, frames, w, nullptr);
-    for (size_t i = 0; i < y.size(); ++i) ASSERT_NEAR(y[i], want[i], 1e-4 * (1 + std::abs(want[i]))) << frames;
-  }
+  for (int64_t rows = 1; rows <= 4; ++rows)
+    for (int64_t frames = 1; frames <= 300; ++frames) {
+      const std::vector<float> x = RandomValues(rows * frames * 4, static_cast<uint32_t>(rows * 1000 + frames));
+      std::vector<float> y(rows * frames * 4);
+      ASSERT_OK((*conv)->Run(x.data(), rows, frames, y.data()));
+      if (frames % 60 != 0 && !(rows == 4 && frames == 300)) continue;
+      const std::vector<double> want = Reference(s, x, rows, frames, w, nullptr);
+      for (size_t i = 0; i < y.size(); ++i)
+        ASSERT_NEAR(y[i], want[i], 1e-4 * (1 + std::abs(want[i]))) << rows << " x " << frames;
+    }
+  EXPECT_EQ(ChannelsLastConv1d::CachedPlans(), ChannelsLastConv1d::kMaxCachedPlans) << "1,200 shapes were made";
+  conv->reset();
+  EXPECT_LE(ChannelsLastConv1d::CachedPlans(), before);
 }
 
 TEST(ChannelsLastConv1d, RefusesBadShapesAndCalls) {
