@@ -48,6 +48,13 @@ class MotionModelTest : public ::testing::Test {
     model_ = std::move(*m);
   }
 
+  // fp32, and bf16 where this CPU has it.
+  static std::vector<ConvPrecision> CpuPrecisions() {
+    std::vector<ConvPrecision> p = {ConvPrecision::kFloat32};
+    if (CpuHasNativeBf16()) p.push_back(ConvPrecision::kBfloat16);
+    return p;
+  }
+
   static SampleSpec Spec(int frames, uint64_t seed) {
     SampleSpec s;
     s.content = 1;
@@ -700,9 +707,7 @@ TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   // Two threads, as served: a pass of several rows then shares them out (ForwardRowsPerThread).
   // Without it LibTorch may take one (its default is the physical cores).
   SetComputeThreads(2);
-  std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
-  if (CpuHasNativeBf16()) precisions.push_back(ConvPrecision::kBfloat16);
-  for (ConvPrecision precision : precisions) {
+  for (ConvPrecision precision : CpuPrecisions()) {
     SCOPED_TRACE(ConvPrecisionName(precision));
     ASSERT_OK(SetConvPrecision(precision));
     // Alone: a 37-frame DDIM sample.
@@ -1283,9 +1288,7 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
 // precisions: the same seed lands far nearer itself than another seed does.
 TEST_F(MotionModelTest, ChannelsLastIsThePlainLayoutsWalkUpToRounding) {
   SetComputeThreads(2);
-  std::vector<ConvPrecision> precisions = {ConvPrecision::kFloat32};
-  if (CpuHasNativeBf16()) precisions.push_back(ConvPrecision::kBfloat16);
-  for (ConvPrecision precision : precisions) {
+  for (ConvPrecision precision : CpuPrecisions()) {
     SCOPED_TRACE(ConvPrecisionName(precision));
     ASSERT_OK(SetConvPrecision(precision));
     SetChannelsLast(false);
