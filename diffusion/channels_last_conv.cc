@@ -178,8 +178,8 @@ absl::Status ChannelsLastConv1d::Run(const void* src, int64_t rows, int64_t fram
           ThreadStream().wait();
           st.layouts.emplace_back(pd.weights_desc(), weights);
         }
-        auto made = std::make_shared<const Plan>(
-            Plan{dnnl::convolution_forward(pd), pd.src_desc(), pd.dst_desc(), pd.scratchpad_desc(), std::move(weights)});
+        auto made = std::make_shared<const Plan>(Plan{dnnl::convolution_forward(pd), pd.src_desc(), pd.dst_desc(),
+                                                      pd.scratchpad_desc(), std::move(weights)});
         Plans().Insert(key, made);
         plan = std::move(made);
       }

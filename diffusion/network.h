@@ -54,12 +54,12 @@ class PackedWeight {
 // A Conv1d whose inference forward runs oneDNN on weights reordered once into its blocked
 // layout, instead of LibTorch's per-call choice: channels-last input (SetChannelsLast, the
 // default) through ChannelsLastConv1d, whose primitives read and write that layout and whose
-// bf16 convolutions write float; plain input through LibTorch's oneDNN call. At batch 1, LibTorch sends every
-// convolution whose input has <= 20480 elements (all of walkgen's but the widest) to its
-// im2col + BLAS path, and oneDNN calls reorder the weights on every call; together that ran
-// the batch-1 convolutions at 75-100 GFLOP/s against 150-170 with packed weights
-// (bench/README.md, 2026-12-22). Training (grad mode) takes the ordinary path. The parameter
-// names are Conv1d's, so model files are unchanged. With bf16 convolutions
+// bf16 convolutions write float; plain input through LibTorch's oneDNN call. At batch 1,
+// LibTorch sends every convolution whose input has <= 20480 elements (all of walkgen's but the
+// widest) to its im2col + BLAS path, and oneDNN calls reorder the weights on every call;
+// together that ran the batch-1 convolutions at 75-100 GFLOP/s against 150-170 with packed
+// weights (bench/README.md, 2026-12-22). Training (grad mode) takes the ordinary path. The
+// parameter names are Conv1d's, so model files are unchanged. With bf16 convolutions
 // (SetConvPrecision) the copy is bfloat16.
 struct PackedConv1dImpl : torch::nn::Conv1dImpl {
   explicit PackedConv1dImpl(const torch::nn::Conv1dOptions& options) : torch::nn::Conv1dImpl(options) {}
