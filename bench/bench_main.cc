@@ -86,6 +86,9 @@ ABSL_FLAG(int, max_wait_ms, 5, "in-process: scheduler max_wait");
 ABSL_FLAG(int, max_queue, 256, "in-process: scheduler max_queue");
 ABSL_FLAG(double, max_seconds_per_config, 120, "after this, a configuration's remaining requests are cancelled (row marked partial)");
 ABSL_FLAG(bool, warmup, true, "one untimed short request per server before its configurations");
+ABSL_FLAG(bool, warm_rows, false,
+          "before each row, one untimed round of it (one walk per client): the row then measures the steady "
+          "state, without oneDNN making the kernels of each pass shape it meets first");
 ABSL_FLAG(bool, peak, false, "also measure matmul peak and the denoiser's achieved GFLOP/s");
 ABSL_FLAG(std::string, peak_batches, "1,16", "with --peak: batch sizes at which MotionModel::Step is timed");
 ABSL_FLAG(int, peak_steps, 10, "with --peak: timed Step calls per batch size (after 2 untimed)");
@@ -308,14 +311,16 @@ std::string SamplerLabel(const SamplerChoice& s, const v1::Catalog& catalog) {
   return absl::StrCat(s.sampler == v1::SAMPLER_DDPM ? "ddpm" : s.sampler == v1::SAMPLER_FAST ? "fast" : "ddim", "/", steps);
 }
 
+// `per_client` walks per client; 0: --requests_per_client's.
 Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, const Scheduling& scheduling,
-              int clients, const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
+              int clients, const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed,
+              int per_client = 0) {
   Row row;
   row.max_batch = max_batch;
   row.scheduling = scheduling;
   row.clients = clients;
   row.sampler = SamplerLabel(sampler, catalog);
-  int per_client = absl::GetFlag(FLAGS_requests_per_client);
+  if (per_client <= 0) per_client = absl::GetFlag(FLAGS_requests_per_client);
   if (per_client <= 0) per_client = (std::max(clients, 16) + clients - 1) / clients;
   row.requested = per_client * clients;
 
@@ -725,6 +730,11 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, co
     for (int c : run->plan.clients_list) {
       std::fprintf(stderr, "running max_batch=%d clients=%d sampler=%s ...\n", max_batch, c,
                    SamplerLabel(s, *catalog).c_str());
+      if (absl::GetFlag(FLAGS_warm_rows)) {
+        uint64_t seed = run->next_seed;  // the timed row draws the same seeds as without it
+        const Row warm = RunConfig(**client, *catalog, max_batch, scheduling, c, s, nullptr, &seed, 1);
+        if (!warm.first_error.empty()) std::fprintf(stderr, "  warm round, first error: %s\n", warm.first_error.c_str());
+      }
       Row row = RunConfig(**client, *catalog, max_batch, scheduling, c, s, counters, &run->next_seed);
       if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
       std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
@@ -791,9 +801,11 @@ int RunAgainstTarget(LoadRun* run) {
 }
 
 void PrintLoadTable(const std::vector<Row>& rows, int frames) {
-  std::printf("### Load (%.1f s walks = %d frames, preview every %d steps, max_wait %d ms, budget %.0f s per row)\n\n%s\n",
+  std::printf("### Load (%.1f s walks = %d frames, preview every %d steps, max_wait %d ms, budget %.0f s per row%s)\n\n%s\n",
               absl::GetFlag(FLAGS_seconds), frames, absl::GetFlag(FLAGS_preview_every), absl::GetFlag(FLAGS_max_wait_ms),
-              absl::GetFlag(FLAGS_max_seconds_per_config), TableHeader().c_str());
+              absl::GetFlag(FLAGS_max_seconds_per_config),
+              absl::GetFlag(FLAGS_warm_rows) ? ", each row after an untimed round of one walk per client" : "",
+              TableHeader().c_str());
   for (const Row& r : rows) std::printf("%s\n", TableRow(r).c_str());
 }
 

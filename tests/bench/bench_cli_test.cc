@@ -106,6 +106,32 @@ TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
   }
 }
 
+// --warm_rows: each row after an untimed round of itself, one walk per client, which the row
+// does not count (with the server's pass counters, its mean batch is the timed round's alone).
+TEST(BenchCliTest, WarmRowsRunAnUntimedRoundFirst) {
+  constexpr char kWarm[] = ", each row after an untimed round of one walk per client";
+  const std::string common =
+      "--tiny --threads=2 --max_batch_list=4 --clients_list=4 --samplers=ddim:2 --requests_per_client=2 --seconds=1 "
+      "--preview_every=0 --server_logs";
+  // The server's log line per request: the warm-up's, the warm round's 4, the row's 8.
+  auto served = [](const std::string& out) {
+    int n = 0;
+    for (size_t at = out.find("] Synthesize content="); at != std::string::npos; at = out.find("] Synthesize content=", at + 1))
+      ++n;
+    return n;
+  };
+  Result warm = RunBench(common + " --warm_rows");
+  ASSERT_EQ(warm.exit_code, 0) << warm.output;
+  EXPECT_NE(warm.output.find(kWarm), std::string::npos) << warm.output;
+  EXPECT_NE(warm.output.find("| 4 | off | 4 | ddim/2 | 8/8 |"), std::string::npos) << warm.output;
+  EXPECT_EQ(served(warm.output), 13) << warm.output;
+  Result cold = RunBench(common);
+  ASSERT_EQ(cold.exit_code, 0) << cold.output;
+  EXPECT_EQ(cold.output.find(kWarm), std::string::npos) << cold.output;
+  EXPECT_NE(cold.output.find("| 4 | off | 4 | ddim/2 | 8/8 |"), std::string::npos) << cold.output;
+  EXPECT_EQ(served(cold.output), 9) << cold.output;
+}
+
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
   // The default-size random model needs seconds per 100-step DDPM walk on this machine;
   // 12 sequential-ish walks cannot finish in half a second.
