@@ -98,7 +98,7 @@ std::atomic<uint64_t> g_next_layer{1};
 
 struct ChannelsLastConv1d::State {
   uint64_t id = g_next_layer.fetch_add(1);  // never reused, so a plan cannot outlive its layer's key
-  std::vector<float> weight, bias;          // as given: (out, in, kernel) and out (or empty)
+  std::vector<float> weight;                // as given, (out, in, kernel): each new layout's source
   std::mutex mu;                            // making plans, and the layouts
   std::vector<std::pair<dnnl::memory::desc, std::shared_ptr<dnnl::memory>>> layouts;
   std::shared_ptr<dnnl::memory> bias_memory;
@@ -121,11 +121,10 @@ absl::StatusOr<std::unique_ptr<ChannelsLastConv1d>> ChannelsLastConv1d::Create(c
   if (s.groups != 1) return absl::UnimplementedError("ChannelsLastConv1d: grouped convolutions");
   auto state = std::make_unique<State>();
   state->weight.assign(weight, weight + s.out * s.in * s.kernel);
-  if (bias != nullptr) state->bias.assign(bias, bias + s.out);
   try {
     if (bias != nullptr) {
       state->bias_memory = std::make_shared<dnnl::memory>(dnnl::memory::desc({s.out}, dt::f32, tag::a), Engine());
-      std::copy(state->bias.begin(), state->bias.end(), static_cast<float*>(state->bias_memory->get_data_handle()));
+      std::copy(bias, bias + s.out, static_cast<float*>(state->bias_memory->get_data_handle()));
     }
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("ChannelsLastConv1d: oneDNN: ", e.what()));

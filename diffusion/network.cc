@@ -176,6 +176,19 @@ bool PrefixLengths(const torch::Tensor& mask, int64_t L, absl::InlinedVector<int
   return true;
 }
 
+// Runs norm(begin, end) over `units` norm units of `values` each, split over the threads
+// (SetParallelGroupNorms). Each unit is computed alone, so the split keeps the bits. A thread's
+// share is at least ~64k values: below that (a batch of 1-4) forking the threads cost more than
+// it saved (batch 1: 0.92x the time on one thread).
+void SplitNorms(int64_t units, int64_t values, absl::FunctionRef<void(int64_t, int64_t)> norm) {
+  if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
+    at::parallel_for(0, units, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, values)),
+                     [&](int64_t begin, int64_t end) { norm(begin, end); });
+  } else {
+    norm(0, units);
+  }
+}
+
 // The inference norm (diffusion/group_norm.h) of x, with the FiLM rows where given; an
 // undefined tensor where it does not apply (training, another dtype, a mask that is not a
 // prefix of ones).
@@ -204,34 +217,21 @@ torch::Tensor InferenceGroupNorm(const MaskedGroupNormImpl& n, const torch::Tens
     torch::Tensor y = torch::empty({B, L, C}, x.options()).transpose(1, 2);
     const float* xp = x.data_ptr<float>();
     float* yp = y.data_ptr<float>();
-    auto norm = [&](int64_t begin, int64_t end) {
+    // One unit per sample: every group of it in one pass over its frames.
+    SplitNorms(B, C * L, [&](int64_t begin, int64_t end) {
       for (int64_t i = begin; i < end; ++i) GroupNormPrefixChannelsLast(shape, xp, wp, bp, i, valid[i], yp, film);
-    };
-    // Samples are independent, so splitting them over threads keeps the bits.
-    if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
-      at::parallel_for(0, B, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, C * L)), norm);
-    } else {
-      norm(0, B);
-    }
+    });
     return y;
   }
   const torch::Tensor xc = x.contiguous();
   torch::Tensor y = torch::empty_like(xc);
   const float* xp = xc.data_ptr<float>();
   float* yp = y.data_ptr<float>();
-  auto norm = [&](int64_t begin, int64_t end) {
+  // One unit per (sample, group).
+  SplitNorms(B * groups, C / groups * L, [&](int64_t begin, int64_t end) {
     for (int64_t i = begin; i < end; ++i)
       GroupNormPrefix(shape, xp, wp, bp, i / groups, i % groups, valid[i / groups], yp, film);
-  };
-  // Each (sample, group) is computed alone, so splitting them over threads keeps the bits.
-  // A thread's share is at least ~64k values: below that (a batch of 1-4) forking the
-  // threads cost more than it saved (batch 1: 0.92x the time on one thread).
-  if (g_parallel_group_norms.load(std::memory_order_relaxed)) {
-    at::parallel_for(0, B * groups, std::max<int64_t>(1, (int64_t{1} << 16) / std::max<int64_t>(1, C / groups * L)),
-                     norm);
-  } else {
-    norm(0, B * groups);
-  }
+  });
   return y;
 }
 }  // namespace
