@@ -464,6 +464,7 @@ constexpr char kOneThreadNorms[] = "group norms on one thread";
 constexpr char kSeparateFilm[] = "FiLM in passes of its own (not in the group norm's)";
 constexpr char kWholeBatch[] = "every layer over the whole batch on all threads (rows not shared out)";
 constexpr char kPlainLayout[] = "activations in the plain layout (not channels-last; other bits)";
+constexpr char kSeparateSilu[] = "SiLU and the bf16 narrowing in passes of their own (not in the group norm's; other bits)";
 
 // A step lever: what to switch on before its step and back after.
 struct StepVariant {
@@ -563,7 +564,7 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   // The single-request levers against the default, taking turns step by step: the unpadded
   // fast path (no masking ops) off, the thread split (1 thread), the packed oneDNN weights off
   // (convolutions and condition layers), the group norms on one thread, FiLM apart, the plain
-  // activation layout, and the other precision where the CPU has bf16.
+  // activation layout, SiLU apart from the norms, and the other precision where the CPU has bf16.
   const int threads = TorchThreads();
   std::vector<StepVariant> variants = {
       {"the default, timed in turn with those below", nullptr, nullptr},
@@ -575,7 +576,8 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
        [] { SetPackedConvolutions(true); }},
       {kOneThreadNorms, [] { SetParallelGroupNorms(false); }, [] { SetParallelGroupNorms(true); }},
       {kSeparateFilm, [] { SetFusedFilm(false); }, [] { SetFusedFilm(true); }},
-      {kPlainLayout, [] { SetChannelsLast(false); }, [] { SetChannelsLast(true); }}};
+      {kPlainLayout, [] { SetChannelsLast(false); }, [] { SetChannelsLast(true); }},
+      {kSeparateSilu, [] { SetFusedNormSilu(false); }, [] { SetFusedNormSilu(true); }}};
   const std::string other_name = absl::StrCat("convolutions in ", ConvPrecisionName(other));
   if (both)
     variants.push_back({other_name, [other] { (void)SetConvPrecision(other); },
@@ -586,7 +588,8 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   // sharing rows out gains most where a batch is a few rows, the norms' split where it is full.
   std::vector<StepVariant> batch_levers = {variants.front()};
   for (const StepVariant& v : variants)
-    if (v.name == kOneThreadNorms || v.name == kSeparateFilm || v.name == kPlainLayout) batch_levers.push_back(v);
+    if (v.name == kOneThreadNorms || v.name == kSeparateFilm || v.name == kPlainLayout || v.name == kSeparateSilu)
+      batch_levers.push_back(v);
   batch_levers.push_back({kWholeBatch, [] { SetRowsPerThread(false); }, [] { SetRowsPerThread(true); }});
   std::vector<std::pair<int, std::vector<double>>> levers_s;
   for (int b : batches) {

@@ -17,5 +17,7 @@ target_link_libraries(walkgen_diffusion
   PRIVATE walkgen::base walkgen::torch DNNL::dnnl absl::inlined_vector absl::strings absl::str_format)
 target_compile_options(walkgen_diffusion PRIVATE -Wno-unused-parameter)
 # Float contraction into FMA could differ between the vectorised lanes and the tail loop of a
-# group norm, and the kernel promises the same bits whatever the padded length.
-set_source_files_properties(group_norm.cc PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+# group norm, and the kernel promises the same bits whatever the padded length. Without
+# trapping math the fused SiLU's clamps become selects, so its loop vectorises below AVX-512
+# too (the values are the same; only FP exception flags, which nothing reads, could differ).
+set_source_files_properties(group_norm.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-fno-trapping-math")

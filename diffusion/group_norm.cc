@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <vector>
 
@@ -16,7 +17,53 @@ double Sum(const float* lanes) {
   for (int k = 0; k < kLanes; ++k) s += lanes[k];
   return s;
 }
+
+template <class To, class From>
+inline To BitCast(From f) {
+  static_assert(sizeof(To) == sizeof(From));
+  To t;
+  std::memcpy(&t, &f, sizeof(t));
+  return t;
+}
+
+// Branch-free so that the loops calling these vectorise in each clone below. exp(-|v|) <= 1
+// as 2^n times a degree-6 polynomial on [-ln2/2, ln2/2] (Cephes' expf coefficients), n found
+// by the round-to-nearest of adding 1.5 * 2^23; then v * sigmoid(v) with one division. No
+// clamp of the argument: GCC split a clamped argument into three cases, one more division
+// each, and the kernel ran at a third of its speed; below -87 exp is replaced by 0 instead.
+// (An earlier fusion in the plain layout lost to LibTorch's Sleef SiLU because its loops fell
+// to scalar code; here every loop runs over a frame's contiguous channels.)
+__attribute__((always_inline)) inline float Silu(float v) {
+  constexpr float kShifter = 12582912.0f;  // 1.5 * 2^23
+  const float x = -std::fabs(v);
+  const float t = x * 1.44269504088896341f + kShifter;
+  const float n = t - kShifter;
+  float r = x - n * 0.693359375f;
+  r = r - n * -2.12194440e-4f;
+  float p = 1.9875691500e-4f;
+  p = p * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  p = p * r * r + r + 1.0f;
+  const int32_t e = (BitCast<int32_t>(t) - BitCast<int32_t>(kShifter) + 127) * (1 << 23);
+  const float q = x < -87.0f ? 0.0f : p * BitCast<float>(e);  // exp(-|v|)
+  // sigmoid(v) = 1 / (1 + q) for v >= 0 and q / (1 + q) below. -inf gives NaN (-inf * 0):
+  // making it 0 cost another division per vector, and a non-finite activation fails the
+  // pass's checks either way.
+  return (v < 0.0f ? v * q : v) / (1.0f + q);
+}
+
+__attribute__((always_inline)) inline uint16_t ToBf16(float f) {
+  const uint32_t u = BitCast<uint32_t>(f);
+  const uint32_t rounded = (u + 0x7FFFu + ((u >> 16) & 1u)) >> 16;
+  return (u & 0x7FFFFFFFu) > 0x7F800000u ? uint16_t{0x7FC0} : static_cast<uint16_t>(rounded);
+}
 }  // namespace
+
+float SiluOf(float v) { return Silu(v); }
+uint16_t Bf16Bits(float f) { return ToBf16(f); }
 
 // One build per vector width, picked at load time: the portable build's SSE2 ran the norms at
 // a quarter of AVX-512's speed, and a batch-16 step 4 ms slower than LibTorch's kernel. Each
@@ -90,16 +137,18 @@ void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* w
 
 __attribute__((target_clones("avx512f", "avx2", "default")))
 void GroupNormPrefixChannelsLast(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
-                                 int64_t sample, int64_t valid, float* y, FilmRows film) {
+                                 int64_t sample, int64_t valid, void* y, FilmRows film, NormOutput out) {
   const int64_t C = shape.channels, L = shape.frames, per_group = C / shape.groups;
   const float* xs = x + sample * L * C;
-  float* ys = y + sample * L * C;
+  float* yf = out.bf16 ? nullptr : static_cast<float*>(y) + sample * L * C;
+  uint16_t* yb = out.bf16 ? static_cast<uint16_t*>(y) + sample * L * C : nullptr;
   if (valid > 0) {
-    // Per-channel vectors, reused by the thread: no allocation per norm once warm.
+    // Per-channel vectors and one frame's row, reused by the thread: no allocation per norm
+    // once warm.
     thread_local std::vector<float> scratch;
-    if (static_cast<int64_t>(scratch.size()) < 5 * C) scratch.resize(5 * C);
+    if (static_cast<int64_t>(scratch.size()) < 6 * C) scratch.resize(6 * C);
     float *acc = scratch.data(), *mean = acc + C, *scale = acc + 2 * C, *film_scale = acc + 3 * C,
-          *film_shift = acc + 4 * C;
+          *film_shift = acc + 4 * C, *row = acc + 5 * C;
     const double count = static_cast<double>(valid * per_group);
     auto per_group_total = [&](int64_t g) {
       double s = 0;
@@ -129,17 +178,43 @@ void GroupNormPrefixChannelsLast(const GroupNormShape& shape, const float* x, co
         film_scale[c] = 1.0f + film.scale[sample * C + c];
         film_shift[c] = film.shift[sample * C + c];
       }
-      for (int64_t l = 0; l < valid; ++l)
+    }
+    // Frame by frame: the normed values into the output row (float) or the thread's row (bf16),
+    // then SiLU and the narrowing over that row, each a loop over contiguous channels.
+    for (int64_t l = 0; l < valid; ++l) {
+      const float* xr = xs + l * C;
+      float* v = out.bf16 ? row : yf + l * C;
+      if (film.scale != nullptr) {
         for (int64_t c = 0; c < C; ++c) {
-          const float normed = (xs[l * C + c] - mean[c]) * scale[c] + bias[c];
-          ys[l * C + c] = normed * film_scale[c] + film_shift[c];
+          const float normed = (xr[c] - mean[c]) * scale[c] + bias[c];
+          v[c] = normed * film_scale[c] + film_shift[c];
         }
-    } else {
-      for (int64_t l = 0; l < valid; ++l)
-        for (int64_t c = 0; c < C; ++c) ys[l * C + c] = (xs[l * C + c] - mean[c]) * scale[c] + bias[c];
+      } else {
+        for (int64_t c = 0; c < C; ++c) v[c] = (xr[c] - mean[c]) * scale[c] + bias[c];
+      }
+      if (out.silu)
+        for (int64_t c = 0; c < C; ++c) v[c] = Silu(v[c]);
+      if (out.bf16)
+        for (int64_t c = 0; c < C; ++c) yb[l * C + c] = ToBf16(v[c]);
     }
   }
-  for (int64_t i = std::max<int64_t>(valid, 0) * C; i < L * C; ++i) ys[i] = 0.0f;
+  for (int64_t i = std::max<int64_t>(valid, 0) * C; i < L * C; ++i) {
+    if (out.bf16)
+      yb[i] = 0;
+    else
+      yf[i] = 0.0f;
+  }
+}
+
+__attribute__((target_clones("avx512f", "avx2", "default")))
+void SiluValues(const float* x, int64_t n, void* y, bool bf16) {
+  if (bf16) {
+    uint16_t* yb = static_cast<uint16_t*>(y);
+    for (int64_t i = 0; i < n; ++i) yb[i] = ToBf16(Silu(x[i]));
+  } else {
+    float* yf = static_cast<float*>(y);
+    for (int64_t i = 0; i < n; ++i) yf[i] = Silu(x[i]);
+  }
 }
 
 }  // namespace walkgen

@@ -33,13 +33,31 @@ struct FilmRows {
 void GroupNormPrefix(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
                      int64_t sample, int64_t group, int64_t valid, float* y, FilmRows film = {});
 
+// What the channels-last norm writes. Every norm of the denoiser feeds SiLU and then a
+// convolution, which in bf16 mode takes bf16 input: writing SiLU(y) as bf16 in the norm's own
+// pass saves two more passes over the batch and two LibTorch ops per norm.
+struct NormOutput {
+  bool silu = false;  // y = v * sigmoid(v) of the normed (and FiLMed) v, exp to about 2 float ulp
+  bool bf16 = false;  // y holds bf16 bits (uint16_t), v rounded to nearest even; else float
+};
+
 // The same norm for activations stored channels-last, x and y (B, L, C) with each frame's C
 // channels contiguous (SetChannelsLast, diffusion/network.h): every group of sample `sample`
 // at once, since a group's values are strided there while a frame's channels are one vector.
 // Each channel sums its valid frames in order, then each group its channels in order, so a
 // sample's result again depends on its own valid frames alone (not on its batch mates or its
-// padding), though its last bits differ from GroupNormPrefix's.
+// padding), though its last bits differ from GroupNormPrefix's. y is float*, or uint16_t*
+// with out.bf16; its padded frames are zeros either way.
 void GroupNormPrefixChannelsLast(const GroupNormShape& shape, const float* x, const float* weight, const float* bias,
-                                 int64_t sample, int64_t valid, float* y, FilmRows film = {});
+                                 int64_t sample, int64_t valid, void* y, FilmRows film = {}, NormOutput out = {});
+
+// y[i] = SiLU(x[i]) for n values, as the fused norm writes it (float, or bf16 bits with
+// bf16): for a norm whose FiLM runs apart (SetFusedFilm off), which must keep the bits.
+void SiluValues(const float* x, int64_t n, void* y, bool bf16);
+
+// v * sigmoid(v) as the fused norm computes it (exposed for its tests); NaN for NaN and -inf.
+float SiluOf(float v);
+// f rounded to the nearest bf16, ties to even, NaN kept a NaN (as c10::BFloat16 rounds).
+uint16_t Bf16Bits(float f);
 
 }  // namespace walkgen

@@ -336,6 +336,10 @@ void SetParallelGroupNorms(bool on);
 // Whether inference applies each residual block's FiLM inside its group norm's pass (on by
 // default; the same bits either way). Off only to measure what it saves.
 void SetFusedFilm(bool on);
+// Whether inference writes each group norm's SiLU, in bf16 where the convolutions take bf16,
+// in the channels-last norm's own pass (on by default). A walk's bits differ from the ops one
+// by one by rounding (the pass's own exp), not with its batch mates. Off only to measure it.
+void SetFusedNormSilu(bool on);
 // Whether a pass of several rows runs each compute thread's share of the rows through the
 // whole network on its own core (on by default; the same bits either way). Off only to measure it.
 void SetRowsPerThread(bool on);

@@ -19,6 +19,7 @@ std::atomic<bool> g_packed_convolutions{true};
 std::atomic<bool> g_bf16_convolutions{false};
 std::atomic<bool> g_parallel_group_norms{true};
 std::atomic<bool> g_fused_film{true};
+std::atomic<bool> g_fused_norm_silu{true};
 std::atomic<bool> g_rows_per_thread{true};
 
 std::atomic<bool> g_channels_last{true};
@@ -44,6 +45,7 @@ void SetUnpaddedFastPath(bool on) { g_unpadded_fast_path.store(on); }
 void SetPackedConvolutions(bool on) { g_packed_convolutions.store(on); }
 void SetParallelGroupNorms(bool on) { g_parallel_group_norms.store(on); }
 void SetFusedFilm(bool on) { g_fused_film.store(on); }
+void SetFusedNormSilu(bool on) { g_fused_norm_silu.store(on); }
 void SetRowsPerThread(bool on) { g_rows_per_thread.store(on); }
 
 absl::StatusOr<ConvPrecision> SetConvPrecision(ConvPrecision requested, absl::string_view field) {
@@ -68,7 +70,14 @@ namespace {
 bool PackedRouteUsable(const torch::Tensor& weight, const torch::Tensor& x, int64_t dim) {
   return g_packed_convolutions.load(std::memory_order_relaxed) && !torch::GradMode::is_enabled() &&
          at::hasMKLDNN() && at::globalContext().userEnabledMkldnn() && !weight.is_inference() && x.device().is_cpu() &&
-         x.scalar_type() == torch::kFloat32 && x.dim() == dim;
+         (x.scalar_type() == torch::kFloat32 || x.scalar_type() == torch::kBFloat16) && x.dim() == dim;
+}
+
+// Whether a channels-last activation may be handed to the next convolution as bf16 (the fused
+// norm's output): only where that convolution takes the channels-last bf16 route.
+bool Bf16ConvInputs() {
+  return g_bf16_convolutions.load(std::memory_order_relaxed) && g_packed_convolutions.load(std::memory_order_relaxed) &&
+         at::hasMKLDNN() && at::globalContext().userEnabledMkldnn();
 }
 }  // namespace
 
@@ -99,10 +108,12 @@ torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
   const auto* padding = c10::get_if<torch::ExpandingArray<1>>(&o.padding());
   if (!PackedRouteUsable(weight, x, 3) || padding == nullptr ||
       !c10::holds_alternative<torch::enumtype::kZeros>(o.padding_mode()))
-    return torch::nn::Conv1dImpl::forward(x);
+    return torch::nn::Conv1dImpl::forward(x.scalar_type() == torch::kBFloat16 ? x.to(torch::kFloat32) : x);
   const int64_t pad = (*padding)->front();
   const int64_t stride = o.stride()->front(), dilation = o.dilation()->front();
   const bool bf16 = g_bf16_convolutions.load(std::memory_order_relaxed);
+  // A bf16 input is a fused norm's (Bf16ConvInputs), made for the channels-last bf16 route.
+  if (x.scalar_type() == torch::kBFloat16 && !(bf16 && IsChannelsLast(x))) return forward(x.to(torch::kFloat32));
   if (IsChannelsLast(x)) {
     // oneDNN's own layout for these activations: no call reorders its input, output or weight
     // (diffusion/channels_last_conv.h).
@@ -119,7 +130,7 @@ torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
     const int64_t B = x.size(0), L = x.size(2);
     torch::Tensor in = bf16 ? x.to(torch::kBFloat16) : x;
     if (!IsChannelsLast(in)) in = ToChannelsLast(in);
-    torch::Tensor y = torch::empty({B, w.conv->shape().OutFrames(L), o.out_channels()}, x.options());
+    torch::Tensor y = torch::empty({B, w.conv->shape().OutFrames(L), o.out_channels()}, x.options().dtype(torch::kFloat32));
     if (absl::Status s = w.conv->Run(in.data_ptr(), B, L, y.data_ptr<float>()); !s.ok())
       throw std::runtime_error(std::string(s.message()));
     return y.transpose(1, 2);
@@ -142,7 +153,7 @@ torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
 }
 
 torch::Tensor PackedLinearImpl::forward(const torch::Tensor& x) {
-  if (!PackedRouteUsable(weight, x, 2)) return torch::nn::LinearImpl::forward(x);
+  if (!PackedRouteUsable(weight, x, 2) || x.scalar_type() != torch::kFloat32) return torch::nn::LinearImpl::forward(x);
   const int64_t out = weight.size(0), in = weight.size(1);
   const PackedWeight::Copy w =
       packed_.Get(weight, bias, /*bf16=*/false, kBlockedWeights, [](const torch::Tensor& dense, const torch::Tensor& b) {
@@ -193,7 +204,8 @@ void SplitNorms(int64_t units, int64_t values, absl::FunctionRef<void(int64_t, i
 // undefined tensor where it does not apply (training, another dtype, a mask that is not a
 // prefix of ones).
 torch::Tensor InferenceGroupNorm(const MaskedGroupNormImpl& n, const torch::Tensor& x, const torch::Tensor& mask,
-                                 const torch::Tensor& film_scale, const torch::Tensor& film_shift) {
+                                 const torch::Tensor& film_scale, const torch::Tensor& film_shift,
+                                 NormOutput out = {}) {
   if (torch::GradMode::is_enabled() || !x.device().is_cpu() || x.scalar_type() != torch::kFloat32 || x.dim() != 3 ||
       n.weight.scalar_type() != torch::kFloat32 || n.bias.scalar_type() != torch::kFloat32)
     return {};
@@ -214,15 +226,18 @@ torch::Tensor InferenceGroupNorm(const MaskedGroupNormImpl& n, const torch::Tens
   const GroupNormShape shape{C, L, groups, 1e-5f};
   const float *wp = w.data_ptr<float>(), *bp = b.data_ptr<float>();
   if (IsChannelsLast(x)) {
-    torch::Tensor y = torch::empty({B, L, C}, x.options()).transpose(1, 2);
+    torch::Tensor y =
+        torch::empty({B, L, C}, x.options().dtype(out.bf16 ? torch::kBFloat16 : torch::kFloat32)).transpose(1, 2);
     const float* xp = x.data_ptr<float>();
-    float* yp = y.data_ptr<float>();
+    void* yp = y.data_ptr();
     // One unit per sample: every group of it in one pass over its frames.
     SplitNorms(B, C * L, [&](int64_t begin, int64_t end) {
-      for (int64_t i = begin; i < end; ++i) GroupNormPrefixChannelsLast(shape, xp, wp, bp, i, valid[i], yp, film);
+      for (int64_t i = begin; i < end; ++i)
+        GroupNormPrefixChannelsLast(shape, xp, wp, bp, i, valid[i], yp, film, out);
     });
     return y;
   }
+  if (out.silu || out.bf16) return {};  // the plain layout's kernel writes the norm alone
   const torch::Tensor xc = x.contiguous();
   torch::Tensor y = torch::empty_like(xc);
   const float* xp = xc.data_ptr<float>();
@@ -244,6 +259,26 @@ torch::Tensor MaskedGroupNormImpl::forward_film(const torch::Tensor& x, const to
   }
   // The FiLM shift must not reach padding.
   return Masked(forward(x, mask) * (1 + scale.unsqueeze(-1)) + shift.unsqueeze(-1), mask);
+}
+
+torch::Tensor MaskedGroupNormImpl::forward_silu(const torch::Tensor& x, const torch::Tensor& mask,
+                                                const torch::Tensor& scale, const torch::Tensor& shift) {
+  const bool film = scale.defined();
+  const bool fused = g_fused_norm_silu.load(std::memory_order_relaxed);
+  const NormOutput out{true, Bf16ConvInputs()};
+  if (fused && (!film || g_fused_film.load(std::memory_order_relaxed))) {
+    torch::Tensor y = InferenceGroupNorm(*this, x, mask, scale, shift, out);
+    if (y.defined()) return y;
+  }
+  torch::Tensor v = film ? forward_film(x, mask, scale, shift) : forward(x, mask);
+  // FiLM apart (a lever that keeps the bits): SiLU in the fused pass's own arithmetic.
+  if (fused && !torch::GradMode::is_enabled() && v.scalar_type() == torch::kFloat32 && IsChannelsLast(v)) {
+    torch::Tensor y = torch::empty({v.size(0), v.size(2), v.size(1)}, v.options().dtype(out.bf16 ? torch::kBFloat16 : torch::kFloat32))
+                          .transpose(1, 2);
+    SiluValues(v.data_ptr<float>(), v.numel(), y.data_ptr(), out.bf16);
+    return y;
+  }
+  return torch::silu(v);
 }
 
 torch::Tensor MaskedGroupNormImpl::forward(const torch::Tensor& x, const torch::Tensor& mask) {
@@ -289,10 +324,9 @@ ResBlockImpl::ResBlockImpl(int in, int out, int cond_dim) {
 }
 
 torch::Tensor ResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& cond, const torch::Tensor& mask) {
-  auto h = Masked(conv1(torch::silu(norm1(x, mask))), mask);
+  auto h = Masked(conv1(norm1->forward_silu(x, mask)), mask);
   auto ss = film(cond).chunk(2, 1);  // (B, out) each
-  h = norm2->forward_film(h, mask, ss[0], ss[1]);
-  h = Masked(conv2(torch::silu(h)), mask);
+  h = Masked(conv2(norm2->forward_silu(h, mask, ss[0], ss[1])), mask);
   auto s = skip ? skip(x) : x;
   return Masked(s + h, mask);
 }
@@ -428,7 +462,7 @@ torch::Tensor UNet1DImpl::forward(const torch::Tensor& x, const torch::Tensor& t
       h = Masked(upsamples[ui++]->as<PackedConv1d>()->forward(h), finer);
     }
   }
-  return Masked(out_conv(torch::silu(out_norm(h, masks[0]))), masks[0]).contiguous();
+  return Masked(out_conv(out_norm->forward_silu(h, masks[0])), masks[0]).contiguous();
 }
 
 torch::Tensor ForwardRowsPerThread(UNet1DImpl& net, const torch::Tensor& x, const torch::Tensor& t,

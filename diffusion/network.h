@@ -94,6 +94,11 @@ struct MaskedGroupNormImpl : torch::nn::Module {
   // inference in the norm's own pass (FilmRows), the same bits as the ops one by one.
   torch::Tensor forward_film(const torch::Tensor& x, const torch::Tensor& mask, const torch::Tensor& scale,
                              const torch::Tensor& shift);
+  // SiLU of the norm (with the FiLM where scale and shift are given), what every norm of the
+  // denoiser feeds into a convolution. In channels-last inference one pass writes it, in bf16
+  // where the convolutions take bf16 (SetFusedNormSilu); else the ops one by one.
+  torch::Tensor forward_silu(const torch::Tensor& x, const torch::Tensor& mask, const torch::Tensor& scale = {},
+                             const torch::Tensor& shift = {});
   int groups;
   torch::Tensor weight, bias;
 };

@@ -40,7 +40,7 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
       }
   // The batching ratios of both finals-thread settings, the finals thread against none row by
   // row, the peaks, the steps, the levers of a batch of several rows at every batch above 1
-  // (the activations' layout among them, at batch 1 too), and the denoiser's own kernels' peak
+  // (the activations' layout and SiLU apart among them, at batch 1 too), and the denoiser's own kernels' peak
   // in both layouts.
   for (const char* line : {"max_batch=4, finals thread on, network skips 2, parallel decode on, 4 clients, ddim/3:",
                            "max_batch=4, finals thread off, network skips 2, parallel decode on, 4 clients, ddim/3:",
@@ -52,6 +52,10 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
                            "bits): ",
                            "- MotionModel::Step, batch 2, activations in the plain layout (not channels-last; other "
                            "bits): ",
+                           "- MotionModel::Step, batch 1, SiLU and the bf16 narrowing in passes of their own (not in "
+                           "the group norm's; other bits): ",
+                           "- MotionModel::Step, batch 2, SiLU and the bf16 narrowing in passes of their own (not in "
+                           "the group norm's; other bits): ",
                            "- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, plain layout",
                            "- fp32 1x1 convolution (oneDNN), 1024 channels x 4096 frames, channels-last layout"})
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -163,6 +164,107 @@ TEST(GroupNormPrefixChannelsLast, ASamplesBitsDoNotDependOnPaddingOrBatchMates) 
   }
   std::vector<float> x(4 * 8, 5.0f), w4(4, 1.0f), b4(4, 1.0f);
   for (float v : NormChannelsLast(x, 1, 4, 8, 2, {0}, w4, b4)) EXPECT_EQ(v, 0.0f) << "no valid frames";
+}
+
+// SiLU to within a few float ulp of the exact value over the range activations take and
+// beyond, where exp under- and overflows, and with the signs, zeros and NaN kept.
+TEST(SiluOf, IsVTimesSigmoidOfV) {
+  for (float v = -120.0f; v <= 120.0f; v += 0.0137f) {
+    const double want = v / (1.0 + std::exp(-static_cast<double>(v)));
+    EXPECT_NEAR(SiluOf(v), want, 4e-7 * std::abs(want) + 1e-30) << v;
+  }
+  for (float v : {1e-20f, -1e-20f}) EXPECT_FLOAT_EQ(SiluOf(v), 0.5f * v) << v;  // sigmoid(0) = 1/2
+  EXPECT_EQ(SiluOf(3.0e38f), 3.0e38f);
+  EXPECT_EQ(SiluOf(-3.0e38f), 0.0f);
+  EXPECT_EQ(SiluOf(0.0f), 0.0f);
+  EXPECT_EQ(SiluOf(std::numeric_limits<float>::infinity()), std::numeric_limits<float>::infinity());
+  EXPECT_TRUE(std::isnan(SiluOf(-std::numeric_limits<float>::infinity())));  // documented: -inf * 0
+  EXPECT_TRUE(std::isnan(SiluOf(std::nanf(""))));
+  // The pass over a run of values (a FiLM applied apart) gives the same bits, body and tail.
+  std::vector<float> x(37), y(37);
+  std::vector<uint16_t> yb(37);
+  for (size_t i = 0; i < x.size(); ++i) x[i] = 0.37f * static_cast<float>(i) - 6.0f;
+  SiluValues(x.data(), 37, y.data(), false);
+  SiluValues(x.data(), 37, yb.data(), true);
+  for (size_t i = 0; i < x.size(); ++i) {
+    EXPECT_EQ(y[i], SiluOf(x[i])) << i;
+    EXPECT_EQ(yb[i], Bf16Bits(SiluOf(x[i]))) << i;
+  }
+}
+
+float FromBits(uint32_t u) {
+  float f;
+  std::memcpy(&f, &u, sizeof(f));
+  return f;
+}
+
+// Round to nearest, ties to even, as c10::BFloat16 does; NaN stays NaN (a mantissa carry
+// would make one infinity).
+TEST(Bf16Bits, RoundsToNearestEven) {
+  EXPECT_EQ(Bf16Bits(1.0f), 0x3F80);
+  EXPECT_EQ(Bf16Bits(-2.0f), 0xC000);
+  EXPECT_EQ(Bf16Bits(-0.0f), 0x8000);
+  EXPECT_EQ(Bf16Bits(FromBits(0x3F808000u)), 0x3F80) << "a tie goes to the even neighbour below";
+  EXPECT_EQ(Bf16Bits(FromBits(0x3F818000u)), 0x3F82) << "a tie goes to the even neighbour above";
+  EXPECT_EQ(Bf16Bits(FromBits(0x3F808001u)), 0x3F81);
+  EXPECT_EQ(Bf16Bits(FromBits(0x3F807FFFu)), 0x3F80);
+  EXPECT_EQ(Bf16Bits(FromBits(0x7F7FFFFFu)), 0x7F80) << "the largest float rounds to infinity";
+  EXPECT_EQ(Bf16Bits(std::numeric_limits<float>::infinity()), 0x7F80);
+  for (uint32_t nan : {0x7FC00000u, 0x7F800001u, 0xFFFFFFFFu}) {
+    const uint16_t b = Bf16Bits(FromBits(nan));
+    EXPECT_EQ(b & 0x7F80, 0x7F80);
+    EXPECT_NE(b & 0x007F, 0) << std::hex << nan << " became an infinity";
+  }
+}
+
+// The fused outputs are the plain output's values passed through SiluOf and Bf16Bits, bit
+// for bit, FiLM or not, with zeros in the padding; and a sample's bits still do not depend
+// on its padding.
+TEST(GroupNormPrefixChannelsLast, WritesSiluAndBf16InItsOwnPass) {
+  const int64_t B = 2, C = 40, L = 33, G = 8;  // 40 channels: vector bodies and tails
+  const std::vector<int64_t> valid = {29, 33};
+  const std::vector<float> x = Random(B, L, C, {C, C}, 0.2f, 5);
+  std::vector<float> w(C), bias(C), scale(B * C), shift(B * C);
+  for (int64_t c = 0; c < C; ++c) w[c] = 0.7f + 0.05f * c, bias[c] = 0.1f - 0.03f * c;
+  for (int64_t i = 0; i < B * C; ++i) scale[i] = 0.02f * i - 0.5f, shift[i] = 0.3f - 0.01f * i;
+  const GroupNormShape shape{C, L, G, 1e-5f};
+  for (bool with_film : {false, true}) {
+    SCOPED_TRACE(with_film ? "FiLM" : "no FiLM");
+    const FilmRows film = with_film ? FilmRows{scale.data(), shift.data()} : FilmRows{};
+    const std::vector<float> normed = NormChannelsLast(x, B, C, L, G, valid, w, bias, film);
+    std::vector<float> silu(x.size(), -1.0f);
+    std::vector<uint16_t> bf16(x.size(), 0xFFFF), bf16_only(x.size(), 0xFFFF);
+    for (int64_t b = 0; b < B; ++b) {
+      GroupNormPrefixChannelsLast(shape, x.data(), w.data(), bias.data(), b, valid[b], silu.data(), film,
+                                  NormOutput{true, false});
+      GroupNormPrefixChannelsLast(shape, x.data(), w.data(), bias.data(), b, valid[b], bf16.data(), film,
+                                  NormOutput{true, true});
+      GroupNormPrefixChannelsLast(shape, x.data(), w.data(), bias.data(), b, valid[b], bf16_only.data(), film,
+                                  NormOutput{false, true});
+    }
+    int negative = 0;
+    for (int64_t i = 0; i < B * L * C; ++i) {
+      if ((i / C) % L >= valid[i / (L * C)]) {
+        ASSERT_EQ(silu[i], 0.0f) << i;
+        ASSERT_EQ(bf16[i], 0) << i;
+        ASSERT_EQ(bf16_only[i], 0) << i;
+        continue;
+      }
+      negative += normed[i] < 0;
+      ASSERT_EQ(silu[i], SiluOf(normed[i])) << i;
+      ASSERT_EQ(bf16[i], Bf16Bits(SiluOf(normed[i]))) << i;
+      ASSERT_EQ(bf16_only[i], Bf16Bits(normed[i])) << i;
+    }
+    EXPECT_GT(negative, B * C * 10) << "both branches of SiLU are exercised";
+  }
+  // Alone against padded with a batch mate: the same bf16 bits.
+  std::vector<uint16_t> alone(valid[0] * C), padded(B * L * C);
+  GroupNormPrefixChannelsLast(GroupNormShape{C, valid[0], G, 1e-5f}, x.data(), w.data(), bias.data(), 0, valid[0],
+                              alone.data(), {}, NormOutput{true, true});
+  for (int64_t b = 0; b < B; ++b)
+    GroupNormPrefixChannelsLast(shape, x.data(), w.data(), bias.data(), b, valid[b], padded.data(), {},
+                                NormOutput{true, true});
+  EXPECT_EQ(std::memcmp(alone.data(), padded.data(), alone.size() * sizeof(uint16_t)), 0);
 }
 
 }  // namespace

@@ -1306,5 +1306,27 @@ TEST_F(MotionModelTest, ChannelsLastIsThePlainLayoutsWalkUpToRounding) {
   ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
 }
 
+// The norm's own pass writing SiLU (in bf16 where the convolutions take bf16) is the walk of
+// the ops one by one up to rounding: its exp is not LibTorch's.
+TEST_F(MotionModelTest, FusedNormSiluIsTheSeparateOpsWalkUpToRounding) {
+  SetComputeThreads(2);
+  for (ConvPrecision precision : CpuPrecisions()) {
+    SCOPED_TRACE(ConvPrecisionName(precision));
+    ASSERT_OK(SetConvPrecision(precision));
+    SetFusedNormSilu(false);
+    absl::StatusOr<GeneratedMotion> separate = model_->Generate(Spec(60, 7));
+    SetFusedNormSilu(true);
+    absl::StatusOr<GeneratedMotion> fused = model_->Generate(Spec(60, 7));
+    absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(60, 8));
+    for (const auto* m : {&separate, &fused, &other}) ASSERT_OK(*m);
+    const double rounding = MaxRootDiff(*separate, *fused);
+    if (precision == ConvPrecision::kFloat32) {  // bf16 may round both to the same bits
+      EXPECT_GT(MaxTranslationDiff(*separate, *fused), 0) << "the fused path did not run";
+    }
+    EXPECT_GT(MaxRootDiff(*separate, *other), 20 * rounding);
+  }
+  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+}
+
 }  // namespace
 }  // namespace walkgen
