@@ -104,19 +104,6 @@ struct SamplerChoice {
   std::string name;
 };
 
-absl::StatusOr<std::vector<int>> ParseIntList(const std::string& flag, const std::string& text, int min = 1) {
-  std::vector<int> out;
-  for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
-    int v = 0;
-    if (!absl::SimpleAtoi(part, &v) || v < min)
-      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": \"", part, "\" is not ",
-                                                     min == 1 ? "a positive integer" : absl::StrCat("an integer >= ", min)));
-    out.push_back(v);
-  }
-  if (out.empty()) return absl::InvalidArgumentError(absl::StrCat("--", flag, ": empty list"));
-  return out;
-}
-
 // A list of 0s and 1s (a switch per in-process server).
 absl::StatusOr<std::vector<int>> ParseOnOffList(const std::string& flag, const std::string& text) {
   absl::StatusOr<std::vector<int>> out = ParseIntList(flag, text, 0);

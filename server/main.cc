@@ -13,6 +13,7 @@
 #include <thread>
 #include <tuple>
 #include <utility>
+#include <vector>
 
 #include "absl/flags/flag.h"
 #include "base/flags.h"
@@ -51,6 +52,9 @@ ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain; with --tls_key enab
 ABSL_FLAG(std::string, tls_key, "", "PEM private key");
 ABSL_FLAG(double, grace_s, 10, "on SIGTERM/SIGINT, seconds in-flight streams get to finish");
 ABSL_FLAG(int64_t, max_bvh_bytes, 4 << 20, "largest Transfer input BVH");
+ABSL_FLAG(std::string, warm_frames, "120",
+          "walk lengths in frames (comma-separated; empty for none) whose passes are made at start, for every "
+          "batch size up to --max_batch, before health says SERVING: the first requests then pay no kernel set-up");
 ABSL_FLAG(std::string, log_level, "info", "trace, debug, info, warn, error, critical or off");
 
 namespace {
@@ -168,6 +172,14 @@ int main(int argc, char** argv) {
     return 1;
   }
   options.limits.max_bvh_bytes = static_cast<size_t>(absl::GetFlag(FLAGS_max_bvh_bytes));
+  if (absl::StatusOr<std::vector<int>> warm =
+          walkgen::ParseIntList("warm_frames", absl::GetFlag(FLAGS_warm_frames), 1, /*allow_empty=*/true);
+      warm.ok()) {
+    options.warm_frames = *std::move(warm);
+  } else {
+    std::fprintf(stderr, "walkgen-server: %s\n", std::string(warm.status().message()).c_str());
+    return 1;
+  }
 
   absl::StatusOr<std::unique_ptr<walkgen::WalkGenServer>> server = walkgen::WalkGenServer::Start(options);
   if (!server.ok()) {

@@ -32,24 +32,32 @@ absl::StatusOr<std::string> ReadFile(const std::string& what, const std::string&
   return s.str();
 }
 
-// Reports the warm-up job's outcome to the thread waiting in Start().
+// Reports the outcome of `jobs` warm-up jobs to the thread waiting in Start(): done when all
+// have finished, or at the first error.
 class WarmupSink final : public RequestSink {
  public:
+  explicit WarmupSink(int jobs) : left_(jobs) {}
   void OnPreview(const DenoiseJob&) override {}
-  void OnFinal(const DenoiseJob&) override { done_.Notify(); }
+  void OnFinal(const DenoiseJob&) override {
+    if (left_.fetch_sub(1) == 1) done_.Notify();
+  }
   void OnError(const absl::Status& status) override {
-    status_ = status;  // published by Notify
-    done_.Notify();
+    absl::MutexLock lock(&mu_);
+    if (status_.ok()) status_ = status;
+    if (!done_.HasBeenNotified()) done_.Notify();
   }
   absl::Status Wait(absl::Duration timeout) {
     if (!done_.WaitForNotificationWithTimeout(timeout))
       return absl::DeadlineExceededError("warm-up job did not finish in time");
+    absl::MutexLock lock(&mu_);
     return status_;
   }
 
  private:
+  std::atomic<int> left_;
+  absl::Mutex mu_;
   absl::Notification done_;
-  absl::Status status_;
+  absl::Status status_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace
@@ -76,6 +84,18 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
     RETURN_IF_ERROR(s->model_->AttachStudentFile(options.student_path));
     spdlog::info("few-step student {} attached ({} steps by default)", s->model_->info().student_version,
                  s->model_->info().sampling.default_fast_steps);
+  }
+  {
+    const ModelInfo& info = s->model_->info();
+    // Each length costs max_batch passes per network at start.
+    constexpr size_t kMaxWarmLengths = 16;
+    if (options.warm_frames.size() > kMaxWarmLengths)
+      return absl::InvalidArgumentError(
+          absl::StrCat("warm_frames: at most ", kMaxWarmLengths, " lengths, got ", options.warm_frames.size()));
+    for (int frames : options.warm_frames)
+      if (frames < info.min_frames || frames > info.max_frames)
+        return absl::InvalidArgumentError(absl::StrCat("warm_frames: ", frames, " out of the model's range [",
+                                                       info.min_frames, ", ", info.max_frames, "]"));
   }
   SetComputeThreads(options.threads);
   ASSIGN_OR_RETURN(const ConvPrecision precision, SetConvPrecision(options.precision));
@@ -185,22 +205,55 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   return s;
 }
 
+absl::Status WalkGenServer::RunWarmupJobs(const SampleSpec& spec, int count) {
+  auto sink = std::make_shared<WarmupSink>(count);
+  // Submitted back to back, so that the idle scheduler's wait for company (max_wait) puts
+  // them in one pass.
+  for (int i = 0; i < count; ++i) {
+    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(spec));
+    ScheduleRequest request;
+    request.job = std::move(job);
+    request.sink = sink;
+    request.cancelled = std::make_shared<std::atomic<bool>>(false);
+    RETURN_IF_ERROR(scheduler_->Submit(std::move(request)));
+  }
+  return sink->Wait(absl::Minutes(5));
+}
+
 absl::Status WalkGenServer::WarmUp() {
   const ModelInfo& info = model_->info();
   SampleSpec spec;
   spec.frames = std::max(16, info.min_frames);
   spec.sampler = SamplerKind::kDdim;
   spec.steps = std::min(2, info.diffusion_steps);
-  ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(spec));
-  auto sink = std::make_shared<WarmupSink>();
-  ScheduleRequest request;
-  request.job = std::move(job);
-  request.sink = sink;
-  request.cancelled = std::make_shared<std::atomic<bool>>(false);
-  const absl::Time t0 = absl::Now();
-  RETURN_IF_ERROR(scheduler_->Submit(std::move(request)));
-  RETURN_IF_ERROR(sink->Wait(absl::Minutes(5)));
+  absl::Time t0 = absl::Now();
+  RETURN_IF_ERROR(RunWarmupJobs(spec, 1));
   spdlog::info("warm-up job done in {:.0f} ms", absl::ToDoubleMilliseconds(absl::Now() - t0));
+  if (options_.warm_frames.empty()) return absl::OkStatus();
+
+  // One-pass jobs in batches of every size: DDIM's first step runs the model's network, the
+  // few-step sampler's first pass the student's (where one is attached).
+  std::vector<SamplerKind> networks = {SamplerKind::kDdim};
+  SampleSpec fast;
+  fast.frames = spec.frames;
+  fast.sampler = SamplerKind::kFast;
+  fast.steps = 1;
+  if (model_->NewJob(fast).ok()) networks.push_back(SamplerKind::kFast);
+  t0 = absl::Now();
+  int passes = 0;
+  for (int frames : options_.warm_frames)
+    for (SamplerKind sampler : networks)
+      for (int rows = 1; rows <= options_.batching.max_batch; ++rows) {
+        SampleSpec one;
+        one.frames = frames;
+        one.sampler = sampler;
+        one.steps = 1;
+        one.seed = static_cast<uint64_t>(rows);
+        RETURN_IF_ERROR(RunWarmupJobs(one, rows));
+        ++passes;
+      }
+  spdlog::info("warm-up: {} batches of {} walk length(s) on {} network(s) in {:.0f} ms", passes,
+               options_.warm_frames.size(), networks.size(), absl::ToDoubleMilliseconds(absl::Now() - t0));
   return absl::OkStatus();
 }
 

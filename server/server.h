@@ -2,8 +2,9 @@
 // standard health service, server reflection) and the metrics endpoint, wired together.
 //
 // Start() loads the model (or takes the one given), starts listening, reports NOT_SERVING
-// on the health service while one warm-up job (16 frames, DDIM, 2 steps) runs through the
-// scheduler and the model, then reports SERVING for "" and "walkgen.v1.WalkGen".
+// on the health service while one warm-up job (16 frames, DDIM, 2 steps) and the passes of
+// ServerOptions::warm_frames run through the scheduler and the model, then reports SERVING
+// for "" and "walkgen.v1.WalkGen".
 //
 // A watchdog thread compares the scheduler's busy_for() with `stall_timeout` (see
 // ServerOptions) and takes the replica out of service while a pass is stuck.
@@ -19,6 +20,7 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <grpcpp/server.h>
 
@@ -62,6 +64,12 @@ struct ServerOptions {
   // every call in progress with INTERNAL, until the pass ends. A 600-frame pass at batch 16
   // takes well under a second on 2 cores, so 30 s only trips on a real hang.
   absl::Duration stall_timeout = absl::Seconds(30);
+  // Walk lengths (frames) whose passes the warm-up makes before the replica reports SERVING:
+  // every batch of 1 to max_batch such walks, on the model and on the student. oneDNN makes
+  // its kernels for each pass shape the first time it meets one (18-49 ms against 3-17 after,
+  // bench/README.md), which otherwise the first requests of a fresh replica pay. Each in
+  // [min_frames, max_frames] of the model; empty: the one small warm-up job only.
+  std::vector<int> warm_frames;
 };
 
 class WalkGenServer {
@@ -89,6 +97,8 @@ class WalkGenServer {
  private:
   WalkGenServer() = default;
   absl::Status WarmUp();
+  // Submits `count` jobs of `spec` at once and waits for all of them.
+  absl::Status RunWarmupJobs(const SampleSpec& spec, int count);
   void SetServing(bool serving);
   void Watch();  // the watchdog thread
 

@@ -402,5 +402,20 @@ TEST(FlagsHelp, ServerRefusesNetworkSkipsOutOfRange) {
   }
 }
 
+// A bad --warm_frames stops the server before it loads anything, naming the flag and entry.
+TEST(FlagsHelp, ServerRefusesBadWarmFrames) {
+  const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
+  for (const char* warm : {"12x", "-4", "120,,0"}) {
+    std::string out;
+    EXPECT_EQ(testing::RunCommand(absl::StrCat(binary, " --warm_frames=", warm, " --model=/nonexistent.pt --metrics_port=-1"),
+                                  &out),
+              1)
+        << out;
+    EXPECT_TRUE(absl::StrContains(out, "--warm_frames: \"")) << out;
+    EXPECT_TRUE(absl::StrContains(out, "is not a positive integer")) << out;
+    EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+  }
+}
+
 }  // namespace
 }  // namespace walkgen

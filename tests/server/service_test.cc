@@ -946,6 +946,46 @@ TEST_F(ServerTest, StartFailsCleanly) {
   EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kUnavailable, "cannot listen");
 }
 
+// warm_frames: before SERVING, every batch size up to max_batch of each length runs once on
+// the model and once on the student (so the first requests meet no new pass shape); a length
+// the model cannot make, or too many lengths, stop the start naming the option.
+TEST_F(ServerTest, WarmUpRunsEveryBatchSizeOfEachLengthOnBothNetworks) {
+  absl::StatusOr<ServerOptions> with_student = TestOptionsWithStudent("warm-student.pt");
+  ASSERT_OK(with_student);
+  ServerOptions o = *with_student;
+  o.batching.max_batch = 4;
+  o.warm_frames = {40, 64};
+  auto mu = std::make_shared<absl::Mutex>();
+  auto sizes = std::make_shared<std::vector<int>>();
+  o.batching.on_pass = [mu, sizes](const PassStats& p) {
+    absl::MutexLock lock(mu.get());
+    sizes->push_back(p.batch_size);
+  };
+  StartServer(o);
+  std::vector<int> seen;
+  {
+    absl::MutexLock lock(mu.get());
+    seen = *sizes;
+  }
+  // The small warm-up job's two passes, then 2 lengths x 2 networks x batches of 1..4 rows.
+  ASSERT_GE(seen.size(), 2u + 4u);
+  EXPECT_EQ(seen[0], 1);
+  EXPECT_EQ(seen[1], 1);
+  int rows = 0;
+  for (size_t i = 2; i < seen.size(); ++i) rows += seen[i];
+  EXPECT_EQ(rows, 2 * 2 * (1 + 2 + 3 + 4));
+  EXPECT_EQ(std::count(seen.begin() + 2, seen.end(), 4), 4) << "each length's full batch on each network";
+  v1::SynthesizeRequest r = Request("walk", "normal", 3, 40);
+  StreamResult after = Synthesize(r);
+  ASSERT_TRUE(after.status.ok()) << after.status.error_message();
+  server_.reset();
+
+  o.warm_frames = {40, 8};
+  EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kInvalidArgument, "warm_frames: 8 out of the model's range");
+  o.warm_frames.assign(17, 40);
+  EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kInvalidArgument, "warm_frames: at most 16 lengths");
+}
+
 // SAMPLER_FAST: refused naming the sampler on a server without a student; with one (a file
 // given at start), served with its default steps, listed in the catalog, and its steps
 // bounded. A student that does not fit the model stops the start with a clear error.
