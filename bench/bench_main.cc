@@ -19,6 +19,7 @@
 #include <fstream>
 #include <functional>
 #include <memory>
+#include <random>
 #include <string>
 #include <thread>
 #include <vector>
@@ -50,6 +51,7 @@
 #include "motion/dataset.h"
 #include "motion/features.h"
 #include "base/status_macros.h"
+#include "diffusion/channels_last_conv.h"
 #include "server/server.h"
 
 ABSL_FLAG(std::string, target, "", "host:port of a running server; empty starts in-process servers");
@@ -79,6 +81,9 @@ ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for fast samplers: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(int, requests_per_client, 0, "walks per client; 0: ceil(max(clients, 16) / clients)");
 ABSL_FLAG(double, seconds, 4.0, "walk length in seconds");
+ABSL_FLAG(double, seconds_max, 0,
+          "above --seconds: each walk's length drawn from [--seconds, this] by its seed (a mix of lengths, as games "
+          "ask for; every pass then meets other shapes); 0: every walk --seconds long");
 ABSL_FLAG(int, preview_every, 10, "ask for a preview every k steps (0: none, and no time-to-first-preview column)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads (in-process servers and --peak)");
 ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
@@ -90,6 +95,10 @@ ABSL_FLAG(bool, warm_rows, false,
           "before each row, one untimed round of it (one walk per client): the row then measures the steady "
           "state, without oneDNN making the kernels of each pass shape it meets first");
 ABSL_FLAG(bool, peak, false, "also measure matmul peak and the denoiser's achieved GFLOP/s");
+ABSL_FLAG(int, shape_mix_passes, 0,
+          "with --peak and --seconds_max: time this many passes, each a new mix of 1 to 16 walks of lengths drawn "
+          "from [--seconds, --seconds_max] (as open arrivals make them), against as many passes of the same walk "
+          "counts at the longest length, whose shapes are made first");
 ABSL_FLAG(std::string, peak_batches, "1,16", "with --peak: batch sizes at which MotionModel::Step is timed");
 ABSL_FLAG(int, peak_steps, 10, "with --peak: timed Step calls per batch size (after 2 untimed)");
 ABSL_FLAG(bool, server_logs, false, "in-process: keep the servers' per-request info logs (default: warnings only)");
@@ -237,12 +246,21 @@ using CounterSource = std::function<absl::StatusOr<PassCounters>()>;
 
 // Walk `index` of a configuration. It cycles through the catalog so the load looks like
 // many different callers; the seed makes each walk reproducible.
+// A walk's length: --seconds, or with --seconds_max one drawn from its seed, so that every
+// configuration of a run asks for the same mix.
+float WalkSeconds(uint64_t seed) {
+  const double lo = absl::GetFlag(FLAGS_seconds), hi = absl::GetFlag(FLAGS_seconds_max);
+  if (!(hi > lo)) return static_cast<float>(lo);
+  std::mt19937_64 rng(seed);
+  return static_cast<float>(std::uniform_real_distribution<double>(lo, hi)(rng));
+}
+
 v1::SynthesizeRequest MakeRequest(const v1::Catalog& catalog, const SamplerChoice& sampler, uint64_t seed, int index) {
   v1::SynthesizeRequest r;
   r.set_content(catalog.contents(index % catalog.contents_size()).name());
   r.set_style(catalog.styles(index % catalog.styles_size()).name());
   r.set_seed(seed);
-  r.set_seconds(static_cast<float>(absl::GetFlag(FLAGS_seconds)));
+  r.set_seconds(WalkSeconds(seed));
   r.set_sampler(sampler.sampler);
   if (sampler.sampler != v1::SAMPLER_DDPM) r.set_steps(sampler.steps);
   r.set_preview_every(absl::GetFlag(FLAGS_preview_every));
@@ -614,6 +632,65 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
   return out;
 }
 
+// Passes of a new composition each (--shape_mix_passes): how much of their time goes to making
+// oneDNN kernels for shapes not cached, against passes of the same walk counts whose shapes are
+// made once (every walk at the longest length, so at least the work of the mixed pass).
+absl::StatusOr<std::string> ShapeMixReport(MotionModel& model) {
+  const int passes = absl::GetFlag(FLAGS_shape_mix_passes);
+  const double lo_s = absl::GetFlag(FLAGS_seconds), hi_s = absl::GetFlag(FLAGS_seconds_max);
+  if (passes == 0 || !(hi_s > lo_s)) return std::string();
+  const ModelInfo& info = model.info();
+  auto frames_of = [&](double seconds) {
+    return std::clamp(static_cast<int>(std::lround(seconds * info.fps)), info.min_frames, info.max_frames);
+  };
+  const int lo = frames_of(lo_s), hi = frames_of(hi_s);
+  constexpr int kMaxRows = 16;
+  std::mt19937_64 rng(absl::GetFlag(FLAGS_seed));
+  std::vector<std::vector<int>> mixes(passes);
+  for (auto& m : mixes) {
+    m.resize(std::uniform_int_distribution<int>(1, kMaxRows)(rng));
+    for (int& f : m) f = std::uniform_int_distribution<int>(lo, hi)(rng);
+  }
+  auto time_pass = [&](const std::vector<int>& lengths) -> absl::StatusOr<double> {
+    StepJobs jobs;
+    for (size_t b = 0; b < lengths.size(); ++b) {
+      SampleSpec spec;
+      spec.content = static_cast<int>(b % info.contents.size());
+      spec.style = static_cast<int>(b % info.styles.size());
+      spec.seed = 1000 + b;
+      spec.frames = lengths[b];
+      spec.sampler = SamplerKind::kDdim;
+      spec.steps = std::min(20, info.diffusion_steps);
+      ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model.NewJob(spec));
+      jobs.ptrs.push_back(job.get());
+      jobs.jobs.push_back(std::move(job));
+    }
+    return TimeOneStep(model, &jobs);
+  };
+  // The reference's shapes first, untimed: one pass per walk count.
+  for (int rows = 1; rows <= kMaxRows; ++rows) RETURN_IF_ERROR(time_pass(std::vector<int>(rows, hi)).status());
+  std::vector<double> mixed, longest;
+  for (const auto& m : mixes) {
+    ASSIGN_OR_RETURN(double t, time_pass(m));
+    mixed.push_back(t);
+    ASSIGN_OR_RETURN(double r, time_pass(std::vector<int>(m.size(), hi)));
+    longest.push_back(r);
+  }
+  auto mean = [](const std::vector<double>& v, size_t from) {
+    double sum = 0;
+    for (size_t i = from; i < v.size(); ++i) sum += v[i];
+    return sum / static_cast<double>(v.size() - from);
+  };
+  const double mixed_mean = mean(mixed, 0), longest_mean = mean(longest, 0);
+  return absl::StrFormat(
+      "- %d passes of 1 to %d walks of %d to %d frames, a new mix each: mean %.1f ms (second half %.1f ms, p90 "
+      "%.1f ms) against %.1f ms for the same walk counts at %d frames with their shapes made (%.2fx); "
+      "%zu oneDNN primitives cached at the end (at most %zu)\n",
+      passes, kMaxRows, lo, hi, 1e3 * mixed_mean, 1e3 * mean(mixed, mixed.size() / 2), 1e3 * Percentile(mixed, 90),
+      1e3 * longest_mean, hi, mixed_mean / longest_mean, ChannelsLastConv1d::CachedPlans(),
+      ChannelsLastConv1d::kMaxCachedPlans);
+}
+
 // The parsed lists and checked numbers of the command line.
 struct BenchPlan {
   std::string target;  // empty: in-process servers
@@ -660,6 +737,9 @@ absl::StatusOr<BenchPlan> ParsePlan() {
 }
 
 bool NumberFlagsValid() {
+  if (absl::GetFlag(FLAGS_shape_mix_passes) < 0 || absl::GetFlag(FLAGS_shape_mix_passes) > 100000) return false;
+  const double seconds_max = absl::GetFlag(FLAGS_seconds_max);
+  if (!(seconds_max == 0 || (seconds_max >= absl::GetFlag(FLAGS_seconds) && seconds_max <= 3600))) return false;
   return !(absl::GetFlag(FLAGS_seconds) <= 0 || absl::GetFlag(FLAGS_max_seconds_per_config) <= 0 ||
            absl::GetFlag(FLAGS_preview_every) < 0 || absl::GetFlag(FLAGS_threads) < 0);
 }
@@ -791,8 +871,13 @@ int RunAgainstTarget(LoadRun* run) {
 }
 
 void PrintLoadTable(const std::vector<Row>& rows, int frames) {
-  std::printf("### Load (%.1f s walks = %d frames, preview every %d steps, max_wait %d ms, budget %.0f s per row%s)\n\n%s\n",
-              absl::GetFlag(FLAGS_seconds), frames, absl::GetFlag(FLAGS_preview_every), absl::GetFlag(FLAGS_max_wait_ms),
+  const std::string lengths =
+      absl::GetFlag(FLAGS_seconds_max) > absl::GetFlag(FLAGS_seconds)
+          ? absl::StrFormat("walks of %.1f to %.1f s, drawn by seed", absl::GetFlag(FLAGS_seconds),
+                            absl::GetFlag(FLAGS_seconds_max))
+          : absl::StrFormat("%.1f s walks = %d frames", absl::GetFlag(FLAGS_seconds), frames);
+  std::printf("### Load (%s, preview every %d steps, max_wait %d ms, budget %.0f s per row%s)\n\n%s\n",
+              lengths.c_str(), absl::GetFlag(FLAGS_preview_every), absl::GetFlag(FLAGS_max_wait_ms),
               absl::GetFlag(FLAGS_max_seconds_per_config),
               absl::GetFlag(FLAGS_warm_rows) ? ", each row after an untimed round of one walk per client" : "",
               TableHeader().c_str());
@@ -883,7 +968,9 @@ int Run() {
   absl::StatusOr<BenchPlan> plan = ParsePlan();
   if (!plan.ok()) return Fail(2, plan.status().ToString());
   if (!NumberFlagsValid())
-    return Fail(2, "--seconds and --max_seconds_per_config must be > 0, --preview_every and --threads >= 0");
+    return Fail(2,
+                "--seconds and --max_seconds_per_config must be > 0, --preview_every and --threads >= 0, "
+                "--seconds_max 0 or in [--seconds, 3600], --shape_mix_passes in [0, 100000]");
   const double load_before = LoadAverage();
   const absl::Time run_start = absl::Now();
   PrintMachineHeader(*plan, load_before);
@@ -917,6 +1004,9 @@ int Run() {
     absl::StatusOr<std::string> r = PeakReport(*model, frames);
     if (!r.ok()) return Fail(1, absl::StrCat("--peak: ", r.status().ToString()));
     std::printf("\n%s", r->c_str());
+    absl::StatusOr<std::string> mix = ShapeMixReport(*model);
+    if (!mix.ok()) return Fail(1, absl::StrCat("--shape_mix_passes: ", mix.status().ToString()));
+    std::printf("%s", mix->c_str());
   }
   PrintMachineShare(run_start, load_before);
   int failed = 0;

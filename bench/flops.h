@@ -10,7 +10,7 @@
 
 namespace walkgen {
 
-// FLOPs of one forward for one sample of `frames` frames (padded with PaddedLength, as
+// FLOPs of one forward for one sample of `frames` frames (padded with PassLength, as
 // MotionModel::Step does), per-sample terms included. InvalidArgument for frames < 1 or a
 // config CountDenoiserFlops rejects.
 absl::StatusOr<double> FlopsPerSampleStep(const ModelConfig& config, int frames);

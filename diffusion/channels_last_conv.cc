@@ -41,10 +41,9 @@ struct Plan {
 };
 
 // The plans of every layer, least recently used first out past kMaxCachedPlans: each holds
-// oneDNN's code for its shape (about 0.1 MB), and a server meets a new (rows, frames) with
+// oneDNN's code for its shape (about 0.125 MB), and a server meets a new (rows, frames) with
 // nearly every new mix of request lengths, so a cache per layer without a common bound grew by
-// 0.6 GB over 147 lengths. (LibTorch's own oneDNN calls stay within oneDNN's primitive cache,
-// of the same capacity.)
+// 0.6 GB over 147 lengths.
 class PlanCache {
  public:
   using Key = std::tuple<uint64_t, int64_t, int64_t>;  // layer, rows, frames

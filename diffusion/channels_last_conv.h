@@ -38,8 +38,10 @@ class ChannelsLastConv1d {
   absl::Status Run(const void* src, int64_t rows, int64_t frames, float* dst);
 
   // The process keeps the primitives of at most this many (layer, rows, frames), the least
-  // recently used dropped first (oneDNN's own primitive cache has the same capacity).
-  static constexpr size_t kMaxCachedPlans = 1024;
+  // recently used dropped first. A pass shape takes 39 (one per convolution of a network),
+  // about 0.125 MB each: 4,096 hold about 100 shapes in 0.5 GB. At 1,024 (25 shapes) traffic
+  // of mixed lengths kept evicting what it needed next and every pass paid for new kernels.
+  static constexpr size_t kMaxCachedPlans = 4096;
   static size_t CachedPlans();
 
   const Conv1dShape& shape() const { return shape_; }

@@ -954,7 +954,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     if (job->GuidedNow()) ++rows;
     lmax = std::max(lmax, job->frames);
   }
-  const int L = PaddedLength(lmax);
+  const int L = PassLength(lmax);
   auto x = Scratch(in_x, {rows, D, L});
   auto mask = Scratch(in_mask, {rows, 1, L});
   auto ts = Scratch(in_t, {rows}, torch::kInt64);

@@ -12,9 +12,17 @@
 
 namespace walkgen {
 
-// Frames rounded up to what the U-Net needs (a multiple of 4). MotionModel::Step and the
-// trainer pad to this.
+// Frames rounded up to what the U-Net needs (a multiple of 4). The trainer pads to this.
 inline int PaddedLength(int frames) { return (frames + 3) / 4 * 4; }
+
+// The length MotionModel::Step pads a pass to: a multiple of 8, coarser than the U-Net
+// needs, so that traffic of mixed lengths meets half as many pass shapes, each of which makes
+// oneDNN kernels the first time (15-35 ms a pass). With this and the larger plan cache
+// (ChannelsLastConv1d::kMaxCachedPlans), passes of a new mix each of 1-16 walks of 2-8 s took
+// 1.04x the time of the same passes with their shapes made, against 1.46x with multiples of 4
+// and 1,024 plans (walkgen-bench --shape_mix_passes, bench/README.md, tenth session). A walk's
+// bits do not depend on its padding.
+inline int PassLength(int frames) { return (frames + 7) / 8 * 8; }
 
 // Operation counts of one denoiser forward.
 //

@@ -3,6 +3,8 @@
 #include <sys/wait.h>
 
 #include <cstdio>
+#include <cstdlib>
+#include <set>
 #include <string>
 
 #include "absl/strings/str_cat.h"
@@ -134,6 +136,36 @@ TEST(BenchCliTest, WarmRowsRunAnUntimedRoundFirst) {
   EXPECT_EQ(cold.output.find(kWarm), std::string::npos) << cold.output;
   EXPECT_NE(cold.output.find("| 4 | off | 4 | ddim/2 | 8/8 |"), std::string::npos) << cold.output;
   EXPECT_EQ(served(cold.output), 9) << cold.output;
+}
+
+// --seconds_max: every walk's length drawn from the range by its seed (the header says so, and
+// the served walks' frames fall inside it); with --peak, --shape_mix_passes times passes of
+// new mixes against the same walk counts at the longest length.
+TEST(BenchCliTest, MixedLengthsAndShapeMixPasses) {
+  Result r = RunBench(
+      "--tiny --threads=2 --max_batch_list=4 --clients_list=4 --samplers=ddim:2 --requests_per_client=3 --seconds=1 "
+      "--seconds_max=3 --preview_every=0 --peak --peak_batches=1 --peak_steps=2 --shape_mix_passes=6 --server_logs");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("### Load (walks of 1.0 to 3.0 s, drawn by seed"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("| 4 | off | 4 | ddim/2 | 12/12 |"), std::string::npos) << r.output;
+  std::set<int> lengths;
+  for (size_t at = r.output.find(" frames="); at != std::string::npos; at = r.output.find(" frames=", at + 1))
+    lengths.insert(std::atoi(r.output.c_str() + at + 8));
+  EXPECT_GE(lengths.size(), 3u) << "the walks' lengths differ\n" << r.output;
+  for (int f : lengths) {
+    EXPECT_GE(f, 16) << r.output;  // the warm-up's 1 s walk is clamped up to the model's shortest
+    EXPECT_LE(f, 90) << r.output;
+  }
+  EXPECT_NE(r.output.find("- 6 passes of 1 to 16 walks of 30 to 90 frames, a new mix each: mean "), std::string::npos)
+      << r.output;
+  EXPECT_NE(r.output.find("oneDNN primitives cached at the end (at most 4096)"), std::string::npos) << r.output;
+  for (const char* bad : {"--seconds_max=0.5", "--seconds_max=-1", "--shape_mix_passes=-1"}) {
+    Result b = RunBench(absl::StrCat("--tiny --seconds=1 ", bad));
+    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.output;
+    EXPECT_NE(b.output.find("--seconds_max 0 or in [--seconds, 3600], --shape_mix_passes in [0, 100000]"),
+              std::string::npos)
+        << b.output;
+  }
 }
 
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {

@@ -57,7 +57,7 @@ TEST(FlopsTest, HandCountTwoBlocksPerLevel) {
   EXPECT_DOUBLE_EQ(f->per_sample, 320 + 32 * (36 + 16 + 36));
 }
 
-TEST(FlopsTest, PerSampleStepPadsToMultipleOfFour) {
+TEST(FlopsTest, PerSampleStepPadsToMultipleOfEight) {
   const ModelConfig c = Small(1);
   absl::StatusOr<double> f118 = FlopsPerSampleStep(c, 118);
   absl::StatusOr<double> f120 = FlopsPerSampleStep(c, 120);
@@ -67,7 +67,7 @@ TEST(FlopsTest, PerSampleStepPadsToMultipleOfFour) {
   ASSERT_OK(f121);
   EXPECT_DOUBLE_EQ(*f120, 2942.0 * 120 + 1984);
   EXPECT_DOUBLE_EQ(*f118, *f120);
-  EXPECT_DOUBLE_EQ(*f121, 2942.0 * 124 + 1984);
+  EXPECT_DOUBLE_EQ(*f121, 2942.0 * 128 + 1984);
   absl::StatusOr<double> per_frame = FlopsPerFramePerStep(c);
   ASSERT_OK(per_frame);
   EXPECT_DOUBLE_EQ(*per_frame, 2942);

@@ -137,17 +137,18 @@ TEST(ChannelsLastConv1d, ManyShapesStayCorrectWithinTheBound) {
   const std::vector<float> w = RandomValues(48, 6);
   absl::StatusOr<std::unique_ptr<ChannelsLastConv1d>> conv = ChannelsLastConv1d::Create(s, w.data(), nullptr, false);
   ASSERT_OK(conv);
-  for (int64_t rows = 1; rows <= 4; ++rows)
+  static_assert(14 * 300 > ChannelsLastConv1d::kMaxCachedPlans, "more shapes than the cache keeps");
+  for (int64_t rows = 1; rows <= 14; ++rows)
     for (int64_t frames = 1; frames <= 300; ++frames) {
       const std::vector<float> x = RandomValues(rows * frames * 4, static_cast<uint32_t>(rows * 1000 + frames));
       std::vector<float> y(rows * frames * 4);
       ASSERT_OK((*conv)->Run(x.data(), rows, frames, y.data()));
-      if (frames % 60 != 0 && !(rows == 4 && frames == 300)) continue;
+      if (frames % 60 != 0 && !(rows == 14 && frames == 300)) continue;
       const std::vector<double> want = Reference(s, x, rows, frames, w, nullptr);
       for (size_t i = 0; i < y.size(); ++i)
         ASSERT_NEAR(y[i], want[i], 1e-4 * (1 + std::abs(want[i]))) << rows << " x " << frames;
     }
-  EXPECT_EQ(ChannelsLastConv1d::CachedPlans(), ChannelsLastConv1d::kMaxCachedPlans) << "1,200 shapes were made";
+  EXPECT_EQ(ChannelsLastConv1d::CachedPlans(), ChannelsLastConv1d::kMaxCachedPlans) << "4,200 shapes were made";
   conv->reset();
   EXPECT_LE(ChannelsLastConv1d::CachedPlans(), before);
 }
