@@ -97,6 +97,27 @@ class MotionModelTest : public ::testing::Test {
     return std::max(MaxTranslationDiff(a, b), MaxRotationDiff(a, b));
   }
 
+  // A seed's walk with `lever` off and then on (on is the default, left so) differs by
+  // rounding only: 20 times less than another seed's walk, at each precision the CPU has, and
+  // in fp32 (bf16 may round both to the same bits) not at all the same, so `path` ran.
+  void ExpectLeverChangesRoundingOnly(void (*lever)(bool), const char* path) {
+    SetComputeThreads(2);
+    for (ConvPrecision precision : CpuPrecisions()) {
+      SCOPED_TRACE(ConvPrecisionName(precision));
+      ASSERT_OK(SetConvPrecision(precision));
+      lever(false);
+      absl::StatusOr<GeneratedMotion> off = model_->Generate(Spec(60, 7));
+      lever(true);
+      absl::StatusOr<GeneratedMotion> on = model_->Generate(Spec(60, 7));
+      absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(60, 8));
+      for (const auto* m : {&off, &on, &other}) ASSERT_OK(*m);
+      const double rounding = MaxRootDiff(*off, *on);
+      if (precision == ConvPrecision::kFloat32) EXPECT_GT(MaxTranslationDiff(*off, *on), 0) << path << " did not run";
+      EXPECT_GT(MaxRootDiff(*off, *other), 20 * rounding);
+    }
+    ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+  }
+
   std::unique_ptr<MotionModel> model_;
 };
 
@@ -1287,45 +1308,13 @@ TEST(TransferKeepPath, FollowsTheInputsGroundPath) {
 // Channels-last activations (the default) are the plain layout's walk up to rounding, in both
 // precisions: the same seed lands far nearer itself than another seed does.
 TEST_F(MotionModelTest, ChannelsLastIsThePlainLayoutsWalkUpToRounding) {
-  SetComputeThreads(2);
-  for (ConvPrecision precision : CpuPrecisions()) {
-    SCOPED_TRACE(ConvPrecisionName(precision));
-    ASSERT_OK(SetConvPrecision(precision));
-    SetChannelsLast(false);
-    absl::StatusOr<GeneratedMotion> plain = model_->Generate(Spec(60, 7));
-    SetChannelsLast(true);
-    absl::StatusOr<GeneratedMotion> last = model_->Generate(Spec(60, 7));
-    absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(60, 8));
-    for (const auto* m : {&plain, &last, &other}) ASSERT_OK(*m);
-    const double rounding = MaxRootDiff(*plain, *last);
-    if (precision == ConvPrecision::kFloat32) {  // bf16 may round both to the same bits
-      EXPECT_GT(MaxTranslationDiff(*plain, *last), 0) << "the channels-last path did not run";
-    }
-    EXPECT_GT(MaxRootDiff(*plain, *other), 20 * rounding);
-  }
-  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+  ExpectLeverChangesRoundingOnly(&SetChannelsLast, "the channels-last path");
 }
 
 // The norm's own pass writing SiLU (in bf16 where the convolutions take bf16) is the walk of
 // the ops one by one up to rounding: its exp is not LibTorch's.
 TEST_F(MotionModelTest, FusedNormSiluIsTheSeparateOpsWalkUpToRounding) {
-  SetComputeThreads(2);
-  for (ConvPrecision precision : CpuPrecisions()) {
-    SCOPED_TRACE(ConvPrecisionName(precision));
-    ASSERT_OK(SetConvPrecision(precision));
-    SetFusedNormSilu(false);
-    absl::StatusOr<GeneratedMotion> separate = model_->Generate(Spec(60, 7));
-    SetFusedNormSilu(true);
-    absl::StatusOr<GeneratedMotion> fused = model_->Generate(Spec(60, 7));
-    absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(60, 8));
-    for (const auto* m : {&separate, &fused, &other}) ASSERT_OK(*m);
-    const double rounding = MaxRootDiff(*separate, *fused);
-    if (precision == ConvPrecision::kFloat32) {  // bf16 may round both to the same bits
-      EXPECT_GT(MaxTranslationDiff(*separate, *fused), 0) << "the fused path did not run";
-    }
-    EXPECT_GT(MaxRootDiff(*separate, *other), 20 * rounding);
-  }
-  ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
+  ExpectLeverChangesRoundingOnly(&SetFusedNormSilu, "the fused norm");
 }
 
 }  // namespace
