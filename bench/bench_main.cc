@@ -468,6 +468,7 @@ absl::StatusOr<double> TimeStep(MotionModel& model, int batch, int frames, int t
 constexpr char kOneThreadNorms[] = "group norms on one thread";
 constexpr char kSeparateFilm[] = "FiLM in passes of its own (not in the group norm's)";
 constexpr char kWholeBatch[] = "every layer over the whole batch on all threads (rows not shared out)";
+constexpr char kSerialPrep[] = "the jobs' rows gathered and their noise drawn on one thread";
 constexpr char kPlainLayout[] = "activations in the plain layout (not channels-last; other bits)";
 constexpr char kSeparateSilu[] = "SiLU and the bf16 narrowing in passes of their own (not in the group norm's; other bits)";
 
@@ -596,6 +597,7 @@ absl::StatusOr<std::string> PeakReport(MotionModel& model, int frames) {
     if (v.name == kOneThreadNorms || v.name == kSeparateFilm || v.name == kPlainLayout || v.name == kSeparateSilu)
       batch_levers.push_back(v);
   batch_levers.push_back({kWholeBatch, [] { SetRowsPerThread(false); }, [] { SetRowsPerThread(true); }});
+  batch_levers.push_back({kSerialPrep, [] { SetParallelStepPrep(false); }, [] { SetParallelStepPrep(true); }});
   std::vector<std::pair<int, std::vector<double>>> levers_s;
   for (int b : batches) {
     if (b <= 1) continue;

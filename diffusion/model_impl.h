@@ -26,8 +26,11 @@ struct MotionModel::Impl {
   // network inputs, the clean predictions, the ancestral noise (and one job's draw of it) and
   // the per-job sampler coefficients (A, B, S); plus (job, unconditional row) of guided jobs.
   torch::Tensor in_x, in_mask, in_t, in_c, in_s, in_sw;
-  torch::Tensor x0_buf, noise_buf, job_noise, coef_buf;
+  torch::Tensor x0_buf, noise_buf, coef_buf;
+  std::vector<torch::Tensor> job_noise;  // one job's draw, per compute thread
   std::vector<std::pair<int, int>> guided_rows;
+  std::vector<int> extra_row;      // per job of a pass: its unconditional row, or -1
+  std::vector<char> draws_noise;   // per job of a pass: whether its update adds noise
   std::once_flag calibrated;  // CalibrateWalkSpeeds
 
   // DDIM's update from step t to t_prev (-1: the last, to the sample),

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <fstream>
 #include <mutex>
@@ -250,6 +251,12 @@ void SetComputeThreads(int threads) {
     SetBlasThreads(1);
   });
 }
+
+namespace {
+std::atomic<bool> g_parallel_step_prep{true};
+}  // namespace
+
+void SetParallelStepPrep(bool on) { g_parallel_step_prep.store(on); }
 
 void ParallelFor(int n, absl::FunctionRef<void(int)> fn) {
   if (n <= 0) return;
@@ -975,6 +982,8 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
   // its own (A, B, S), applied to the whole batch at once.
   std::vector<std::pair<int, int>>& guided = guided_rows;
   guided.clear();
+  extra_row.assign(n, -1);  // no allocation once grown
+  draws_noise.assign(n, 0);
   for (int i = 0; i < n; ++i) {
     auto* job = static_cast<SampleJob*>(jobs[i]);
     const int t = job->timesteps[job->done_steps];
@@ -982,10 +991,9 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
     const bool guide = job->GuidedNow();
     if (guide) guided.emplace_back(i, n + static_cast<int>(guided.size()));
-    for (int r : {i, guide ? guided.back().second : -1}) {
+    extra_row[i] = guide ? guided.back().second : -1;
+    for (int r : {i, extra_row[i]}) {
       if (r < 0) continue;
-      x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
-      mask[r].narrow(1, 0, job->frames).fill_(1.0f);
       t_acc[r] = t;
       // The extra row is the unconditional branch of classifier-free guidance.
       c_acc[r] = r == i || job->guide_style_only ? job->content : config.num_contents;
@@ -1009,14 +1017,42 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     k_acc[0][i][0][0] = static_cast<float>(a);
     k_acc[1][i][0][0] = static_cast<float>(b);
     k_acc[2][i][0][0] = static_cast<float>(sigma);
-    // Each job's noise comes from its own generator, drawn into a contiguous tensor of its
-    // own shape, so it never depends on batch mates.
-    if (sigma > 0) {
-      auto z = Scratch(job_noise, {D, job->frames});
-      z.normal_(0.0, job->temperature, job->gen);
-      noise[i].narrow(1, 0, job->frames).copy_(z);
-    }
+    draws_noise[i] = sigma > 0;
   }
+  // The rows' inputs, and each job's noise from its own generator, drawn into a contiguous
+  // tensor of its own shape so that it never depends on batch mates; the jobs shared out over
+  // the compute threads (SetParallelStepPrep), each job by one thread, so the bits are the same.
+  // On one thread, with the gathers, this was 1.2 ms of an 18.9 ms batch-16 step while the
+  // other thread waited.
+  const int threads = std::max(1, at::get_num_threads());
+  if (static_cast<int>(job_noise.size()) < threads) job_noise.resize(threads);
+  std::mutex error_mu;
+  std::string error;
+  auto prepare = [&](int i) {
+    try {
+      c10::InferenceMode guard;  // thread-local: the compute threads do not inherit Step's
+      auto* job = static_cast<SampleJob*>(jobs[i]);
+      for (int r : {i, extra_row[i]}) {
+        if (r < 0) continue;
+        x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
+        mask[r].narrow(1, 0, job->frames).fill_(1.0f);
+      }
+      if (draws_noise[i]) {
+        auto z = Scratch(job_noise[std::clamp(at::get_thread_num(), 0, threads - 1)], {D, job->frames});
+        z.normal_(0.0, job->temperature, job->gen);
+        noise[i].narrow(1, 0, job->frames).copy_(z);
+      }
+    } catch (const std::exception& e) {
+      std::lock_guard<std::mutex> lock(error_mu);
+      if (error.empty()) error = e.what();
+    }
+  };
+  if (n > 1 && g_parallel_step_prep.load(std::memory_order_relaxed)) {
+    ParallelFor(n, prepare);
+  } else {
+    for (int i = 0; i < n; ++i) prepare(i);
+  }
+  if (!error.empty()) throw std::runtime_error(error);
   // Style mixtures: weight rows for the whole batch, built only when a job mixes.
   torch::Tensor weights;
   bool mixing = false;

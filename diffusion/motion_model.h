@@ -343,6 +343,9 @@ void SetFusedNormSilu(bool on);
 // Whether a pass of several rows runs each compute thread's share of the rows through the
 // whole network on its own core (on by default; the same bits either way). Off only to measure it.
 void SetRowsPerThread(bool on);
+// Whether a pass of several jobs gathers their rows and draws their noise on all compute
+// threads, each job on one (on by default; the same bits either way). Off only to measure it.
+void SetParallelStepPrep(bool on);
 // Whether inference keeps the activations channels-last (each frame's channels contiguous)
 // from the first convolution to the last, the layout oneDNN's convolutions run without
 // reordering (on by default). A walk's bits differ from the plain layout's by rounding (its

@@ -50,6 +50,7 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
                            "fp32 matmul 1024x1024", "MotionModel::Step, batch 2 x 30 frames",
                            "- MotionModel::Step, batch 2, every layer over the whole batch on all threads (rows not "
                            "shared out): ",
+                           "- MotionModel::Step, batch 2, the jobs' rows gathered and their noise drawn on one thread: ",
                            "- MotionModel::Step, batch 1, activations in the plain layout (not channels-last; other "
                            "bits): ",
                            "- MotionModel::Step, batch 2, activations in the plain layout (not channels-last; other "

@@ -678,8 +678,9 @@ TEST_F(MotionModelTest, EqualLengthBatchMatesLeaveEveryBitAlone) {
 // enough (40 x 128 frames here, for the tiny model); each unit is computed alone, so the
 // split leaves every bit as on one thread.
 // A lever that promises the same bits either way (the norms' thread split, the FiLM inside the
-// norm's pass, the rows shared out between the threads) keeps every walk's bits: forty two-step jobs, 97 and 128 frames, so padded
-// passes too.
+// norm's pass, the rows shared out between the threads, the jobs' gathers and noise draws
+// shared out) keeps every walk's bits: forty two-step jobs (the first step draws noise), 97
+// and 128 frames, so padded passes too.
 class SameBitsLeverTest : public MotionModelTest, public ::testing::WithParamInterface<void (*)(bool)> {
  protected:
   std::vector<GeneratedMotion> FortyJobs(bool on) {
@@ -718,9 +719,11 @@ TEST_P(SameBitsLeverTest, KeepsEveryBit) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Levers, SameBitsLeverTest, ::testing::Values(&SetParallelGroupNorms, &SetFusedFilm, &SetRowsPerThread),
+INSTANTIATE_TEST_SUITE_P(Levers, SameBitsLeverTest,
+                         ::testing::Values(&SetParallelGroupNorms, &SetFusedFilm, &SetRowsPerThread, &SetParallelStepPrep),
                          [](const ::testing::TestParamInfo<void (*)(bool)>& info) {
                            if (info.param == &SetRowsPerThread) return std::string("RowsPerThread");
+                           if (info.param == &SetParallelStepPrep) return std::string("ParallelStepPrep");
                            return std::string(info.param == &SetFusedFilm ? "FilmInTheNorm" : "ParallelGroupNorms");
                          });
 
