@@ -249,7 +249,13 @@ absl::Status WalkGenServer::WarmUp() {
         one.sampler = sampler;
         one.steps = 1;
         one.seed = static_cast<uint64_t>(rows);
-        RETURN_IF_ERROR(RunWarmupJobs(one, rows));
+        if (absl::Status done = RunWarmupJobs(one, rows); !done.ok()) {
+          // Calls may already arrive (the port is open): a full queue only ends the warming
+          // early, while a failing pass is a broken model or student and stops the start.
+          if (!absl::IsResourceExhausted(done)) return done;
+          spdlog::warn("warm-up stopped after {} batches: {}", passes, done.ToString());
+          return absl::OkStatus();
+        }
         ++passes;
       }
   spdlog::info("warm-up: {} batches of {} walk length(s) on {} network(s) in {:.0f} ms", passes,
