@@ -35,8 +35,9 @@ inline absl::StatusOr<std::vector<int>> ParseIntList(absl::string_view flag, abs
   for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
     int v = 0;
     if (!absl::SimpleAtoi(part, &v) || v < min)
-      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": \"", part, "\" is not ",
-                                                     min == 1 ? "a positive integer" : absl::StrCat("an integer >= ", min)));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--", flag, ": \"", part, "\" is not ",
+                       min == 1 ? "a positive integer" : absl::StrCat("an integer >= ", min)));
     out.push_back(v);
   }
   if (out.empty() && !allow_empty) return absl::InvalidArgumentError(absl::StrCat("--", flag, ": empty list"));

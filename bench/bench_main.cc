@@ -470,7 +470,8 @@ constexpr char kSeparateFilm[] = "FiLM in passes of its own (not in the group no
 constexpr char kWholeBatch[] = "every layer over the whole batch on all threads (rows not shared out)";
 constexpr char kSerialPrep[] = "the jobs' rows gathered and their noise drawn on one thread";
 constexpr char kPlainLayout[] = "activations in the plain layout (not channels-last; other bits)";
-constexpr char kSeparateSilu[] = "SiLU and the bf16 narrowing in passes of their own (not in the group norm's; other bits)";
+constexpr char kSeparateSilu[] =
+    "SiLU and the bf16 narrowing in passes of their own (not in the group norm's; other bits)";
 
 // A step lever: what to switch on before its step and back after.
 struct StepVariant {

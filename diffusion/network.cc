@@ -130,7 +130,8 @@ torch::Tensor PackedConv1dImpl::forward(const torch::Tensor& x) {
     const int64_t B = x.size(0), L = x.size(2);
     torch::Tensor in = bf16 ? x.to(torch::kBFloat16) : x;
     if (!IsChannelsLast(in)) in = ToChannelsLast(in);
-    torch::Tensor y = torch::empty({B, w.conv->shape().OutFrames(L), o.out_channels()}, x.options().dtype(torch::kFloat32));
+    torch::Tensor y =
+        torch::empty({B, w.conv->shape().OutFrames(L), o.out_channels()}, x.options().dtype(torch::kFloat32));
     if (absl::Status s = w.conv->Run(in.data_ptr(), B, L, y.data_ptr<float>()); !s.ok())
       throw std::runtime_error(std::string(s.message()));
     return y.transpose(1, 2);
@@ -273,8 +274,8 @@ torch::Tensor MaskedGroupNormImpl::forward_silu(const torch::Tensor& x, const to
   torch::Tensor v = film ? forward_film(x, mask, scale, shift) : forward(x, mask);
   // FiLM apart (a lever that keeps the bits): SiLU in the fused pass's own arithmetic.
   if (fused && !torch::GradMode::is_enabled() && v.scalar_type() == torch::kFloat32 && IsChannelsLast(v)) {
-    torch::Tensor y = torch::empty({v.size(0), v.size(2), v.size(1)}, v.options().dtype(out.bf16 ? torch::kBFloat16 : torch::kFloat32))
-                          .transpose(1, 2);
+    const auto dtype = out.bf16 ? torch::kBFloat16 : torch::kFloat32;
+    torch::Tensor y = torch::empty({v.size(0), v.size(2), v.size(1)}, v.options().dtype(dtype)).transpose(1, 2);
     SiluValues(v.data_ptr<float>(), v.numel(), y.data_ptr(), out.bf16);
     return y;
   }

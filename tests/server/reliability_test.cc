@@ -407,9 +407,9 @@ TEST(FlagsHelp, ServerRefusesBadWarmFrames) {
   const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
   for (const char* warm : {"12x", "-4", "120,,0"}) {
     std::string out;
-    EXPECT_EQ(testing::RunCommand(absl::StrCat(binary, " --warm_frames=", warm, " --model=/nonexistent.pt --metrics_port=-1"),
-                                  &out),
-              1)
+    EXPECT_EQ(
+        testing::RunCommand(absl::StrCat(binary, " --warm_frames=", warm, " --model=/nonexistent.pt --metrics_port=-1"), &out),
+        1)
         << out;
     EXPECT_TRUE(absl::StrContains(out, "--warm_frames: \"")) << out;
     EXPECT_TRUE(absl::StrContains(out, "is not a positive integer")) << out;
