@@ -243,7 +243,7 @@ absl::Status WalkGenServer::WarmUp() {
   int passes = 0;
   for (int frames : options_.warm_frames)
     for (SamplerKind sampler : networks)
-      for (int rows = 1; rows <= options_.batching.max_batch; ++rows) {
+      for (int rows = 1; rows <= std::min(options_.batching.max_batch, ServerOptions::kMaxWarmBatch); ++rows) {
         SampleSpec one;
         one.frames = frames;
         one.sampler = sampler;

@@ -68,8 +68,10 @@ struct ServerOptions {
   // every batch of 1 to max_batch such walks, on the model and on the student. oneDNN makes
   // its kernels for each pass shape the first time it meets one (18-49 ms against 3-17 after,
   // bench/README.md), which otherwise the first requests of a fresh replica pay. Each in
-  // [min_frames, max_frames] of the model; empty: the one small warm-up job only.
+  // [min_frames, max_frames] of the model; empty: the one small warm-up job only. Batches go
+  // up to kMaxWarmBatch walks, so that a large max_batch does not make the start quadratic.
   std::vector<int> warm_frames;
+  static constexpr int kMaxWarmBatch = 32;
 };
 
 class WalkGenServer {

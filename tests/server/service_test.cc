@@ -980,6 +980,22 @@ TEST_F(ServerTest, WarmUpRunsEveryBatchSizeOfEachLengthOnBothNetworks) {
   ASSERT_TRUE(after.status.ok()) << after.status.error_message();
   server_.reset();
 
+  // A large max_batch warms batches of up to kMaxWarmBatch walks only.
+  o.batching.max_batch = 40;
+  o.warm_frames = {40};
+  {
+    absl::MutexLock lock(mu.get());
+    sizes->clear();
+  }
+  StartServer(o);
+  {
+    absl::MutexLock lock(mu.get());
+    seen = *sizes;
+  }
+  server_.reset();
+  ASSERT_FALSE(seen.empty());
+  EXPECT_EQ(*std::max_element(seen.begin(), seen.end()), ServerOptions::kMaxWarmBatch);
+
   o.warm_frames = {40, 8};
   EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kInvalidArgument, "warm_frames: 8 out of the model's range");
   o.warm_frames.assign(17, 40);
