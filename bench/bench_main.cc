@@ -425,26 +425,31 @@ struct StepJobs {
   std::vector<std::unique_ptr<DenoiseJob>> jobs;
   std::vector<DenoiseJob*> ptrs;
 };
+// DDIM jobs of the given lengths, with all of the model's steps to take.
+absl::StatusOr<StepJobs> MakeStepJobsOf(MotionModel& model, const std::vector<int>& lengths) {
+  const ModelInfo& info = model.info();
+  StepJobs out;
+  for (size_t b = 0; b < lengths.size(); ++b) {
+    SampleSpec spec;
+    spec.content = static_cast<int>(b % info.contents.size());
+    spec.style = static_cast<int>(b % info.styles.size());
+    spec.seed = 1000 + b;
+    spec.frames = lengths[b];
+    spec.sampler = SamplerKind::kDdim;
+    spec.steps = info.diffusion_steps;  // enough steps for every call below
+    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model.NewJob(spec));
+    out.ptrs.push_back(job.get());
+    out.jobs.push_back(std::move(job));
+  }
+  return out;
+}
+
 absl::StatusOr<StepJobs> MakeStepJobs(MotionModel& model, int batch, int frames, int steps) {
   const ModelInfo& info = model.info();
   if (steps > info.diffusion_steps)
     return absl::InvalidArgumentError(
         absl::StrCat("--peak_steps: ", steps - 2, " + 2 warm-up exceed the model's ", info.diffusion_steps, " steps"));
-  StepJobs out;
-  for (int b = 0; b < batch; ++b) {
-    SampleSpec spec;
-    spec.content = b % static_cast<int>(info.contents.size());
-    spec.style = b % static_cast<int>(info.styles.size());
-    spec.seed = 1000 + b;
-    spec.frames = frames;
-    spec.sampler = SamplerKind::kDdim;
-    spec.steps = info.diffusion_steps;  // enough steps for every call below
-    absl::StatusOr<std::unique_ptr<DenoiseJob>> job = model.NewJob(spec);
-    if (!job.ok()) return job.status();
-    out.ptrs.push_back(job->get());
-    out.jobs.push_back(std::move(job).value());
-  }
-  return out;
+  return MakeStepJobsOf(model, std::vector<int>(batch, frames));
 }
 
 // Seconds of one Step over `jobs`.
@@ -655,19 +660,7 @@ absl::StatusOr<std::string> ShapeMixReport(MotionModel& model) {
     for (int& f : m) f = std::uniform_int_distribution<int>(lo, hi)(rng);
   }
   auto time_pass = [&](const std::vector<int>& lengths) -> absl::StatusOr<double> {
-    StepJobs jobs;
-    for (size_t b = 0; b < lengths.size(); ++b) {
-      SampleSpec spec;
-      spec.content = static_cast<int>(b % info.contents.size());
-      spec.style = static_cast<int>(b % info.styles.size());
-      spec.seed = 1000 + b;
-      spec.frames = lengths[b];
-      spec.sampler = SamplerKind::kDdim;
-      spec.steps = std::min(20, info.diffusion_steps);
-      ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model.NewJob(spec));
-      jobs.ptrs.push_back(job.get());
-      jobs.jobs.push_back(std::move(job));
-    }
+    ASSIGN_OR_RETURN(StepJobs jobs, MakeStepJobsOf(model, lengths));
     return TimeOneStep(model, &jobs);
   };
   // The reference's shapes first, untimed: one pass per walk count.

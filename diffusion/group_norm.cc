@@ -198,12 +198,11 @@ void GroupNormPrefixChannelsLast(const GroupNormShape& shape, const float* x, co
         for (int64_t c = 0; c < C; ++c) yb[l * C + c] = ToBf16(v[c]);
     }
   }
-  for (int64_t i = std::max<int64_t>(valid, 0) * C; i < L * C; ++i) {
-    if (out.bf16)
-      yb[i] = 0;
-    else
-      yf[i] = 0.0f;
-  }
+  const int64_t first_padded = std::max<int64_t>(valid, 0) * C;
+  if (out.bf16)
+    std::fill(yb + first_padded, yb + L * C, uint16_t{0});
+  else
+    std::fill(yf + first_padded, yf + L * C, 0.0f);
 }
 
 __attribute__((target_clones("avx512f", "avx2", "default")))

@@ -54,7 +54,8 @@ ABSL_FLAG(double, grace_s, 10, "on SIGTERM/SIGINT, seconds in-flight streams get
 ABSL_FLAG(int64_t, max_bvh_bytes, 4 << 20, "largest Transfer input BVH");
 ABSL_FLAG(std::string, warm_frames, "120",
           "walk lengths in frames (comma-separated; empty for none) whose passes are made at start, for every "
-          "batch size up to --max_batch, before health says SERVING: the first requests then pay no kernel set-up");
+          "batch size up to --max_batch (at most 32), before health says SERVING: the first requests then pay no "
+          "kernel set-up");
 ABSL_FLAG(std::string, log_level, "info", "trace, debug, info, warn, error, critical or off");
 
 namespace {

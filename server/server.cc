@@ -71,6 +71,11 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
     return absl::InvalidArgumentError("unread_timeout: must be positive");
   if (options.stall_timeout <= absl::ZeroDuration())
     return absl::InvalidArgumentError("stall_timeout: must be positive");
+  // Each warm length costs up to kMaxWarmBatch passes per network at start.
+  constexpr size_t kMaxWarmLengths = 16;
+  if (options.warm_frames.size() > kMaxWarmLengths)
+    return absl::InvalidArgumentError(
+        absl::StrCat("warm_frames: at most ", kMaxWarmLengths, " lengths, got ", options.warm_frames.size()));
   std::unique_ptr<WalkGenServer> s(new WalkGenServer());
   const absl::Time t0 = absl::Now();
   if (options.model) {
@@ -87,11 +92,6 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   }
   {
     const ModelInfo& info = s->model_->info();
-    // Each length costs max_batch passes per network at start.
-    constexpr size_t kMaxWarmLengths = 16;
-    if (options.warm_frames.size() > kMaxWarmLengths)
-      return absl::InvalidArgumentError(
-          absl::StrCat("warm_frames: at most ", kMaxWarmLengths, " lengths, got ", options.warm_frames.size()));
     for (int frames : options.warm_frames)
       if (frames < info.min_frames || frames > info.max_frames)
         return absl::InvalidArgumentError(absl::StrCat("warm_frames: ", frames, " out of the model's range [",
