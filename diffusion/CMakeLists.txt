@@ -5,6 +5,7 @@ add_library(walkgen_diffusion
   channels_last_conv.cc
   group_norm.cc
   outliers.cc
+  energy_distance.cc
   motion_model.cc
   precision.cc
   network.cc

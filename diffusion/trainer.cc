@@ -11,6 +11,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "diffusion/energy_distance.h"
 #include "diffusion/model_impl.h"
 #include "diffusion/outliers.h"
 #include "motion/dataset.h"
@@ -48,13 +49,14 @@ struct Batch {
 // The losses of one training step, as tensors (for the backward passes) on the step's batch.
 struct StepLosses {
   torch::Tensor total, eps, x0, vel, contact, root, adv;
-  torch::Tensor disc = torch::zeros({});  // set after the discriminator's update
+  torch::Tensor disc = torch::zeros({});    // set after the discriminator's update
+  torch::Tensor spread = torch::zeros({});  // the energy distance, with w_spread > 0
   torch::Tensor x0_pred, weight;          // x0' and the alpha_bar weights, for the discriminator
 };
 
 // Running sums of the logged losses between log lines.
 struct LossSums {
-  double eps = 0, contact = 0, root = 0, adv = 0, disc = 0, x0 = 0, vel = 0;
+  double eps = 0, contact = 0, root = 0, adv = 0, disc = 0, x0 = 0, vel = 0, spread = 0;
   int n = 0;
   void Add(const StepLosses& l) {
     eps += l.eps.item<double>();
@@ -64,10 +66,11 @@ struct LossSums {
     disc += l.disc.item<double>();
     x0 += l.x0.item<double>();
     vel += l.vel.item<double>();
+    spread += l.spread.item<double>();
     ++n;
   }
   void Average() {
-    for (double* a : {&eps, &contact, &root, &adv, &disc, &x0, &vel}) *a /= n;
+    for (double* a : {&eps, &contact, &root, &adv, &disc, &x0, &vel, &spread}) *a /= n;
   }
 };
 
@@ -136,6 +139,30 @@ class Trainer {
   // and one held-out group for the validation column of the loss log.
   absl::Status PreparePairs();
   PairGroup TeacherPairs(int length, std::mt19937_64* rng);
+  // `rows` conditions drawn like the training windows' (a quarter of them any (content,
+  // style) pair, since the service composes pairs the data lacks), each dropped to null at
+  // --cond_drop when `allow_null`.
+  void DrawConditions(int rows, int length, bool allow_null, std::mt19937_64* rng, torch::Tensor* content,
+                      torch::Tensor* style) const;
+  // The teacher's DDIM sample from noise `z` (steps --teacher_steps).
+  torch::Tensor TeacherSample(const torch::Tensor& z, const torch::Tensor& content, const torch::Tensor& style,
+                              double eta, int last_step) const;
+  // The spread term's reference samples (w_spread > 0): loaded or made like the pairs.
+  absl::Status PrepareSpreadReferences();
+  PairGroup SpreadReferences(int length, std::mt19937_64* rng);
+  // The spread term of one step: the student's samples from fresh x_T against a group of
+  // reference samples; its gradient flows through a surrogate (the value's own is not
+  // LibTorch's).
+  torch::Tensor SpreadLoss(const PairGroup& refs, torch::Tensor* value);
+  // What the spread term compares, per walk (B, D, L) -> (B, F): --spread_features.
+  torch::Tensor SpreadFeatures(const torch::Tensor& x) const;
+  // Groups saved under `key` at `path`, or loaded from it when an earlier run left the same;
+  // group i is named "g<i>", the last one `last_name` where that is given (the pairs files'
+  // held-out group, "held_out" since the first students).
+  bool LoadGroups(const std::string& path, const std::string& key, int count, const std::string& last_name,
+                  std::vector<PairGroup>* groups) const;
+  void SaveGroups(const std::string& path, const std::string& key, const std::vector<PairGroup>& groups,
+                  const std::string& last_name) const;
   // The real training windows' reference for distill_outlier_margin.
   StyleOutlierReference RealWindowReference() const;
   // Replaces the group's samples beyond distill_outlier_margin (by either of the reference's
@@ -180,6 +207,7 @@ class Trainer {
   std::unique_ptr<MotionModel> teacher_;
   std::vector<PairGroup> pairs_;
   PairGroup held_out_;
+  std::vector<PairGroup> spread_refs_;  // kSpreadSamplesPerCondition rows a condition
 };
 
 Batch Trainer::MakeBatch(const WindowSampler& windows, int batch, int length, std::mt19937_64* rng) const {
@@ -349,7 +377,8 @@ absl::Status Trainer::CreateNetworks() {
                      o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "",
                      o_.teacher_eta > 0 ? absl::StrCat(" eta ", o_.teacher_eta) : "",
                      o_.teacher_temperature != 1.0 ? absl::StrCat(" temperature ", o_.teacher_temperature) : "",
-                     o_.distill_outlier_margin > 0 ? absl::StrCat(" outliers ", o_.distill_outlier_margin) : "");
+                     o_.distill_outlier_margin > 0 ? absl::StrCat(" outliers ", o_.distill_outlier_margin) : "",
+                     o_.w_spread > 0 ? absl::StrCat(" spread ", o_.w_spread, " ", o_.spread_features) : "");
     // A student starts from its teacher, or from an earlier student given as --init.
     if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
@@ -402,7 +431,7 @@ absl::StatusOr<std::FILE*> Trainer::OpenLossLog(int step) const {
   if (o_.loss_log.empty()) return nullptr;
   std::FILE* log = std::fopen(o_.loss_log.c_str(), step > 0 ? "a" : "w");
   if (!log) return absl::PermissionDeniedError(absl::StrCat("cannot write loss log ", o_.loss_log));
-  if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0,vel\n");
+  if (step == 0) std::fprintf(log, "step,seconds,lr,eps,x0,contact,root,adv_g,disc,fixed_train_x0,fixed_val_x0,vel,spread\n");
   return log;
 }
 
@@ -429,6 +458,10 @@ StepLosses Trainer::TrainStep(int step, double* lr) {
                      torch::randint(0, T - 1, {o_.batch}, torch::kInt64));
     noise = g.eps;
     l = Losses(b, t, noise, /*cond_drop=*/0.0);  // the pairs' conditions already include the null ones
+    if (o_.w_spread > 0) {
+      const PairGroup& refs = spread_refs_[std::uniform_int_distribution<size_t>(0, spread_refs_.size() - 1)(rng)];
+      l.total = l.total + o_.w_spread * SpreadLoss(refs, &l.spread);
+    }
     if (o_.w_adv > 0) real = MakeBatch(train_windows_, o_.batch, static_cast<int>(g.x0.size(2)), &rng);
   } else {
     const int L = PaddedLength(len_dist(rng));
@@ -518,49 +551,72 @@ void Trainer::UpdateDiscriminator(const Batch& real, const torch::Tensor& fake_m
   dopt_->step();
 }
 
-// `rows` of the teacher's DDIM samples of one length, from fresh noise, with conditions
-// drawn like training windows' (a quarter of them any (content, style) pair, since the
-// service composes pairs the data lacks), each dropped to null at --cond_drop.
-PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
-  const int B = o_.batch, T = cfg_.diffusion_steps;
-  Batch w = MakeBatch(train_windows_, B, length, rng);
-  PairGroup g;
-  g.content = w.content.clone();
-  g.style = w.style.clone();
+void Trainer::DrawConditions(int rows, int length, bool allow_null, std::mt19937_64* rng, torch::Tensor* content,
+                             torch::Tensor* style) const {
+  Batch w = MakeBatch(train_windows_, rows, length, rng);
+  *content = w.content.clone();
+  *style = w.style.clone();
   std::uniform_real_distribution<double> u(0, 1);
-  for (int i = 0; i < B; ++i) {
+  for (int i = 0; i < rows; ++i) {
     if (u(*rng) < 0.25) {
-      g.content[i] = std::uniform_int_distribution<int>(0, cfg_.num_contents - 1)(*rng);
-      g.style[i] = std::uniform_int_distribution<int>(0, cfg_.num_styles - 1)(*rng);
+      (*content)[i] = std::uniform_int_distribution<int>(0, cfg_.num_contents - 1)(*rng);
+      (*style)[i] = std::uniform_int_distribution<int>(0, cfg_.num_styles - 1)(*rng);
     }
-    if (u(*rng) < o_.cond_drop) g.content[i] = cfg_.num_contents;
-    if (u(*rng) < o_.cond_drop) g.style[i] = cfg_.num_styles;
+    if (!allow_null) continue;
+    if (u(*rng) < o_.cond_drop) (*content)[i] = cfg_.num_contents;
+    if (u(*rng) < o_.cond_drop) (*style)[i] = cfg_.num_styles;
   }
+}
+
+torch::Tensor Trainer::TeacherSample(const torch::Tensor& z, const torch::Tensor& content, const torch::Tensor& style,
+                                     double eta, int last_step) const {
   torch::NoGradGuard ng;
   MotionModel::Impl* ti = teacher_->impl();
-  auto mask = torch::ones({B, 1, length});
-  auto z = torch::randn({B, cfg_.feature_dim, length}) * o_.teacher_temperature;
+  const int64_t B = z.size(0), T = cfg_.diffusion_steps;
+  auto mask = torch::ones({B, 1, z.size(2)});
   auto x = z;
-  const int steps = std::clamp(o_.teacher_steps, 1, T);
+  const int steps = std::clamp(o_.teacher_steps, 1, static_cast<int>(T));
   // The served DDIM (x0 clipped, eps re-derived from it) over its schedule, whose last pass's
   // clean prediction is the sample; a last step of 0 spreads the steps down to 0.
   SamplingLimits limits;
-  limits.ddim_last_step = o_.teacher_last_step;
+  limits.ddim_last_step = last_step;
   const std::vector<int> ts = SamplerTimesteps(SamplerKind::kDdim, T - 1, steps, limits);
   for (size_t k = 0; k < ts.size(); ++k) {
     const int t = ts[k];
     const int t_prev = k + 1 < ts.size() ? ts[k + 1] : -1;
-    auto x0 = ti->net->forward(x, torch::full({B}, t, torch::kInt64), g.content, g.style, mask).clamp(-6.0, 6.0);
-    if (t_prev < 0) {
-      x = x0;
-      break;
-    }
-    const MotionModel::Impl::DdimCoefficients c = ti->Ddim(t, t_prev, o_.teacher_eta);
+    auto x0 = ti->net->forward(x, torch::full({B}, t, torch::kInt64), content, style, mask).clamp(-6.0, 6.0);
+    if (t_prev < 0) return x0.contiguous();
+    const MotionModel::Impl::DdimCoefficients c = ti->Ddim(t, t_prev, eta);
     x = c.a * x0 + c.b * x;
     if (c.sigma > 0) x = x + c.sigma * torch::randn_like(x);
   }
-  g.x0 = x.contiguous();
+  return x.contiguous();
+}
+
+// A group of the teacher's DDIM samples of one length, from fresh noise, for the pairs.
+PairGroup Trainer::TeacherPairs(int length, std::mt19937_64* rng) {
+  const int B = o_.batch, T = cfg_.diffusion_steps;
+  PairGroup g;
+  DrawConditions(B, length, /*allow_null=*/true, rng, &g.content, &g.style);
+  MotionModel::Impl* ti = teacher_->impl();
+  auto z = torch::randn({B, cfg_.feature_dim, length}) * o_.teacher_temperature;
+  g.x0 = TeacherSample(z, g.content, g.style, o_.teacher_eta, o_.teacher_last_step);
   g.eps = ((z - ti->sqrt_ab[T - 1] * g.x0) / ti->sqrt_1mab[T - 1]).contiguous();
+  return g;
+}
+
+// batch / kSpreadSamplesPerCondition conditions (never null: the few-step sampler serves
+// them unguided), each sampled that many times by the served DDIM; `eps` holds their noise.
+PairGroup Trainer::SpreadReferences(int length, std::mt19937_64* rng) {
+  const int per = TrainOptions::kSpreadSamplesPerCondition, conditions = o_.batch / per;
+  PairGroup g;
+  torch::Tensor content, style;
+  DrawConditions(conditions, length, /*allow_null=*/false, rng, &content, &style);
+  g.content = content.repeat_interleave(per);
+  g.style = style.repeat_interleave(per);
+  const SamplingLimits served;
+  g.eps = torch::randn({conditions * per, cfg_.feature_dim, length}) * served.default_temperature;
+  g.x0 = TeacherSample(g.eps, g.content, g.style, served.default_ddim_eta, served.ddim_last_step);
   return g;
 }
 
@@ -609,8 +665,51 @@ int Trainer::DropOutliers(const StyleOutlierReference& ref, PairGroup* g, std::v
   return replaced;
 }
 
+std::string GroupName(size_t i, size_t count, const std::string& last_name) {
+  return i + 1 == count && !last_name.empty() ? last_name : absl::StrCat("g", i);
+}
+
+bool Trainer::LoadGroups(const std::string& path, const std::string& key, int count, const std::string& last_name,
+                         std::vector<PairGroup>* groups) const {
+  try {
+    torch::serialize::InputArchive ar;
+    ar.load_from(path);
+    c10::IValue v;
+    if (!ar.try_read("key", v) || !v.isString() || v.toStringRef() != key) return false;
+    groups->assign(count, PairGroup{});
+    for (int i = 0; i < count; ++i) {
+      PairGroup& g = (*groups)[i];
+      const std::string name = GroupName(i, count, last_name);
+      ar.read(name + "/eps", g.eps);
+      ar.read(name + "/x0", g.x0);
+      ar.read(name + "/content", g.content);
+      ar.read(name + "/style", g.style);
+    }
+    return true;
+  } catch (const std::exception&) {
+    // No file yet (or another run's): the caller makes the groups.
+    return false;
+  }
+}
+
+void Trainer::SaveGroups(const std::string& path, const std::string& key, const std::vector<PairGroup>& groups,
+                         const std::string& last_name) const {
+  torch::serialize::OutputArchive ar;
+  ar.write("key", c10::IValue(key));
+  for (size_t i = 0; i < groups.size(); ++i) {
+    const std::string name = GroupName(i, groups.size(), last_name);
+    ar.write(name + "/eps", groups[i].eps);
+    ar.write(name + "/x0", groups[i].x0);
+    ar.write(name + "/content", groups[i].content);
+    ar.write(name + "/style", groups[i].style);
+  }
+  ar.save_to(path + ".tmp");
+  std::rename((path + ".tmp").c_str(), path.c_str());
+}
+
 // The distillation pairs: loaded when an earlier run of the same teacher left them next to
-// the checkpoint, otherwise generated (DDIM at the teacher's steps) and saved there.
+// the checkpoint, otherwise generated (DDIM at the teacher's steps) and saved there. The
+// held-out group is saved last.
 absl::Status Trainer::PreparePairs() {
   const std::string path = o_.checkpoint_path + ".pairs";
   const int groups = std::max(1, (o_.distill_pairs + o_.batch - 1) / o_.batch);
@@ -618,25 +717,11 @@ absl::Status Trainer::PreparePairs() {
                                        "/", o_.seed, o_.teacher_last_step > 0 ? absl::StrCat("/last", o_.teacher_last_step) : "",
                                        o_.teacher_eta > 0 ? absl::StrCat("/eta", o_.teacher_eta) : "",
                                        o_.teacher_temperature != 1.0 ? absl::StrCat("/temp", o_.teacher_temperature) : "");
-  try {
-    torch::serialize::InputArchive ar;
-    ar.load_from(path);
-    c10::IValue v;
-    if (ar.try_read("key", v) && v.isString() && v.toStringRef() == key) {
-      auto read = [&](const std::string& name, PairGroup* g) {
-        ar.read(name + "/eps", g->eps);
-        ar.read(name + "/x0", g->x0);
-        ar.read(name + "/content", g->content);
-        ar.read(name + "/style", g->style);
-      };
-      pairs_.resize(groups);
-      for (int i = 0; i < groups; ++i) read(absl::StrCat("g", i), &pairs_[i]);
-      read("held_out", &held_out_);
-      std::fprintf(stderr, "loaded %d distillation pairs from %s\n", groups * o_.batch, path.c_str());
-      return FilterPairs();
-    }
-  } catch (const std::exception&) {
-    // No pairs file yet (or another run's): generate them.
+  if (LoadGroups(path, key, groups + 1, "held_out", &pairs_)) {
+    held_out_ = std::move(pairs_.back());
+    pairs_.pop_back();
+    std::fprintf(stderr, "loaded %d distillation pairs from %s\n", groups * o_.batch, path.c_str());
+    return FilterPairs();
   }
   std::mt19937_64 rng(o_.seed ^ 0xd157111ULL);
   torch::manual_seed(o_.seed ^ 0xd157111ULL);
@@ -644,30 +729,72 @@ absl::Status Trainer::PreparePairs() {
   const auto t0 = std::chrono::steady_clock::now();
   pairs_.clear();
   for (int i = 0; i <= groups; ++i) {
-    PairGroup g = TeacherPairs(PaddedLength(len_dist(rng)), &rng);
-    if (i == groups) {
-      held_out_ = std::move(g);
-    } else {
-      pairs_.push_back(std::move(g));
-    }
+    pairs_.push_back(TeacherPairs(PaddedLength(len_dist(rng)), &rng));
     if (o_.progress)
       std::fprintf(stderr, "\rteacher samples: %d/%d groups of %d (%.0f s)", i + 1, groups + 1, o_.batch,
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   }
   if (o_.progress) std::fprintf(stderr, "\n");
-  torch::serialize::OutputArchive ar;
-  ar.write("key", c10::IValue(key));
-  auto write = [&](const std::string& name, const PairGroup& g) {
-    ar.write(name + "/eps", g.eps);
-    ar.write(name + "/x0", g.x0);
-    ar.write(name + "/content", g.content);
-    ar.write(name + "/style", g.style);
-  };
-  for (int i = 0; i < groups; ++i) write(absl::StrCat("g", i), pairs_[i]);
-  write("held_out", held_out_);
-  ar.save_to(path + ".tmp");
-  std::rename((path + ".tmp").c_str(), path.c_str());
+  SaveGroups(path, key, pairs_, "held_out");
+  held_out_ = std::move(pairs_.back());
+  pairs_.pop_back();
   return FilterPairs();
+}
+
+absl::Status Trainer::PrepareSpreadReferences() {
+  const std::string path = o_.checkpoint_path + ".spread";
+  const int groups = std::max(1, (o_.spread_refs + o_.batch - 1) / o_.batch);
+  const SamplingLimits served;
+  const std::string key =
+      absl::StrCat(teacher_->info().version, "/", o_.teacher_steps, "/", groups, "/", o_.batch, "/", o_.seed, "/eta",
+                   served.default_ddim_eta, "/temp", served.default_temperature, "/last", served.ddim_last_step);
+  if (LoadGroups(path, key, groups, "", &spread_refs_)) {
+    std::fprintf(stderr, "loaded %d spread reference samples from %s\n", groups * o_.batch, path.c_str());
+    return absl::OkStatus();
+  }
+  std::mt19937_64 rng(o_.seed ^ 0x59eadULL);
+  torch::manual_seed(o_.seed ^ 0x59eadULL);
+  std::uniform_int_distribution<int> len_dist(o_.window_min, o_.window_max);
+  const auto t0 = std::chrono::steady_clock::now();
+  spread_refs_.clear();
+  for (int i = 0; i < groups; ++i) {
+    spread_refs_.push_back(SpreadReferences(PaddedLength(len_dist(rng)), &rng));
+    if (o_.progress)
+      std::fprintf(stderr, "\rspread references: %d/%d groups of %d (%.0f s)", i + 1, groups, o_.batch,
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  if (o_.progress) std::fprintf(stderr, "\n");
+  SaveGroups(path, key, spread_refs_, "");
+  return absl::OkStatus();
+}
+
+torch::Tensor Trainer::SpreadLoss(const PairGroup& refs, torch::Tensor* value) {
+  const int per = TrainOptions::kSpreadSamplesPerCondition;
+  const int64_t B = refs.x0.size(0), T = cfg_.diffusion_steps;
+  // x_T as the few-step sampler draws it; its first pass (the student's, from x_T) is what
+  // fixes how far a condition's walks spread.
+  auto z = torch::randn_like(refs.x0) * o_.teacher_temperature;
+  auto x0 = net_->forward(z, torch::full({B}, T - 1, torch::kInt64), refs.content, refs.style,
+                          torch::ones({B, 1, refs.x0.size(2)}));
+  const torch::Tensor fx = SpreadFeatures(x0), fy = SpreadFeatures(refs.x0);
+  const torch::Tensor xs = fx.detach().contiguous(), ys = fy.contiguous();
+  const int dim = static_cast<int>(xs[0].numel());
+  absl::StatusOr<EnergyDistanceResult> ed =
+      GroupedEnergyDistance(absl::MakeConstSpan(xs.data_ptr<float>(), xs.numel()),
+                            absl::MakeConstSpan(ys.data_ptr<float>(), ys.numel()), static_cast<int>(B / per), per, per,
+                            dim);
+  if (!ed.ok()) throw std::runtime_error(std::string(ed.status().message()));
+  *value = torch::tensor(ed->value);
+  // d/dx0 of sum(x0 * grad) is grad: the energy distance's own gradient, through the network.
+  const torch::Tensor grad = torch::from_blob(ed->grad.data(), xs.sizes(), torch::kFloat32).clone();
+  return (fx * grad).sum();
+}
+
+torch::Tensor Trainer::SpreadFeatures(const torch::Tensor& x) const {
+  if (o_.spread_features == "frames") return x.flatten(1);
+  // Each channel's mean and spread over the walk: what kind of walk it is, the same at any
+  // phase of the gait, where frame by frame two walks a half step apart differ the most.
+  return torch::cat({x.mean(2), x.std(2, /*unbiased=*/false)}, 1);
 }
 
 // After the pairs file is written or read, so that another margin reuses the same teacher
@@ -732,12 +859,12 @@ void Trainer::LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* l
   const bool tty = o_.progress && isatty(2);
   if (!tty && o_.progress)
     std::fprintf(stderr, "step %d/%d %.2f steps/s lr %.2e eps %.4f x0 %.4f contact %.4f root %.4f adv %.3f D %.3f "
-                 "fixed-x0 train %.4f val %.4f ETA %dm%02ds\n",
-                 p.step, o_.steps, p.steps_per_second, p.lr, a.eps, a.x0, a.contact, a.root, a.adv, a.disc, ft, fv,
-                 static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
+                 "spread %.4f fixed-x0 train %.4f val %.4f ETA %dm%02ds\n",
+                 p.step, o_.steps, p.steps_per_second, p.lr, a.eps, a.x0, a.contact, a.root, a.adv, a.disc, a.spread,
+                 ft, fv, static_cast<int>(eta) / 60, static_cast<int>(eta) % 60);
   if (log) {
-    std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", p.step, p.seconds, p.lr, a.eps, a.x0,
-                 a.contact, a.root, a.adv, a.disc, ft, fv, a.vel);
+    std::fprintf(log, "%d,%.1f,%.3e,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f,%.5f\n", p.step, p.seconds, p.lr, a.eps,
+                 a.x0, a.contact, a.root, a.adv, a.disc, ft, fv, a.vel, a.spread);
     std::fflush(log);
   }
   report->last_eps = a.eps;
@@ -746,6 +873,7 @@ void Trainer::LogInterval(const Pace& p, const FixedBatches& fixed, std::FILE* l
   report->last_adv = a.adv;
   report->last_disc = a.disc;
   report->last_vel = a.vel;
+  report->last_spread = a.spread;
   a = LossSums{};
 }
 
@@ -765,6 +893,7 @@ absl::StatusOr<TrainReport> Trainer::Run() {
                  100 * lo, 100 * hi);
   }
   if (distilling()) RETURN_IF_ERROR(PreparePairs());
+  if (distilling() && o_.w_spread > 0) RETURN_IF_ERROR(PrepareSpreadReferences());
   const FixedBatches fixed = MakeFixedBatches();
 
   TrainReport report;
@@ -831,8 +960,22 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
         "distill_outlier_margin: must be 0 (keep every sample) or in [0.25, 1e6], got ", o.distill_outlier_margin));
   if (!(o.distill_start_share >= 0 && o.distill_start_share <= 1))
     return absl::InvalidArgumentError("distill_start_share: must be in [0, 1]");
-  if (o.w_eps < 0 || o.w_x0 < 0 || o.w_contact < 0 || o.w_root < 0 || o.w_adv < 0 || o.w_vel < 0)
-    return absl::InvalidArgumentError("loss weights must be >= 0");
+  for (const double w : {o.w_eps, o.w_x0, o.w_contact, o.w_root, o.w_adv, o.w_vel, o.w_spread})
+    if (!(w >= 0 && w <= 1e6))
+      return absl::InvalidArgumentError(absl::StrCat("loss weights must be in [0, 1e6], got ", w));
+  if (o.w_spread > 0) {
+    constexpr int per = TrainOptions::kSpreadSamplesPerCondition;
+    if (o.teacher_path.empty())
+      return absl::InvalidArgumentError("w_spread: the spread term needs --teacher (it compares a student with it)");
+    if (o.batch < 2 * per || o.batch % per != 0)
+      return absl::InvalidArgumentError(absl::StrCat("w_spread: needs a batch that is a multiple of ", per,
+                                                     " samples a condition and at least ", 2 * per, ", got ", o.batch));
+    if (o.spread_features != "summary" && o.spread_features != "frames")
+      return absl::InvalidArgumentError(
+          absl::StrCat("spread_features: must be \"summary\" or \"frames\", got \"", o.spread_features, "\""));
+    if (o.spread_refs < 1 || o.spread_refs > 1 << 20)
+      return absl::InvalidArgumentError(absl::StrCat("spread_refs: must be in [1, 1048576], got ", o.spread_refs));
+  }
   ASSIGN_OR_RETURN(std::vector<ClipInfo> all, IndexDataset(o.data_dir));
   std::vector<ClipInfo> chosen;
   if (o.max_clips > 0) {

@@ -82,6 +82,20 @@ struct TrainOptions {
   // margin"). Applied to the pairs after they are generated or loaded, so another margin
   // reuses them.
   double distill_outlier_margin = 0;
+  // With a teacher: the weight of the spread term (0: off). Each step also draws fresh x_T for
+  // groups of conditions, kSpreadSamplesPerCondition a condition, and adds w_spread times the
+  // energy distance (diffusion/energy_distance.h) between the student's one-pass samples
+  // and reference samples of the same conditions from the teacher's served DDIM (its
+  // SamplingLimits' eta, temperature and last step, `teacher_steps` steps; `spread_refs` of
+  // them, made once and kept next to the checkpoint). The pairs' losses still anchor the
+  // student to the teacher's paths; this term matches the distribution of its walks of one
+  // condition to the served sampler's, whose spread is in the real range (models/EVAL.md).
+  double w_spread = 0;
+  int spread_refs = 2048;
+  // What the term compares: "summary", each channel's mean and standard deviation over the
+  // walk (the same at any phase of the gait), or "frames", the whole walk frame by frame.
+  std::string spread_features = "summary";
+  static constexpr int kSpreadSamplesPerCondition = 4;
   int log_every = 25;
   int checkpoint_every = 500;
   bool progress = true;  // a progress bar on stderr when it is a terminal
@@ -94,7 +108,7 @@ struct TrainReport {
   // x0 reconstruction error on a fixed batch (fixed windows, noise and steps) before and
   // after training: the honest "did it learn" signal, free of minibatch noise.
   double fixed_batch_loss_before = 0, fixed_batch_loss_after = 0;
-  double last_eps = 0, last_contact = 0, last_root = 0, last_adv = 0, last_disc = 0, last_vel = 0;
+  double last_eps = 0, last_contact = 0, last_root = 0, last_adv = 0, last_disc = 0, last_vel = 0, last_spread = 0;
 };
 
 absl::StatusOr<TrainReport> Train(const TrainOptions& options);

@@ -31,6 +31,13 @@ ABSL_FLAG(double, distill_start_share, 0.3,
 ABSL_FLAG(double, distill_outlier_margin, 0,
           "with --teacher: leave out teacher samples farther from their style's real windows, or nearer another "
           "style's, than this many times the most extreme of those windows (0: keep all; else in [0.25, 1e6])");
+ABSL_FLAG(double, w_spread, 0,
+          "with --teacher: weight of the energy distance between the student's one-pass walks from fresh noise and "
+          "the served DDIM's of the same conditions (0: off; see models/EVAL.md)");
+ABSL_FLAG(std::string, spread_features, "summary",
+          "with --w_spread: \"summary\" compares each channel's mean and standard deviation over the walk, "
+          "\"frames\" the walks frame by frame");
+ABSL_FLAG(int, spread_refs, 2048, "with --w_spread: how many reference walks of the served DDIM to compare with");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
 ABSL_FLAG(int, window_min, 48, "shortest training window (frames)");
@@ -76,6 +83,9 @@ int main(int argc, char** argv) {
   o.distill_pairs = absl::GetFlag(FLAGS_distill_pairs);
   o.distill_start_share = absl::GetFlag(FLAGS_distill_start_share);
   o.distill_outlier_margin = absl::GetFlag(FLAGS_distill_outlier_margin);
+  o.w_spread = absl::GetFlag(FLAGS_w_spread);
+  o.spread_refs = absl::GetFlag(FLAGS_spread_refs);
+  o.spread_features = absl::GetFlag(FLAGS_spread_features);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.window_min = absl::GetFlag(FLAGS_window_min);

@@ -1,8 +1,12 @@
 #include "diffusion/trainer.h"
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <limits>
+#include <string>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "motion/dataset.h"
 #include "tests/testing/test_util.h"
@@ -58,12 +62,20 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   o.w_vel = -1;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "loss weights");
   o.w_vel = 0;
+  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  ExpectEachRejected(o, &TrainOptions::w_adv, {nan, inf, 1e308, -1.0}, "loss weights");
+  ExpectEachRejected(o, &TrainOptions::w_spread, {nan, inf, 1e308, -1.0}, "loss weights");
+  o.w_spread = 1;
+  EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "w_spread: the spread term needs --teacher");
   o.init_path = "";
   o.teacher_path = ::testing::TempDir() + "/teacher.pt";
   o.teacher_steps = 0;
   EXPECT_STATUS(Train(o), absl::StatusCode::kInvalidArgument, "teacher_steps");
   o.teacher_steps = 20;
-  const double nan = std::nan(""), inf = std::numeric_limits<double>::infinity();
+  ExpectEachRejected(o, &TrainOptions::batch, {6, 4, 34}, "w_spread: needs a batch that is a multiple of 4");
+  ExpectEachRejected(o, &TrainOptions::spread_refs, {0, -5, 1 << 21}, "spread_refs");
+  ExpectEachRejected(o, &TrainOptions::spread_features, {std::string(""), std::string("Summary")}, "spread_features");
+  o.w_spread = 0;
   ExpectEachRejected(o, &TrainOptions::distill_start_share, {-0.1, 1.5, nan, inf, 1e308}, "distill_start_share");
   ExpectEachRejected(o, &TrainOptions::teacher_last_step, {-1, 100}, "teacher_last_step");
   ExpectEachRejected(o, &TrainOptions::teacher_eta, {-0.5, 1.5, nan}, "teacher_eta");
@@ -272,6 +284,53 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
     absl::StatusOr<TrainReport> t = Train(tight);
     ASSERT_OK(t);
     EXPECT_GT(std::abs(t->fixed_batch_loss_before - r->fixed_batch_loss_before), 1e-6 * r->fixed_batch_loss_before);
+  }
+
+  // The spread term (w_spread): its reference walks are made once and kept next to the
+  // checkpoint, the loss log measures it, the file names its weight, and it moves the student:
+  // the same run without it ends on other weights.
+  {
+    TrainOptions spread = d;
+    spread.w_spread = 1;
+    spread.spread_refs = 16;
+    spread.steps = 3;
+    spread.log_every = 1;
+    spread.checkpoint_path = ::testing::TempDir() + "/distill-spread.ckpt";
+    spread.out_path = ::testing::TempDir() + "/distill-student-spread.pt";
+    spread.loss_log = ::testing::TempDir() + "/distill-spread-loss.csv";
+    absl::StatusOr<TrainReport> with = Train(spread);
+    ASSERT_OK(with);
+    EXPECT_TRUE(std::isfinite(with->last_spread));
+    EXPECT_NE(with->last_spread, 0);
+    EXPECT_TRUE(std::ifstream(spread.checkpoint_path + ".spread").good());
+    std::ifstream log(spread.loss_log);
+    std::string header;
+    std::getline(log, header);
+    EXPECT_TRUE(absl::EndsWith(header, ",vel,spread")) << header;
+    absl::StatusOr<std::unique_ptr<MotionModel>> student = MotionModel::Load(spread.out_path);
+    ASSERT_OK(student);
+    EXPECT_EQ((*student)->info().distilled_from, (*teacher)->info().version + " ddim-4 spread 1 summary");
+
+    TrainOptions without = spread;
+    without.w_spread = 0;
+    without.loss_log = "";
+    without.out_path = ::testing::TempDir() + "/distill-student-no-spread.pt";
+    ASSERT_OK(Train(without));
+    absl::StatusOr<std::unique_ptr<MotionModel>> plain = MotionModel::Load(without.out_path);
+    ASSERT_OK(plain);
+    SampleSpec s;
+    s.frames = 32;
+    s.sampler = SamplerKind::kDdim;
+    s.steps = 2;
+    s.seed = 3;
+    absl::StatusOr<GeneratedMotion> a = (*student)->Generate(s), b = (*plain)->Generate(s);
+    ASSERT_OK(a);
+    ASSERT_OK(b);
+    ASSERT_EQ(a->motion.rotations.size(), b->motion.rotations.size());
+    double moved = 0;
+    for (size_t i = 0; i < a->motion.rotations.size(); ++i)
+      moved = std::max(moved, std::abs(a->motion.rotations[i].w - b->motion.rotations[i].w));
+    EXPECT_GT(moved, 1e-6);
   }
 
   // Resuming reuses the saved pairs (same teacher, same options) and continues.
