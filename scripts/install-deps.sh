@@ -12,6 +12,8 @@ set -euo pipefail
 PACKAGES=(
   build-essential cmake pkg-config
   libtorch-dev libopenblas0-pthread libdnnl-dev
+  # dnnl-config.cmake finds OpenCL; libdnnl-dev only recommends it, and recommends are not installed.
+  ocl-icd-opencl-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libabsl-dev libspdlog-dev libfmt-dev
   libcairo2-dev
