@@ -156,6 +156,10 @@ class Trainer {
   torch::Tensor SpreadLoss(const PairGroup& refs, torch::Tensor* value);
   // What the spread term compares, per walk (B, D, L) -> (B, F): --spread_features.
   torch::Tensor SpreadFeatures(const torch::Tensor& x) const;
+  // The served few-step sampler's walk from x_T `z` whose first pass (the student's) gave `x0`:
+  // the teacher's passes after it, differentiable in x0 (--spread_through sampler).
+  torch::Tensor TeacherRefined(const torch::Tensor& z, torch::Tensor x0, const torch::Tensor& content,
+                               const torch::Tensor& style, const torch::Tensor& mask) const;
   // Groups saved under `key` at `path`, or loaded from it when an earlier run left the same;
   // group i is named "g<i>", the last one `last_name` where that is given (the pairs files'
   // held-out group, "held_out" since the first students).
@@ -372,13 +376,17 @@ absl::Status Trainer::CreateNetworks() {
   }
   if (distilling()) {
     ASSIGN_OR_RETURN(teacher_, MotionModel::Load(o_.teacher_path));
+    // Frozen: the spread term backpropagates through it to the student, never into it.
+    for (torch::Tensor& p : teacher_->impl()->net->parameters()) p.set_requires_grad(false);
     model_->impl()->info.distilled_from =
         absl::StrCat(teacher_->info().version, " ddim-", o_.teacher_steps,
                      o_.teacher_last_step > 0 ? absl::StrCat(" to step ", o_.teacher_last_step) : "",
                      o_.teacher_eta > 0 ? absl::StrCat(" eta ", o_.teacher_eta) : "",
                      o_.teacher_temperature != 1.0 ? absl::StrCat(" temperature ", o_.teacher_temperature) : "",
                      o_.distill_outlier_margin > 0 ? absl::StrCat(" outliers ", o_.distill_outlier_margin) : "",
-                     o_.w_spread > 0 ? absl::StrCat(" spread ", o_.w_spread, " ", o_.spread_features) : "");
+                     o_.w_spread > 0 ? absl::StrCat(" spread ", o_.w_spread, " ", o_.spread_features,
+                                                     o_.spread_through == "sampler" ? " sampler" : "")
+                                    : "");
     // A student starts from its teacher, or from an earlier student given as --init.
     if (o_.init_path.empty()) RETURN_IF_ERROR(InitFrom(*teacher_, o_.teacher_path));
   }
@@ -774,8 +782,9 @@ torch::Tensor Trainer::SpreadLoss(const PairGroup& refs, torch::Tensor* value) {
   // x_T as the few-step sampler draws it; its first pass (the student's, from x_T) is what
   // fixes how far a condition's walks spread.
   auto z = torch::randn_like(refs.x0) * o_.teacher_temperature;
-  auto x0 = net_->forward(z, torch::full({B}, T - 1, torch::kInt64), refs.content, refs.style,
-                          torch::ones({B, 1, refs.x0.size(2)}));
+  const torch::Tensor mask = torch::ones({B, 1, refs.x0.size(2)});
+  auto x0 = net_->forward(z, torch::full({B}, T - 1, torch::kInt64), refs.content, refs.style, mask);
+  if (o_.spread_through == "sampler") x0 = TeacherRefined(z, x0, refs.content, refs.style, mask);
   const torch::Tensor fx = SpreadFeatures(x0), fy = SpreadFeatures(refs.x0);
   const torch::Tensor xs = fx.detach().contiguous(), ys = fy.contiguous();
   const int dim = static_cast<int>(xs[0].numel());
@@ -788,6 +797,24 @@ torch::Tensor Trainer::SpreadLoss(const PairGroup& refs, torch::Tensor* value) {
   // d/dx0 of sum(x0 * grad) is grad: the energy distance's own gradient, through the network.
   const torch::Tensor grad = torch::from_blob(ed->grad.data(), xs.sizes(), torch::kFloat32).clone();
   return (fx * grad).sum();
+}
+
+torch::Tensor Trainer::TeacherRefined(const torch::Tensor& z, torch::Tensor x0, const torch::Tensor& content,
+                                      const torch::Tensor& style, const torch::Tensor& mask) const {
+  MotionModel::Impl* ti = teacher_->impl();
+  const int64_t B = z.size(0), T = cfg_.diffusion_steps;
+  const SamplingLimits served;
+  const std::vector<int> ts = SamplerTimesteps(SamplerKind::kFast, T - 1, served.default_fast_steps, served);
+  // As MotionModel's step: every pass's clean prediction clipped, the next point on its DDIM path.
+  torch::Tensor x = z;
+  for (size_t k = 0;; ++k) {
+    x0 = x0.clamp(-6.0, 6.0);
+    if (k + 1 == ts.size()) return x0;
+    const MotionModel::Impl::DdimCoefficients c = ti->Ddim(ts[k], ts[k + 1], served.fast_eta);
+    x = c.a * x0 + c.b * x;
+    if (c.sigma > 0) x = x + c.sigma * torch::randn_like(x);
+    x0 = ti->net->forward(x, torch::full({B}, ts[k + 1], torch::kInt64), content, style, mask);
+  }
 }
 
 torch::Tensor Trainer::SpreadFeatures(const torch::Tensor& x) const {
@@ -973,6 +1000,9 @@ absl::StatusOr<TrainReport> Train(const TrainOptions& options) {
     if (o.spread_features != "summary" && o.spread_features != "frames")
       return absl::InvalidArgumentError(
           absl::StrCat("spread_features: must be \"summary\" or \"frames\", got \"", o.spread_features, "\""));
+    if (o.spread_through != "student" && o.spread_through != "sampler")
+      return absl::InvalidArgumentError(
+          absl::StrCat("spread_through: must be \"student\" or \"sampler\", got \"", o.spread_through, "\""));
     if (o.spread_refs < 1 || o.spread_refs > 1 << 20)
       return absl::InvalidArgumentError(absl::StrCat("spread_refs: must be in [1, 1048576], got ", o.spread_refs));
   }

@@ -95,6 +95,12 @@ struct TrainOptions {
   // What the term compares: "summary", each channel's mean and standard deviation over the
   // walk (the same at any phase of the gait), or "frames", the whole walk frame by frame.
   std::string spread_features = "summary";
+  // Which walks the term measures: "student", the student's one pass from x_T, or "sampler",
+  // the served few-step sampler's (that pass, then the teacher's deterministic passes of
+  // SamplingLimits' default fast steps; the gradient flows back through the frozen teacher).
+  // The teacher's passes from step 89 set much of the walks' spread themselves: a student
+  // narrowed alone left the sampler's as wide as before (models/EVAL.md, "The spread term").
+  std::string spread_through = "student";
   static constexpr int kSpreadSamplesPerCondition = 4;
   int log_every = 25;
   int checkpoint_every = 500;

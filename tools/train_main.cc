@@ -37,6 +37,9 @@ ABSL_FLAG(double, w_spread, 0,
 ABSL_FLAG(std::string, spread_features, "summary",
           "with --w_spread: \"summary\" compares each channel's mean and standard deviation over the walk, "
           "\"frames\" the walks frame by frame");
+ABSL_FLAG(std::string, spread_through, "student",
+          "with --w_spread: \"student\" measures the student's one pass, \"sampler\" the served few-step sampler's "
+          "walks (the student's pass and the teacher's after it)");
 ABSL_FLAG(int, spread_refs, 2048, "with --w_spread: how many reference walks of the served DDIM to compare with");
 ABSL_FLAG(int, steps, 10000, "optimizer steps");
 ABSL_FLAG(int, batch, 32, "windows per step");
@@ -86,6 +89,7 @@ int main(int argc, char** argv) {
   o.w_spread = absl::GetFlag(FLAGS_w_spread);
   o.spread_refs = absl::GetFlag(FLAGS_spread_refs);
   o.spread_features = absl::GetFlag(FLAGS_spread_features);
+  o.spread_through = absl::GetFlag(FLAGS_spread_through);
   o.steps = absl::GetFlag(FLAGS_steps);
   o.batch = absl::GetFlag(FLAGS_batch);
   o.window_min = absl::GetFlag(FLAGS_window_min);

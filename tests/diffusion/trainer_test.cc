@@ -75,6 +75,7 @@ TEST(TrainerTest, RejectsBadOptionsAndMissingData) {
   ExpectEachRejected(o, &TrainOptions::batch, {6, 4, 34}, "w_spread: needs a batch that is a multiple of 4");
   ExpectEachRejected(o, &TrainOptions::spread_refs, {0, -5, 1 << 21}, "spread_refs");
   ExpectEachRejected(o, &TrainOptions::spread_features, {std::string(""), std::string("Summary")}, "spread_features");
+  ExpectEachRejected(o, &TrainOptions::spread_through, {std::string(""), std::string("Sampler")}, "spread_through");
   o.w_spread = 0;
   ExpectEachRejected(o, &TrainOptions::distill_start_share, {-0.1, 1.5, nan, inf, 1e308}, "distill_start_share");
   ExpectEachRejected(o, &TrainOptions::teacher_last_step, {-1, 100}, "teacher_last_step");
@@ -330,6 +331,26 @@ TEST(TrainerTest, DistillationLearnsTheTeachersSamples) {
     double moved = 0;
     for (size_t i = 0; i < a->motion.rotations.size(); ++i)
       moved = std::max(moved, std::abs(a->motion.rotations[i].w - b->motion.rotations[i].w));
+    EXPECT_GT(moved, 1e-6);
+
+    // Measured through the served few-step sampler (the teacher's passes after the student's),
+    // the same term trains the student to other weights, and the file says so.
+    TrainOptions through = spread;
+    through.spread_through = "sampler";
+    through.loss_log = "";
+    through.out_path = ::testing::TempDir() + "/distill-student-spread-sampler.pt";
+    absl::StatusOr<TrainReport> r = Train(through);
+    ASSERT_OK(r);
+    EXPECT_TRUE(std::isfinite(r->last_spread));
+    EXPECT_NE(r->last_spread, with->last_spread);
+    absl::StatusOr<std::unique_ptr<MotionModel>> sampled = MotionModel::Load(through.out_path);
+    ASSERT_OK(sampled);
+    EXPECT_EQ((*sampled)->info().distilled_from, (*teacher)->info().version + " ddim-4 spread 1 summary sampler");
+    absl::StatusOr<GeneratedMotion> c = (*sampled)->Generate(s);
+    ASSERT_OK(c);
+    moved = 0;
+    for (size_t i = 0; i < a->motion.rotations.size(); ++i)
+      moved = std::max(moved, std::abs(a->motion.rotations[i].w - c->motion.rotations[i].w));
     EXPECT_GT(moved, 1e-6);
   }
 
