@@ -5,11 +5,14 @@
 // or against in-process servers started here, one per --max_batch_list entry, so batching
 // and no batching are compared in the same run on the same model. Prints one Markdown
 // table row per (max_batch, sampler, clients); with --peak also the denoiser's achieved
-// GFLOP/s against the machine's measured matrix-product peak.
+// GFLOP/s against the machine's measured matrix-product peak. With --arrival_rates it also
+// runs open-loop rows: walks arriving as a Poisson process at each rate, whether or not the
+// earlier ones are done, as NPCs start walking in a game; their latency counts from arrival.
 //
 //   walkgen-bench                                   # in-process, models/walkgen.pt
 //   walkgen-bench --random_model --tiny --clients_list=1,4 --samplers=ddim:5
 //   walkgen-bench --target=host:50051 --metrics=host:9090
+//   walkgen-bench --samplers=fast:3 --clients_list=16 --arrival_rates=50,100,150
 #include <sys/resource.h>
 
 #include <algorithm>
@@ -79,6 +82,13 @@ ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per config
 ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
 ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for fast samplers: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
+ABSL_FLAG(std::string, arrival_rates, "",
+          "also open-loop rows: walks arriving as a Poisson process at each of these rates (walks/s, comma list, each "
+          "in (0, 10000]; empty: none); a walk's latency counts from its arrival, waiting for a free sender included");
+ABSL_FLAG(int, arrival_walks, 64, "with --arrival_rates: walks per open-loop row (1 to 100000)");
+ABSL_FLAG(int, arrival_senders, 64,
+          "with --arrival_rates: at most this many walks in flight (1 to 1024), each sent from its own thread; a walk "
+          "that arrives while all are busy waits for one, and its wait counts in its latency");
 ABSL_FLAG(int, requests_per_client, 0, "walks per client; 0: ceil(max(clients, 16) / clients)");
 ABSL_FLAG(double, seconds, 4.0, "walk length in seconds");
 ABSL_FLAG(double, seconds_max, 0,
@@ -230,6 +240,7 @@ struct Row {
   int max_batch = 0;
   Scheduling scheduling;
   int clients = 0;
+  double arrival_rate = 0;  // > 0: an open-loop row, walks arriving at this many a second
   std::string sampler;
   int requested = 0, completed = 0, cancelled = 0, failed = 0;
   double wall_s = 0;
@@ -267,34 +278,40 @@ v1::SynthesizeRequest MakeRequest(const v1::Catalog& catalog, const SamplerChoic
   return r;
 }
 
-// One client's walks, one after another; each outcome is added to `row` under `mu`.
+// One walk, its latency and time to first preview counted from `since` (when it was sent, or
+// in an open-loop row when it arrived); the outcome is added to `row` under `mu`.
+void RunWalk(WalkGenClient& client, const v1::SynthesizeRequest& request, absl::Time since, CancelToken* cancel,
+             absl::Mutex* mu, Row* row) {
+  absl::Time first_preview = absl::InfinitePast();
+  int frames = 0;
+  StreamCallbacks cb;
+  cb.on_preview = [&](const v1::Preview&) {
+    if (first_preview == absl::InfinitePast()) first_preview = absl::Now();
+  };
+  cb.on_final = [&](const v1::Final& f) { frames = f.poses_size(); };
+  absl::Status s = client.SynthesizeStream(request, cb, cancel);
+  const absl::Time done = absl::Now();
+  absl::MutexLock l(mu);
+  if (s.ok()) {
+    ++row->completed;
+    row->frames += frames;
+    row->latency_s.push_back(absl::ToDoubleSeconds(done - since));
+    if (first_preview != absl::InfinitePast())
+      row->first_preview_s.push_back(absl::ToDoubleSeconds(first_preview - since));
+  } else if (s.code() == absl::StatusCode::kCancelled && cancel->cancelled()) {
+    ++row->cancelled;
+  } else {
+    ++row->failed;
+    if (row->first_error.empty()) row->first_error = s.ToString();
+  }
+}
+
+// One client's walks, one after another.
 void RunClient(WalkGenClient& client, const std::function<v1::SynthesizeRequest(int)>& make_request, int first,
                int count, CancelToken* cancel, absl::Mutex* mu, Row* row) {
   for (int i = 0; i < count; ++i) {
     const v1::SynthesizeRequest request = make_request(first + i);
-    absl::Time first_preview = absl::InfinitePast();
-    int frames = 0;
-    StreamCallbacks cb;
-    cb.on_preview = [&](const v1::Preview&) {
-      if (first_preview == absl::InfinitePast()) first_preview = absl::Now();
-    };
-    cb.on_final = [&](const v1::Final& f) { frames = f.poses_size(); };
-    const absl::Time sent = absl::Now();
-    absl::Status s = client.SynthesizeStream(request, cb, cancel);
-    const absl::Time done = absl::Now();
-    absl::MutexLock l(mu);
-    if (s.ok()) {
-      ++row->completed;
-      row->frames += frames;
-      row->latency_s.push_back(absl::ToDoubleSeconds(done - sent));
-      if (first_preview != absl::InfinitePast())
-        row->first_preview_s.push_back(absl::ToDoubleSeconds(first_preview - sent));
-    } else if (s.code() == absl::StatusCode::kCancelled && cancel->cancelled()) {
-      ++row->cancelled;
-    } else {
-      ++row->failed;
-      if (row->first_error.empty()) row->first_error = s.ToString();
-    }
+    RunWalk(client, request, absl::Now(), cancel, mu, row);
   }
 }
 
@@ -316,6 +333,32 @@ std::string SamplerLabel(const SamplerChoice& s, const v1::Catalog& catalog) {
   return absl::StrCat(s.sampler == v1::SAMPLER_DDPM ? "ddpm" : s.sampler == v1::SAMPLER_FAST ? "fast" : "ddim", "/", steps);
 }
 
+// Runs `body(thread, start, cancel, mu)` on `threads` threads and times the row: its wall time
+// and, from `counters`, its passes. Past --max_seconds_per_config the walks in flight are
+// cancelled and later ones fail at once (a cancelled token stays cancelled).
+void TimeRow(int threads, const CounterSource& counters, Row* row,
+             const std::function<void(int, absl::Time, CancelToken*, absl::Mutex*)>& body) {
+  absl::StatusOr<PassCounters> before = absl::UnavailableError("no counters");
+  if (counters) before = counters();
+  CancelToken cancel;
+  absl::Mutex mu;
+  absl::Notification all_done;
+  std::atomic<int> running{threads};
+  const absl::Time start = absl::Now();
+  std::vector<std::thread> pool;
+  for (int c = 0; c < threads; ++c) {
+    pool.emplace_back([&, c] {
+      body(c, start, &cancel, &mu);
+      if (running.fetch_sub(1) == 1) all_done.Notify();
+    });
+  }
+  const absl::Duration budget = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config));
+  if (!all_done.WaitForNotificationWithTimeout(budget)) cancel.Cancel();
+  for (auto& t : pool) t.join();
+  row->wall_s = absl::ToDoubleSeconds(absl::Now() - start);
+  AddPassMeans(before, counters, row);
+}
+
 // `per_client` walks per client; 0: --requests_per_client's.
 Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, const Scheduling& scheduling,
               int clients, const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed,
@@ -332,28 +375,41 @@ Row RunConfig(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, 
   const uint64_t seed0 = *next_seed;
   *next_seed += row.requested;
   auto make_request = [&](int index) { return MakeRequest(catalog, sampler, seed0 + index, index); };
+  TimeRow(clients, counters, &row, [&](int c, absl::Time, CancelToken* cancel, absl::Mutex* mu) {
+    RunClient(client, make_request, c * per_client, per_client, cancel, mu, &row);
+  });
+  return row;
+}
 
-  absl::StatusOr<PassCounters> before = absl::UnavailableError("no counters");
-  if (counters) before = counters();
-  CancelToken cancel;
-  absl::Mutex mu;
-  absl::Notification all_done;
-  std::atomic<int> running{clients};
-  const absl::Time start = absl::Now();
-  std::vector<std::thread> threads;
-  for (int c = 0; c < clients; ++c) {
-    threads.emplace_back([&, c] {
-      RunClient(client, make_request, c * per_client, per_client, &cancel, &mu, &row);
-      if (running.fetch_sub(1) == 1) all_done.Notify();
-    });
-  }
-  // The budget: past it, in-flight calls are cancelled and the clients' later calls fail
-  // at once (a cancelled token stays cancelled).
-  const absl::Duration budget = absl::Seconds(absl::GetFlag(FLAGS_max_seconds_per_config));
-  if (!all_done.WaitForNotificationWithTimeout(budget)) cancel.Cancel();
-  for (auto& t : threads) t.join();
-  row.wall_s = absl::ToDoubleSeconds(absl::Now() - start);
-  AddPassMeans(before, counters, &row);
+// An open-loop row: --arrival_walks walks arriving at `rate` a second, walk i due at the sum
+// of i + 1 exponential gaps (drawn from --seed, so every configuration meets the same
+// arrivals), sent by the first of --arrival_senders threads that is free.
+Row RunOpenLoop(WalkGenClient& client, const v1::Catalog& catalog, int max_batch, const Scheduling& scheduling,
+                double rate, const SamplerChoice& sampler, const CounterSource& counters, uint64_t* next_seed) {
+  Row row;
+  row.max_batch = max_batch;
+  row.scheduling = scheduling;
+  row.arrival_rate = rate;
+  row.sampler = SamplerLabel(sampler, catalog);
+  row.requested = absl::GetFlag(FLAGS_arrival_walks);
+  const uint64_t seed0 = *next_seed;
+  *next_seed += row.requested;
+  std::vector<absl::Duration> due(row.requested);
+  std::mt19937_64 rng(absl::GetFlag(FLAGS_seed) ^ 0xa441u);
+  std::exponential_distribution<double> gap(rate);
+  double t = 0;
+  for (absl::Duration& d : due) d = absl::Seconds(t += gap(rng));
+  std::atomic<int> next{0};
+  const int senders = std::min(absl::GetFlag(FLAGS_arrival_senders), row.requested);
+  TimeRow(senders, counters, &row, [&](int, absl::Time start, CancelToken* cancel, absl::Mutex* mu) {
+    for (int i; (i = next.fetch_add(1)) < row.requested;) {
+      const absl::Time arrival = start + due[i];
+      // In short sleeps, so that a row cancelled at its budget does not wait out its arrivals.
+      while (!cancel->cancelled() && absl::Now() < arrival)
+        absl::SleepFor(std::min(arrival - absl::Now(), absl::Milliseconds(50)));
+      RunWalk(client, MakeRequest(catalog, sampler, seed0 + i, i), arrival, cancel, mu, &row);
+    }
+  });
   return row;
 }
 
@@ -364,6 +420,16 @@ std::string TableHeader() {
          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
+// "16", or for an open-loop row "open 50/s".
+std::string ClientsLabel(const Row& r) {
+  return r.arrival_rate > 0 ? absl::StrCat("open ", r.arrival_rate, "/s") : absl::StrCat(r.clients);
+}
+
+// "16 clients", or "arrivals at 50/s".
+std::string LoadLabel(const Row& r) {
+  return r.arrival_rate > 0 ? absl::StrCat("arrivals at ", r.arrival_rate, "/s") : absl::StrCat(r.clients, " clients");
+}
+
 std::string TableRow(const Row& r) {
   std::string note;
   if (r.partial()) note = absl::StrCat("partial: ", r.cancelled, " cancelled at the time budget");
@@ -371,7 +437,7 @@ std::string TableRow(const Row& r) {
   const Scheduling& v = r.scheduling;
   auto on_off = [](int x) -> std::string { return x < 0 ? "-" : x ? "on" : "off"; };
   return absl::StrCat("| ", r.max_batch, " | ", on_off(v.finals_thread), " | ",
-                      r.clients, " | ", r.sampler, " | ", r.completed, "/", r.requested, " | ",
+                      ClientsLabel(r), " | ", r.sampler, " | ", r.completed, "/", r.requested, " | ",
                       Fmt(r.completed / r.wall_s, "%.2f"), " | ", Fmt(r.frames / r.wall_s, "%.0f"), " | ",
                       Fmt(Percentile(r.latency_s, 50)), " | ", Fmt(Percentile(r.latency_s, 95)), " | ",
                       Fmt(Percentile(r.latency_s, 99)), " | ", Fmt(Percentile(r.first_preview_s, 50)), " | ",
@@ -693,9 +759,23 @@ struct BenchPlan {
   bool in_process = true;
   std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list, layout_list;
   std::vector<SamplerChoice> samplers;
+  std::vector<double> arrival_rates;  // open-loop rows; empty: none
   int threads = 0;
   ConvPrecision precision = ConvPrecision::kAuto;  // resolved once a model is loaded
 };
+
+// --arrival_rates: walks/s, each in (0, 10000] (an empty list: no open-loop rows).
+absl::StatusOr<std::vector<double>> ParseArrivalRates(const std::string& text) {
+  std::vector<double> out;
+  for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
+    double v = 0;
+    if (!absl::SimpleAtod(part, &v) || !(v > 0 && v <= 10000))
+      return absl::InvalidArgumentError(
+          absl::StrCat("--arrival_rates: \"", part, "\" is not a rate in (0, 10000] walks/s"));
+    out.push_back(v);
+  }
+  return out;
+}
 
 absl::StatusOr<BenchPlan> ParsePlan() {
   BenchPlan plan;
@@ -727,6 +807,15 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   plan.clients_list = *std::move(clients_list);
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
+  ASSIGN_OR_RETURN(plan.arrival_rates, ParseArrivalRates(absl::GetFlag(FLAGS_arrival_rates)));
+  if (!plan.arrival_rates.empty() &&
+      (absl::GetFlag(FLAGS_arrival_walks) < 1 || absl::GetFlag(FLAGS_arrival_walks) > 100000))
+    return absl::InvalidArgumentError(
+        absl::StrCat("--arrival_walks: must be in [1, 100000], got ", absl::GetFlag(FLAGS_arrival_walks)));
+  if (!plan.arrival_rates.empty() &&
+      (absl::GetFlag(FLAGS_arrival_senders) < 1 || absl::GetFlag(FLAGS_arrival_senders) > 1024))
+    return absl::InvalidArgumentError(
+        absl::StrCat("--arrival_senders: must be in [1, 1024], got ", absl::GetFlag(FLAGS_arrival_senders)));
   plan.threads = absl::GetFlag(FLAGS_threads);
   ASSIGN_OR_RETURN(plan.precision, ParseConvPrecision(absl::GetFlag(FLAGS_precision), "--precision"));
   return plan;
@@ -802,6 +891,14 @@ int RunAgainst(LoadRun* run, const std::string& address, int max_batch_label, co
         if (!warm.first_error.empty()) std::fprintf(stderr, "  warm round, first error: %s\n", warm.first_error.c_str());
       }
       Row row = RunConfig(**client, *catalog, max_batch, scheduling, c, s, counters, &run->next_seed);
+      if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
+      std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
+      run->rows.push_back(std::move(row));
+    }
+    for (double rate : run->plan.arrival_rates) {
+      std::fprintf(stderr, "running max_batch=%d arrivals=%g/s sampler=%s ...\n", max_batch, rate,
+                   SamplerLabel(s, *catalog).c_str());
+      Row row = RunOpenLoop(**client, *catalog, max_batch, scheduling, rate, s, counters, &run->next_seed);
       if (!row.first_error.empty()) std::fprintf(stderr, "  first error: %s\n", row.first_error.c_str());
       std::fprintf(stderr, "  %s\n", TableRow(row).c_str());
       run->rows.push_back(std::move(row));
@@ -882,7 +979,8 @@ void PrintLoadTable(const std::vector<Row>& rows, int frames) {
 
 // Whether `b` can stand as `a`'s baseline: the same sampler and clients, both with walks done.
 bool Comparable(const Row& a, const Row& b) {
-  return a.clients == b.clients && a.sampler == b.sampler && a.completed > 0 && b.completed > 0;
+  return a.clients == b.clients && a.arrival_rate == b.arrival_rate && a.sampler == b.sampler && a.completed > 0 &&
+         b.completed > 0;
 }
 
 // ", rows not shared out" where a row ran with SetRowsPerThread(false), ", plain layout" with
@@ -901,11 +999,16 @@ void PrintBatchingSpeedup(const std::vector<Row>& rows, const std::vector<int>& 
     for (const Row& b : rows) {
       if (b.max_batch == base && b.scheduling.finals_thread == r.scheduling.finals_thread &&
           b.scheduling.SameBesidesFinals(r.scheduling) && Comparable(r, b)) {
-        std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s%s, %d clients, %s: %.2fx walks/s%s\n",
+        // An open-loop row's walks/s is its arrival rate unless the server falls behind: its
+        // latency is what batching changes.
+        const std::string versus =
+            r.arrival_rate > 0 ? absl::StrFormat("latency p50 %.2fx, p95 %.2fx", Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50),
+                                                 Percentile(r.latency_s, 95) / Percentile(b.latency_s, 95))
+                               : absl::StrFormat("%.2fx walks/s", (r.completed / r.wall_s) / (b.completed / b.wall_s));
+        std::printf("- max_batch=%d, finals thread %s, network skips %d, parallel decode %s%s, %s, %s: %s%s\n",
                     r.max_batch, r.scheduling.finals_thread ? "on" : "off", r.scheduling.network_skips,
-                    r.scheduling.parallel_decode ? "on" : "off", DenoiserLabel(r.scheduling).c_str(), r.clients,
-                    r.sampler.c_str(),
-                    (r.completed / r.wall_s) / (b.completed / b.wall_s),
+                    r.scheduling.parallel_decode ? "on" : "off", DenoiserLabel(r.scheduling).c_str(),
+                    LoadLabel(r).c_str(), r.sampler.c_str(), versus.c_str(),
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
       }
     }
@@ -920,7 +1023,7 @@ void PrintFinalsThreadSpeedup(const std::vector<Row>& rows) {
     for (const Row& b : rows) {
       if (b.scheduling.finals_thread == 0 && b.scheduling.SameBesidesFinals(r.scheduling) &&
           b.max_batch == r.max_batch && Comparable(r, b)) {
-        std::printf("- max_batch=%d, %d clients, %s: %.2fx walks/s, latency p50 %.2fx%s\n", r.max_batch, r.clients,
+        std::printf("- max_batch=%d, %s, %s: %.2fx walks/s, latency p50 %.2fx%s\n", r.max_batch, LoadLabel(r).c_str(),
                     r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50),
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");
@@ -939,10 +1042,10 @@ void PrintSchedulingSpeedup(const std::vector<Row>& rows, const Scheduling& base
     for (const Row& b : rows) {
       if (b.scheduling.SameBesidesFinals(base) && b.scheduling.finals_thread == r.scheduling.finals_thread &&
           b.max_batch == r.max_batch && Comparable(r, b)) {
-        std::printf("- network skips %d, parallel decode %s%s; max_batch=%d, %d clients, %s: %.2fx walks/s, "
+        std::printf("- network skips %d, parallel decode %s%s; max_batch=%d, %s, %s: %.2fx walks/s, "
                     "latency p50 %.2fx, mean batch %.2f against %.2f%s\n",
                     r.scheduling.network_skips, r.scheduling.parallel_decode ? "on" : "off",
-                    DenoiserLabel(r.scheduling).c_str(), r.max_batch, r.clients,
+                    DenoiserLabel(r.scheduling).c_str(), r.max_batch, LoadLabel(r).c_str(),
                     r.sampler.c_str(), (r.completed / r.wall_s) / (b.completed / b.wall_s),
                     Percentile(r.latency_s, 50) / Percentile(b.latency_s, 50), r.mean_batch, b.mean_batch,
                     r.partial() || b.partial() ? " (a partial row is involved)" : "");

@@ -10,6 +10,6 @@ if(TARGET walkgen_bench_lib)
 
   walkgen_test(NAME bench_cli_test LABEL integration TIMEOUT 600
     SOURCES bench_cli_test.cc
-    LIBS walkgen::diffusion absl::strings)
+    LIBS walkgen::diffusion absl::strings absl::time)
   add_dependencies(bench_cli_test walkgen-bench)
 endif()

@@ -8,6 +8,8 @@
 #include <string>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include "diffusion/precision.h"
 #include "gtest/gtest.h"
 #include "tests/testing/test_util.h"
@@ -167,6 +169,46 @@ TEST(BenchCliTest, MixedLengthsAndShapeMixPasses) {
               std::string::npos)
         << b.output;
   }
+}
+
+// --arrival_rates: open-loop rows at each rate for every server, compared across max_batch by
+// latency; arrivals beyond the budget are cancelled instead of waited for.
+TEST(BenchCliTest, OpenLoopRowsAtEachArrivalRate) {
+  Result r = RunBench(
+      "--tiny --threads=1 --max_batch_list=1,4 --clients_list=1 --samplers=ddim:2 --requests_per_client=1 "
+      "--seconds=1 --preview_every=0 --arrival_rates=40,80.5 --arrival_walks=6 --arrival_senders=3");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* row : {"| 1 | off | open 40/s | ddim/2 | 6/6 |", "| 4 | off | open 40/s | ddim/2 | 6/6 |",
+                          "| 1 | off | open 80.5/s | ddim/2 | 6/6 |", "| 4 | off | open 80.5/s | ddim/2 | 6/6 |",
+                          "| 4 | off | 1 | ddim/2 | 1/1 |",
+                          "parallel decode on, arrivals at 40/s, ddim/2: latency p50 ",
+                          "parallel decode on, arrivals at 80.5/s, ddim/2: latency p50 ",
+                          "parallel decode on, 1 clients, ddim/2: "})
+    EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
+  EXPECT_EQ(r.output.find("partial"), std::string::npos) << r.output;
+
+  // One walk every 100 s on average: the budget cancels the rest at once.
+  const absl::Time start = absl::Now();
+  r = RunBench(
+      "--tiny --threads=1 --max_batch_list=4 --clients_list=1 --samplers=ddim:2 --requests_per_client=1 "
+      "--seconds=1 --preview_every=0 --arrival_rates=0.01 --arrival_walks=5 --max_seconds_per_config=1");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_LT(absl::Now() - start, absl::Seconds(60)) << r.output;
+  EXPECT_NE(r.output.find("| 4 | off | open 0.01/s | ddim/2 | "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("cancelled at the time budget"), std::string::npos) << r.output;
+
+  for (const char* bad : {"--arrival_rates=0", "--arrival_rates=10,-1", "--arrival_rates=fast", "--arrival_rates=1e9",
+                          "--arrival_rates=nan"}) {
+    Result b = RunBench(absl::StrCat("--tiny ", bad));
+    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.output;
+    EXPECT_NE(b.output.find("--arrival_rates: \""), std::string::npos) << bad << "\n" << b.output;
+  }
+  Result b = RunBench("--tiny --arrival_rates=10 --arrival_walks=0");
+  EXPECT_EQ(b.exit_code, 2) << b.output;
+  EXPECT_NE(b.output.find("--arrival_walks: must be in [1, 100000], got 0"), std::string::npos) << b.output;
+  b = RunBench("--tiny --arrival_rates=10 --arrival_senders=2000");
+  EXPECT_EQ(b.exit_code, 2) << b.output;
+  EXPECT_NE(b.output.find("--arrival_senders: must be in [1, 1024], got 2000"), std::string::npos) << b.output;
 }
 
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
