@@ -89,7 +89,7 @@ class BatchScheduler::Impl {
 
   ~Impl() { Shutdown(/*drain=*/true); }
 
-  absl::Status Submit(ScheduleRequest request) {
+  static absl::Status Validate(const ScheduleRequest& request) {
     if (request.job == nullptr) return absl::InvalidArgumentError("request has no job");
     if (request.sink == nullptr) return absl::InvalidArgumentError("request has no sink");
     if (request.preview_every < 0) {
@@ -102,16 +102,23 @@ class BatchScheduler::Impl {
           absl::StrCat("job has no steps left (steps_done=", request.job->steps_done(),
                        ", total_steps=", request.job->total_steps(), ")"));
     }
+    return absl::OkStatus();
+  }
+
+  absl::Status SubmitAll(std::vector<ScheduleRequest> requests) {
+    for (const ScheduleRequest& r : requests)
+      if (absl::Status s = Validate(r); !s.ok()) return s;
     absl::MutexLock lock(&mu_);
     if (stopping_) return absl::UnavailableError("batch scheduler is shutting down");
     // Requests that fit a free slot are admitted at the next pass, so they do not count as
     // waiting; max_queue bounds only the backlog beyond max_batch.
     const int free_slots = std::max(0, options_.max_batch - static_cast<int>(active_.size()));
-    if (static_cast<int64_t>(queue_.size()) >= int64_t{options_.max_queue} + free_slots) {
+    if (static_cast<int64_t>(queue_.size() + requests.size()) > int64_t{options_.max_queue} + free_slots) {
       return absl::ResourceExhaustedError(
           absl::StrCat("queue full (max_queue=", options_.max_queue, ")"));
     }
-    queue_.push_back(std::make_unique<Entry>(std::move(request), absl::Now()));
+    const absl::Time now = absl::Now();
+    for (ScheduleRequest& r : requests) queue_.push_back(std::make_unique<Entry>(std::move(r), now));
     return absl::OkStatus();
   }
 
@@ -416,7 +423,14 @@ BatchScheduler::~BatchScheduler() {
   if (impl_ != nullptr) impl_->Shutdown(/*drain=*/true);
 }
 
-absl::Status BatchScheduler::Submit(ScheduleRequest request) { return impl_->Submit(std::move(request)); }
+absl::Status BatchScheduler::Submit(ScheduleRequest request) {
+  std::vector<ScheduleRequest> one;
+  one.push_back(std::move(request));
+  return impl_->SubmitAll(std::move(one));
+}
+absl::Status BatchScheduler::SubmitAll(std::vector<ScheduleRequest> requests) {
+  return impl_->SubmitAll(std::move(requests));
+}
 void BatchScheduler::Shutdown(bool drain) { impl_->Shutdown(drain); }
 int BatchScheduler::queue_depth() const { return impl_->queue_depth(); }
 int BatchScheduler::active() const { return impl_->active(); }

@@ -22,6 +22,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <vector>
 
 #include "absl/functional/function_ref.h"
 #include "absl/status/status.h"
@@ -68,7 +69,12 @@ class BatchScheduler {
     // waiting (not yet admitted) requests, >= 0. Requests that fit a free slot are admitted
     // at the next pass and do not count, so max_queue = 0 means "no backlog beyond max_batch".
     int max_queue = 256;
-    absl::Duration max_wait = absl::Milliseconds(5);  // a lone request's wait for company
+    // How long the first request to reach an idle scheduler waits for company before its
+    // first pass. 0: none. Requests join between passes anyway, so waiting only delays a lone
+    // walk: at 5 ms, fast 3 alone took 15 ms against 10, and open arrivals at 10-50 walks/s
+    // 17-19 ms at p50 against 12-13, while 16 closed-loop clients served the same walks/s
+    // (bench/README.md, "2026-12-24 (eleventh session)").
+    absl::Duration max_wait = absl::ZeroDuration();
     // Called on the scheduler thread after every denoiser step, before the sink callbacks
     // (so a client holding its final finds the pass counted).
     std::function<void(const PassStats&)> on_pass;
@@ -115,6 +121,10 @@ class BatchScheduler {
   // preview_every, or whose job has no steps left. A deadline already passed is accepted
   // and answered DEADLINE_EXCEEDED at the next pass.
   absl::Status Submit(ScheduleRequest request);
+  // Submit for several requests at once, all or none (the first invalid one's error, or
+  // RESOURCE_EXHAUSTED unless the queue holds them all): an idle scheduler admits them into
+  // one pass (up to max_batch), whatever max_wait is.
+  absl::Status SubmitAll(std::vector<ScheduleRequest> requests);
 
   // Stops accepting. With drain, queued and active requests run to completion; otherwise
   // they fail with UNAVAILABLE. Blocks until the scheduler is idle. Idempotent.

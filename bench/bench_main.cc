@@ -97,7 +97,8 @@ ABSL_FLAG(double, seconds_max, 0,
 ABSL_FLAG(int, preview_every, 10, "ask for a preview every k steps (0: none, and no time-to-first-preview column)");
 ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads (in-process servers and --peak)");
 ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
-ABSL_FLAG(int, max_wait_ms, 5, "in-process: scheduler max_wait");
+ABSL_FLAG(int, max_wait_ms, static_cast<int>(absl::ToInt64Milliseconds(walkgen::BatchScheduler::Options{}.max_wait)),
+          "in-process: scheduler max_wait (the server's default)");
 ABSL_FLAG(int, max_queue, 256, "in-process: scheduler max_queue");
 ABSL_FLAG(double, max_seconds_per_config, 120, "after this, a configuration's remaining requests are cancelled (row marked partial)");
 ABSL_FLAG(bool, warmup, true, "one untimed short request per server before its configurations");

@@ -39,7 +39,9 @@ ABSL_FLAG(double, stall_timeout_s, 30,
           "watchdog: a denoising pass running longer than this marks the replica unhealthy and fails its calls");
 ABSL_FLAG(int, max_batch, 16, "requests per denoiser pass");
 ABSL_FLAG(int, max_queue, 256, "requests waiting for a slot before RESOURCE_EXHAUSTED");
-ABSL_FLAG(int, max_wait_ms, 5, "how long a lone request waits for company before its first pass");
+ABSL_FLAG(int, max_wait_ms, static_cast<int>(absl::ToInt64Milliseconds(walkgen::BatchScheduler::Options{}.max_wait)),
+          "how long a lone request waits for company before its first pass (0: none; requests join between "
+          "passes anyway)");
 ABSL_FLAG(bool, finals_thread, walkgen::BatchScheduler::Options{}.finals_thread,
           "decode and send finished walks on a second thread, so the next denoiser pass need not wait for them");
 ABSL_FLAG(int, max_network_skips, walkgen::BatchScheduler::Options{}.max_network_skips,

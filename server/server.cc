@@ -207,16 +207,14 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
 
 absl::Status WalkGenServer::RunWarmupJobs(const SampleSpec& spec, int count) {
   auto sink = std::make_shared<WarmupSink>(count);
-  // Submitted back to back, so that the idle scheduler's wait for company (max_wait) puts
-  // them in one pass.
-  for (int i = 0; i < count; ++i) {
-    ASSIGN_OR_RETURN(std::unique_ptr<DenoiseJob> job, model_->NewJob(spec));
-    ScheduleRequest request;
-    request.job = std::move(job);
+  // Submitted together, so that an idle scheduler runs them as one pass of `count` rows.
+  std::vector<ScheduleRequest> requests(count);
+  for (ScheduleRequest& request : requests) {
+    ASSIGN_OR_RETURN(request.job, model_->NewJob(spec));
     request.sink = sink;
     request.cancelled = std::make_shared<std::atomic<bool>>(false);
-    RETURN_IF_ERROR(scheduler_->Submit(std::move(request)));
   }
+  RETURN_IF_ERROR(scheduler_->SubmitAll(std::move(requests)));
   return sink->Wait(absl::Minutes(5));
 }
 

@@ -59,7 +59,7 @@ spec:
             - {name: WALKGEN_THREADS, value: "2"}       # = the CPU request/limit below
             - {name: WALKGEN_MAX_BATCH, value: "16"}
             - {name: WALKGEN_MAX_QUEUE, value: "256"}
-            - {name: WALKGEN_MAX_WAIT_MS, value: "5"}
+            - {name: WALKGEN_MAX_WAIT_MS, value: "0"}
             - {name: WALKGEN_GRACE_S, value: "10"}
             - {name: WALKGEN_LOG_LEVEL, value: "info"}
           resources:
