@@ -101,7 +101,12 @@ ABSL_FLAG(int, max_wait_ms, static_cast<int>(absl::ToInt64Milliseconds(walkgen::
           "in-process: scheduler max_wait (the server's default)");
 ABSL_FLAG(int, max_queue, 256, "in-process: scheduler max_queue");
 ABSL_FLAG(double, max_seconds_per_config, 120, "after this, a configuration's remaining requests are cancelled (row marked partial)");
-ABSL_FLAG(bool, warmup, true, "one untimed short request per server before its configurations");
+ABSL_FLAG(bool, warmup, true,
+          "one untimed short request per server before its configurations; in-process servers also make the passes "
+          "of --warm_frames first, as walkgen-server does");
+ABSL_FLAG(std::string, warm_frames, "120",
+          "in-process, with --warmup: walk lengths in frames (comma list; empty for none) whose passes each server "
+          "makes for every batch size before its rows, as walkgen-server --warm_frames (same default)");
 ABSL_FLAG(bool, warm_rows, false,
           "before each row, one untimed round of it (one walk per client): the row then measures the steady "
           "state, without oneDNN making the kernels of each pass shape it meets first");
@@ -761,6 +766,7 @@ struct BenchPlan {
   std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list, layout_list;
   std::vector<SamplerChoice> samplers;
   std::vector<double> arrival_rates;  // open-loop rows; empty: none
+  std::vector<int> warm_frames;       // in-process servers' ServerOptions::warm_frames
   int threads = 0;
   ConvPrecision precision = ConvPrecision::kAuto;  // resolved once a model is loaded
 };
@@ -809,6 +815,7 @@ absl::StatusOr<BenchPlan> ParsePlan() {
   plan.batch_list = *std::move(batch_list);
   plan.samplers = *std::move(samplers);
   ASSIGN_OR_RETURN(plan.arrival_rates, ParseArrivalRates(absl::GetFlag(FLAGS_arrival_rates)));
+  ASSIGN_OR_RETURN(plan.warm_frames, ParseIntList("warm_frames", absl::GetFlag(FLAGS_warm_frames), 1, true));
   if (!plan.arrival_rates.empty() &&
       (absl::GetFlag(FLAGS_arrival_walks) < 1 || absl::GetFlag(FLAGS_arrival_walks) > 100000))
     return absl::InvalidArgumentError(
@@ -937,6 +944,10 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.on_pass = [tally](const PassStats& p) { tally->Add(p); };
     so.batching.on_callbacks = [tally](absl::Duration d) { tally->AddCallbacks(d); };
     so.grace = absl::Seconds(1);
+    // A served replica makes these passes before it reports SERVING; without them a row's
+    // first walk of each network paid oneDNN's kernel set-up (fast 3 alone: p99 81-85 ms
+    // against a p50 of 9-10).
+    if (absl::GetFlag(FLAGS_warmup)) so.warm_frames = run->plan.warm_frames;
     absl::StatusOr<std::unique_ptr<WalkGenServer>> server = WalkGenServer::Start(std::move(so));
     if (!server.ok()) return Fail(1, absl::StrCat("server: ", server.status().ToString()));
     const int rc = RunAgainst(run, absl::StrCat("127.0.0.1:", (*server)->port()), max_batch, scheduling,

@@ -211,6 +211,28 @@ TEST(BenchCliTest, OpenLoopRowsAtEachArrivalRate) {
   EXPECT_NE(b.output.find("--arrival_senders: must be in [1, 1024], got 2000"), std::string::npos) << b.output;
 }
 
+// In-process servers make the passes of --warm_frames first, as a served replica does (only
+// with --warmup); a bad list exits 2 naming the flag.
+TEST(BenchCliTest, InProcessServersWarmTheirPassShapesFirst) {
+  const std::string base =
+      "--tiny --threads=1 --max_batch_list=4 --clients_list=1 --samplers=ddim:2 --requests_per_client=1 --seconds=1 "
+      "--preview_every=0 --server_logs ";
+  Result r = RunBench(base + "--warm_frames=30,60");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("warm-up: 8 batches of 2 walk length(s) on 1 network(s)"), std::string::npos) << r.output;
+  r = RunBench(base + "--warm_frames=30,60 --warmup=false");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find("warm-up: "), std::string::npos) << r.output;
+  r = RunBench(base + "--warm_frames=");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find("warm-up: "), std::string::npos) << r.output;
+  for (const char* bad : {"--warm_frames=30,x", "--warm_frames=0"}) {
+    Result b = RunBench(absl::StrCat("--tiny ", bad));
+    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.output;
+    EXPECT_NE(b.output.find("--warm_frames: "), std::string::npos) << bad << "\n" << b.output;
+  }
+}
+
 TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
   // The default-size random model needs seconds per 100-step DDPM walk on this machine;
   // 12 sequential-ish walks cannot finish in half a second.
