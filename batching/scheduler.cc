@@ -105,7 +105,8 @@ class BatchScheduler::Impl {
     return absl::OkStatus();
   }
 
-  absl::Status SubmitAll(std::vector<ScheduleRequest> requests) {
+  // Submit and SubmitAll: validates every request, then queues all or none.
+  absl::Status Enqueue(absl::Span<ScheduleRequest> requests) {
     for (const ScheduleRequest& r : requests)
       if (absl::Status s = Validate(r); !s.ok()) return s;
     absl::MutexLock lock(&mu_);
@@ -423,13 +424,9 @@ BatchScheduler::~BatchScheduler() {
   if (impl_ != nullptr) impl_->Shutdown(/*drain=*/true);
 }
 
-absl::Status BatchScheduler::Submit(ScheduleRequest request) {
-  std::vector<ScheduleRequest> one;
-  one.push_back(std::move(request));
-  return impl_->SubmitAll(std::move(one));
-}
+absl::Status BatchScheduler::Submit(ScheduleRequest request) { return impl_->Enqueue(absl::MakeSpan(&request, 1)); }
 absl::Status BatchScheduler::SubmitAll(std::vector<ScheduleRequest> requests) {
-  return impl_->SubmitAll(std::move(requests));
+  return impl_->Enqueue(absl::MakeSpan(requests));
 }
 void BatchScheduler::Shutdown(bool drain) { impl_->Shutdown(drain); }
 int BatchScheduler::queue_depth() const { return impl_->queue_depth(); }

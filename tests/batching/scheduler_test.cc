@@ -901,42 +901,37 @@ TEST_F(SchedulerTest, SubmitAllRunsTheGroupInOnePassOrRefusesItWhole) {
   options_.max_queue = 0;
   ASSERT_EQ(options_.max_wait, absl::ZeroDuration());
   Start();
-  std::vector<Client> clients(5);
-  auto group = [&](int first, int count, int steps) {
+  // One-step jobs for `cs`, ids from `first_id`.
+  auto group = [](std::vector<Client>& cs, int first_id) {
     std::vector<ScheduleRequest> requests;
-    for (int i = 0; i < count; ++i) {
-      Client& c = clients[first + i];
-      c.id = first + i;
+    for (size_t i = 0; i < cs.size(); ++i) {
+      Client& c = cs[i];
+      c.id = first_id + static_cast<int>(i);
       ScheduleRequest r;
-      r.job = std::make_unique<FakeJob>(c.id, steps, c.log, std::vector<int>{});
+      r.job = std::make_unique<FakeJob>(c.id, 1, c.log, std::vector<int>{});
       r.sink = c.sink;
       r.cancelled = c.cancelled;
       requests.push_back(std::move(r));
     }
     return requests;
   };
-  ASSERT_OK(scheduler_->SubmitAll(group(0, 5, 1)));
+  std::vector<Client> clients(5);
+  ASSERT_OK(scheduler_->SubmitAll(group(clients, 0)));
   for (Client& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
   ASSERT_EQ(engine_.passes().size(), 1u);
   EXPECT_THAT(Sorted(engine_.passes()[0]), ElementsAre(0, 1, 2, 3, 4));
 
   // 9 requests, 8 free slots and no backlog allowed: none is queued.
   std::vector<Client> more(9);
-  std::vector<ScheduleRequest> nine;
-  for (int i = 0; i < 9; ++i) {
-    ScheduleRequest r;
-    r.job = std::make_unique<FakeJob>(10 + i, 1, more[i].log, std::vector<int>{});
-    r.sink = more[i].sink;
-    r.cancelled = more[i].cancelled;
-    nine.push_back(std::move(r));
-  }
-  EXPECT_STATUS_IS(scheduler_->SubmitAll(std::move(nine)), absl::StatusCode::kResourceExhausted, "queue full");
-  std::vector<ScheduleRequest> bad = group(0, 2, 1);
+  EXPECT_STATUS_IS(scheduler_->SubmitAll(group(more, 10)), absl::StatusCode::kResourceExhausted, "queue full");
+  std::vector<Client> two(2);
+  std::vector<ScheduleRequest> bad = group(two, 20);
   bad[1].sink = nullptr;
   EXPECT_STATUS_IS(scheduler_->SubmitAll(std::move(bad)), absl::StatusCode::kInvalidArgument, "no sink");
   scheduler_->Shutdown(true);
   EXPECT_EQ(engine_.passes().size(), 1u);  // nothing of the refused groups ran
   for (const Client& c : more) EXPECT_EQ(c.sink->terminal(), 0);
+  for (const Client& c : two) EXPECT_EQ(c.sink->terminal(), 0);
 }
 
 TEST_F(SchedulerTest, InvalidOptionsAreRejected) {
