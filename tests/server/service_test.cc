@@ -954,6 +954,9 @@ TEST_F(ServerTest, WarmUpRunsEveryBatchSizeOfEachLengthOnBothNetworks) {
   ASSERT_OK(with_student);
   ServerOptions o = *with_student;
   o.batching.max_batch = 4;
+  // The served default: no wait for company, so only submitting a batch's walks together
+  // puts them in one pass.
+  o.batching.max_wait = absl::ZeroDuration();
   o.warm_frames = {40, 64};
   auto mu = std::make_shared<absl::Mutex>();
   auto sizes = std::make_shared<std::vector<int>>();
