@@ -670,7 +670,7 @@ std::string Evaluation::SpreadSection() const {
   const double fps = info().fps;
   constexpr int kAllPairs = 1 << 20;  // every pair of a condition
   struct View {
-    FeatureRows embedding, pose, pose_short;
+    FeatureRows embedding, pose, pose_short, gait;
     std::vector<int> cond;
   };
   // Only conditions with two or more real clips have a real spread to compare with.
@@ -688,6 +688,7 @@ std::string Evaluation::SpreadSection() const {
       v.embedding.push_back(set.classes[i].embedding);
       v.pose.push_back(PoseStatistics(spec(), skeleton(), p, n));
       v.pose_short.push_back(PoseStatistics(spec(), skeleton(), centre, half));
+      v.gait.push_back(GaitStatistics(spec(), p, J, n, fps));
       v.cond.push_back(key);
     }
     return v;
@@ -701,6 +702,7 @@ std::string Evaluation::SpreadSection() const {
       v.embedding.push_back(all.embedding[i]);
       v.pose.push_back(all.pose[i]);
       v.pose_short.push_back(all.pose_short[i]);
+      v.gait.push_back(all.gait[i]);
       v.cond.push_back(all.cond[i]);
     }
     return v;
@@ -732,6 +734,7 @@ std::string Evaluation::SpreadSection() const {
   const double e0 = spread(real_view, &View::embedding, false);
   const double p0 = spread(real_view, &View::pose, true);
   const double s0 = spread(real_view, &View::pose_short, true);
+  const double g0 = spread(real_view, &View::gait, true);
   std::string md = absl::StrCat(
       "\n## Within-condition spread, two views (issue 13)\n\n"
       "Mean distance between two windows of one condition, averaged over the conditions with two or more "
@@ -739,15 +742,30 @@ std::string Evaluation::SpreadSection() const {
       "classifier's, as Multimodality above. *Pose statistics*: per body joint, its mean position relative to "
       "the hips in the heading frame and its standard deviation over the window, plus the hips' height and "
       "speed, each standardised by the real clips' spread of it (no learned features); over the whole ",
-      o_.frames, "-frame window and over its centre ", o_.frames / 2, " frames.\n\n",
+      o_.frames, "-frame window and over its centre ", o_.frames / 2, " frames. *Gait*: the window's turn rate, ",
+      "ground speed and cadence (eval/metrics.h GaitStatistics), standardised the same way: the timing and ",
+      "path that pose statistics leave out.\n\n",
       "| Set | Windows | Conditions | Embedding | Pose statistics | Pose statistics, ", o_.frames / 2,
-      " frames |\n|---|---|---|---|---|---|\n");
+      " frames | Gait |\n|---|---|---|---|---|---|---|\n");
   auto cell = [](double v, double ref) { return absl::StrFormat("%.2f (%.2fx)", v, ref > 0 ? v / ref : 0.0); };
   for (const Row& r : rows) {
     std::set<int> conds(r.v.cond.begin(), r.v.cond.end());
     absl::StrAppend(&md, "| ", r.name, " | ", r.v.cond.size(), " | ", conds.size(), " | ",
                     cell(spread(r.v, &View::embedding, false), e0), " | ", cell(spread(r.v, &View::pose, true), p0),
-                    " | ", cell(spread(r.v, &View::pose_short, true), s0), " |\n");
+                    " | ", cell(spread(r.v, &View::pose_short, true), s0), " | ",
+                    cell(spread(r.v, &View::gait, true), g0), " |\n");
+  }
+  // Which part of the gait varies: each statistic's own spread within a condition.
+  absl::StrAppend(&md,
+                  "\nThe gait's parts, standard deviation within a condition (pooled over the same conditions):\n\n"
+                  "| Set | Turn rate (deg/s) | Ground speed (cm/s) | Cadence (steps/s) |\n|---|---|---|---|\n");
+  const std::vector<double> sd0 = WithinConditionSd(real_view.gait, real_view.cond);
+  for (const Row& r : rows) {
+    const std::vector<double> sd = WithinConditionSd(r.v.gait, r.v.cond);
+    absl::StrAppend(&md, "| ", r.name, " |");
+    for (size_t d = 0; d < 3; ++d)
+      absl::StrAppend(&md, " ", d < sd.size() && d < sd0.size() ? cell(sd[d], sd0[d]) : std::string("-"), " |");
+    absl::StrAppend(&md, "\n");
   }
   return md;
 }

@@ -287,6 +287,72 @@ std::vector<double> PoseStatistics(const FeatureSpec& spec, const Skeleton& skel
   return out;
 }
 
+std::vector<double> GaitStatistics(const FeatureSpec& spec, const std::vector<Vec3>& p, int J, int frames,
+                                   double fps) {
+  if (frames < 8 || fps <= 0 || p.size() < static_cast<size_t>(frames) * J) return {0.0, 0.0, 0.0};
+  auto at = [&](int f, int j) -> const Vec3& { return p[static_cast<size_t>(f) * J + j]; };
+  auto yaw = [&](int f) { return HeadingYaw(at(f, spec.left_hip), at(f, spec.right_hip)); };
+  const int quarter = frames / 4;
+  auto mean_heading = [&](int from) {
+    double c = 0, s = 0;
+    for (int f = from; f < from + quarter; ++f) {
+      c += std::cos(yaw(f));
+      s += std::sin(yaw(f));
+    }
+    return std::atan2(s, c);
+  };
+  double turn = mean_heading(frames - quarter) - mean_heading(0);
+  turn = std::remainder(turn, 2 * M_PI);
+  const double turn_seconds = static_cast<double>(frames - quarter) / fps;
+  // HeadingYaw is about +Y with 0 facing +Z, so a positive change turns towards +X: the
+  // character's left (see PoseStatistics' heading frame).
+  const double turn_rate = turn * 180.0 / M_PI / turn_seconds;
+  double distance = 0;
+  for (int f = 0; f + 1 < frames; ++f)
+    distance += std::hypot(at(f + 1, spec.root).x - at(f, spec.root).x, at(f + 1, spec.root).z - at(f, spec.root).z);
+  const double speed = distance * fps / (frames - 1);
+  constexpr double kHysteresis = 2.0;  // cm
+  const int left = spec.contact_joints[0], right = spec.contact_joints[2];
+  int ahead = 0, steps = 0, first = -1, last = -1;  // ahead: +1 left foot ahead, -1 right, 0 not yet known
+  for (int f = 0; f < frames; ++f) {
+    const double y = yaw(f);
+    const Vec3 d = at(f, left) - at(f, right);
+    const double forward = d.x * std::sin(y) + d.z * std::cos(y);
+    const int now = forward > kHysteresis ? 1 : forward < -kHysteresis ? -1 : ahead;
+    if (ahead != 0 && now != ahead) {
+      ++steps;
+      if (first < 0) first = f;
+      last = f;
+    }
+    ahead = now;
+  }
+  // Steps between the first and the last change, over the time between them: a count over
+  // the window alone would move in quarter steps a second on 4-s windows.
+  const double cadence = steps >= 3 ? (steps - 1) * fps / (last - first) : steps * fps / frames;
+  return {turn_rate, speed, cadence};
+}
+
+std::vector<double> WithinConditionSd(const FeatureRows& rows, const std::vector<int>& labels) {
+  std::map<int, std::vector<size_t>> by;
+  for (size_t i = 0; i < rows.size() && i < labels.size(); ++i) by[labels[i]].push_back(i);
+  std::vector<double> var;
+  int used = 0;
+  for (const auto& [label, idx] : by) {
+    if (idx.size() < 2) continue;
+    const size_t D = rows[idx[0]].size();
+    if (var.empty()) var.assign(D, 0.0);
+    for (size_t d = 0; d < D && d < var.size(); ++d) {
+      double m = 0, q = 0;
+      for (size_t i : idx) m += rows[i][d] / idx.size();
+      for (size_t i : idx) q += (rows[i][d] - m) * (rows[i][d] - m) / idx.size();
+      var[d] += q;
+    }
+    ++used;
+  }
+  for (double& v : var) v = std::sqrt(v / used);
+  return var;
+}
+
 FeatureRows Standardized(const FeatureRows& rows, const FeatureRows& reference) {
   if (reference.empty()) return rows;
   const size_t D = reference[0].size();

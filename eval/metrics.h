@@ -95,6 +95,22 @@ struct KneeFlexion {
 std::vector<double> PoseStatistics(const FeatureSpec& spec, const Skeleton& skeleton, const std::vector<Vec3>& positions,
                                    int frames);
 
+// A window's gait, the part of a walk that pose statistics leave out (issue 12: fast 3's
+// embedding spread is wide where its pose statistics are narrow): {turn rate (deg/s, + to
+// the left), ground speed (cm/s), cadence (steps/s)}. The turn compares the circular mean
+// heading of the last quarter of the frames with the first quarter's, so the hips' sway
+// within a stride does not count; a step is a change of which foot is ahead along the
+// heading, with 2 cm of hysteresis so that jitter of feet side by side is not counted, and
+// cadence is the steps between the first and last such change over the time between them.
+// Zeros for fewer than 8 frames or fps <= 0.
+std::vector<double> GaitStatistics(const FeatureSpec& spec, const std::vector<Vec3>& positions, int num_joints,
+                                   int frames, double fps);
+
+// Per column, the pooled within-condition standard deviation: the root of the mean over
+// the conditions with at least 2 rows of that condition's (population) variance. Empty when
+// no condition has 2 rows.
+std::vector<double> WithinConditionSd(const FeatureRows& rows, const std::vector<int>& labels);
+
 // Each column of `rows` divided by that column's standard deviation over `reference`
 // (columns that do not vary there are left as they are), so every statistic weighs alike.
 FeatureRows Standardized(const FeatureRows& rows, const FeatureRows& reference);

@@ -57,6 +57,7 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |",
         "## Within-condition spread, two views", "| real validation clips | ",
         "| generated ddim-2, as many per condition as real | ",
+        "| Pose statistics, 16 frames | Gait |", "| Set | Turn rate (deg/s) | Ground speed (cm/s) | Cadence (steps/s) |",
         "- DDIM eta: 1 (the model's default); temperature 0.85 (fast: 1, transfers: 1)",
         "- sampling rules measured instead of the model's: DDIM's last step 0"})
     EXPECT_NE(report->find(needle), std::string::npos) << needle << "\n" << *report;

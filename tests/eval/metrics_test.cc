@@ -258,6 +258,80 @@ TEST(PoseStatisticsTest, HeadingFreeMeansSpreadsHeightAndSpeed) {
   EXPECT_NEAR(z[0][2], 5.0, 1e-12);   // sd 2
 }
 
+// A walk on an arc: the hips turn at a known rate while moving along their heading at a
+// known speed, and the thighs swing in opposition at 1 stride a second (2 steps). The rest
+// skeleton faces +Z with its left hip at +X, so a growing yaw turns to the left.
+Motion ArcWalk(const Skeleton& sk, int frames, double fps, double turn_deg_per_s, double cm_per_s) {
+  Motion m = RestMotion(sk, frames);
+  const int hips = sk.Find("Hips"), left = sk.Find("UpperLeg_L"), right = sk.Find("UpperLeg_R");
+  Vec3 at{0, 90, 0};
+  for (int f = 0; f < frames; ++f) {
+    const double t = f / fps, yaw = turn_deg_per_s * M_PI / 180.0 * t;
+    const Quat q = YawQuat(yaw);
+    m.T(f, hips) = at;
+    m.R(f, hips) = q;
+    at = at + q.Rotate(Vec3{0, 0, cm_per_s / fps});
+    const double swing = 0.35 * std::sin(2 * M_PI * t);
+    m.R(f, left) = Quat::AxisAngle({1, 0, 0}, swing);
+    m.R(f, right) = Quat::AxisAngle({1, 0, 0}, -swing);
+  }
+  return m;
+}
+
+TEST(GaitStatisticsTest, TurnRateSpeedAndCadenceOfAnArcWalk) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  ASSERT_GT(sk.joints[sk.Find("UpperLeg_L")].offset.x, 0);  // the premise of "+ to the left"
+  constexpr double kFps = 30;
+  constexpr int kFrames = 120;
+  const std::vector<double> left = GaitStatistics(*spec, JointPositions(sk, ArcWalk(sk, kFrames, kFps, 20, 110)),
+                                                  sk.NumJoints(), kFrames, kFps);
+  ASSERT_EQ(left.size(), 3u);
+  EXPECT_NEAR(left[0], 20.0, 0.5);   // deg/s, to the left
+  EXPECT_NEAR(left[1], 110.0, 0.5);  // cm/s
+  EXPECT_NEAR(left[2], 2.0, 0.05);   // steps/s
+  const std::vector<double> right = GaitStatistics(*spec, JointPositions(sk, ArcWalk(sk, kFrames, kFps, -35, 60)),
+                                                   sk.NumJoints(), kFrames, kFps);
+  EXPECT_NEAR(right[0], -35.0, 0.5);
+  EXPECT_NEAR(right[1], 60.0, 0.5);
+  EXPECT_NEAR(right[2], 2.0, 0.05);
+  // Feet side by side within the hysteresis take no steps, however they jitter.
+  Motion still = RestMotion(sk, kFrames);
+  for (int f = 0; f < kFrames; ++f)
+    still.R(f, sk.Find("UpperLeg_L")) = Quat::AxisAngle({1, 0, 0}, 0.01 * ((f % 2) ? 1 : -1));
+  const std::vector<double> none = GaitStatistics(*spec, JointPositions(sk, still), sk.NumJoints(), kFrames, kFps);
+  EXPECT_NEAR(none[0], 0.0, 1e-9);
+  EXPECT_NEAR(none[1], 0.0, 1e-9);
+  EXPECT_EQ(none[2], 0.0);
+}
+
+TEST(GaitStatisticsTest, TooFewFramesOrNoFrameRateGiveZeros) {
+  const Skeleton sk = BandaiLikeSkeleton();
+  absl::StatusOr<FeatureSpec> spec = FeatureSpec::ForSkeleton(sk);
+  ASSERT_OK(spec);
+  const std::vector<Vec3> p = JointPositions(sk, ArcWalk(sk, 40, 30, 20, 110));
+  const std::vector<double> zeros = {0.0, 0.0, 0.0};
+  EXPECT_EQ(GaitStatistics(*spec, p, sk.NumJoints(), 7, 30), zeros);
+  EXPECT_EQ(GaitStatistics(*spec, p, sk.NumJoints(), 40, 0), zeros);
+  EXPECT_EQ(GaitStatistics(*spec, p, sk.NumJoints(), 40, -30), zeros);
+  EXPECT_EQ(GaitStatistics(*spec, p, sk.NumJoints(), 41, 30), zeros);  // more frames than positions
+  EXPECT_NE(GaitStatistics(*spec, p, sk.NumJoints(), 40, 30), zeros);
+}
+
+TEST(WithinConditionSdTest, PoolsTheConditionsWithTwoOrMoreRows) {
+  // Condition 1: {0, 2} and {10, 10} (variances 1 and 0); condition 2: constant; condition 3:
+  // one row, left out.
+  const FeatureRows rows = {{0, 10}, {2, 10}, {5, 1}, {5, 3}, {100, 100}};
+  const std::vector<int> labels = {1, 1, 2, 2, 3};
+  const std::vector<double> sd = WithinConditionSd(rows, labels);
+  ASSERT_EQ(sd.size(), 2u);
+  EXPECT_NEAR(sd[0], std::sqrt(0.5), 1e-12);
+  EXPECT_NEAR(sd[1], std::sqrt(0.5), 1e-12);
+  EXPECT_TRUE(WithinConditionSd({{1, 2}, {3, 4}}, {1, 2}).empty());
+  EXPECT_TRUE(WithinConditionSd({}, {}).empty());
+}
+
 // Along the path, a walk of the same path at half the pace costs nothing, where the
 // time-aligned measure counts the lag; at equal lengths the two agree.
 TEST(RootTrajectoryTest, AlongThePathIgnoresThePace) {
