@@ -736,7 +736,7 @@ std::string Evaluation::SpreadSection() const {
   const double s0 = spread(real_view, &View::pose_short, true);
   const double g0 = spread(real_view, &View::gait, true);
   std::string md = absl::StrCat(
-      "\n## Within-condition spread, two views (issue 13)\n\n"
+      "\n## Within-condition spread, three views (issues 13 and 12)\n\n"
       "Mean distance between two windows of one condition, averaged over the conditions with two or more "
       "real validation clips, every pair counted; the ratio is to the real validation clips. *Embedding*: the "
       "classifier's, as Multimodality above. *Pose statistics*: per body joint, its mean position relative to "

@@ -55,7 +55,7 @@ TEST(EvaluatorDataTest, SmallRunProducesTheReport) {
         "conditions evaluated (2): walk/normal, walk/active", "## Style transfer (1 validation clips",
         "x 2 seeds, DDIM", "| Seed spread |", "| input (none) | ",
         "## Dataset-1 styles (15 source styles x 4 contents", "| Source style | Asked for | Real (CV) |",
-        "## Within-condition spread, two views", "| real validation clips | ",
+        "## Within-condition spread, three views", "| real validation clips | ",
         "| generated ddim-2, as many per condition as real | ",
         "| Pose statistics, 16 frames | Gait |", "| Set | Turn rate (deg/s) | Ground speed (cm/s) | Cadence (steps/s) |",
         "- DDIM eta: 1 (the model's default); temperature 0.85 (fast: 1, transfers: 1)",
