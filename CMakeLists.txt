@@ -26,6 +26,29 @@ find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 
+# gperftools' tcmalloc for the binaries that run the denoiser (walkgen_fast_malloc below):
+# LibTorch allocates every op's outputs, and on glibc's malloc a lone walk's pass took 2.5 ms
+# against 2.0 (bench/README.md, twelfth session). Not with the sanitizers, which bring their own.
+option(WALKGEN_TCMALLOC "Link the binaries that run the model with tcmalloc (libgoogle-perftools-dev)" ON)
+if(WALKGEN_TCMALLOC AND NOT WALKGEN_SANITIZE)
+  pkg_check_modules(TCMALLOC libtcmalloc_minimal)
+  if(NOT TCMALLOC_FOUND)
+    message(WARNING "libtcmalloc_minimal not found (scripts/install-deps.sh installs it): the server runs on glibc's malloc")
+  endif()
+endif()
+set(WALKGEN_HAVE_TCMALLOC ${TCMALLOC_FOUND})  # the tests check that the binaries run on it
+# Links `target` with tcmalloc where it was found. No symbol of it is referenced, so it is
+# linked --no-as-needed (LibTorch's CMake turns --as-needed on): what replaces malloc is the
+# library's presence before libc. One linker item, so that CMake cannot move the library
+# away from its flags.
+function(walkgen_fast_malloc target)
+  if(WALKGEN_HAVE_TCMALLOC)
+    find_library(WALKGEN_TCMALLOC_LIBRARY NAMES tcmalloc_minimal HINTS ${TCMALLOC_LIBRARY_DIRS} REQUIRED)
+    target_link_libraries(${target} PRIVATE "-Wl,--push-state,--no-as-needed,${WALKGEN_TCMALLOC_LIBRARY},--pop-state")
+    target_compile_definitions(${target} PRIVATE WALKGEN_WITH_TCMALLOC=1)
+  endif()
+endfunction()
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake)
 include(WalkgenComponent)
 

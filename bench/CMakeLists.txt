@@ -10,6 +10,7 @@ target_link_libraries(walkgen_bench_lib
   PUBLIC walkgen::diffusion absl::status absl::statusor absl::strings)
 
 add_executable(walkgen-bench bench_main.cc peak.cc)
+walkgen_fast_malloc(walkgen-bench)
 walkgen_component(walkgen-bench bench)
 target_link_libraries(walkgen-bench PRIVATE
   walkgen::bench_lib walkgen::service walkgen::client walkgen::diffusion walkgen::motion walkgen::base walkgen::torch
@@ -18,6 +19,7 @@ target_compile_options(walkgen-bench PRIVATE -Wno-unused-parameter)
 
 # What steering (paths, history) costs per denoiser job-step, against plain jobs.
 add_executable(walkgen-steer-bench steer_bench.cc)
+walkgen_fast_malloc(walkgen-steer-bench)
 walkgen_component(walkgen-steer-bench bench)
 target_link_libraries(walkgen-steer-bench PRIVATE
   walkgen::diffusion walkgen::motion walkgen::base absl::flags absl::flags_parse absl::flags_usage absl::flags_config

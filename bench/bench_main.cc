@@ -30,6 +30,7 @@
 #include "spdlog/spdlog.h"
 
 #include "absl/flags/flag.h"
+#include "base/malloc_name.h"
 #include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
@@ -845,10 +846,10 @@ int Fail(int code, const std::string& what) {
 
 void PrintMachineHeader(const BenchPlan& plan, double load_before) {
   std::printf("## walkgen-bench\n\n- machine: %u hardware threads, %s, load average %.2f at start\n- mode: %s\n"
-              "- torch threads: %d\n\n",
+              "- torch threads: %d\n- malloc: %s\n\n",
               std::thread::hardware_concurrency(), CpuModel().c_str(), load_before,
               plan.in_process ? "in-process server(s) on 127.0.0.1" : absl::StrCat("target ", plan.target).c_str(),
-              plan.threads);
+              plan.threads, MallocName());
   std::fflush(stdout);
 }
 

@@ -16,5 +16,6 @@ target_link_libraries(walkgen_eval
 target_compile_options(walkgen_eval PRIVATE -Wno-unused-parameter)
 
 add_executable(walkgen-eval eval_main.cc)
+walkgen_fast_malloc(walkgen-eval)
 walkgen_component(walkgen-eval eval)
 target_link_libraries(walkgen-eval PRIVATE walkgen::eval walkgen::base walkgen::motion absl::flags absl::flags_parse absl::flags_usage absl::flags_config absl::strings)

@@ -16,6 +16,8 @@ PACKAGES=(
   ocl-icd-opencl-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libabsl-dev libspdlog-dev libfmt-dev
+  # tcmalloc for the binaries that run the model (CMakeLists.txt, walkgen_fast_malloc).
+  libgoogle-perftools-dev
   libcairo2-dev
   prometheus-cpp-dev libmicrohttpd-dev
   libtinygltf-dev nlohmann-json3-dev libjs-three

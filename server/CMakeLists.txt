@@ -27,6 +27,7 @@ target_link_libraries(walkgen_service
   PRIVATE walkgen::base walkgen::formats gRPC::grpc++_reflection spdlog::spdlog absl::strings absl::str_format)
 
 add_executable(walkgen-server main.cc)
+walkgen_fast_malloc(walkgen-server)
 walkgen_component(walkgen-server server)
 target_link_libraries(walkgen-server PRIVATE walkgen::service walkgen::base spdlog::spdlog absl::flags absl::flags_parse
                                               absl::flags_usage absl::flags_config)

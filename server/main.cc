@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "absl/flags/flag.h"
+#include "base/malloc_name.h"
 #include "base/flags.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
@@ -117,6 +118,7 @@ int main(int argc, char** argv) {
     return 1;
   }
   spdlog::set_level(level);
+  spdlog::info("walkgen-server starting; malloc: {}", walkgen::MallocName());
 
   if (pipe2(g_signal_pipe, O_CLOEXEC) != 0) {
     std::perror("walkgen-server: pipe");

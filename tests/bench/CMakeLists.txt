@@ -12,4 +12,7 @@ if(TARGET walkgen_bench_lib)
     SOURCES bench_cli_test.cc
     LIBS walkgen::diffusion absl::strings absl::time)
   add_dependencies(bench_cli_test walkgen-bench)
+  if(WALKGEN_HAVE_TCMALLOC)
+    target_compile_definitions(bench_cli_test PRIVATE WALKGEN_EXPECT_TCMALLOC=1)
+  endif()
 endif()

@@ -36,6 +36,11 @@ TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
       "--seconds=1 --preview_every=1 --peak --peak_batches=1,2 --peak_steps=2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("falling back to --random_model"), std::string::npos) << r.output;
+#ifdef WALKGEN_EXPECT_TCMALLOC
+  EXPECT_NE(r.output.find("- malloc: tcmalloc\n"), std::string::npos) << r.output;
+#else
+  EXPECT_NE(r.output.find("- malloc: glibc\n"), std::string::npos) << r.output;
+#endif
   for (const char* finals : {"off", "on"})
     for (const char* rest : {"1 | ddim/3 | 2/2 |", "4 | ddim/3 | 8/8 |"})
       for (const char* max_batch : {"1", "4"}) {

@@ -24,6 +24,9 @@ walkgen_test(NAME server_reliability_test LABEL integration TIMEOUT 600
   SOURCES reliability_test.cc
   LIBS walkgen::service gRPC::grpc++ absl::strings absl::synchronization)
 add_dependencies(server_reliability_test walkgen-server)
+if(WALKGEN_HAVE_TCMALLOC)
+  target_compile_definitions(server_reliability_test PRIVATE WALKGEN_EXPECT_TCMALLOC=1)
+endif()
 
 # PoseFormat.include_glb: Final.glb read back with tinygltf.
 find_package(TinyGLTF REQUIRED)

@@ -378,6 +378,19 @@ TEST(FlagsHelp, ServerHelpListsItsFlags) {
     EXPECT_TRUE(absl::StrContains(out, flag)) << flag << " missing from\n" << out;
 }
 
+// The server says which malloc it runs on before it loads anything: tcmalloc wherever the
+// build found it (CMakeLists.txt, walkgen_fast_malloc), glibc's otherwise.
+TEST(FlagsHelp, ServerSaysWhichMallocItRunsOn) {
+  const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
+  std::string out;
+  EXPECT_EQ(testing::RunCommand(binary + " --model=/nonexistent.pt --metrics_port=-1", &out), 1) << out;
+#ifdef WALKGEN_EXPECT_TCMALLOC
+  EXPECT_TRUE(absl::StrContains(out, "walkgen-server starting; malloc: tcmalloc")) << out;
+#else
+  EXPECT_TRUE(absl::StrContains(out, "walkgen-server starting; malloc: glibc")) << out;
+#endif
+}
+
 // A bad --precision stops the server before it loads anything, naming the flag.
 TEST(FlagsHelp, ServerRefusesAnUnknownPrecision) {
   const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
