@@ -333,6 +333,8 @@ std::vector<double> GaitStatistics(const FeatureSpec& spec, const std::vector<Ve
 }
 
 std::vector<double> WithinConditionSd(const FeatureRows& rows, const std::vector<int>& labels) {
+  for (const auto& r : rows)
+    if (r.size() != rows[0].size()) return {};
   std::map<int, std::vector<size_t>> by;
   for (size_t i = 0; i < rows.size() && i < labels.size(); ++i) by[labels[i]].push_back(i);
   std::vector<double> var;

@@ -108,7 +108,7 @@ std::vector<double> GaitStatistics(const FeatureSpec& spec, const std::vector<Ve
 
 // Per column, the pooled within-condition standard deviation: the root of the mean over
 // the conditions with at least 2 rows of that condition's (population) variance. Empty when
-// no condition has 2 rows.
+// no condition has 2 rows or the rows differ in length.
 std::vector<double> WithinConditionSd(const FeatureRows& rows, const std::vector<int>& labels);
 
 // Each column of `rows` divided by that column's standard deviation over `reference`

@@ -330,6 +330,7 @@ TEST(WithinConditionSdTest, PoolsTheConditionsWithTwoOrMoreRows) {
   EXPECT_NEAR(sd[1], std::sqrt(0.5), 1e-12);
   EXPECT_TRUE(WithinConditionSd({{1, 2}, {3, 4}}, {1, 2}).empty());
   EXPECT_TRUE(WithinConditionSd({}, {}).empty());
+  EXPECT_TRUE(WithinConditionSd({{0, 1}, {2}}, {1, 1}).empty());  // rows of two lengths
 }
 
 // Along the path, a walk of the same path at half the pace costs nothing, where the
