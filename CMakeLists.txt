@@ -30,13 +30,16 @@ pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 # LibTorch allocates every op's outputs, and on glibc's malloc a lone walk's pass took 2.5 ms
 # against 2.0 (bench/README.md, twelfth session). Not with the sanitizers, which bring their own.
 option(WALKGEN_TCMALLOC "Link the binaries that run the model with tcmalloc (libgoogle-perftools-dev)" ON)
+# (pkg_check_modules caches what it found, so the switch is decided here, not by TCMALLOC_FOUND.)
+set(WALKGEN_HAVE_TCMALLOC OFF)  # the tests check that the binaries run on it
 if(WALKGEN_TCMALLOC AND NOT WALKGEN_SANITIZE)
   pkg_check_modules(TCMALLOC libtcmalloc_minimal)
-  if(NOT TCMALLOC_FOUND)
+  if(TCMALLOC_FOUND)
+    set(WALKGEN_HAVE_TCMALLOC ON)
+  else()
     message(WARNING "libtcmalloc_minimal not found (scripts/install-deps.sh installs it): the server runs on glibc's malloc")
   endif()
 endif()
-set(WALKGEN_HAVE_TCMALLOC ${TCMALLOC_FOUND})  # the tests check that the binaries run on it
 # Links `target` with tcmalloc where it was found. No symbol of it is referenced, so it is
 # linked --no-as-needed (LibTorch's CMake turns --as-needed on): what replaces malloc is the
 # library's presence before libc. One linker item, so that CMake cannot move the library
