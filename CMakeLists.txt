@@ -48,7 +48,6 @@ function(walkgen_fast_malloc target)
   if(WALKGEN_HAVE_TCMALLOC)
     find_library(WALKGEN_TCMALLOC_LIBRARY NAMES tcmalloc_minimal HINTS ${TCMALLOC_LIBRARY_DIRS} REQUIRED)
     target_link_libraries(${target} PRIVATE "-Wl,--push-state,--no-as-needed,${WALKGEN_TCMALLOC_LIBRARY},--pop-state")
-    target_compile_definitions(${target} PRIVATE WALKGEN_WITH_TCMALLOC=1)
   endif()
 endfunction()
 

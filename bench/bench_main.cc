@@ -30,8 +30,8 @@
 #include "spdlog/spdlog.h"
 
 #include "absl/flags/flag.h"
-#include "base/malloc_name.h"
 #include "base/flags.h"
+#include "base/malloc_name.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/status/status.h"

@@ -16,8 +16,8 @@
 #include <vector>
 
 #include "absl/flags/flag.h"
-#include "base/malloc_name.h"
 #include "base/flags.h"
+#include "base/malloc_name.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/synchronization/mutex.h"
