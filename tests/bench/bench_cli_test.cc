@@ -29,6 +29,14 @@ Result RunBench(const std::string& args) {
   return r;
 }
 
+// walkgen-bench with `args` exits 2 (a flag error) and its output contains `message`.
+void ExpectFlagError(const std::string& args, const std::string& message) {
+  SCOPED_TRACE(args);
+  const Result r = RunBench(args);
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find(message), std::string::npos) << message << "\n" << r.output;
+}
+
 TEST(BenchCliTest, TinyRunPrintsEveryRowAndThePeak) {
   Result r = RunBench(
       "--tiny --threads=1 --max_batch_list=1,4 --finals_thread_list=0,1 --clients_list=1,4 --samplers=ddim:3 "
@@ -114,9 +122,7 @@ TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
     const std::string line =
         absl::StrCat("- network skips 2, parallel decode on, ", sw.label, "; max_batch=4, 4 clients, ddim/2: ");
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
-    r = RunBench(absl::StrCat("--tiny --", sw.flag, "=2"));
-    EXPECT_EQ(r.exit_code, 2) << r.output;
-    EXPECT_NE(r.output.find(sw.flag), std::string::npos) << r.output;
+    ExpectFlagError(absl::StrCat("--tiny --", sw.flag, "=2"), sw.flag);
   }
 }
 
@@ -168,11 +174,8 @@ TEST(BenchCliTest, MixedLengthsAndShapeMixPasses) {
       << r.output;
   EXPECT_NE(r.output.find("oneDNN primitives cached at the end (at most 4096)"), std::string::npos) << r.output;
   for (const char* bad : {"--seconds_max=0.5", "--seconds_max=-1", "--shape_mix_passes=-1"}) {
-    Result b = RunBench(absl::StrCat("--tiny --seconds=1 ", bad));
-    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.output;
-    EXPECT_NE(b.output.find("--seconds_max 0 or in [--seconds, 3600], --shape_mix_passes in [0, 100000]"),
-              std::string::npos)
-        << b.output;
+    ExpectFlagError(absl::StrCat("--tiny --seconds=1 ", bad),
+                    "--seconds_max 0 or in [--seconds, 3600], --shape_mix_passes in [0, 100000]");
   }
 }
 
@@ -204,16 +207,10 @@ TEST(BenchCliTest, OpenLoopRowsAtEachArrivalRate) {
 
   for (const char* bad : {"--arrival_rates=0", "--arrival_rates=10,-1", "--arrival_rates=fast", "--arrival_rates=1e9",
                           "--arrival_rates=nan"}) {
-    Result b = RunBench(absl::StrCat("--tiny ", bad));
-    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.output;
-    EXPECT_NE(b.output.find("--arrival_rates: \""), std::string::npos) << bad << "\n" << b.output;
+    ExpectFlagError(absl::StrCat("--tiny ", bad), "--arrival_rates: \"");
   }
-  Result b = RunBench("--tiny --arrival_rates=10 --arrival_walks=0");
-  EXPECT_EQ(b.exit_code, 2) << b.output;
-  EXPECT_NE(b.output.find("--arrival_walks: must be in [1, 100000], got 0"), std::string::npos) << b.output;
-  b = RunBench("--tiny --arrival_rates=10 --arrival_senders=2000");
-  EXPECT_EQ(b.exit_code, 2) << b.output;
-  EXPECT_NE(b.output.find("--arrival_senders: must be in [1, 1024], got 2000"), std::string::npos) << b.output;
+  ExpectFlagError("--tiny --arrival_rates=10 --arrival_walks=0", "--arrival_walks: must be in [1, 100000], got 0");
+  ExpectFlagError("--tiny --arrival_rates=10 --arrival_senders=2000", "--arrival_senders: must be in [1, 1024], got 2000");
 }
 
 // In-process servers make the passes of --warm_frames first, as a served replica does (only
@@ -232,9 +229,7 @@ TEST(BenchCliTest, InProcessServersWarmTheirPassShapesFirst) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(r.output.find("warm-up: "), std::string::npos) << r.output;
   for (const char* bad : {"--warm_frames=30,x", "--warm_frames=0"}) {
-    Result b = RunBench(absl::StrCat("--tiny ", bad));
-    EXPECT_EQ(b.exit_code, 2) << bad << "\n" << b.output;
-    EXPECT_NE(b.output.find("--warm_frames: "), std::string::npos) << bad << "\n" << b.output;
+    ExpectFlagError(absl::StrCat("--tiny ", bad), "--warm_frames: ");
   }
 }
 
@@ -251,30 +246,14 @@ TEST(BenchCliTest, TimeBudgetCancelsAndMarksPartial) {
 }
 
 TEST(BenchCliTest, BadFlagsExitTwoNamingTheFlag) {
-  Result r = RunBench("--tiny --samplers=euler");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--samplers"), std::string::npos) << r.output;
-  r = RunBench("--tiny --clients_list=4,0");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--clients_list"), std::string::npos) << r.output;
-  r = RunBench("--tiny --samplers=ddim:x");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("DDIM step count"), std::string::npos) << r.output;
-  r = RunBench("--tiny --finals_thread_list=0,2");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--finals_thread_list"), std::string::npos) << r.output;
-  r = RunBench("--tiny --parallel_decode_list=1,2");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--parallel_decode_list"), std::string::npos) << r.output;
-  r = RunBench("--tiny --network_skips_list=2,17");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--network_skips_list: each entry is at most 16, got 17"), std::string::npos) << r.output;
-  r = RunBench("--tiny --network_skips_list=-1");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--network_skips_list: \"-1\" is not an integer >= 0"), std::string::npos) << r.output;
-  r = RunBench("--tiny --precision=half");
-  EXPECT_EQ(r.exit_code, 2) << r.output;
-  EXPECT_NE(r.output.find("--precision: must be auto, fp32 or bf16"), std::string::npos) << r.output;
+  ExpectFlagError("--tiny --samplers=euler", "--samplers");
+  ExpectFlagError("--tiny --clients_list=4,0", "--clients_list");
+  ExpectFlagError("--tiny --samplers=ddim:x", "DDIM step count");
+  ExpectFlagError("--tiny --finals_thread_list=0,2", "--finals_thread_list");
+  ExpectFlagError("--tiny --parallel_decode_list=1,2", "--parallel_decode_list");
+  ExpectFlagError("--tiny --network_skips_list=2,17", "--network_skips_list: each entry is at most 16, got 17");
+  ExpectFlagError("--tiny --network_skips_list=-1", "--network_skips_list: \"-1\" is not an integer >= 0");
+  ExpectFlagError("--tiny --precision=half", "--precision: must be auto, fp32 or bf16");
 }
 
 }  // namespace
