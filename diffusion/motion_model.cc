@@ -244,12 +244,13 @@ bool SetBlasThreads(int threads) {
 
 void SetComputeThreads(int threads) {
   static std::once_flag once;
-  std::call_once(once, [threads] {
-    if (threads > 0) at::set_num_threads(threads);
+  std::call_once(once, [] {
     // Inter-op parallelism is unused (one forward at a time) and may only be set once.
     at::set_num_interop_threads(1);
     SetBlasThreads(1);
   });
+  // Threads started later (a scheduler's lanes) take this count when they first compute.
+  if (threads > 0) at::set_num_threads(threads);
 }
 
 namespace {
@@ -866,14 +867,33 @@ absl::Status MotionModel::Step(absl::Span<DenoiseJob* const> jobs) {
     // few-step job's refining steps do. The scheduler sends one network at a time
     // (DenoiseJob::network); other callers may mix.
     Impl& m = *impl_;
-    m.slow_jobs.clear();
-    m.fast_jobs.clear();
+    // A set of buffers for this call alone (Impl::StepBuffers), back to the pool on every way out.
+    std::unique_ptr<Impl::StepBuffers> buffers;
+    {
+      std::lock_guard<std::mutex> lock(m.buffers_mu);
+      if (!m.free_buffers.empty()) {
+        buffers = std::move(m.free_buffers.back());
+        m.free_buffers.pop_back();
+      }
+    }
+    if (buffers == nullptr) buffers = std::make_unique<Impl::StepBuffers>();
+    struct Return {
+      Impl& m;
+      std::unique_ptr<Impl::StepBuffers>& buffers;
+      ~Return() {
+        std::lock_guard<std::mutex> lock(m.buffers_mu);
+        m.free_buffers.push_back(std::move(buffers));
+      }
+    } give_back{m, buffers};
+    Impl::StepBuffers& b = *buffers;
+    b.slow_jobs.clear();
+    b.fast_jobs.clear();
     for (DenoiseJob* j : jobs)
-      (static_cast<SampleJob*>(j)->StudentNow() ? m.fast_jobs : m.slow_jobs).push_back(j);
-    if (!m.slow_jobs.empty()) RETURN_IF_ERROR(m.StepBatch(m.slow_jobs, m.net));
-    if (!m.fast_jobs.empty()) {
+      (static_cast<SampleJob*>(j)->StudentNow() ? b.fast_jobs : b.slow_jobs).push_back(j);
+    if (!b.slow_jobs.empty()) RETURN_IF_ERROR(m.StepBatch(b.slow_jobs, m.net, b));
+    if (!b.fast_jobs.empty()) {
       if (!m.fast_net) return absl::InternalError("a few-step job without a student network");
-      RETURN_IF_ERROR(m.StepBatch(m.fast_jobs, m.fast_net));
+      RETURN_IF_ERROR(m.StepBatch(b.fast_jobs, m.fast_net, b));
     }
     return absl::OkStatus();
   } catch (const std::exception& e) {
@@ -951,7 +971,7 @@ MotionModel::Impl::DdimCoefficients MotionModel::Impl::Ddim(int t, int t_prev, d
   return c;
 }
 
-absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network) {
+absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UNet1D& network, StepBuffers& buffers) {
   const int D = config.feature_dim;
   const int n = static_cast<int>(jobs.size());
   int rows = n, lmax = 0;
@@ -962,14 +982,14 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     lmax = std::max(lmax, job->frames);
   }
   const int L = PassLength(lmax);
-  auto x = Scratch(in_x, {rows, D, L});
-  auto mask = Scratch(in_mask, {rows, 1, L});
-  auto ts = Scratch(in_t, {rows}, torch::kInt64);
-  auto cs = Scratch(in_c, {rows}, torch::kInt64);
-  auto ss = Scratch(in_s, {rows}, torch::kInt64);
-  auto x0 = Scratch(x0_buf, {n, D, L});
-  auto noise = Scratch(noise_buf, {n, D, L});
-  auto coef = Scratch(coef_buf, {3, n, 1, 1});
+  auto x = Scratch(buffers.in_x, {rows, D, L});
+  auto mask = Scratch(buffers.in_mask, {rows, 1, L});
+  auto ts = Scratch(buffers.in_t, {rows}, torch::kInt64);
+  auto cs = Scratch(buffers.in_c, {rows}, torch::kInt64);
+  auto ss = Scratch(buffers.in_s, {rows}, torch::kInt64);
+  auto x0 = Scratch(buffers.x0_buf, {n, D, L});
+  auto noise = Scratch(buffers.noise_buf, {n, D, L});
+  auto coef = Scratch(buffers.coef_buf, {3, n, 1, 1});
   x.zero_();
   mask.zero_();
   noise.zero_();
@@ -980,10 +1000,10 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
   // Rows 0..n-1 are the jobs' conditional inputs, in job order; rows n.. the unconditional
   // copies of the guided jobs. Every job's sampler update is then x' = A x0 + B x + S z with
   // its own (A, B, S), applied to the whole batch at once.
-  std::vector<std::pair<int, int>>& guided = guided_rows;
+  std::vector<std::pair<int, int>>& guided = buffers.guided_rows;
   guided.clear();
-  extra_row.assign(n, -1);  // no allocation once grown
-  draws_noise.assign(n, 0);
+  buffers.extra_row.assign(n, -1);  // no allocation once grown
+  buffers.draws_noise.assign(n, 0);
   for (int i = 0; i < n; ++i) {
     auto* job = static_cast<SampleJob*>(jobs[i]);
     const int t = job->timesteps[job->done_steps];
@@ -991,8 +1011,8 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     const int t_prev = last ? -1 : job->timesteps[job->done_steps + 1];
     const bool guide = job->GuidedNow();
     if (guide) guided.emplace_back(i, n + static_cast<int>(guided.size()));
-    extra_row[i] = guide ? guided.back().second : -1;
-    for (int r : {i, extra_row[i]}) {
+    buffers.extra_row[i] = guide ? guided.back().second : -1;
+    for (int r : {i, buffers.extra_row[i]}) {
       if (r < 0) continue;
       t_acc[r] = t;
       // The extra row is the unconditional branch of classifier-free guidance.
@@ -1017,7 +1037,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
     k_acc[0][i][0][0] = static_cast<float>(a);
     k_acc[1][i][0][0] = static_cast<float>(b);
     k_acc[2][i][0][0] = static_cast<float>(sigma);
-    draws_noise[i] = sigma > 0;
+    buffers.draws_noise[i] = sigma > 0;
   }
   // The rows' inputs, and each job's noise from its own generator, drawn into a contiguous
   // tensor of its own shape so that it never depends on batch mates; the jobs shared out over
@@ -1025,20 +1045,20 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
   // On one thread, with the gathers, this was 1.2 ms of an 18.9 ms batch-16 step while the
   // other thread waited.
   const int threads = std::max(1, at::get_num_threads());
-  if (static_cast<int>(job_noise.size()) < threads) job_noise.resize(threads);
+  if (static_cast<int>(buffers.job_noise.size()) < threads) buffers.job_noise.resize(threads);
   std::mutex error_mu;
   std::string error;
   auto prepare = [&](int i) {
     try {
       c10::InferenceMode guard;  // thread-local: the compute threads do not inherit Step's
       auto* job = static_cast<SampleJob*>(jobs[i]);
-      for (int r : {i, extra_row[i]}) {
+      for (int r : {i, buffers.extra_row[i]}) {
         if (r < 0) continue;
         x[r].narrow(1, 0, job->frames).copy_(job->x[0]);
         mask[r].narrow(1, 0, job->frames).fill_(1.0f);
       }
-      if (draws_noise[i]) {
-        auto z = Scratch(job_noise[std::clamp(at::get_thread_num(), 0, threads - 1)], {D, job->frames});
+      if (buffers.draws_noise[i]) {
+        auto z = Scratch(buffers.job_noise[std::clamp(at::get_thread_num(), 0, threads - 1)], {D, job->frames});
         z.normal_(0.0, job->temperature, job->gen);
         noise[i].narrow(1, 0, job->frames).copy_(z);
       }
@@ -1059,7 +1079,7 @@ absl::Status MotionModel::Impl::StepBatch(absl::Span<DenoiseJob* const> jobs, UN
   for (DenoiseJob* j : jobs) mixing = mixing || !static_cast<SampleJob*>(j)->style_weights.empty();
   if (mixing) {
     const int S = config.num_styles;
-    weights = Scratch(in_sw, {rows, S + 1});
+    weights = Scratch(buffers.in_sw, {rows, S + 1});
     weights.zero_();
     auto w_acc = weights.accessor<float, 2>();
     for (int r = 0; r < rows; ++r) {

@@ -306,8 +306,9 @@ absl::StatusOr<float> ResolveTemperature(const ModelInfo& info, SamplerKind samp
 // Equal network shapes and label counts: weights of one fit the other.
 bool SameArchitecture(const ModelConfig& a, const ModelConfig& b);
 
-// Sets LibTorch's intra-op thread count (0 keeps the default) once per process; later
-// calls do nothing (inter-op threads may only be set once). It also makes the BLAS library
+// Sets LibTorch's intra-op thread count (0 keeps it) for the calling thread and for every
+// thread that computes for the first time after the call (a scheduler's lanes), and once per
+// process one inter-op thread (it may only be set once). It also makes the BLAS library
 // single-threaded: LibTorch already spreads a convolution's per-sample matrix products over
 // its own OpenMP pool, and a second, spinning BLAS pool on the same cores oversubscribes them
 // (measured on 2 cores: 16-job denoiser passes 92 -> 48 ms, 1-job passes 41 -> 11 ms in

@@ -727,6 +727,50 @@ INSTANTIATE_TEST_SUITE_P(Levers, SameBitsLeverTest,
                            return std::string(info.param == &SetFusedFilm ? "FilmInTheNorm" : "ParallelGroupNorms");
                          });
 
+// A scheduler with several lanes calls Step from each lane's thread at once (each call with
+// jobs of its own): the calls must not share buffers. Two threads stepping groups of mixed
+// lengths, steps and guidance at once give each walk the bits it has when the same groups
+// run one after the other.
+TEST_F(MotionModelTest, ConcurrentStepsOfTwoGroupsKeepEveryBit) {
+  SetComputeThreads(1);  // one thread per lane, as served with two lanes on two threads
+  auto group = [](uint64_t seed) {
+    std::vector<SampleSpec> specs = {Spec(40, seed), Spec(97, seed + 1), Spec(16, seed + 2)};
+    specs[1].guidance = 2.0f;
+    specs[2].sampler = SamplerKind::kDdpm;
+    specs[2].steps = 0;
+    return specs;
+  };
+  auto make = [&](const std::vector<SampleSpec>& specs, std::vector<std::unique_ptr<DenoiseJob>>* jobs) {
+    std::vector<DenoiseJob*> ptrs;
+    for (const SampleSpec& spec : specs) {
+      absl::StatusOr<std::unique_ptr<DenoiseJob>> j = model_->NewJob(spec);
+      EXPECT_OK(j);
+      if (!j.ok()) break;
+      jobs->push_back(std::move(*j));
+      ptrs.push_back(jobs->back().get());
+    }
+    return ptrs;
+  };
+  std::vector<std::unique_ptr<DenoiseJob>> one_after[2], at_once[2];
+  for (int g = 0; g < 2; ++g) RunTogether(make(group(500 + 10 * g), &one_after[g]));
+  std::vector<DenoiseJob*> ptrs[2] = {make(group(500), &at_once[0]), make(group(510), &at_once[1])};
+  std::thread other([&] { RunTogether(ptrs[1]); });
+  RunTogether(ptrs[0]);
+  other.join();
+  SetComputeThreads(2);
+  for (int g = 0; g < 2; ++g) {
+    ASSERT_EQ(at_once[g].size(), 3u);
+    for (size_t i = 0; i < at_once[g].size(); ++i) {
+      ASSERT_TRUE(at_once[g][i]->done());
+      absl::StatusOr<GeneratedMotion> a = model_->Decode(*one_after[g][i]), b = model_->Decode(*at_once[g][i]);
+      ASSERT_OK(a);
+      ASSERT_OK(b);
+      EXPECT_EQ(MaxTranslationDiff(*a, *b), 0) << g << " " << i;
+      EXPECT_LT(MaxRotationDiff(*a, *b), 1e-12) << g << " " << i;
+    }
+  }
+}
+
 TEST_F(MotionModelTest, ResultDoesNotDependOnBatchMates) {
   // Two threads, as served: a pass of several rows then shares them out (ForwardRowsPerThread).
   // Without it LibTorch may take one (its default is the physical cores).
