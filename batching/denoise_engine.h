@@ -8,7 +8,7 @@
 namespace walkgen {
 
 // One request's sampling state (noisy motion, its own random generator, its step schedule).
-// Owned by the scheduler while the request is active; touched only on the scheduler thread.
+// Owned by the scheduler while the request is active; touched only by its lane's thread.
 class DenoiseJob {
  public:
   virtual ~DenoiseJob() = default;
@@ -26,7 +26,8 @@ class DenoiseJob {
 // forward for the whole batch (each job at its own timestep and length) when the jobs share
 // a network(); an engine may accept a mix and run one forward per network. Each job's
 // result must not depend on its batch mates beyond float rounding.
-// A non-OK status fails every job of the pass.
+// A non-OK status fails every job of the pass. A scheduler with several lanes calls Step from
+// each lane's thread at once, each call with jobs of its own.
 class DenoiseEngine {
  public:
   virtual ~DenoiseEngine() = default;

@@ -21,8 +21,8 @@ namespace {
 // tells its sink (a scheduler bug must not leave a client stream hanging forever).
 class Entry {
  public:
-  Entry(ScheduleRequest request, absl::Time enqueued_at)
-      : request_(std::move(request)), enqueued_at_(enqueued_at) {}
+  Entry(ScheduleRequest request, absl::Time enqueued_at, uint64_t group)
+      : request_(std::move(request)), enqueued_at_(enqueued_at), group_(group) {}
   ~Entry() {
     if (request_.sink != nullptr) {
       request_.sink->OnError(absl::InternalError("batch scheduler dropped the request without completing it"));
@@ -33,6 +33,8 @@ class Entry {
 
   DenoiseJob* job() const { return request_.job.get(); }
   absl::Time enqueued_at() const { return enqueued_at_; }
+  // Requests submitted together (SubmitAll) share a group (0: none), admitted into one lane.
+  uint64_t group() const { return group_; }
 
   // Why this request must leave before the next pass, or OK if it may stay.
   absl::Status CheckAlive(absl::Time now) const {
@@ -69,6 +71,7 @@ class Entry {
  private:
   ScheduleRequest request_;
   const absl::Time enqueued_at_;  // real time, for max_wait
+  const uint64_t group_;
 };
 
 using Dropped = std::vector<std::pair<std::unique_ptr<Entry>, absl::Status>>;
@@ -84,8 +87,12 @@ class BatchScheduler::Impl {
       : options_(options),
         engine_(engine),
         now_(options.now ? options.now : [] { return absl::Now(); }),
-        finals_thread_(options.finals_thread ? std::thread([this] { RunFinals(); }) : std::thread()),
-        thread_([this] { Run(); }) {}
+        active_(options.lanes),
+        lanes_(options.lanes),
+        finals_thread_(options.finals_thread ? std::thread([this] { RunFinals(); }) : std::thread()) {
+    // Last: each lane's thread may read everything above at once.
+    for (int lane = 0; lane < options.lanes; ++lane) lanes_[lane].thread = std::thread([this, lane] { Run(lane); });
+  }
 
   ~Impl() { Shutdown(/*drain=*/true); }
 
@@ -113,13 +120,14 @@ class BatchScheduler::Impl {
     if (stopping_) return absl::UnavailableError("batch scheduler is shutting down");
     // Requests that fit a free slot are admitted at the next pass, so they do not count as
     // waiting; max_queue bounds only the backlog beyond max_batch.
-    const int free_slots = std::max(0, options_.max_batch - static_cast<int>(active_.size()));
+    const int free_slots = std::max(0, options_.lanes * options_.max_batch - TotalActiveLocked());
     if (static_cast<int64_t>(queue_.size() + requests.size()) > int64_t{options_.max_queue} + free_slots) {
       return absl::ResourceExhaustedError(
           absl::StrCat("queue full (max_queue=", options_.max_queue, ")"));
     }
     const absl::Time now = absl::Now();
-    for (ScheduleRequest& r : requests) queue_.push_back(std::make_unique<Entry>(std::move(r), now));
+    const uint64_t group = requests.size() > 1 ? ++groups_ : 0;
+    for (ScheduleRequest& r : requests) queue_.push_back(std::make_unique<Entry>(std::move(r), now, group));
     return absl::OkStatus();
   }
 
@@ -131,7 +139,8 @@ class BatchScheduler::Impl {
     }
     if (current_scheduler == this) return;  // called from a sink: the loop ends on its own
     absl::MutexLock lock(&join_mu_);
-    if (thread_.joinable()) thread_.join();
+    for (Lane& lane : lanes_)
+      if (lane.thread.joinable()) lane.thread.join();
     // The pass loop has ended, so no final is added any more: deliver the last ones.
     {
       absl::MutexLock finals_lock(&finals_mu_);
@@ -146,7 +155,7 @@ class BatchScheduler::Impl {
   }
   int active() const {
     absl::MutexLock lock(&mu_);
-    return static_cast<int>(active_.size());
+    return TotalActiveLocked();
   }
   absl::Duration busy_for() const {
     const absl::Time now = absl::Now();
@@ -154,12 +163,30 @@ class BatchScheduler::Impl {
       const int64_t v = ns.load(std::memory_order_acquire);
       return v == 0 ? absl::ZeroDuration() : std::max(absl::ZeroDuration(), now - absl::FromUnixNanos(v));
     };
-    return std::max(since(busy_since_ns_), since(final_since_ns_));
+    absl::Duration longest = since(final_since_ns_);
+    for (const Lane& lane : lanes_) longest = std::max(longest, since(lane.busy_since_ns));
+    return longest;
   }
 
  private:
-  bool HasWorkOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
-    return stopping_ || !queue_.empty() || !active_.empty();
+  int TotalActiveLocked() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    int total = 0;
+    for (const auto& jobs : active_) total += static_cast<int>(jobs.size());
+    return total;
+  }
+  // Whether `lane` may admit the queue's front request: it has a free slot and fewer jobs
+  // than its even share of all active and waiting ones, so that the lanes' batches stay
+  // alike in size (with one lane: whenever a slot is free). The least loaded lane with a
+  // free slot always may, so no request waits while a lane could take it.
+  bool MayAdmitLocked(int lane) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (queue_.empty()) return false;
+    const int have = static_cast<int>(active_[lane].size());
+    if (have >= options_.max_batch) return false;
+    const int64_t all = int64_t{TotalActiveLocked()} + static_cast<int64_t>(queue_.size());
+    return have < (all + options_.lanes - 1) / options_.lanes;
+  }
+  bool HasWorkOrStopping(int lane) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    return stopping_ || !active_[lane].empty() || MayAdmitLocked(lane);
   }
   bool BatchFullOrStopping() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     return stopping_ || static_cast<int>(queue_.size()) >= options_.max_batch;
@@ -190,8 +217,8 @@ class BatchScheduler::Impl {
     }
   }
 
-  // Moves cancelled and expired requests (active and queued) into `dropped`.
-  void SweepLocked(absl::Time now, Dropped* dropped) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+  // Moves cancelled and expired requests (the lane's active ones and every queued one) into `dropped`.
+  void SweepLocked(int lane, absl::Time now, Dropped* dropped) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     auto sweep = [&](auto& container) {
       auto keep = container.begin();
       for (auto it = container.begin(); it != container.end(); ++it) {
@@ -205,21 +232,36 @@ class BatchScheduler::Impl {
       }
       container.erase(keep, container.end());
     };
-    sweep(active_);
+    sweep(active_[lane]);
     sweep(queue_);
   }
 
-  void AbortAllLocked(Dropped* dropped) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+  void AbortAllLocked(int lane, Dropped* dropped) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     const absl::Status status =
         absl::UnavailableError("batch scheduler shut down before the request completed");
-    for (auto& entry : active_) dropped->emplace_back(std::move(entry), status);
+    for (auto& entry : active_[lane]) dropped->emplace_back(std::move(entry), status);
     for (auto& entry : queue_) dropped->emplace_back(std::move(entry), status);
-    active_.clear();
+    active_[lane].clear();
     queue_.clear();
   }
 
-  void Run() {
+  // Moves queued requests into the lane's free slots while its share allows; a request
+  // submitted with others follows the first of its group into the lane (SubmitAll).
+  void AdmitLocked(int lane) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    auto& active = active_[lane];
+    uint64_t group = 0;
+    while (!queue_.empty() && static_cast<int>(active.size()) < options_.max_batch) {
+      const uint64_t next = queue_.front()->group();
+      if (!(group != 0 && next == group) && !MayAdmitLocked(lane)) break;
+      group = next;
+      active.push_back(std::move(queue_.front()));
+      queue_.pop_front();
+    }
+  }
+
+  void Run(int lane) {
     current_scheduler = this;
+    auto has_work = [this, lane]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return HasWorkOrStopping(lane); };
     for (;;) {
       Dropped dropped;
       std::vector<Entry*> batch;
@@ -227,30 +269,28 @@ class BatchScheduler::Impl {
       bool finished = false;
       {
         absl::MutexLock lock(&mu_);
-        mu_.Await(absl::Condition(this, &Impl::HasWorkOrStopping));
-        if (active_.empty() && !BatchFullOrStopping() && options_.max_wait > absl::ZeroDuration()) {
+        mu_.Await(absl::Condition(&has_work));
+        if (active_[lane].empty() && !BatchFullOrStopping() && options_.max_wait > absl::ZeroDuration() &&
+            !queue_.empty()) {
           // A lone request waits (real time) for company, measured from its arrival.
           mu_.AwaitWithDeadline(absl::Condition(this, &Impl::BatchFullOrStopping),
                                 queue_.front()->enqueued_at() + options_.max_wait);
         }
         if (stopping_ && !drain_) {
-          AbortAllLocked(&dropped);
+          AbortAllLocked(lane, &dropped);
         } else {
-          SweepLocked(now_(), &dropped);
-          while (static_cast<int>(active_.size()) < options_.max_batch && !queue_.empty()) {
-            active_.push_back(std::move(queue_.front()));
-            queue_.pop_front();
-          }
+          SweepLocked(lane, now_(), &dropped);
+          AdmitLocked(lane);
         }
-        batch.reserve(active_.size());
-        for (const auto& entry : active_) batch.push_back(entry.get());
+        batch.reserve(active_[lane].size());
+        for (const auto& entry : active_[lane]) batch.push_back(entry.get());
         depth = static_cast<int>(queue_.size());
-        finished = stopping_ && queue_.empty() && active_.empty();
+        finished = stopping_ && queue_.empty() && active_[lane].empty();
       }
       // Callbacks (and any entry destruction) happen without the lock.
       for (auto& [entry, status] : dropped) entry->Fail(status);
       dropped.clear();
-      if (!batch.empty()) RunPass(batch, depth);
+      if (!batch.empty()) RunPass(lane, batch, depth);
       if (finished) return;
     }
   }
@@ -309,13 +349,14 @@ class BatchScheduler::Impl {
     }
   }
 
-  void RunPass(std::vector<Entry*>& batch, int depth) {
+  void RunPass(int lane, std::vector<Entry*>& batch, int depth) {
+    Lane& self = lanes_[lane];
     // Cleared on every way out, so a pass that ends is never reported as running.
-    busy_since_ns_.store(absl::ToUnixNanos(absl::Now()), std::memory_order_release);
+    self.busy_since_ns.store(absl::ToUnixNanos(absl::Now()), std::memory_order_release);
     struct Idle {
       std::atomic<int64_t>* since;
       ~Idle() { since->store(0, std::memory_order_release); }
-    } idle{&busy_since_ns_};
+    } idle{&self.busy_since_ns};
     ChooseNetwork(&batch);
     for (Entry* entry : batch) entry->skipped = 0;
     std::vector<DenoiseJob*> jobs;
@@ -330,10 +371,11 @@ class BatchScheduler::Impl {
     std::vector<std::unique_ptr<Entry>> leaving;
     {
       absl::MutexLock lock(&mu_);
-      auto keep = std::stable_partition(active_.begin(), active_.end(),
+      auto& active = active_[lane];
+      auto keep = std::stable_partition(active.begin(), active.end(),
                                         [](const std::unique_ptr<Entry>& e) { return !e->leaving; });
-      std::move(keep, active_.end(), std::back_inserter(leaving));
-      active_.erase(keep, active_.end());
+      std::move(keep, active.end(), std::back_inserter(leaving));
+      active.erase(keep, active.end());
     }
     // Before the callbacks: a client that has its final must find the pass counted.
     if (options_.on_pass) {
@@ -345,21 +387,22 @@ class BatchScheduler::Impl {
     }
     // `batch` still points at the leaving entries: `leaving` owns them until the end.
     const absl::Time callbacks = absl::Now();
-    due_.clear();
+    std::vector<Entry*>& due = self.due;
+    due.clear();
     for (Entry* entry : batch)
-      if (HasCallback(*entry, status.ok(), options_.finals_thread)) due_.push_back(entry);
-    if (options_.parallel && due_.size() > 1) {
-      options_.parallel(static_cast<int>(due_.size()), [&](int i) {
+      if (HasCallback(*entry, status.ok(), options_.finals_thread)) due.push_back(entry);
+    if (options_.parallel && due.size() > 1) {
+      options_.parallel(static_cast<int>(due.size()), [&](int i) {
         // Whichever thread runs it, a callback is the scheduler's (see Shutdown).
         const void* outer = current_scheduler;
         current_scheduler = this;
-        Deliver(due_[i], status);
+        Deliver(due[i], status);
         current_scheduler = outer;
       });
     } else {
-      for (Entry* entry : due_) Deliver(entry, status);
+      for (Entry* entry : due) Deliver(entry, status);
     }
-    due_.clear();
+    due.clear();
     if (options_.finals_thread && status.ok() && !leaving.empty()) {
       absl::MutexLock lock(&finals_mu_);
       for (auto& entry : leaving) finals_.push_back(std::move(entry));
@@ -376,14 +419,20 @@ class BatchScheduler::Impl {
 
   mutable absl::Mutex mu_;
   std::deque<std::unique_ptr<Entry>> queue_ ABSL_GUARDED_BY(mu_);
-  // Changed only by the scheduler thread (under mu_), so the Entry objects it holds stay
-  // valid for that thread between its locked sections.
-  std::vector<std::unique_ptr<Entry>> active_ ABSL_GUARDED_BY(mu_);
+  uint64_t groups_ ABSL_GUARDED_BY(mu_) = 0;  // SubmitAll groups so far
+  // Each lane's active jobs. A lane's are changed only by its own thread (under mu_), so the
+  // Entry objects it holds stay valid for that thread between its locked sections.
+  std::vector<std::vector<std::unique_ptr<Entry>>> active_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   bool drain_ ABSL_GUARDED_BY(mu_) = true;
 
-  std::atomic<int64_t> busy_since_ns_{0};  // Unix ns when the running pass began; 0 when idle
-  std::vector<Entry*> due_;  // the scheduler thread's: a pass's entries with a callback
+  // What only a lane's own thread touches, besides its Unix ns when its running pass began
+  // (0 when idle), which busy_for reads from any thread.
+  struct Lane {
+    std::atomic<int64_t> busy_since_ns{0};
+    std::vector<Entry*> due;  // a pass's entries with a callback
+    std::thread thread;
+  };
   absl::Mutex join_mu_;  // concurrent Shutdown calls: one joins, the others wait for it
 
   // Finished requests waiting for the finals thread (Options::finals_thread).
@@ -392,9 +441,9 @@ class BatchScheduler::Impl {
   bool finals_stop_ ABSL_GUARDED_BY(finals_mu_) = false;  // set once the pass loop has ended
   std::atomic<int64_t> final_since_ns_{0};  // Unix ns when the final being delivered began; 0 when idle
 
-  // Last members: they start after everything above is initialised.
+  // Last members: their threads start after everything above is initialised.
+  std::vector<Lane> lanes_;
   std::thread finals_thread_;
-  std::thread thread_;
 };
 
 absl::StatusOr<std::unique_ptr<BatchScheduler>> BatchScheduler::Create(const Options& options,
@@ -402,6 +451,10 @@ absl::StatusOr<std::unique_ptr<BatchScheduler>> BatchScheduler::Create(const Opt
   if (engine == nullptr) return absl::InvalidArgumentError("engine must not be null");
   if (options.max_batch < 1) {
     return absl::InvalidArgumentError(absl::StrCat("max_batch must be >= 1, got ", options.max_batch));
+  }
+  if (options.lanes < 1 || options.lanes > Options::kMaxLanes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("lanes must be in [1, ", Options::kMaxLanes, "], got ", options.lanes));
   }
   if (options.max_queue < 0) {
     return absl::InvalidArgumentError(absl::StrCat("max_queue must be >= 0, got ", options.max_queue));

@@ -1,8 +1,10 @@
 // BatchScheduler: iteration-level (continuous) batching of reverse-diffusion passes.
 //
-// Requests enter a bounded queue. One scheduler thread runs passes; each pass
+// Requests enter a bounded queue. Each lane (one, unless Options::lanes says more) is a
+// thread with its own active requests that runs passes one after another; each pass
 //   1. drops active and queued requests that were cancelled or whose deadline passed,
-//   2. admits queued requests into free slots (up to max_batch active),
+//   2. admits queued requests into free slots (up to max_batch active in the lane; with
+//      several lanes, up to the lane's even share of all active and waiting requests),
 //   3. calls DenoiseEngine::Step once for the active jobs (each at its own step) that
 //      share a network (DenoiseJob::network; usually all of them),
 //   4. tells each request's sink about a preview (every `preview_every` steps) and
@@ -12,10 +14,10 @@
 // `max_wait` for company before the first pass (or less, if max_batch fill up sooner).
 //
 // Thread-safety: Submit, Shutdown, queue_depth, active and busy_for may be called from any thread. Sink callbacks
-// run on the scheduler thread, one at a time, unless `parallel` is given (a pass's callbacks,
-// one per request, may then run concurrently) or `finals_thread` is set (OnFinal then runs
-// on a second thread, one at a time); they must not block for long and must not call back
-// into the scheduler. A sink's previews always come before its final.
+// run on the thread of the request's lane, one at a time per lane, unless `parallel` is given
+// (a pass's callbacks, one per request, may then run concurrently) or `finals_thread` is set
+// (OnFinal then runs on a thread of its own, one at a time); they must not block for long and
+// must not call back into the scheduler. A sink's previews always come before its final.
 #pragma once
 
 #include <atomic>
@@ -67,7 +69,8 @@ class BatchScheduler {
   struct Options {
     int max_batch = 16;        // jobs per denoiser forward, >= 1
     // waiting (not yet admitted) requests, >= 0. Requests that fit a free slot are admitted
-    // at the next pass and do not count, so max_queue = 0 means "no backlog beyond max_batch".
+    // at the next pass and do not count, so max_queue = 0 means "no backlog beyond max_batch"
+    // (lanes x max_batch with several lanes).
     int max_queue = 256;
     // How long the first request to reach an idle scheduler waits for company before its
     // first pass. 0: none. Requests join between passes anyway, so waiting only delays a lone
@@ -75,11 +78,13 @@ class BatchScheduler {
     // 17-19 ms at p50 against 12-13, while 16 closed-loop clients served the same walks/s
     // (bench/README.md, "2026-12-24 (eleventh session)").
     absl::Duration max_wait = absl::ZeroDuration();
-    // Called on the scheduler thread after every denoiser step, before the sink callbacks
-    // (so a client holding its final finds the pass counted).
+    // Called on the lane's thread after every denoiser step, before the sink callbacks (so a
+    // client holding its final finds the pass counted); with several lanes, from each lane's
+    // thread, possibly at once.
     std::function<void(const PassStats&)> on_pass;
-    // Called on the scheduler thread after a pass's sink callbacks (decoding and encoding
-    // the previews and finals), with how long they took: time in which no pass runs.
+    // Called on the lane's thread after a pass's sink callbacks (decoding and encoding the
+    // previews and finals), with how long they took: time in which the lane runs no pass.
+    // With several lanes, possibly at once.
     std::function<void(absl::Duration)> on_callbacks;
     // Deliver finals (OnFinal: for the service, decoding, foot locking and encoding the whole
     // walk) on a second thread, so the next pass starts as soon as its jobs' states are
@@ -105,6 +110,15 @@ class BatchScheduler {
     // server passes LibTorch's thread pool, whose threads idle between passes. A request's
     // own callbacks still never overlap. None: one at a time on the scheduler thread.
     std::function<void(int n, absl::FunctionRef<void(int)> fn)> parallel;
+    // Passes that run at once, each lane on a thread of its own with its own active jobs
+    // (up to max_batch each), in [1, kMaxLanes]. DenoiseEngine::Step is then called from
+    // every lane's thread at once, each call with jobs of its own, so the engine must allow
+    // that. With 2 lanes of one compute thread each, a 2-core replica served 1.xx-1.xxx the
+    // walks/s of one lane of two threads at 16 clients (bench/README.md): a lane's pass and
+    // its callbacks need no other thread, so neither core waits for the other, and one lane
+    // decodes while the other computes.
+    int lanes = 1;
+    static constexpr int kMaxLanes = 16;
     // Injected for tests; defaults to absl::Now.
     std::function<absl::Time()> now;
   };
@@ -123,7 +137,7 @@ class BatchScheduler {
   absl::Status Submit(ScheduleRequest request);
   // Submit for several requests at once, all or none (the first invalid one's error, or
   // RESOURCE_EXHAUSTED unless the queue holds them all): an idle scheduler admits them into
-  // one pass (up to max_batch), whatever max_wait is.
+  // one pass of one lane (up to max_batch), whatever max_wait is.
   absl::Status SubmitAll(std::vector<ScheduleRequest> requests);
 
   // Stops accepting. With drain, queued and active requests run to completion; otherwise
@@ -132,9 +146,9 @@ class BatchScheduler {
 
   int queue_depth() const;
   int active() const;
-  // How long the scheduler thread has been inside the current pass (the denoiser step and
-  // the sink callbacks that follow it, i.e. decoding), or the finals thread inside one
-  // OnFinal, whichever is longer; zero when both are idle. A watchdog reads this: a pass
+  // How long a lane has been inside its current pass (the denoiser step and the sink
+  // callbacks that follow it, i.e. decoding), or the finals thread inside one OnFinal,
+  // whichever is longest; zero when all are idle. A watchdog reads this: a pass
   // (or a final) that never ends must not look like a healthy, idle scheduler.
   absl::Duration busy_for() const;
 

@@ -9,6 +9,7 @@
 #include <memory>
 #include <random>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "absl/synchronization/mutex.h"
@@ -85,12 +86,14 @@ class FakeEngine : public DenoiseEngine {
     {
       absl::MutexLock lock(&mu_);
       passes_.push_back(ids);
+      most_at_once_ = std::max(most_at_once_, ++in_step_);
       stepped_done_job_ |= stepped_done;
       mixed_networks_ |= !one_network;
       pass = static_cast<int>(passes_.size());
       auto allowed = [this, pass]() ABSL_NO_THREAD_SAFETY_ANALYSIS { return pass <= allowed_; };
       mu_.Await(absl::Condition(&allowed));
       fail = pass == fail_on_pass_;
+      --in_step_;
     }
     if (fail) return absl::InternalError("engine exploded");
     for (DenoiseJob* job : jobs) static_cast<FakeJob*>(job)->Advance(static_cast<int>(jobs.size()), pass);
@@ -125,6 +128,11 @@ class FakeEngine : public DenoiseEngine {
     absl::MutexLock lock(&mu_);
     return stepped_done_job_;
   }
+  // The most Step calls that were running at once.
+  int most_at_once() {
+    absl::MutexLock lock(&mu_);
+    return most_at_once_;
+  }
   // Whether a Step call was given jobs of more than one network.
   bool mixed_networks() {
     absl::MutexLock lock(&mu_);
@@ -138,6 +146,8 @@ class FakeEngine : public DenoiseEngine {
   int fail_on_pass_ ABSL_GUARDED_BY(mu_) = -1;
   bool stepped_done_job_ ABSL_GUARDED_BY(mu_) = false;
   bool mixed_networks_ ABSL_GUARDED_BY(mu_) = false;
+  int in_step_ ABSL_GUARDED_BY(mu_) = 0;
+  int most_at_once_ ABSL_GUARDED_BY(mu_) = 0;
 };
 
 std::atomic<int> terminal_sequence{0};
@@ -1122,10 +1132,11 @@ TEST_F(SchedulerTest, FinalsThreadBacklogIsBoundedAndDrainedByShutdown) {
 
 // Many threads, random lengths, cancellations and expired deadlines: every accepted request
 // hears exactly one terminal callback and the engine never sees a finished job.
-class EveryRequestTest : public SchedulerTest, public ::testing::WithParamInterface<bool> {};
+class EveryRequestTest : public SchedulerTest, public ::testing::WithParamInterface<std::tuple<bool, int>> {};
 
 TEST_P(EveryRequestTest, EveryAcceptedRequestCompletesExactlyOnce) {
-  options_.finals_thread = GetParam();
+  options_.finals_thread = std::get<0>(GetParam());
+  options_.lanes = std::get<1>(GetParam());
   options_.max_batch = 8;
   options_.max_queue = 1000;
   options_.max_wait = absl::Milliseconds(1);
@@ -1169,6 +1180,12 @@ TEST_P(EveryRequestTest, EveryAcceptedRequestCompletesExactlyOnce) {
     }
   }
   EXPECT_FALSE(engine_.stepped_done_job());
+  EXPECT_LE(engine_.most_at_once(), options_.lanes);
+  // Passes and jobs of the lanes all told: a job stepped in two lanes would show here.
+  std::vector<int> stepped(clients.size(), 0);
+  for (const auto& pass : engine_.passes())
+    for (int id : pass) ++stepped[id];
+  for (size_t i = 0; i < clients.size(); ++i) EXPECT_EQ(stepped[i], clients[i].log->steps.load()) << "request " << i;
   for (const auto& pass : engine_.passes()) {
     EXPECT_LE(pass.size(), 8u);
     EXPECT_EQ(Sorted(pass), [&] {
@@ -1179,7 +1196,126 @@ TEST_P(EveryRequestTest, EveryAcceptedRequestCompletesExactlyOnce) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(FinalsOnPassThreadAndOnFinalsThread, EveryRequestTest, ::testing::Bool());
+INSTANTIATE_TEST_SUITE_P(FinalsThreadAndLanes, EveryRequestTest,
+                         ::testing::Combine(::testing::Bool(), ::testing::Values(1, 3)));
+
+// Lanes (Options::lanes): passes that run at once, each with jobs of its own.
+TEST_F(SchedulerTest, LanesRunTheirPassesAtOnceAndShareTheJobsEvenly) {
+  options_.lanes = 2;
+  engine_.HoldAfter(0);
+  Start();
+  // One job each: the second lane takes the second while the first is held in its pass.
+  Client a, b;
+  ASSERT_OK(Submit(&a, 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&b, 1, 1));
+  ASSERT_TRUE(engine_.WaitForPass(2));
+  EXPECT_EQ(engine_.most_at_once(), 2);
+  EXPECT_EQ(scheduler_->active(), 2);
+  // Eight more wait; once both lanes are free, each takes about half (their next passes are
+  // held, so neither lane can finish its share and take more before the other has taken its).
+  std::vector<Client> more(8);
+  for (int i = 0; i < 8; ++i) ASSERT_OK(Submit(&more[i], 10 + i, 1));
+  EXPECT_EQ(scheduler_->queue_depth(), 8);
+  engine_.Allow(2);
+  ASSERT_TRUE(engine_.WaitForPass(4));
+  const auto passes = engine_.passes();
+  ASSERT_EQ(passes.size(), 4u);
+  EXPECT_THAT(passes[0], ElementsAre(0));
+  EXPECT_THAT(passes[1], ElementsAre(1));
+  // 4 and 4; or 5 and 3 when the first lane back still counts the other's last job as
+  // active (its share of 9 is 5).
+  EXPECT_EQ(passes[2].size() + passes[3].size(), 8u);
+  EXPECT_GE(std::min(passes[2].size(), passes[3].size()), 3u);
+  EXPECT_EQ(scheduler_->queue_depth(), 0);
+  engine_.Release();
+  for (Client& c : more) ASSERT_TRUE(c.sink->WaitTerminal());
+  for (Client* c : {&a, &b}) EXPECT_EQ(c->sink->finals(), 1);
+}
+
+// A lane with free slots takes a request even while another lane has a full batch: no
+// request waits while some lane could run it.
+TEST_F(SchedulerTest, AnIdleLaneTakesWhatAFullLaneCannot) {
+  options_.lanes = 2;
+  options_.max_batch = 2;
+  engine_.HoldAfter(0);
+  Start();
+  std::vector<Client> first(2);
+  ASSERT_OK(scheduler_->SubmitAll([&] {
+    std::vector<ScheduleRequest> requests;
+    for (int i = 0; i < 2; ++i) {
+      first[i].id = i;
+      ScheduleRequest r;
+      r.job = std::make_unique<FakeJob>(i, 3, first[i].log, std::vector<int>{});
+      r.sink = first[i].sink;
+      requests.push_back(std::move(r));
+    }
+    return requests;
+  }()));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  Client late;
+  ASSERT_OK(Submit(&late, 7, 1));
+  ASSERT_TRUE(engine_.WaitForPass(2));  // the other lane, while the first still holds its pass
+  EXPECT_THAT(engine_.passes()[1], ElementsAre(7));
+  engine_.Release();
+  ASSERT_TRUE(late.sink->WaitTerminal());
+  for (Client& c : first) ASSERT_TRUE(c.sink->WaitTerminal());
+  EXPECT_EQ(first[0].log->steps, 3);
+}
+
+// max_queue counts beyond every lane's free slots; SubmitAll's group stays in one lane.
+TEST_F(SchedulerTest, LanesQueueBoundAndGroupsInOneLane) {
+  options_.lanes = 2;
+  options_.max_batch = 2;
+  options_.max_queue = 0;
+  engine_.HoldAfter(0);
+  Start();
+  std::vector<Client> c(5);
+  ASSERT_OK(Submit(&c[0], 0, 1));
+  ASSERT_TRUE(engine_.WaitForPass(1));
+  ASSERT_OK(Submit(&c[1], 1, 1));
+  ASSERT_TRUE(engine_.WaitForPass(2));
+  // Two lanes of two slots, two taken: two more fit, a fifth does not.
+  ASSERT_OK(Submit(&c[2], 2, 1));
+  ASSERT_OK(Submit(&c[3], 3, 1));
+  EXPECT_STATUS_IS(Submit(&c[4], 4, 1), absl::StatusCode::kResourceExhausted, "queue full");
+  engine_.Release();
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(c[i].sink->WaitTerminal());
+  EXPECT_EQ(c[4].sink->terminal(), 0);
+
+  // An idle scheduler puts a group of three into one lane's pass, not two here and one there
+  // (each lane's even share would be two).
+  options_.max_batch = 3;
+  scheduler_.reset();
+  FakeEngine engine;
+  auto scheduler = BatchScheduler::Create(options_, &engine);
+  ASSERT_OK(scheduler);
+  std::vector<Client> g(3);
+  std::vector<ScheduleRequest> requests;
+  for (int i = 0; i < 3; ++i) {
+    g[i].id = 20 + i;
+    ScheduleRequest r;
+    r.job = std::make_unique<FakeJob>(g[i].id, 1, g[i].log, std::vector<int>{});
+    r.sink = g[i].sink;
+    requests.push_back(std::move(r));
+  }
+  ASSERT_OK((*scheduler)->SubmitAll(std::move(requests)));
+  for (Client& x : g) ASSERT_TRUE(x.sink->WaitTerminal());
+  (*scheduler)->Shutdown(true);
+  ASSERT_EQ(engine.passes().size(), 1u);
+  EXPECT_THAT(Sorted(engine.passes()[0]), ElementsAre(20, 21, 22));
+}
+
+TEST_F(SchedulerTest, LanesOutOfRangeAreRejected) {
+  BatchScheduler::Options bad = options_;
+  for (int lanes : {0, -1, BatchScheduler::Options::kMaxLanes + 1}) {
+    bad.lanes = lanes;
+    EXPECT_STATUS_IS(BatchScheduler::Create(bad, &engine_), absl::StatusCode::kInvalidArgument,
+                     "lanes must be in [1, 16]");
+  }
+  bad.lanes = BatchScheduler::Options::kMaxLanes;
+  EXPECT_OK(BatchScheduler::Create(bad, &engine_));
+}
 
 }  // namespace
 }  // namespace walkgen
