@@ -79,6 +79,9 @@ ABSL_FLAG(std::string, rows_per_thread_list, "1",
 ABSL_FLAG(std::string, channels_last_list, "1",
           "in-process: 0 and/or 1, whether the denoiser keeps its activations channels-last (SetChannelsLast; "
           "0 is the plain layout, a rounding apart)");
+ABSL_FLAG(std::string, lanes_list, absl::StrCat(walkgen::ServerOptions{}.batching.lanes),
+          "in-process: the scheduler's lanes per server (passes that run at once, the --threads shared out "
+          "between them)");
 ABSL_FLAG(std::string, clients_list, "1,4,16,64", "concurrent clients per configuration");
 ABSL_FLAG(std::string, samplers, "ddpm,ddim:20", "comma list of ddpm | ddim:<steps> | fast[:<steps>]");
 ABSL_FLAG(std::string, fast_model, "auto",
@@ -237,9 +240,10 @@ struct Scheduling {
   int parallel_decode = -1;  // 0 or 1
   int rows_per_thread = -1;  // 0 or 1 (SetRowsPerThread)
   int channels_last = -1;    // 0 or 1 (SetChannelsLast)
+  int lanes = -1;            // BatchScheduler::Options::lanes
   bool SameBesidesFinals(const Scheduling& o) const {
     return network_skips == o.network_skips && parallel_decode == o.parallel_decode &&
-           rows_per_thread == o.rows_per_thread && channels_last == o.channels_last;
+           rows_per_thread == o.rows_per_thread && channels_last == o.channels_last && lanes == o.lanes;
   }
 };
 
@@ -423,8 +427,8 @@ Row RunOpenLoop(WalkGenClient& client, const v1::Catalog& catalog, int max_batch
 std::string TableHeader() {
   return "| max_batch | finals thread | clients | sampler/steps | walks done | walks/s | frames/s | latency p50 s | p95 s | p99 s | "
          "first preview p50 s | p95 s | mean batch | pass ms | decode ms/pass | network skips | parallel decode | "
-         "rows per thread | channels-last | note |\n"
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
+         "rows per thread | channels-last | lanes | note |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
 }
 
 // "16", or for an open-loop row "open 50/s".
@@ -451,7 +455,8 @@ std::string TableRow(const Row& r) {
                       Fmt(Percentile(r.first_preview_s, 95)), " | ", Fmt(r.mean_batch, "%.2f"), " | ",
                       Fmt(r.mean_pass_ms, "%.1f"), " | ", Fmt(r.mean_callbacks_ms, "%.1f"), " | ",
                       v.network_skips < 0 ? "-" : absl::StrCat(v.network_skips), " | ", on_off(v.parallel_decode),
-                      " | ", on_off(v.rows_per_thread), " | ", on_off(v.channels_last), " | ", note, " |");
+                      " | ", on_off(v.rows_per_thread), " | ", on_off(v.channels_last), " | ",
+                      v.lanes < 0 ? "-" : absl::StrCat(v.lanes), " | ", note, " |");
 }
 
 absl::StatusOr<std::shared_ptr<MotionModel>> GetModel() {
@@ -764,7 +769,7 @@ absl::StatusOr<std::string> ShapeMixReport(MotionModel& model) {
 struct BenchPlan {
   std::string target;  // empty: in-process servers
   bool in_process = true;
-  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list, layout_list;
+  std::vector<int> clients_list, batch_list, finals_list, skips_list, parallel_list, rows_list, layout_list, lanes_list;
   std::vector<SamplerChoice> samplers;
   std::vector<double> arrival_rates;  // open-loop rows; empty: none
   std::vector<int> warm_frames;       // in-process servers' ServerOptions::warm_frames
@@ -800,9 +805,16 @@ absl::StatusOr<BenchPlan> ParsePlan() {
       ParseOnOffList("rows_per_thread_list", absl::GetFlag(FLAGS_rows_per_thread_list));
   absl::StatusOr<std::vector<int>> layout_list =
       ParseOnOffList("channels_last_list", absl::GetFlag(FLAGS_channels_last_list));
+  absl::StatusOr<std::vector<int>> lanes_list = ParseIntList("lanes_list", absl::GetFlag(FLAGS_lanes_list));
   for (const absl::Status& s : {clients_list.status(), batch_list.status(), samplers.status(), finals_list.status(),
-                                skips_list.status(), parallel_list.status(), rows_list.status(), layout_list.status()})
+                                skips_list.status(), parallel_list.status(), rows_list.status(), layout_list.status(),
+                                lanes_list.status()})
     if (!s.ok()) return s;
+  for (int k : *lanes_list)
+    if (k > BatchScheduler::Options::kMaxLanes)
+      return absl::InvalidArgumentError(
+          absl::StrCat("--lanes_list: each entry is at most ", BatchScheduler::Options::kMaxLanes, ", got ", k));
+  plan.lanes_list = *std::move(lanes_list);
   for (int k : *skips_list)
     if (k > BatchScheduler::Options::kMaxNetworkSkips)
       return absl::InvalidArgumentError(absl::StrCat("--network_skips_list: each entry is at most ",
@@ -926,7 +938,8 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
       for (int parallel : run->plan.parallel_list)
         for (int rows : run->plan.rows_list)
           for (int layout : run->plan.layout_list)
-            schedulings.push_back(Scheduling{finals_thread, skips, parallel, rows, layout});
+            for (int lanes : run->plan.lanes_list)
+              schedulings.push_back(Scheduling{finals_thread, skips, parallel, rows, layout, lanes});
   for (int max_batch : run->plan.batch_list) for (const Scheduling& scheduling : schedulings) {
     auto tally = std::make_shared<PassTally>();
     ServerOptions so;
@@ -939,6 +952,7 @@ int RunInProcess(LoadRun* run, const std::shared_ptr<MotionModel>& model) {
     so.batching.max_wait = absl::Milliseconds(absl::GetFlag(FLAGS_max_wait_ms));
     so.batching.finals_thread = scheduling.finals_thread == 1;
     so.batching.max_network_skips = scheduling.network_skips;
+    so.batching.lanes = scheduling.lanes;
     so.parallel_decode = scheduling.parallel_decode == 1;
     SetRowsPerThread(scheduling.rows_per_thread != 0);  // process-wide switches: one server runs at a time
     SetChannelsLast(scheduling.channels_last != 0);
@@ -997,10 +1011,13 @@ bool Comparable(const Row& a, const Row& b) {
 }
 
 // ", rows not shared out" where a row ran with SetRowsPerThread(false), ", plain layout" with
-// SetChannelsLast(false); nothing by default, so the lines of the runs before the switches read
-// as they did.
+// SetChannelsLast(false), ", N lane(s)" with other lanes than a server's default; nothing by
+// default, so the lines of the runs before the switches read as they did (the table's lanes
+// column says how many).
 std::string DenoiserLabel(const Scheduling& s) {
-  return absl::StrCat(s.rows_per_thread == 0 ? ", rows not shared out" : "", s.channels_last == 0 ? ", plain layout" : "");
+  const int lanes = ServerOptions{}.batching.lanes;
+  return absl::StrCat(s.rows_per_thread == 0 ? ", rows not shared out" : "", s.channels_last == 0 ? ", plain layout" : "",
+                      s.lanes > 0 && s.lanes != lanes ? absl::StrCat(", ", s.lanes, s.lanes == 1 ? " lane" : " lanes") : "");
 }
 
 // Batching speed-up: each (sampler, clients) row against the same row at the smallest max_batch.
@@ -1107,9 +1124,10 @@ int Run() {
   if (plan->in_process && plan->batch_list.size() > 1) PrintBatchingSpeedup(run.rows, plan->batch_list);
   if (plan->in_process && plan->finals_list.size() > 1) PrintFinalsThreadSpeedup(run.rows);
   if (plan->in_process &&
-      plan->skips_list.size() * plan->parallel_list.size() * plan->rows_list.size() * plan->layout_list.size() > 1)
+      plan->skips_list.size() * plan->parallel_list.size() * plan->rows_list.size() * plan->layout_list.size() *
+              plan->lanes_list.size() > 1)
     PrintSchedulingSpeedup(run.rows, Scheduling{-1, plan->skips_list[0], plan->parallel_list[0], plan->rows_list[0],
-                                                plan->layout_list[0]});
+                                                plan->layout_list[0], plan->lanes_list[0]});
   if (absl::GetFlag(FLAGS_peak)) {
     // After the in-process servers have stopped, so nothing else competes for the cores, and
     // so that the peak measurement's BLAS threads cannot disturb the load rows.

@@ -49,7 +49,11 @@ ABSL_FLAG(int, max_network_skips, walkgen::BatchScheduler::Options{}.max_network
           "passes a job may wait while another network's jobs (the few-step student's first steps, or the "
           "model's) are stepped, so that each pass runs one forward; 0: every job every pass");
 ABSL_FLAG(bool, parallel_decode, true, "decode a pass's walks on the LibTorch threads, which idle between passes");
-ABSL_FLAG(int, threads, 2, "LibTorch intra-op threads");
+ABSL_FLAG(int, threads, walkgen::ServerOptions{}.threads,
+          "compute threads (0: one per hardware thread), shared out between the --lanes: each lane's passes run on "
+          "threads / lanes of them");
+ABSL_FLAG(int, lanes, walkgen::ServerOptions{}.batching.lanes,
+          "denoiser passes that run at once, each on its own thread with its own requests (up to --max_batch each)");
 ABSL_FLAG(std::string, precision, "auto", walkgen::kPrecisionFlagHelp);
 ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain; with --tls_key enables TLS");
 ABSL_FLAG(std::string, tls_key, "", "PEM private key");
@@ -146,6 +150,12 @@ int main(int argc, char** argv) {
       options.batching.max_network_skips > walkgen::BatchScheduler::Options::kMaxNetworkSkips) {
     std::fprintf(stderr, "walkgen-server: --max_network_skips: must be in [0, %d], got %d\n",
                  walkgen::BatchScheduler::Options::kMaxNetworkSkips, options.batching.max_network_skips);
+    return 1;
+  }
+  options.batching.lanes = absl::GetFlag(FLAGS_lanes);
+  if (options.batching.lanes < 1 || options.batching.lanes > walkgen::BatchScheduler::Options::kMaxLanes) {
+    std::fprintf(stderr, "walkgen-server: --lanes: must be in [1, %d], got %d\n",
+                 walkgen::BatchScheduler::Options::kMaxLanes, options.batching.lanes);
     return 1;
   }
   options.parallel_decode = absl::GetFlag(FLAGS_parallel_decode);

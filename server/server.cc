@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <fstream>
 #include <sstream>
+#include <thread>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
@@ -66,6 +67,9 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   if (options.tls_cert_path.empty() != options.tls_key_path.empty())
     return absl::InvalidArgumentError("tls: give both a certificate and a key, or neither");
   if (options.threads < 0) return absl::InvalidArgumentError("threads: must be >= 0");
+  if (options.batching.lanes < 1 || options.batching.lanes > BatchScheduler::Options::kMaxLanes)
+    return absl::InvalidArgumentError(absl::StrCat("lanes: must be in [1, ", BatchScheduler::Options::kMaxLanes,
+                                                   "], got ", options.batching.lanes));
   // Before the model loads (and perhaps measures its walking speeds): bad options fail fast.
   if (options.unread_timeout <= absl::ZeroDuration())
     return absl::InvalidArgumentError("unread_timeout: must be positive");
@@ -97,7 +101,13 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
         return absl::InvalidArgumentError(absl::StrCat("warm_frames: ", frames, " out of the model's range [",
                                                        info.min_frames, ", ", info.max_frames, "]"));
   }
-  SetComputeThreads(options.threads);
+  {
+    const int threads =
+        options.threads > 0 ? options.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+    const int lanes = std::max(1, options.batching.lanes);  // the scheduler checks the range
+    SetComputeThreads(std::max(1, threads / lanes));
+    spdlog::info("{} lane(s) of {} compute thread(s)", lanes, std::max(1, threads / lanes));
+  }
   ASSIGN_OR_RETURN(const ConvPrecision precision, SetConvPrecision(options.precision));
   spdlog::info("convolutions in {} (this CPU {} bf16 natively)", std::string(ConvPrecisionName(precision)),
                CpuHasNativeBf16() ? "multiplies" : "does not multiply");
@@ -198,10 +208,10 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   if (!s->stalled_.load()) s->SetServing(true);
   spdlog::info(
       "walkgen-server listening on port {} ({}), metrics on {}, max_batch={} max_queue={} max_wait={} "
-      "max_network_skips={} parallel_decode={}",
+      "max_network_skips={} parallel_decode={} lanes={}",
       s->port_, s->options_.tls_cert_path.empty() ? "plaintext" : "TLS", s->metrics_port(),
       s->options_.batching.max_batch, s->options_.batching.max_queue, absl::FormatDuration(s->options_.batching.max_wait),
-      s->options_.batching.max_network_skips, s->options_.parallel_decode ? "on" : "off");
+      s->options_.batching.max_network_skips, s->options_.parallel_decode ? "on" : "off", s->options_.batching.lanes);
   return s;
 }
 

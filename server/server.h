@@ -44,8 +44,18 @@ struct ServerOptions {
   // The few-step student for SAMPLER_FAST (walkgen-train --teacher), attached to the model
   // at start; "" for none (fast requests are then INVALID_ARGUMENT naming the sampler).
   std::string student_path;
-  BatchScheduler::Options batching;    // on_pass, if set, is called after the metrics hook
-  int threads = 2;                     // LibTorch intra-op threads (process-wide, set once)
+  // on_pass, if set, is called after the metrics hook. Two lanes by default: on 2 cores, two
+  // lanes of one thread served 1.xx-1.xxx the walks/s of one lane of two at 4 to 64 clients
+  // (bench/README.md, 2026-12-25 thirteenth session).
+  BatchScheduler::Options batching = [] {
+    BatchScheduler::Options o;
+    o.lanes = 2;
+    return o;
+  }();
+  // Compute threads, shared out between the scheduler's lanes (batching.lanes): each lane's
+  // passes run on threads / lanes LibTorch threads, at least one (process-wide, set at
+  // start). 0: one per hardware thread.
+  int threads = 2;
   // Decode a pass's walks on the LibTorch threads (ParallelFor), which idle between passes,
   // unless `batching.parallel` is given already.
   bool parallel_decode = true;

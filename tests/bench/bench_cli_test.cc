@@ -124,6 +124,19 @@ TEST(BenchCliTest, SchedulingListsAreRowsComparedWithTheFirstEntries) {
     EXPECT_NE(r.output.find(line), std::string::npos) << line << "\n" << r.output;
     ExpectFlagError(absl::StrCat("--tiny --", sw.flag, "=2"), sw.flag);
   }
+
+  // The scheduler's lanes: a server per entry, the lanes column, and rows against the first
+  // entry's (the default, 2, is not named in the lines).
+  r = RunBench("--tiny --threads=2 --max_batch_list=4 --lanes_list=2,1 --clients_list=4 --samplers=ddim:2 "
+               "--requests_per_client=1 --seconds=1 --preview_every=0");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* row : {"| on | on | 2 |", "| on | on | 1 |"})
+    EXPECT_NE(r.output.find(row), std::string::npos) << row << "\n" << r.output;
+  EXPECT_NE(r.output.find("- network skips 2, parallel decode on, 1 lane; max_batch=4, 4 clients, ddim/2: "),
+            std::string::npos)
+      << r.output;
+  ExpectFlagError("--tiny --lanes_list=0", "lanes_list");
+  ExpectFlagError("--tiny --lanes_list=17", "--lanes_list: each entry is at most 16, got 17");
 }
 
 // --warm_rows: each row after an untimed round of itself, one walk per client, which the row

@@ -374,7 +374,7 @@ TEST(FlagsHelp, ServerHelpListsItsFlags) {
   pclose(pipe);
   EXPECT_FALSE(absl::StrContains(out, "No flags matched")) << out;
   for (const char* flag : {"--listen", "--stall_timeout_s", "--unread_timeout_s", "--metrics_host", "--precision",
-                           "--max_network_skips", "--parallel_decode"})
+                           "--max_network_skips", "--parallel_decode", "--lanes"})
     EXPECT_TRUE(absl::StrContains(out, flag)) << flag << " missing from\n" << out;
 }
 
@@ -401,17 +401,25 @@ TEST(FlagsHelp, ServerRefusesAnUnknownPrecision) {
   EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
 }
 
-TEST(FlagsHelp, ServerRefusesNetworkSkipsOutOfRange) {
+TEST(FlagsHelp, ServerRefusesSchedulerFlagsOutOfRange) {
   const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
-  for (const char* skips : {"-1", "17", "2147483647"}) {
-    std::string out;
-    EXPECT_EQ(testing::RunCommand(absl::StrCat(binary, " --max_network_skips=", skips,
-                                               " --model=/nonexistent.pt --metrics_port=-1"),
-                                  &out),
-              1)
-        << out;
-    EXPECT_TRUE(absl::StrContains(out, absl::StrCat("--max_network_skips: must be in [0, 16], got ", skips))) << out;
-    EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+  struct Case {
+    const char* flag;
+    const char* range;
+    std::vector<const char*> values;
+  };
+  for (const Case& c : {Case{"max_network_skips", "[0, 16]", {"-1", "17", "2147483647"}},
+                        Case{"lanes", "[1, 16]", {"0", "-2", "17"}}}) {
+    for (const char* value : c.values) {
+      std::string out;
+      EXPECT_EQ(testing::RunCommand(absl::StrCat(binary, " --", c.flag, "=", value,
+                                                 " --model=/nonexistent.pt --metrics_port=-1"),
+                                    &out),
+                1)
+          << out;
+      EXPECT_TRUE(absl::StrContains(out, absl::StrCat("--", c.flag, ": must be in ", c.range, ", got ", value))) << out;
+      EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+    }
   }
 }
 

@@ -316,6 +316,42 @@ TEST_F(ServerTest, SameSeedSamePosesAloneOrAmongEightOthers) {
   EXPECT_EQ(alone.header()->seed(), 1234u);
 }
 
+// Lanes (ServerOptions::batching.lanes, 2 by default): one lane of two compute threads and
+// two lanes of one each serve every walk of a concurrent load to the bit, and lanes out of
+// range stop the start naming the option.
+TEST_F(ServerTest, OneLaneAndTwoLanesServeTheSameWalks) {
+  auto serve = [&](int lanes) {
+    ServerOptions o = TestOptions(Model());
+    o.threads = 2;
+    o.batching.lanes = lanes;
+    StartServer(o);
+    std::vector<StreamResult> results(6);
+    std::vector<std::thread> threads;
+    for (int i = 0; i < 6; ++i)
+      threads.emplace_back([&, i] {
+        v1::SynthesizeRequest r = Request(i % 2 ? "walk-back" : "walk", i % 3 ? "angry" : "happy", 77 + i, 40 + 24 * i);
+        if (i % 2 == 0) r = Ddim(r, 10);
+        results[i] = Synthesize(r);
+      });
+    for (auto& t : threads) t.join();
+    server_.reset();
+    return results;
+  };
+  const std::vector<StreamResult> one = serve(1), two = serve(2);
+  for (size_t i = 0; i < one.size(); ++i) {
+    ASSERT_TRUE(one[i].status.ok()) << one[i].status.error_message();
+    ASSERT_TRUE(two[i].status.ok()) << two[i].status.error_message();
+    ASSERT_NE(one[i].final(), nullptr);
+    ASSERT_NE(two[i].final(), nullptr);
+    EXPECT_EQ(MaxPoseDifference(*one[i].final(), *two[i].final()), 0) << "request " << i;
+  }
+  ServerOptions bad = TestOptions(Model());
+  for (int lanes : {0, BatchScheduler::Options::kMaxLanes + 1}) {
+    bad.batching.lanes = lanes;
+    EXPECT_STATUS(WalkGenServer::Start(bad), absl::StatusCode::kInvalidArgument, "lanes: must be in [1, 16]");
+  }
+}
+
 TEST_F(ServerTest, EtaIsServedReportedAndReproducible) {
   StartServer(TestOptions(Model()));
   // The request log tells deterministic from stochastic DDIM.
@@ -727,6 +763,9 @@ TEST_F(ServerTest, ResourceExhaustedUnderOverload) {
   o.batching.max_queue = 1;
   StartServer(o);
   constexpr int kClients = 8;
+  // Every lane runs one, one waits (the lanes' slots count as free, not as queue).
+  const int room = o.batching.lanes * o.batching.max_batch + o.batching.max_queue;
+  ASSERT_LT(room, kClients);
   std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
   for (int i = 0; i < kClients; ++i) contexts.push_back(std::make_unique<grpc::ClientContext>());
   std::vector<StreamResult> results(kClients);
@@ -738,12 +777,12 @@ TEST_F(ServerTest, ResourceExhaustedUnderOverload) {
       results[i] = Drain(reader.get());
       if (results[i].status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) ++turned_away;
     });
-  // One runs, one waits, the rest are turned away at once. Wait for the clients to have
+  // `room` run or wait, the rest are turned away at once. Wait for the clients to have
   // heard it (the server's error counter runs ahead of the status reaching them, and a
   // cancel in between turns RESOURCE_EXHAUSTED into CANCELLED).
   const absl::Time end = absl::Now() + absl::Seconds(30);
-  while (absl::Now() < end && turned_away.load() < kClients - 2) absl::SleepFor(absl::Milliseconds(10));
-  EXPECT_GE(server_->metrics()->errors("Synthesize", "RESOURCE_EXHAUSTED"), kClients - 2);
+  while (absl::Now() < end && turned_away.load() < kClients - room) absl::SleepFor(absl::Milliseconds(10));
+  EXPECT_GE(server_->metrics()->errors("Synthesize", "RESOURCE_EXHAUSTED"), kClients - room);
   for (auto& c : contexts) c->TryCancel();
   for (auto& t : threads) t.join();
   int exhausted = 0;
@@ -755,9 +794,9 @@ TEST_F(ServerTest, ResourceExhaustedUnderOverload) {
       EXPECT_EQ(r.status.error_code(), grpc::StatusCode::CANCELLED) << r.status.error_message();
     }
   }
-  // Usually kClients - 2 (one active, one queued); kClients - 1 when the queue filled before
-  // the scheduler admitted the first.
-  EXPECT_GE(exhausted, kClients - 2);
+  // Usually kClients - room; up to kClients - 1 when the queue filled before the lanes
+  // admitted the first.
+  EXPECT_GE(exhausted, kClients - room);
   EXPECT_LE(exhausted, kClients - 1);
   EXPECT_TRUE(WaitIdle(absl::Seconds(5)));
 }
