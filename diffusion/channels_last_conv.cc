@@ -10,6 +10,8 @@
 #include <unordered_map>
 #include <vector>
 
+#include <omp.h>
+
 #include "absl/strings/str_cat.h"
 #include "oneapi/dnnl/dnnl.hpp"
 
@@ -46,7 +48,7 @@ struct Plan {
 // 0.6 GB over 147 lengths.
 class PlanCache {
  public:
-  using Key = std::tuple<uint64_t, int64_t, int64_t>;  // layer, rows, frames
+  using Key = std::tuple<uint64_t, int64_t, int64_t, int>;  // layer, rows, frames, threads (PlanThreads)
 
   std::shared_ptr<const Plan> Find(const Key& key) {
     std::lock_guard<std::mutex> lock(mu_);
@@ -93,6 +95,14 @@ PlanCache& Plans() {
 }
 
 std::atomic<uint64_t> g_next_layer{1};
+
+// The thread count a primitive made here is fixed to. oneDNN takes it from OpenMP's setting on
+// the calling thread when it makes the primitive (inside a pass's parallel region too, where
+// that setting is still the team's size) and starts that many threads at every run outside a
+// parallel region: a plan made by a server of 2 threads and run by a later server's lane of 1
+// ran each convolution on a team of two, the two lanes on four threads of two cores (a batch-1
+// pass 2.9 ms against 2.2). Inside a parallel region a primitive runs on the calling thread alone.
+int PlanThreads() { return omp_get_max_threads(); }
 }  // namespace
 
 struct ChannelsLastConv1d::State {
@@ -137,7 +147,7 @@ absl::Status ChannelsLastConv1d::Run(const void* src, int64_t rows, int64_t fram
     return absl::InvalidArgumentError(absl::StrCat("ChannelsLastConv1d: ", rows, " rows of ", frames, " frames"));
   State& st = *state_;
   try {
-    const PlanCache::Key key{st.id, rows, frames};
+    const PlanCache::Key key{st.id, rows, frames, PlanThreads()};
     std::shared_ptr<const Plan> plan = Plans().Find(key);
     if (plan == nullptr) {
       std::lock_guard<std::mutex> lock(st.mu);

@@ -7,6 +7,8 @@
 #include <thread>
 #include <vector>
 
+#include <omp.h>
+
 #include "diffusion/precision.h"
 #include "gtest/gtest.h"
 #include "tests/testing/test_util.h"
@@ -127,6 +129,30 @@ TEST(ChannelsLastConv1d, ConcurrentCallsOfOneShapeKeepTheirBits) {
     EXPECT_EQ(mismatches[0], 0);
     EXPECT_EQ(mismatches[1], 0);
   }
+}
+
+// oneDNN fixes a primitive's thread count when it makes it, from the calling thread's OpenMP
+// setting: a thread set to another count (a scheduler lane of one thread after a server of
+// two) gets a plan of its own rather than one that starts a team at every run. Both give the
+// same bits.
+TEST(ChannelsLastConv1d, AThreadCountGetsPlansOfItsOwn) {
+  const Conv1dShape s{32, 32, 3, 1, 1, 1, 1};
+  const int64_t rows = 3, frames = 40;
+  const std::vector<float> w = RandomValues(s.out * s.in * s.kernel, 8), x = RandomValues(rows * frames * s.in, 9);
+  absl::StatusOr<std::unique_ptr<ChannelsLastConv1d>> conv = ChannelsLastConv1d::Create(s, w.data(), nullptr, false);
+  ASSERT_OK(conv);
+  const int saved = omp_get_max_threads();
+  std::vector<float> two(rows * frames * s.out), one(two.size()), again(two.size());
+  omp_set_num_threads(2);
+  ASSERT_OK((*conv)->Run(x.data(), rows, frames, two.data()));
+  const size_t plans = ChannelsLastConv1d::CachedPlans();
+  omp_set_num_threads(1);
+  ASSERT_OK((*conv)->Run(x.data(), rows, frames, one.data()));
+  EXPECT_EQ(ChannelsLastConv1d::CachedPlans(), plans + 1);
+  ASSERT_OK((*conv)->Run(x.data(), rows, frames, again.data()));
+  EXPECT_EQ(ChannelsLastConv1d::CachedPlans(), plans + 1) << "the same count reuses its plan";
+  omp_set_num_threads(saved);
+  EXPECT_EQ(std::memcmp(one.data(), two.data(), one.size() * sizeof(float)), 0);
 }
 
 // More shapes than the process keeps primitives for: the least recent go, every call still
