@@ -113,10 +113,10 @@ class BatchScheduler {
     // Passes that run at once, each lane on a thread of its own with its own active jobs
     // (up to max_batch each), in [1, kMaxLanes]. DenoiseEngine::Step is then called from
     // every lane's thread at once, each call with jobs of its own, so the engine must allow
-    // that. With 2 lanes of one compute thread each, a 2-core replica served 1.xx-1.xxx the
-    // walks/s of one lane of two threads at 16 clients (bench/README.md): a lane's pass and
-    // its callbacks need no other thread, so neither core waits for the other, and one lane
-    // decodes while the other computes.
+    // that. With 2 lanes of one compute thread each, a 2-core replica served 1.03-1.27x the
+    // walks/s of one lane of two threads at 4-64 clients (bench/README.md, 2026-12-25
+    // thirteenth session): a lane's pass and its callbacks need no other thread, so neither
+    // core waits for the other at a join, and one lane decodes while the other computes.
     int lanes = 1;
     static constexpr int kMaxLanes = 16;
     // Injected for tests; defaults to absl::Now.

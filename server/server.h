@@ -45,8 +45,8 @@ struct ServerOptions {
   // at start; "" for none (fast requests are then INVALID_ARGUMENT naming the sampler).
   std::string student_path;
   // on_pass, if set, is called after the metrics hook. Two lanes by default: on 2 cores, two
-  // lanes of one thread served 1.xx-1.xxx the walks/s of one lane of two at 4 to 64 clients
-  // (bench/README.md, 2026-12-25 thirteenth session).
+  // lanes of one thread served 1.03-1.27x the walks/s of one lane of two at 4 to 64 clients,
+  // and a lone walk (on one thread) 0.89-0.99x (bench/README.md, 2026-12-25 thirteenth session).
   BatchScheduler::Options batching = [] {
     BatchScheduler::Options o;
     o.lanes = 2;
