@@ -278,6 +278,21 @@ class SchedulerTest : public ::testing::Test {
     return scheduler_->Submit(std::move(request));
   }
 
+  // Requests for SubmitAll: a `steps`-step job for each of `cs`, ids from `first_id`.
+  static std::vector<ScheduleRequest> Group(std::vector<Client>& cs, int first_id, int steps = 1) {
+    std::vector<ScheduleRequest> requests;
+    for (size_t i = 0; i < cs.size(); ++i) {
+      Client& c = cs[i];
+      c.id = first_id + static_cast<int>(i);
+      ScheduleRequest r;
+      r.job = std::make_unique<FakeJob>(c.id, steps, c.log, std::vector<int>{});
+      r.sink = c.sink;
+      r.cancelled = c.cancelled;
+      requests.push_back(std::move(r));
+    }
+    return requests;
+  }
+
   // Starts the scheduler with a one-step job (id 0) held inside its pass, so that everything
   // submitted next is queued and admitted together when the engine is released.
   void StartHeldInAFirstPass(Client* first) {
@@ -911,31 +926,17 @@ TEST_F(SchedulerTest, SubmitAllRunsTheGroupInOnePassOrRefusesItWhole) {
   options_.max_queue = 0;
   ASSERT_EQ(options_.max_wait, absl::ZeroDuration());
   Start();
-  // One-step jobs for `cs`, ids from `first_id`.
-  auto group = [](std::vector<Client>& cs, int first_id) {
-    std::vector<ScheduleRequest> requests;
-    for (size_t i = 0; i < cs.size(); ++i) {
-      Client& c = cs[i];
-      c.id = first_id + static_cast<int>(i);
-      ScheduleRequest r;
-      r.job = std::make_unique<FakeJob>(c.id, 1, c.log, std::vector<int>{});
-      r.sink = c.sink;
-      r.cancelled = c.cancelled;
-      requests.push_back(std::move(r));
-    }
-    return requests;
-  };
   std::vector<Client> clients(5);
-  ASSERT_OK(scheduler_->SubmitAll(group(clients, 0)));
+  ASSERT_OK(scheduler_->SubmitAll(Group(clients, 0)));
   for (Client& c : clients) ASSERT_TRUE(c.sink->WaitTerminal());
   ASSERT_EQ(engine_.passes().size(), 1u);
   EXPECT_THAT(Sorted(engine_.passes()[0]), ElementsAre(0, 1, 2, 3, 4));
 
   // 9 requests, 8 free slots and no backlog allowed: none is queued.
   std::vector<Client> more(9);
-  EXPECT_STATUS_IS(scheduler_->SubmitAll(group(more, 10)), absl::StatusCode::kResourceExhausted, "queue full");
+  EXPECT_STATUS_IS(scheduler_->SubmitAll(Group(more, 10)), absl::StatusCode::kResourceExhausted, "queue full");
   std::vector<Client> two(2);
-  std::vector<ScheduleRequest> bad = group(two, 20);
+  std::vector<ScheduleRequest> bad = Group(two, 20);
   bad[1].sink = nullptr;
   EXPECT_STATUS_IS(scheduler_->SubmitAll(std::move(bad)), absl::StatusCode::kInvalidArgument, "no sink");
   scheduler_->Shutdown(true);
@@ -1202,12 +1203,9 @@ INSTANTIATE_TEST_SUITE_P(FinalsThreadAndLanes, EveryRequestTest,
 // Lanes (Options::lanes): passes that run at once, each with jobs of its own.
 TEST_F(SchedulerTest, LanesRunTheirPassesAtOnceAndShareTheJobsEvenly) {
   options_.lanes = 2;
-  engine_.HoldAfter(0);
-  Start();
   // One job each: the second lane takes the second while the first is held in its pass.
   Client a, b;
-  ASSERT_OK(Submit(&a, 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  StartHeldInAFirstPass(&a);
   ASSERT_OK(Submit(&b, 1, 1));
   ASSERT_TRUE(engine_.WaitForPass(2));
   EXPECT_EQ(engine_.most_at_once(), 2);
@@ -1241,17 +1239,7 @@ TEST_F(SchedulerTest, AnIdleLaneTakesWhatAFullLaneCannot) {
   engine_.HoldAfter(0);
   Start();
   std::vector<Client> first(2);
-  ASSERT_OK(scheduler_->SubmitAll([&] {
-    std::vector<ScheduleRequest> requests;
-    for (int i = 0; i < 2; ++i) {
-      first[i].id = i;
-      ScheduleRequest r;
-      r.job = std::make_unique<FakeJob>(i, 3, first[i].log, std::vector<int>{});
-      r.sink = first[i].sink;
-      requests.push_back(std::move(r));
-    }
-    return requests;
-  }()));
+  ASSERT_OK(scheduler_->SubmitAll(Group(first, 0, /*steps=*/3)));
   ASSERT_TRUE(engine_.WaitForPass(1));
   Client late;
   ASSERT_OK(Submit(&late, 7, 1));
@@ -1268,11 +1256,8 @@ TEST_F(SchedulerTest, LanesQueueBoundAndGroupsInOneLane) {
   options_.lanes = 2;
   options_.max_batch = 2;
   options_.max_queue = 0;
-  engine_.HoldAfter(0);
-  Start();
   std::vector<Client> c(5);
-  ASSERT_OK(Submit(&c[0], 0, 1));
-  ASSERT_TRUE(engine_.WaitForPass(1));
+  StartHeldInAFirstPass(&c[0]);
   ASSERT_OK(Submit(&c[1], 1, 1));
   ASSERT_TRUE(engine_.WaitForPass(2));
   // Two lanes of two slots, two taken: two more fit, a fifth does not.
@@ -1291,15 +1276,7 @@ TEST_F(SchedulerTest, LanesQueueBoundAndGroupsInOneLane) {
   auto scheduler = BatchScheduler::Create(options_, &engine);
   ASSERT_OK(scheduler);
   std::vector<Client> g(3);
-  std::vector<ScheduleRequest> requests;
-  for (int i = 0; i < 3; ++i) {
-    g[i].id = 20 + i;
-    ScheduleRequest r;
-    r.job = std::make_unique<FakeJob>(g[i].id, 1, g[i].log, std::vector<int>{});
-    r.sink = g[i].sink;
-    requests.push_back(std::move(r));
-  }
-  ASSERT_OK((*scheduler)->SubmitAll(std::move(requests)));
+  ASSERT_OK((*scheduler)->SubmitAll(Group(g, 20)));
   for (Client& x : g) ASSERT_TRUE(x.sink->WaitTerminal());
   (*scheduler)->Shutdown(true);
   ASSERT_EQ(engine.passes().size(), 1u);
