@@ -119,7 +119,7 @@ class BatchScheduler::Impl {
     absl::MutexLock lock(&mu_);
     if (stopping_) return absl::UnavailableError("batch scheduler is shutting down");
     // Requests that fit a free slot are admitted at the next pass, so they do not count as
-    // waiting; max_queue bounds only the backlog beyond max_batch.
+    // waiting; max_queue bounds only the backlog beyond every lane's max_batch.
     const int free_slots = std::max(0, options_.lanes * options_.max_batch - TotalActiveLocked());
     if (static_cast<int64_t>(queue_.size() + requests.size()) > int64_t{options_.max_queue} + free_slots) {
       return absl::ResourceExhaustedError(
