@@ -122,11 +122,25 @@ absl::Status ValidateSamplingLimits(const SamplingLimits& l, int T) {
     return absl::InvalidArgumentError(absl::StrCat("fast_last_step: ", l.fast_last_step, " is not in [0, ", T - 1, "]"));
   if (!in(l.fast_eta, 0, 1))
     return absl::InvalidArgumentError(absl::StrCat("fast_eta: ", l.fast_eta, " is not in [0, 1]"));
+  if (!in(l.fast_noise_mean_scale, 0, 1))
+    return absl::InvalidArgumentError(
+        absl::StrCat("fast_noise_mean_scale: ", l.fast_noise_mean_scale, " is not in [0, 1]"));
   RETURN_IF_ERROR(ValidateTemperature(l.default_temperature, "default_temperature"));
   RETURN_IF_ERROR(ValidateTemperature(l.fast_default_temperature, "fast_default_temperature"));
   RETURN_IF_ERROR(ValidateTemperature(l.transfer_temperature, "transfer_temperature"));
   RETURN_IF_ERROR(ValidateSmoothSigma(l.smooth_sigma, "smooth_sigma"));
   return ValidateSmoothSigma(l.fast_smooth_sigma, "fast_smooth_sigma");
+}
+
+void ScaleRowMeans(float* x, int channels, int frames, double scale) {
+  if (frames <= 0) return;
+  for (int c = 0; c < channels; ++c) {
+    float* row = x + static_cast<size_t>(c) * frames;
+    double sum = 0;
+    for (int i = 0; i < frames; ++i) sum += row[i];
+    const float shift = static_cast<float>((scale - 1.0) * sum / frames);
+    for (int i = 0; i < frames; ++i) row[i] += shift;
+  }
 }
 
 absl::Status ValidateTemperature(double temperature, absl::string_view field) {
@@ -541,6 +555,8 @@ absl::StatusOr<std::unique_ptr<DenoiseJob>> MotionModel::NewJob(const SampleSpec
     job->gen = SeededGenerator(s.seed);
     const int D = impl_->config.feature_dim;
     job->x = torch::randn({1, D, job->frames}, job->gen);
+    if (s.sampler == SamplerKind::kFast && info.sampling.fast_noise_mean_scale != 1.0)
+      ScaleRowMeans(job->x.data_ptr<float>(), D, job->frames, info.sampling.fast_noise_mean_scale);
     if (job->temperature != 1.0f) job->x.mul_(job->temperature);
     job->x0_hat = torch::zeros_like(job->x);
   } catch (const std::exception& e) {

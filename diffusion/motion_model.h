@@ -112,6 +112,17 @@ struct SamplingLimits {
   // (a request cannot set it: eta is a DDIM setting). Eta 1 measured FD 126 against 92.5 on
   // the real mix (same section): in two passes the fresh noise is not denoised away.
   float fast_eta = 0.0f;
+  // The few-step sampler's starting noise has its mean over the walk's frames, per feature,
+  // scaled by this (the rest of the noise as drawn). The deterministic passes carry that slow
+  // part of the noise into how the whole walk is performed, and the student's walks of one
+  // condition spread wider than the real clips' (multimodality 27.5 against 19.2, DDIM 20
+  // 22.8): the twelfth session traced the excess to whole-body, low-frequency differences.
+  // Over ten paired draws (models/EVAL.md, "The few-step sampler's slow noise") 0.5 measured
+  // FD 121.1 against 135.9 at 1 (lower on 10 of 10), the real mix 88.5 against 90.1 and
+  // multimodality 20.0 against 27.5; 0.3 18.0, 0 16.6. DDIM's fresh noise at every step
+  // leaves its walks as they were (DDIM 20 at 0.5: FD 122.2 against 122.0 over four draws),
+  // so it applies to the few-step sampler alone. In [0, 1].
+  double fast_noise_mean_scale = 0.5;
   // The sampling temperature when a request leaves it unset, per sampler: a plain sample's
   // starting noise and every step's fresh noise are drawn at this standard deviation instead
   // of 1 (transfers have their own rule, transfer_temperature). Below 1 it narrows the walks of one
@@ -160,6 +171,10 @@ inline constexpr float kMinTemperature = 0.01f;
 absl::Status ValidateTemperature(double temperature, absl::string_view field);
 // A rotation smoothing sigma (frames) in [0, 30]; InvalidArgument naming `field` otherwise.
 absl::Status ValidateSmoothSigma(double sigma, absl::string_view field);
+
+// Scales each of `channels` rows' mean over its `frames` values by `scale`, leaving every
+// value's difference from that mean alone (SamplingLimits::fast_noise_mean_scale).
+void ScaleRowMeans(float* x, int channels, int frames, double scale);
 
 // The step indices a job visits, descending. DDPM: every step from `start` down to 0.
 // DDIM: `steps` indices spread evenly over [min(limits.ddim_last_step, start), start], repeats

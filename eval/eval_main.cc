@@ -49,6 +49,9 @@ ABSL_FLAG(std::optional<double>, fast_refine_from, std::nullopt,
           "measure another hand-over from the student, as a fraction of the start step in (0, 1] (unset: the model's)");
 ABSL_FLAG(std::optional<double>, fast_eta, std::nullopt,
           "measure the few-step sampler with this DDIM eta in [0, 1] (unset: the model's, 0)");
+ABSL_FLAG(std::optional<double>, fast_noise_mean, std::nullopt,
+          "measure the few-step sampler with its starting noise's mean over frames scaled by this, in [0, 1] (unset: "
+          "the model's, 0.5)");
 ABSL_FLAG(std::optional<double>, temperature, std::nullopt,
           "measure the samplers at this temperature in [0.01, 1]: the standard deviation of a sample's noise (unset: "
           "the model's, 0.85 for DDIM and DDPM and 1 for fast)");
@@ -146,6 +149,7 @@ int main(int argc, char** argv) {
   o.sampling.fast_last_step = absl::GetFlag(FLAGS_fast_last_step);
   o.sampling.fast_refine_from = absl::GetFlag(FLAGS_fast_refine_from);
   o.sampling.fast_eta = absl::GetFlag(FLAGS_fast_eta);
+  o.sampling.fast_noise_mean = absl::GetFlag(FLAGS_fast_noise_mean);
   o.sampling.temperature = absl::GetFlag(FLAGS_temperature);
   o.sampling.transfer_temperature = absl::GetFlag(FLAGS_transfer_temperature);
   o.seed = absl::GetFlag(FLAGS_seed);

@@ -92,6 +92,7 @@ std::string SamplingOverrides::Describe() const {
   if (fast_last_step) parts.push_back(absl::StrCat("fast's last step ", *fast_last_step));
   if (fast_refine_from) parts.push_back(absl::StrFormat("fast's refinement from %g of the start", *fast_refine_from));
   if (fast_eta) parts.push_back(absl::StrFormat("fast eta %g", *fast_eta));
+  if (fast_noise_mean) parts.push_back(absl::StrFormat("fast's noise mean scaled by %g", *fast_noise_mean));
   if (temperature) parts.push_back(absl::StrFormat("temperature %g", *temperature));
   if (transfer_temperature) parts.push_back(absl::StrFormat("transfer temperature %g", *transfer_temperature));
   return absl::StrJoin(parts, ", ");
@@ -109,6 +110,7 @@ absl::Status ApplySamplingOverrides(const SamplingOverrides& o, MotionModel* mod
   if (o.temperature) RETURN_IF_ERROR(ValidateTemperature(*o.temperature, "temperature"));
   if (o.transfer_temperature) RETURN_IF_ERROR(ValidateTemperature(*o.transfer_temperature, "transfer_temperature"));
   if (o.fast_eta) limits.fast_eta = static_cast<float>(*o.fast_eta);
+  if (o.fast_noise_mean) limits.fast_noise_mean_scale = *o.fast_noise_mean;  // SetSampling checks [0, 1]
   if (o.temperature) limits.default_temperature = limits.fast_default_temperature = static_cast<float>(*o.temperature);
   if (o.transfer_temperature) limits.transfer_temperature = static_cast<float>(*o.transfer_temperature);
   return model->SetSampling(limits);

@@ -49,13 +49,14 @@ class ProgressLog {
 
 // Sampling rules a run measures in place of the model's (walkgen-eval's --ddim_last_step,
 // --transfer_ddim_last_step, --fast_last_step, --fast_refine_from, --fast_eta,
-// --temperature, --transfer_temperature); unset ones keep the model's.
+// --fast_noise_mean, --temperature, --transfer_temperature); unset ones keep the model's.
 struct SamplingOverrides {
   std::optional<int> ddim_last_step;
   std::optional<int> transfer_ddim_last_step;
   std::optional<int> fast_last_step;
   std::optional<double> fast_refine_from;
   std::optional<double> fast_eta;
+  std::optional<double> fast_noise_mean;  // SamplingLimits::fast_noise_mean_scale
   std::optional<double> temperature;
   std::optional<double> transfer_temperature;
   // "DDIM's last step 10, fast eta 1" for the report; "" when nothing is overridden.

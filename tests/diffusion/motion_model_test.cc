@@ -373,6 +373,9 @@ TEST(SamplingLimitsTest, TheDefaultsHoldAndEachBadRuleIsNamed) {
       {"fast_last_step", [](SamplingLimits* l) { l->fast_last_step = 100; }},
       {"fast_eta", [](SamplingLimits* l) { l->fast_eta = -0.1f; }},
       {"fast_eta", [&](SamplingLimits* l) { l->fast_eta = static_cast<float>(inf); }},
+      {"fast_noise_mean_scale", [](SamplingLimits* l) { l->fast_noise_mean_scale = -0.5; }},
+      {"fast_noise_mean_scale", [](SamplingLimits* l) { l->fast_noise_mean_scale = 1e308; }},
+      {"fast_noise_mean_scale", [&](SamplingLimits* l) { l->fast_noise_mean_scale = nan; }},
       {"default_temperature", [](SamplingLimits* l) { l->default_temperature = 0; }},
       {"default_temperature", [](SamplingLimits* l) { l->default_temperature = 0.005f; }},
       {"default_temperature", [](SamplingLimits* l) { l->default_temperature = static_cast<float>(1e308); }},
@@ -423,6 +426,40 @@ TEST_F(MotionModelTest, SetSamplingChangesLaterJobsAndRefusesBadRules) {
   absl::StatusOr<GeneratedMotion> again = model_->Generate(fast);
   ASSERT_OK(again);
   EXPECT_LT(MaxRotationDiff(*fast0, *again), 1e-6);
+
+  // The few-step sampler's noise mean: its walks move with it, DDIM's keep every bit.
+  other = served;
+  other.fast_noise_mean_scale = served.fast_noise_mean_scale == 1.0 ? 0.0 : 1.0;
+  ASSERT_OK(model_->SetSampling(other));
+  absl::StatusOr<GeneratedMotion> ddim2 = model_->Generate(ddim), fast2 = model_->Generate(fast);
+  ASSERT_OK(ddim2);
+  ASSERT_OK(fast2);
+  EXPECT_EQ(MaxTranslationDiff(*ddim0, *ddim2), 0);
+  EXPECT_LT(MaxRotationDiff(*ddim0, *ddim2), 1e-12);  // 1 - |q.q| is not always 0
+  EXPECT_GT(MaxRotationDiff(*fast0, *fast2), 1e-4);
+  ASSERT_OK(model_->SetSampling(served));
+}
+
+TEST(ScaleRowMeans, ScalesEachRowsMeanAndKeepsItsDeviations) {
+  // Two rows of five: means 3 and -1.
+  std::vector<float> x = {1, 2, 3, 4, 5, -3, -2, -1, 0, 1};
+  const std::vector<float> before = x;
+  ScaleRowMeans(x.data(), 2, 5, 0.5);
+  for (int c = 0; c < 2; ++c) {
+    const float mean = c == 0 ? 3.0f : -1.0f;
+    double sum = 0;
+    for (int i = 0; i < 5; ++i) {
+      sum += x[c * 5 + i];
+      EXPECT_NEAR(x[c * 5 + i] - 0.5f * mean, before[c * 5 + i] - mean, 1e-6) << c << " " << i;
+    }
+    EXPECT_NEAR(sum / 5, 0.5 * mean, 1e-6);
+  }
+  std::vector<float> y = before;
+  ScaleRowMeans(y.data(), 2, 5, 1.0);
+  EXPECT_EQ(y, before);
+  ScaleRowMeans(y.data(), 2, 5, 0.0);
+  EXPECT_NEAR(y[0] + y[1] + y[2] + y[3] + y[4], 0.0, 1e-5);
+  ScaleRowMeans(y.data(), 2, 0, 0.0);  // no frames: nothing to do, nothing read
 }
 
 TEST(SamplerTimesteps, DdimStopsAtItsLastStepUnlessAskedForEveryStep) {

@@ -98,6 +98,8 @@ TEST_F(EvaluatorErrorsTest, BadOptions) {
       {"fast_refine_from", [](SamplingOverrides* s) { s->fast_refine_from = 0.0; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = 1e308; }},
       {"fast_eta", [](SamplingOverrides* s) { s->fast_eta = std::nan(""); }},
+      {"fast_noise_mean_scale", [](SamplingOverrides* s) { s->fast_noise_mean = 1.5; }},
+      {"fast_noise_mean_scale", [](SamplingOverrides* s) { s->fast_noise_mean = std::nan(""); }},
       {"temperature", [](SamplingOverrides* s) { s->temperature = 1.5; }},
       {"temperature", [](SamplingOverrides* s) { s->temperature = -std::numeric_limits<double>::infinity(); }},
       {"transfer_temperature", [](SamplingOverrides* s) { s->transfer_temperature = 0; }},
