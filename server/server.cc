@@ -104,9 +104,9 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
   {
     const int threads =
         options.threads > 0 ? options.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-    const int lanes = std::max(1, options.batching.lanes);  // the scheduler checks the range
-    SetComputeThreads(std::max(1, threads / lanes));
-    spdlog::info("{} lane(s) of {} compute thread(s)", lanes, std::max(1, threads / lanes));
+    const int per_lane = std::max(1, threads / options.batching.lanes);  // lanes checked above
+    SetComputeThreads(per_lane);
+    spdlog::info("{} lane(s) of {} compute thread(s)", options.batching.lanes, per_lane);
   }
   ASSIGN_OR_RETURN(const ConvPrecision precision, SetConvPrecision(options.precision));
   spdlog::info("convolutions in {} (this CPU {} bf16 natively)", std::string(ConvPrecisionName(precision)),
