@@ -368,6 +368,17 @@ std::string Pad(absl::string_view s, size_t w) {
   return out;
 }
 
+const char* SamplerLabel(v1::Sampler s) {
+  switch (s) {
+    case v1::SAMPLER_DDIM:
+      return "ddim";
+    case v1::SAMPLER_FAST:
+      return "fast";
+    default:
+      return "ddpm";
+  }
+}
+
 int RunCatalog(Context& ctx) {
   absl::StatusOr<v1::Catalog> cat = ctx.client->GetCatalog();
   if (!cat.ok()) return FailServer(cat.status());
@@ -388,6 +399,7 @@ int RunCatalog(Context& ctx) {
                     : absl::StrFormat("fast      %s: 1..%u steps, default %u, the model's own from step %u\n",
                                       cat->fast_sampler(), l.max_fast_steps(), l.default_fast_steps(),
                                       l.fast_refine_step()))
+            << "sampler   " << SamplerLabel(l.default_sampler()) << " unless a request names one\n"
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
             << "temperature 0.01..1, default " << l.default_temperature() << " (fast " << l.fast_default_temperature()
@@ -437,16 +449,6 @@ v1::Sampler ParseSampler(Options& opt) {
   return v1::SAMPLER_UNSPECIFIED;
 }
 
-const char* SamplerLabel(v1::Sampler s) {
-  switch (s) {
-    case v1::SAMPLER_DDIM:
-      return "ddim";
-    case v1::SAMPLER_FAST:
-      return "fast";
-    default:
-      return "ddpm";
-  }
-}
 
 struct Job {
   std::string output, preview;
@@ -675,9 +677,11 @@ int RunSynth(Context& ctx) {
   if (a.Has("after"))
     if (int rc = SetHistoryFromFile(opt, *catalog, &base); rc != kExitOk) return rc;
   const v1::Limits& limits = catalog->limits();
+  // Without --sampler the server's default runs (an older server leaves it unset: DDPM's T).
+  const v1::Sampler sampler = base.sampler() != v1::SAMPLER_UNSPECIFIED ? base.sampler() : limits.default_sampler();
   int estimated = static_cast<int>(limits.max_steps());
-  if (base.sampler() == v1::SAMPLER_DDIM) estimated = static_cast<int>(base.steps() ? base.steps() : limits.default_ddim_steps());
-  if (base.sampler() == v1::SAMPLER_FAST) estimated = static_cast<int>(base.steps() ? base.steps() : limits.default_fast_steps());
+  if (sampler == v1::SAMPLER_DDIM) estimated = static_cast<int>(base.steps() ? base.steps() : limits.default_ddim_steps());
+  if (sampler == v1::SAMPLER_FAST) estimated = static_cast<int>(base.steps() ? base.steps() : limits.default_fast_steps());
   const bool show = !ctx.quiet && isatty(2);
   base.set_preview_every(PreviewEvery(show, estimated));
   for (int i = 0; i < count; ++i) {

@@ -13,7 +13,7 @@
 #   WALKGEN_MAX_WAIT_MS --max_wait_ms    WALKGEN_GRACE_S    --grace_s
 #   WALKGEN_TLS_CERT    --tls_cert       WALKGEN_TLS_KEY    --tls_key
 #   WALKGEN_LOG_LEVEL   --log_level      WALKGEN_MAX_BVH_BYTES --max_bvh_bytes
-#   WALKGEN_LANES       --lanes
+#   WALKGEN_LANES       --lanes          WALKGEN_DEFAULT_SAMPLER --default_sampler
 set -eu
 
 case "${1:-}" in
@@ -37,7 +37,7 @@ esac
 # Prepend the environment's flags in reverse so they keep this order and the command
 # line's own flags stay last. Values pass through as single arguments (spaces are safe).
 for pair in max_bvh_bytes:WALKGEN_MAX_BVH_BYTES log_level:WALKGEN_LOG_LEVEL tls_key:WALKGEN_TLS_KEY tls_cert:WALKGEN_TLS_CERT \
-    grace_s:WALKGEN_GRACE_S lanes:WALKGEN_LANES threads:WALKGEN_THREADS max_wait_ms:WALKGEN_MAX_WAIT_MS \
+    grace_s:WALKGEN_GRACE_S default_sampler:WALKGEN_DEFAULT_SAMPLER lanes:WALKGEN_LANES threads:WALKGEN_THREADS max_wait_ms:WALKGEN_MAX_WAIT_MS \
     max_queue:WALKGEN_MAX_QUEUE max_batch:WALKGEN_MAX_BATCH \
     metrics_port:WALKGEN_METRICS_PORT model:WALKGEN_MODEL listen:WALKGEN_LISTEN; do
   eval "value=\${${pair#*:}:-}"

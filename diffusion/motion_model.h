@@ -35,6 +35,9 @@ namespace walkgen {
 // student (trained to give a DDIM path's end from any point of it, here from pure noise),
 // the rest deterministic DDIM steps of the model itself from SamplingLimits::fast_refine_from.
 enum class SamplerKind { kDdpm, kDdim, kFast };
+// What a request asks for, as far as its default sampler goes (SamplingLimits): a fresh walk
+// (on a path or not), a walk that continues a given history, or a style transfer.
+enum class RequestKind { kWalk, kContinuation, kTransfer };
 const char* SamplerName(SamplerKind s);  // "DDPM", "DDIM", "FAST"
 // "ddpm", "ddim" or "fast" (the tools' spelling); false for anything else.
 bool ParseSamplerName(const std::string& name, SamplerKind* out);
@@ -59,14 +62,31 @@ using StyleMix = std::vector<std::pair<int, float>>;
 // The sampling rules, in one place: the model enforces them, the server validates requests
 // against them and publishes them in the catalog, and the CLI and walkgen-eval read them.
 struct SamplingLimits {
-  // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED). DDIM 20,
-  // decided by measurement, quality first, then cost (models/EVAL.md, "Sampling
-  // temperature"; the weights of 2026-12-22, each sampler at its default temperature): FD
-  // 113-162 against DDPM 100's 180 (one draw); the few-step sampler's at 3 passes is the same
-  // within the draws' spread (ten paired draws, "Ten draws": 136 against 130, on the real mix
-  // 90.0 against 87.6), but its within-condition spread is wider on every draw (27.4 against
-  // 22.9, real 19.2). DDPM (the paper's sampler) stays available.
-  SamplerKind default_sampler = SamplerKind::kDdim;
+  // What a request that names no sampler gets (the proto's SAMPLER_UNSPECIFIED), per kind of
+  // request, decided by measurement, quality first, then cost (models/EVAL.md, "The default
+  // sampler", 2026-12-25). A fresh walk: the few-step sampler at 3 passes, which over ten
+  // paired draws measured FD 121.1 against DDIM 20's 129.5, the real mix 88.5 against 87.4
+  // (+1.1 +- 5.7) and a within-condition spread nearer the real clips' (20.0 against 22.8,
+  // real 19.2), and on paths the same distance from them, at 3 passes instead of 20. A
+  // continued walk and a transfer: DDIM 20, which the few-step sampler does not match there
+  // (chained continuations' jitter 16.5-16.9k against 14.4-14.7k cm/s^3, real 13.4k, over
+  // three draws; transfers' FD 527-598 against 347-397). A model without its student falls
+  // back to DDIM (ModelInfo::DefaultSampler). DDPM 100 (the paper's sampler, FD 180 on one
+  // draw) stays available.
+  SamplerKind default_sampler = SamplerKind::kFast;
+  SamplerKind continuation_default_sampler = SamplerKind::kDdim;
+  SamplerKind transfer_default_sampler = SamplerKind::kDdim;
+  SamplerKind DefaultSamplerFor(RequestKind kind) const {
+    switch (kind) {
+      case RequestKind::kContinuation:
+        return continuation_default_sampler;
+      case RequestKind::kTransfer:
+        return transfer_default_sampler;
+      case RequestKind::kWalk:
+        break;
+    }
+    return default_sampler;
+  }
   int default_ddim_steps = 20;  // DDIM steps when a request leaves them at 0 (capped at T)
   // DDIM's last pass is at this step (or the start, if lower), and its clean prediction is
   // the sample: the model's passes below it made the walks' statistics worse. Measured over
@@ -192,6 +212,14 @@ struct ModelInfo {
   // The attached few-step student's version ("" without one: SamplerKind::kFast is refused).
   std::string student_version;
   bool HasFastSampler() const { return !student_version.empty(); }
+  // What SAMPLER_UNSPECIFIED means for this model as it stands: the rule's sampler for the
+  // kind of request, except that the few-step sampler on a model without its student is DDIM
+  // (the measured runner-up), so that a server started without walkgen-fast.pt still serves
+  // requests that name no sampler.
+  SamplerKind DefaultSampler(RequestKind kind = RequestKind::kWalk) const {
+    const SamplerKind s = sampling.DefaultSamplerFor(kind);
+    return s == SamplerKind::kFast && !HasFastSampler() ? SamplerKind::kDdim : s;
+  }
   std::vector<std::string> contents;
   std::vector<std::string> styles;
   Skeleton skeleton;

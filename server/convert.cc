@@ -95,6 +95,17 @@ absl::StatusOr<int> ResolveSteps(SamplerKind sampler, uint32_t steps, const Mode
   return static_cast<int>(steps);
 }
 
+// A request that names no sampler gets the server's default; when that sampler refuses a
+// setting the caller meant for another (DDIM's eta or its 20 steps), the error says which
+// sampler refused it, since the caller chose none.
+absl::Status UnderDefault(absl::Status status, v1::Sampler requested, SamplerKind resolved) {
+  if (status.ok() || requested != v1::SAMPLER_UNSPECIFIED) return status;
+  return absl::Status(status.code(),
+                      absl::StrCat(status.message(), " (sampler unset, so this server's default for the request, ",
+                                   v1::Sampler_Name(ToProto(resolved)),
+                                   ", see Catalog.limits; name one, e.g. SAMPLER_DDIM)"));
+}
+
 PoseOptions ToOptions(const v1::PoseFormat& f) {
   PoseOptions o;
   o.include_bvh = f.include_bvh();
@@ -143,10 +154,10 @@ absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view valu
   return FieldError(field, absl::StrCat("unknown ", field, " ", Quote(value), "; known: ", known));
 }
 
-absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler, const ModelInfo& info) {
+absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler, const ModelInfo& info, RequestKind kind) {
   switch (sampler) {
     case v1::SAMPLER_UNSPECIFIED:
-      return info.sampling.default_sampler;
+      return info.DefaultSampler(kind);
     case v1::SAMPLER_DDPM:
       return SamplerKind::kDdpm;
     case v1::SAMPLER_DDIM:
@@ -291,11 +302,15 @@ absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest
   } else {
     ASSIGN_OR_RETURN(s.frames, ResolveFrames(r, info));
   }
-  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
-  ASSIGN_OR_RETURN(s.steps, ResolveSteps(s.sampler, r.steps(), info));
+  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info,
+                                             steer.history.num_frames > 0 ? RequestKind::kContinuation
+                                                                          : RequestKind::kWalk));
+  absl::StatusOr<int> steps = ResolveSteps(s.sampler, r.steps(), info);
+  RETURN_IF_ERROR(UnderDefault(steps.status(), r.sampler(), s.sampler));
+  s.steps = *steps;
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, kSynthesizeDefaultGuidance));
   if (r.has_eta()) s.eta = r.eta();
-  RETURN_IF_ERROR(ResolveEta(info, s.sampler, s.eta).status());
+  RETURN_IF_ERROR(UnderDefault(ResolveEta(info, s.sampler, s.eta).status(), r.sampler(), s.sampler));
   if (r.has_temperature()) s.temperature = r.temperature();
   RETURN_IF_ERROR(ResolveTemperature(info, s.sampler, s.temperature).status());
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
@@ -421,12 +436,12 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
       return FieldError("strength", absl::StrCat("must be in (0, 1], got ", Exact(r.strength())));
     s.strength = r.strength();
   }
-  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info));
+  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info, RequestKind::kTransfer));
   RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
   ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info,
                                                s.keep_path ? kFollowDefaultGuidance : kTransferDefaultGuidance));
   if (r.has_eta()) s.eta = r.eta();
-  RETURN_IF_ERROR(ResolveEta(info, s.sampler, s.eta).status());
+  RETURN_IF_ERROR(UnderDefault(ResolveEta(info, s.sampler, s.eta).status(), r.sampler(), s.sampler));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
   out.format = ToOptions(r.format());
 
@@ -647,7 +662,9 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits, Conv
   l->set_default_ddim_eta(info.sampling.default_ddim_eta);
   l->set_default_temperature(info.sampling.default_temperature);
   l->set_fast_default_temperature(info.sampling.fast_default_temperature);
-  l->set_default_sampler(ToProto(info.sampling.default_sampler));
+  l->set_default_sampler(ToProto(info.DefaultSampler(RequestKind::kWalk)));
+  l->set_default_continuation_sampler(ToProto(info.DefaultSampler(RequestKind::kContinuation)));
+  l->set_default_transfer_sampler(ToProto(info.DefaultSampler(RequestKind::kTransfer)));
   l->set_default_fast_steps(info.sampling.default_fast_steps);
   l->set_max_fast_steps(info.sampling.max_fast_steps);
   // Where the default schedules end and hand over, as the model computes them.

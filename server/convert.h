@@ -73,8 +73,8 @@ inline constexpr size_t kMaxLabelBytes = 256;
 absl::StatusOr<int> ResolveLabel(absl::string_view field, absl::string_view value,
                                  const std::vector<std::string>& names);
 
-// SAMPLER_UNSPECIFIED is the model's SamplingLimits::default_sampler.
-absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler, const ModelInfo& info);
+// SAMPLER_UNSPECIFIED is the model's default for that kind of request (ModelInfo::DefaultSampler).
+absl::StatusOr<SamplerKind> ResolveSampler(v1::Sampler sampler, const ModelInfo& info, RequestKind kind);
 v1::Sampler ToProto(SamplerKind sampler);
 
 absl::StatusOr<ResolvedSynthesize> ResolveSynthesize(const v1::SynthesizeRequest& request, const ModelInfo& info,

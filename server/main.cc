@@ -31,6 +31,9 @@ ABSL_FLAG(std::string, model, "models/walkgen.pt", "model file (the shipped mode
 ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for SAMPLER_FAST: a file, \"auto\" (walkgen-fast.pt next to --model, if there) "
           "or \"none\"");
+ABSL_FLAG(std::string, default_sampler, "",
+          "what every request that names no sampler gets: ddpm, ddim or fast (empty: the model's rule, with the "
+          "few-step student fast for a fresh walk and ddim for a continued walk or a transfer; without it ddim)");
 ABSL_FLAG(int, metrics_port, 9090, "Prometheus /metrics and /healthz HTTP port; -1 disables, 0 picks one");
 ABSL_FLAG(std::string, metrics_host, "0.0.0.0",
           "IPv4 address the metrics endpoint binds (127.0.0.1 keeps it off the network; 0.0.0.0 for a scraper "
@@ -140,6 +143,15 @@ int main(int argc, char** argv) {
   options.listen = absl::GetFlag(FLAGS_listen);
   options.model_path = absl::GetFlag(FLAGS_model);
   options.student_path = walkgen::ResolveStudentPath(absl::GetFlag(FLAGS_fast_model), options.model_path);
+  if (const std::string name = absl::GetFlag(FLAGS_default_sampler); !name.empty()) {
+    walkgen::SamplerKind kind;
+    if (!walkgen::ParseSamplerName(name, &kind)) {
+      std::fprintf(stderr, "walkgen-server: --default_sampler: must be ddpm, ddim or fast (or empty), got '%s'\n",
+                   name.c_str());
+      return 1;
+    }
+    options.default_sampler = kind;
+  }
   options.metrics_port = absl::GetFlag(FLAGS_metrics_port);
   options.batching.max_batch = absl::GetFlag(FLAGS_max_batch);
   options.batching.max_queue = absl::GetFlag(FLAGS_max_queue);

@@ -94,6 +94,19 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
     spdlog::info("few-step student {} attached ({} steps by default)", s->model_->info().student_version,
                  s->model_->info().sampling.default_fast_steps);
   }
+  if (options.default_sampler) {
+    if (*options.default_sampler == SamplerKind::kFast && !s->model_->info().HasFastSampler())
+      return absl::InvalidArgumentError(
+          "default_sampler: FAST needs the few-step student (student_path; walkgen-server --fast_model)");
+    SamplingLimits sampling = s->model_->info().sampling;
+    sampling.default_sampler = sampling.continuation_default_sampler = sampling.transfer_default_sampler =
+        *options.default_sampler;
+    RETURN_IF_ERROR(s->model_->SetSampling(sampling));
+  }
+  spdlog::info("requests that name no sampler get {} (continued walks {}, transfers {})",
+               SamplerName(s->model_->info().DefaultSampler(RequestKind::kWalk)),
+               SamplerName(s->model_->info().DefaultSampler(RequestKind::kContinuation)),
+               SamplerName(s->model_->info().DefaultSampler(RequestKind::kTransfer)));
   {
     const ModelInfo& info = s->model_->info();
     for (int frames : options.warm_frames)

@@ -18,6 +18,7 @@
 
 #include <atomic>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -44,6 +45,12 @@ struct ServerOptions {
   // The few-step student for SAMPLER_FAST (walkgen-train --teacher), attached to the model
   // at start; "" for none (fast requests are then INVALID_ARGUMENT naming the sampler).
   std::string student_path;
+  // What a request that names no sampler gets on this replica, whatever it asks for; unset:
+  // the model's rule (ModelInfo::DefaultSampler: with the student attached the few-step
+  // sampler for a fresh walk and DDIM for a continued one and a transfer, else DDIM).
+  // Fast without a student fails the start. Applied to the model itself (SetSampling), so a
+  // model shared between servers (`model`) takes the last one's.
+  std::optional<SamplerKind> default_sampler;
   // on_pass, if set, is called after the metrics hook. Two lanes by default: on 2 cores, two
   // lanes of one thread served 1.03-1.27x the walks/s of one lane of two at 4 to 64 clients,
   // and a lone walk (on one thread) 0.89-0.99x (bench/README.md, 2026-12-25 thirteenth session).

@@ -815,7 +815,7 @@ absl::StatusOr<walkgen::ClientMotion> NpcWalk(walkgen::WalkGenClient& client, ui
   request.set_style("elderly");
   request.set_seconds(6);
   request.set_seed(seed);
-  request.set_sampler(walkgen::v1::SAMPLER_DDIM);  // 20 steps instead of all T
+  // No sampler named: the server's default for a fresh walk (Catalog.limits.default_sampler).
   // On error: the server's status, e.g. INVALID_ARGUMENT "style: unknown style 'grumpy'".
   ASSIGN_OR_RETURN(walkgen::SynthesisResult result, client.Synthesize(request, cancel));
   return walkgen::MotionFromPoses(skeleton, result.final.poses(), result.header.fps());

@@ -423,6 +423,23 @@ TEST(FlagsHelp, ServerRefusesSchedulerFlagsOutOfRange) {
   }
 }
 
+// An unknown --default_sampler stops the server before it loads anything, naming the flag.
+TEST(FlagsHelp, ServerRefusesAnUnknownDefaultSampler) {
+  const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";
+  for (const char* value : {"dpm", "DDIM", "fast3"}) {
+    std::string out;
+    EXPECT_EQ(testing::RunCommand(absl::StrCat(binary, " --default_sampler=", value,
+                                               " --model=/nonexistent.pt --metrics_port=-1"),
+                                  &out),
+              1)
+        << out;
+    EXPECT_TRUE(absl::StrContains(out, absl::StrCat("--default_sampler: must be ddpm, ddim or fast (or empty), got '",
+                                                    value, "'")))
+        << out;
+    EXPECT_FALSE(absl::StrContains(out, "nonexistent")) << "the model was opened first:\n" << out;
+  }
+}
+
 // A bad --warm_frames stops the server before it loads anything, naming the flag and entry.
 TEST(FlagsHelp, ServerRefusesBadWarmFrames) {
   const std::string binary = std::string(WALKGEN_BINARY_DIR) + "/server/walkgen-server";

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include <grpcpp/generic/generic_stub.h>
@@ -1069,7 +1070,7 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_EQ(catalog.fast_sampler(), (*saved)->info().version);
   EXPECT_EQ(catalog.limits().default_fast_steps(), 3u);
   EXPECT_EQ(catalog.limits().max_fast_steps(), 8u);
-  EXPECT_EQ(catalog.limits().default_sampler(), v1::SAMPLER_DDIM);
+  EXPECT_EQ(catalog.limits().default_sampler(), v1::SAMPLER_FAST);
   r.set_preview_every(1);
   StreamResult fast = Synthesize(r);
   ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
@@ -1103,6 +1104,128 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kInvalidArgument, "architecture");
   o.student_path = ::testing::TempDir() + "/no-such-student.pt";
   EXPECT_STATUS(WalkGenServer::Start(o), absl::StatusCode::kNotFound, "few-step student");
+}
+
+// A request that names no sampler gets the model's rule: with the student attached the
+// few-step sampler for a fresh walk and DDIM for a continued walk and a transfer; without it
+// DDIM for all. An operator can pin one for all (ServerOptions::default_sampler, the server's
+// --default_sampler); a fast default without a student stops the start. DDIM's settings on
+// a request that names no sampler are refused saying the default took them.
+TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
+  // Catalog.limits' defaults for a fresh walk, a continued one and a transfer.
+  const auto catalog_defaults = [&] {
+    grpc::ClientContext cctx;
+    v1::Catalog catalog;
+    EXPECT_TRUE(stub_->GetCatalog(&cctx, v1::GetCatalogRequest(), &catalog).ok());
+    const v1::Limits& l = catalog.limits();
+    return std::vector<v1::Sampler>{l.default_sampler(), l.default_continuation_sampler(),
+                                    l.default_transfer_sampler()};
+  };
+  using Samplers = std::vector<v1::Sampler>;
+  const v1::SynthesizeRequest unset = Request("walk", "normal", 5, 40);
+  // What a request of each kind that names no sampler runs with, as its Header says.
+  const auto served = [&] {
+    Samplers got;
+    StreamResult walk = Synthesize(unset);
+    EXPECT_TRUE(walk.status.ok()) << walk.status.error_message();
+    if (walk.final() == nullptr) return got;
+    got.push_back(walk.header()->sampler());
+    v1::SynthesizeRequest next = unset;
+    for (int f = 30; f < 40; ++f) {
+      v1::Pose* p = next.add_history();
+      *p->mutable_root_position() = walk.final()->poses(f).root_position();
+      *p->mutable_local_rotations() = walk.final()->poses(f).local_rotations();
+    }
+    StreamResult continued = Synthesize(next);
+    EXPECT_TRUE(continued.status.ok()) << continued.status.error_message();
+    got.push_back(continued.status.ok() ? continued.header()->sampler() : v1::SAMPLER_UNSPECIFIED);
+    v1::SynthesizeRequest with_bvh = unset;
+    with_bvh.mutable_format()->set_include_bvh(true);
+    StreamResult source = Synthesize(with_bvh);
+    EXPECT_TRUE(source.status.ok()) << source.status.error_message();
+    v1::TransferRequest t;
+    t.set_bvh(source.final()->bvh());
+    t.set_style("elderly");
+    t.set_seed(3);
+    StreamResult transfer = Transfer(t);
+    EXPECT_TRUE(transfer.status.ok()) << transfer.status.error_message();
+    got.push_back(transfer.status.ok() ? transfer.header()->sampler() : v1::SAMPLER_UNSPECIFIED);
+    return got;
+  };
+  StartServer(TestOptions(Model()));
+  EXPECT_EQ(catalog_defaults(), Samplers(3, v1::SAMPLER_DDIM));
+  EXPECT_EQ(served(), Samplers(3, v1::SAMPLER_DDIM));
+  StreamResult without = Synthesize(unset);
+  ASSERT_TRUE(without.status.ok()) << without.status.error_message();
+  EXPECT_EQ(without.header()->steps(), 20u);
+  server_.reset();
+
+  absl::StatusOr<ServerOptions> with_student = TestOptionsWithStudent("default-student.pt");
+  ASSERT_OK(with_student);
+  StartServer(*with_student);
+  const Samplers rule = {v1::SAMPLER_FAST, v1::SAMPLER_DDIM, v1::SAMPLER_DDIM};
+  EXPECT_EQ(catalog_defaults(), rule);
+  EXPECT_EQ(served(), rule);
+  StreamResult fast = Synthesize(unset);
+  ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
+  EXPECT_EQ(fast.header()->sampler(), v1::SAMPLER_FAST);
+  EXPECT_EQ(fast.header()->steps(), 3u);
+  ASSERT_NE(fast.final(), nullptr);
+  EXPECT_EQ(fast.final()->poses_size(), 40);
+  // The same walk as a request that names the sampler.
+  v1::SynthesizeRequest named = unset;
+  named.set_sampler(v1::SAMPLER_FAST);
+  StreamResult same = Synthesize(named);
+  ASSERT_TRUE(same.status.ok()) << same.status.error_message();
+  ASSERT_EQ(same.final()->poses_size(), fast.final()->poses_size());
+  EXPECT_EQ(same.final()->poses(39).SerializeAsString(), fast.final()->poses(39).SerializeAsString());
+  v1::SynthesizeRequest with_eta = unset;
+  with_eta.set_eta(0.5f);
+  StreamResult eta = Synthesize(with_eta);
+  EXPECT_EQ(eta.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(eta.status.error_message(), "eta: only the DDIM sampler takes eta"))
+      << eta.status.error_message();
+  EXPECT_TRUE(absl::StrContains(eta.status.error_message(), "sampler unset, so this server's default for the request, SAMPLER_FAST"))
+      << eta.status.error_message();
+  v1::SynthesizeRequest twenty = unset;
+  twenty.set_steps(20);
+  StreamResult steps = Synthesize(twenty);
+  EXPECT_EQ(steps.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(absl::StrContains(steps.status.error_message(), "steps: SAMPLER_FAST needs 1 to 8 steps, got 20 (sampler unset"))
+      << steps.status.error_message();
+  // Named, DDIM takes both; a named sampler's refusal carries no note about the default.
+  with_eta.set_sampler(v1::SAMPLER_DDIM);
+  with_eta.set_steps(20);
+  StreamResult ddim = Synthesize(with_eta);
+  ASSERT_TRUE(ddim.status.ok()) << ddim.status.error_message();
+  EXPECT_EQ(ddim.header()->sampler(), v1::SAMPLER_DDIM);
+  twenty.set_sampler(v1::SAMPLER_FAST);
+  StreamResult named_steps = Synthesize(twenty);
+  EXPECT_EQ(named_steps.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_FALSE(absl::StrContains(named_steps.status.error_message(), "sampler unset"))
+      << named_steps.status.error_message();
+  server_.reset();
+
+  // Pinned by the operator.
+  ServerOptions o = *with_student;
+  for (const auto& [kind, proto, passes] : {std::tuple{SamplerKind::kDdim, v1::SAMPLER_DDIM, 20u},
+                                            std::tuple{SamplerKind::kDdpm, v1::SAMPLER_DDPM, 100u}}) {
+    o.default_sampler = kind;
+    StartServer(o);
+    EXPECT_EQ(catalog_defaults(), Samplers(3, proto));
+    EXPECT_EQ(served(), Samplers(3, proto));
+    StreamResult pinned = Synthesize(unset);
+    ASSERT_TRUE(pinned.status.ok()) << pinned.status.error_message();
+    EXPECT_EQ(pinned.header()->sampler(), proto);
+    EXPECT_EQ(pinned.header()->steps(), passes);
+    server_.reset();
+  }
+  absl::StatusOr<std::shared_ptr<MotionModel>> bare = MakeTestModel({100, 1});
+  ASSERT_OK(bare);
+  ServerOptions no_student = TestOptions(*bare);
+  no_student.default_sampler = SamplerKind::kFast;
+  EXPECT_STATUS(WalkGenServer::Start(no_student), absl::StatusCode::kInvalidArgument,
+                "default_sampler: FAST needs the few-step student");
 }
 
 // Few-step and DDIM requests at once: the scheduler steps the student's first steps and the
