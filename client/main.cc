@@ -399,7 +399,9 @@ int RunCatalog(Context& ctx) {
                     : absl::StrFormat("fast      %s: 1..%u steps, default %u, the model's own from step %u\n",
                                       cat->fast_sampler(), l.max_fast_steps(), l.default_fast_steps(),
                                       l.fast_refine_step()))
-            << "sampler   " << SamplerLabel(l.default_sampler()) << " unless a request names one\n"
+            << "sampler   " << SamplerLabel(l.default_sampler()) << " unless a request names one (continued walks "
+            << SamplerLabel(l.default_continuation_sampler()) << ", transfers " << SamplerLabel(l.default_transfer_sampler())
+            << ")\n"
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
             << "temperature 0.01..1, default " << l.default_temperature() << " (fast " << l.fast_default_temperature()
