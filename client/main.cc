@@ -400,8 +400,9 @@ int RunCatalog(Context& ctx) {
                                       cat->fast_sampler(), l.max_fast_steps(), l.default_fast_steps(),
                                       l.fast_refine_step()))
             << "sampler   " << SamplerLabel(l.default_sampler()) << " unless a request names one (continued walks "
-            << SamplerLabel(l.default_continuation_sampler()) << ", transfers " << SamplerLabel(l.default_transfer_sampler())
-            << ")\n"
+            << SamplerLabel(l.default_continuation_sampler()) << ", transfers at strength 1 "
+            << SamplerLabel(l.default_transfer_sampler()) << ", below it "
+            << SamplerLabel(l.default_partial_transfer_sampler()) << ")\n"
             << "guidance  0.." << l.max_guidance() << "\n"
             << "ddim eta  0..1, default " << l.default_ddim_eta() << "\n"
             << "temperature 0.01..1, default " << l.default_temperature() << " (fast " << l.fast_default_temperature()

@@ -36,8 +36,10 @@ namespace walkgen {
 // the rest deterministic DDIM steps of the model itself from SamplingLimits::fast_refine_from.
 enum class SamplerKind { kDdpm, kDdim, kFast };
 // What a request asks for, as far as its default sampler goes (SamplingLimits): a fresh walk
-// (on a path or not), a walk that continues a given history, or a style transfer.
-enum class RequestKind { kWalk, kContinuation, kTransfer };
+// (on a path or not), a walk that continues a given history, a style transfer from pure
+// noise (strength 1, the default along the input's path), or one from its partly noised
+// input (strength below 1, the default with a free path).
+enum class RequestKind { kWalk, kContinuation, kTransfer, kPartialTransfer };
 const char* SamplerName(SamplerKind s);  // "DDPM", "DDIM", "FAST"
 // "ddpm", "ddim" or "fast" (the tools' spelling); false for anything else.
 bool ParseSamplerName(const std::string& name, SamplerKind* out);
@@ -68,20 +70,26 @@ struct SamplingLimits {
   // paired draws measured FD 121.1 against DDIM 20's 129.5, the real mix 88.5 against 87.4
   // (+1.1 +- 5.7) and a within-condition spread nearer the real clips' (20.0 against 22.8,
   // real 19.2), and on paths the same distance from them, at 3 passes instead of 20. A
-  // continued walk and a transfer: DDIM 20, which the few-step sampler does not match there
-  // (chained continuations' jitter 16.5-16.9k against 14.4-14.7k cm/s^3, real 13.4k, over
-  // three draws; transfers' FD 527-598 against 347-397). A model without its student falls
-  // back to DDIM (ModelInfo::DefaultSampler). DDPM 100 (the paper's sampler, FD 180 on one
-  // draw) stays available.
+  // transfer from pure noise (strength 1): the few-step sampler too, at guidance 1 (the
+  // service's default for it): along the input's path FD 265-312 against DDIM 20's 347-397
+  // at its guidance 2 over three draws, the target style 100%. A continued walk and a
+  // partly noised transfer: DDIM 20, which the few-step sampler does not match there
+  // (chained continuations' jitter 16.1-16.9k against 13.8-15.1k cm/s^3 over six draws,
+  // real 13.4k; at the free path's strength 0.7 the target style in 65-69% against 72-74%). A model without its student falls back to DDIM
+  // (ModelInfo::DefaultSampler). DDPM 100 (the paper's sampler, FD 180 on one draw) stays
+  // available.
   SamplerKind default_sampler = SamplerKind::kFast;
   SamplerKind continuation_default_sampler = SamplerKind::kDdim;
-  SamplerKind transfer_default_sampler = SamplerKind::kDdim;
+  SamplerKind transfer_default_sampler = SamplerKind::kFast;
+  SamplerKind partial_transfer_default_sampler = SamplerKind::kDdim;
   SamplerKind DefaultSamplerFor(RequestKind kind) const {
     switch (kind) {
       case RequestKind::kContinuation:
         return continuation_default_sampler;
       case RequestKind::kTransfer:
         return transfer_default_sampler;
+      case RequestKind::kPartialTransfer:
+        return partial_transfer_default_sampler;
       case RequestKind::kWalk:
         break;
     }

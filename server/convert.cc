@@ -30,6 +30,11 @@ const float kSynthesizeDefaultGuidance = SampleSpec{}.guidance;
 const float kTransferDefaultGuidance = TransferSpec{}.guidance;
 const float kFollowDefaultStrength = 1.0f;
 const float kFollowDefaultGuidance = 2.0f;
+// The few-step sampler from pure noise (strength 1): along the input's path guidance 2 took
+// its FD from 265-312 to 527-598 over three draws, the target style 100% either way; with a
+// free path guidance 3 took it from 190 to 1,850 (one draw; models/EVAL.md, "The default
+// sampler"). Its student learned the guided passes' unconditional branch from 10% of rows.
+const float kFastFromNoiseDefaultGuidance = 1.0f;
 
 // As many digits as it takes to tell the value apart: 10.000001 must not read "got 10" next
 // to "at most 10", and 0.5 should still read 0.5.
@@ -436,10 +441,14 @@ absl::StatusOr<ResolvedTransfer> ResolveTransfer(const v1::TransferRequest& r, c
       return FieldError("strength", absl::StrCat("must be in (0, 1], got ", Exact(r.strength())));
     s.strength = r.strength();
   }
-  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info, RequestKind::kTransfer));
+  const bool from_noise = s.strength == 1.0f;
+  ASSIGN_OR_RETURN(s.sampler, ResolveSampler(r.sampler(), info,
+                                             from_noise ? RequestKind::kTransfer : RequestKind::kPartialTransfer));
   RETURN_IF_ERROR(ResolveSteps(s.sampler, 0, info).status());  // a transfer's steps follow its strength
-  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info,
-                                               s.keep_path ? kFollowDefaultGuidance : kTransferDefaultGuidance));
+  const float guidance = s.sampler == SamplerKind::kFast && from_noise ? kFastFromNoiseDefaultGuidance
+                         : s.keep_path                                 ? kFollowDefaultGuidance
+                                                                       : kTransferDefaultGuidance;
+  ASSIGN_OR_RETURN(s.guidance, ResolveGuidance(r.has_guidance(), r.guidance(), info, guidance));
   if (r.has_eta()) s.eta = r.eta();
   RETURN_IF_ERROR(UnderDefault(ResolveEta(info, s.sampler, s.eta).status(), r.sampler(), s.sampler));
   ASSIGN_OR_RETURN(out.preview_every, ResolvePreviewEvery(r.preview_every()));
@@ -665,6 +674,7 @@ v1::Catalog MakeCatalog(const ModelInfo& info, const RequestLimits& limits, Conv
   l->set_default_sampler(ToProto(info.DefaultSampler(RequestKind::kWalk)));
   l->set_default_continuation_sampler(ToProto(info.DefaultSampler(RequestKind::kContinuation)));
   l->set_default_transfer_sampler(ToProto(info.DefaultSampler(RequestKind::kTransfer)));
+  l->set_default_partial_transfer_sampler(ToProto(info.DefaultSampler(RequestKind::kPartialTransfer)));
   l->set_default_fast_steps(info.sampling.default_fast_steps);
   l->set_max_fast_steps(info.sampling.max_fast_steps);
   // Where the default schedules end and hand over, as the model computes them.

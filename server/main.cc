@@ -33,7 +33,8 @@ ABSL_FLAG(std::string, fast_model, "auto",
           "or \"none\"");
 ABSL_FLAG(std::string, default_sampler, "",
           "what every request that names no sampler gets: ddpm, ddim or fast (empty: the model's rule, with the "
-          "few-step student fast for a fresh walk and ddim for a continued walk or a transfer; without it ddim)");
+          "few-step student fast for a fresh walk and a transfer at strength 1, ddim for a continued walk and a "
+          "transfer below strength 1; without it ddim)");
 ABSL_FLAG(int, metrics_port, 9090, "Prometheus /metrics and /healthz HTTP port; -1 disables, 0 picks one");
 ABSL_FLAG(std::string, metrics_host, "0.0.0.0",
           "IPv4 address the metrics endpoint binds (127.0.0.1 keeps it off the network; 0.0.0.0 for a scraper "

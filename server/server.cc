@@ -100,13 +100,14 @@ absl::StatusOr<std::unique_ptr<WalkGenServer>> WalkGenServer::Start(ServerOption
           "default_sampler: FAST needs the few-step student (student_path; walkgen-server --fast_model)");
     SamplingLimits sampling = s->model_->info().sampling;
     sampling.default_sampler = sampling.continuation_default_sampler = sampling.transfer_default_sampler =
-        *options.default_sampler;
+        sampling.partial_transfer_default_sampler = *options.default_sampler;
     RETURN_IF_ERROR(s->model_->SetSampling(sampling));
   }
-  spdlog::info("requests that name no sampler get {} (continued walks {}, transfers {})",
+  spdlog::info("requests that name no sampler get {} (continued walks {}, transfers at strength 1 {}, below it {})",
                SamplerName(s->model_->info().DefaultSampler(RequestKind::kWalk)),
                SamplerName(s->model_->info().DefaultSampler(RequestKind::kContinuation)),
-               SamplerName(s->model_->info().DefaultSampler(RequestKind::kTransfer)));
+               SamplerName(s->model_->info().DefaultSampler(RequestKind::kTransfer)),
+               SamplerName(s->model_->info().DefaultSampler(RequestKind::kPartialTransfer)));
   {
     const ModelInfo& info = s->model_->info();
     for (int frames : options.warm_frames)

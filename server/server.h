@@ -47,7 +47,8 @@ struct ServerOptions {
   std::string student_path;
   // What a request that names no sampler gets on this replica, whatever it asks for; unset:
   // the model's rule (ModelInfo::DefaultSampler: with the student attached the few-step
-  // sampler for a fresh walk and DDIM for a continued one and a transfer, else DDIM).
+  // sampler for a fresh walk and a transfer at strength 1, DDIM for a continued walk and a
+  // transfer below strength 1; without it DDIM).
   // Fast without a student fails the start. Applied to the model itself (SetSampling), so a
   // model shared between servers (`model`) takes the last one's.
   std::optional<SamplerKind> default_sampler;

@@ -1107,8 +1107,8 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
 }
 
 // A request that names no sampler gets the model's rule: with the student attached the
-// few-step sampler for a fresh walk and DDIM for a continued walk and a transfer; without it
-// DDIM for all. An operator can pin one for all (ServerOptions::default_sampler, the server's
+// few-step sampler for a fresh walk and a transfer from pure noise (strength 1), and DDIM
+// for a continued walk and a transfer below strength 1; without it DDIM for all. An operator can pin one for all (ServerOptions::default_sampler, the server's
 // --default_sampler); a fast default without a student stops the start. DDIM's settings on
 // a request that names no sampler are refused saying the default took them.
 TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
@@ -1119,7 +1119,7 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
     EXPECT_TRUE(stub_->GetCatalog(&cctx, v1::GetCatalogRequest(), &catalog).ok());
     const v1::Limits& l = catalog.limits();
     return std::vector<v1::Sampler>{l.default_sampler(), l.default_continuation_sampler(),
-                                    l.default_transfer_sampler()};
+                                    l.default_transfer_sampler(), l.default_partial_transfer_sampler()};
   };
   using Samplers = std::vector<v1::Sampler>;
   const v1::SynthesizeRequest unset = Request("walk", "normal", 5, 40);
@@ -1150,11 +1150,38 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
     StreamResult transfer = Transfer(t);
     EXPECT_TRUE(transfer.status.ok()) << transfer.status.error_message();
     got.push_back(transfer.status.ok() ? transfer.header()->sampler() : v1::SAMPLER_UNSPECIFIED);
+    // From pure noise the few-step sampler's guidance is 1, the others' 2 along the path and
+    // 3 with a free one.
+    const bool fast = transfer.status.ok() && transfer.header()->sampler() == v1::SAMPLER_FAST;
+    if (transfer.status.ok()) EXPECT_EQ(transfer.header()->guidance(), fast ? 1.0f : 2.0f);
+    v1::TransferRequest free = t;
+    free.set_path(v1::TRANSFER_PATH_FREE);
+    free.set_strength(1.0f);
+    StreamResult free_noise = Transfer(free);
+    EXPECT_TRUE(free_noise.status.ok()) << free_noise.status.error_message();
+    if (free_noise.status.ok()) {
+      EXPECT_EQ(free_noise.header()->sampler(), transfer.header()->sampler());
+      EXPECT_EQ(free_noise.header()->guidance(), fast ? 1.0f : 3.0f);
+    }
+    // Below strength 1, from the partly noised input: free (its default strength) or along the path.
+    Samplers partial;
+    for (const auto& [path, strength] : {std::pair{v1::TRANSFER_PATH_FREE, 0.0f},
+                                         std::pair{v1::TRANSFER_PATH_FOLLOW, 0.8f}}) {
+      v1::TransferRequest other = t;
+      other.set_path(path);
+      if (strength > 0) other.set_strength(strength);
+      StreamResult noised = Transfer(other);
+      EXPECT_TRUE(noised.status.ok()) << noised.status.error_message();
+      partial.push_back(noised.status.ok() ? noised.header()->sampler() : v1::SAMPLER_UNSPECIFIED);
+      if (noised.status.ok()) EXPECT_EQ(noised.header()->guidance(), strength > 0 ? 2.0f : 3.0f);
+    }
+    EXPECT_EQ(partial[0], partial[1]);
+    got.push_back(partial[0]);
     return got;
   };
   StartServer(TestOptions(Model()));
-  EXPECT_EQ(catalog_defaults(), Samplers(3, v1::SAMPLER_DDIM));
-  EXPECT_EQ(served(), Samplers(3, v1::SAMPLER_DDIM));
+  EXPECT_EQ(catalog_defaults(), Samplers(4, v1::SAMPLER_DDIM));
+  EXPECT_EQ(served(), Samplers(4, v1::SAMPLER_DDIM));
   StreamResult without = Synthesize(unset);
   ASSERT_TRUE(without.status.ok()) << without.status.error_message();
   EXPECT_EQ(without.header()->steps(), 20u);
@@ -1163,7 +1190,7 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   absl::StatusOr<ServerOptions> with_student = TestOptionsWithStudent("default-student.pt");
   ASSERT_OK(with_student);
   StartServer(*with_student);
-  const Samplers rule = {v1::SAMPLER_FAST, v1::SAMPLER_DDIM, v1::SAMPLER_DDIM};
+  const Samplers rule = {v1::SAMPLER_FAST, v1::SAMPLER_DDIM, v1::SAMPLER_FAST, v1::SAMPLER_DDIM};
   EXPECT_EQ(catalog_defaults(), rule);
   EXPECT_EQ(served(), rule);
   StreamResult fast = Synthesize(unset);
@@ -1212,8 +1239,8 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
                                             std::tuple{SamplerKind::kDdpm, v1::SAMPLER_DDPM, 100u}}) {
     o.default_sampler = kind;
     StartServer(o);
-    EXPECT_EQ(catalog_defaults(), Samplers(3, proto));
-    EXPECT_EQ(served(), Samplers(3, proto));
+    EXPECT_EQ(catalog_defaults(), Samplers(4, proto));
+    EXPECT_EQ(served(), Samplers(4, proto));
     StreamResult pinned = Synthesize(unset);
     ASSERT_TRUE(pinned.status.ok()) << pinned.status.error_message();
     EXPECT_EQ(pinned.header()->sampler(), proto);
