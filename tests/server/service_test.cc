@@ -81,6 +81,15 @@ struct StreamResult {
   }
 };
 
+// A walk that finished with this sampler, step count and length.
+void ExpectWalk(const StreamResult& r, v1::Sampler sampler, uint32_t steps, int frames) {
+  ASSERT_TRUE(r.status.ok()) << r.status.error_message();
+  EXPECT_EQ(r.header()->sampler(), sampler);
+  EXPECT_EQ(r.header()->steps(), steps);
+  ASSERT_NE(r.final(), nullptr);
+  EXPECT_EQ(r.final()->poses_size(), frames);
+}
+
 StreamResult Drain(grpc::ClientReaderInterface<v1::SynthesizeResponse>* reader,
                    const std::function<void(const v1::SynthesizeResponse&)>& on_message = nullptr) {
   StreamResult r;
@@ -1073,11 +1082,7 @@ TEST_F(ServerTest, FastSamplerIsServedWithAStudentAndRefusedWithout) {
   EXPECT_EQ(catalog.limits().default_sampler(), v1::SAMPLER_FAST);
   r.set_preview_every(1);
   StreamResult fast = Synthesize(r);
-  ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
-  EXPECT_EQ(fast.header()->sampler(), v1::SAMPLER_FAST);
-  EXPECT_EQ(fast.header()->steps(), 3u);
-  ASSERT_NE(fast.final(), nullptr);
-  EXPECT_EQ(fast.final()->poses_size(), 40);
+  ExpectWalk(fast, v1::SAMPLER_FAST, 3, 40);
   r.set_steps(9);
   StreamResult too_many = Synthesize(r);
   EXPECT_EQ(too_many.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
@@ -1182,9 +1187,7 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   StartServer(TestOptions(Model()));
   EXPECT_EQ(catalog_defaults(), Samplers(4, v1::SAMPLER_DDIM));
   EXPECT_EQ(served(), Samplers(4, v1::SAMPLER_DDIM));
-  StreamResult without = Synthesize(unset);
-  ASSERT_TRUE(without.status.ok()) << without.status.error_message();
-  EXPECT_EQ(without.header()->steps(), 20u);
+  ExpectWalk(Synthesize(unset), v1::SAMPLER_DDIM, 20, 40);
   server_.reset();
 
   absl::StatusOr<ServerOptions> with_student = TestOptionsWithStudent("default-student.pt");
@@ -1194,11 +1197,8 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   EXPECT_EQ(catalog_defaults(), rule);
   EXPECT_EQ(served(), rule);
   StreamResult fast = Synthesize(unset);
-  ASSERT_TRUE(fast.status.ok()) << fast.status.error_message();
-  EXPECT_EQ(fast.header()->sampler(), v1::SAMPLER_FAST);
-  EXPECT_EQ(fast.header()->steps(), 3u);
-  ASSERT_NE(fast.final(), nullptr);
-  EXPECT_EQ(fast.final()->poses_size(), 40);
+  ExpectWalk(fast, v1::SAMPLER_FAST, 3, 40);
+  if (fast.final() == nullptr) return;
   // The same walk as a request that names the sampler.
   v1::SynthesizeRequest named = unset;
   named.set_sampler(v1::SAMPLER_FAST);
@@ -1206,31 +1206,29 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   ASSERT_TRUE(same.status.ok()) << same.status.error_message();
   ASSERT_EQ(same.final()->poses_size(), fast.final()->poses_size());
   EXPECT_EQ(same.final()->poses(39).SerializeAsString(), fast.final()->poses(39).SerializeAsString());
+  // A request refused as INVALID_ARGUMENT: its message.
+  const auto refusal = [&](const v1::SynthesizeRequest& r) {
+    const StreamResult out = Synthesize(r);
+    EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    return out.status.error_message();
+  };
   v1::SynthesizeRequest with_eta = unset;
   with_eta.set_eta(0.5f);
-  StreamResult eta = Synthesize(with_eta);
-  EXPECT_EQ(eta.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_TRUE(absl::StrContains(eta.status.error_message(), "eta: only the DDIM sampler takes eta"))
-      << eta.status.error_message();
-  EXPECT_TRUE(absl::StrContains(eta.status.error_message(), "sampler unset, so this server's default for the request, SAMPLER_FAST"))
-      << eta.status.error_message();
+  const std::string eta = refusal(with_eta);
+  EXPECT_TRUE(absl::StrContains(eta, "eta: only the DDIM sampler takes eta")) << eta;
+  EXPECT_TRUE(absl::StrContains(eta, "sampler unset, so this server's default for the request, SAMPLER_FAST")) << eta;
   v1::SynthesizeRequest twenty = unset;
   twenty.set_steps(20);
-  StreamResult steps = Synthesize(twenty);
-  EXPECT_EQ(steps.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_TRUE(absl::StrContains(steps.status.error_message(), "steps: SAMPLER_FAST needs 1 to 8 steps, got 20 (sampler unset"))
-      << steps.status.error_message();
+  const std::string steps = refusal(twenty);
+  EXPECT_TRUE(absl::StrContains(steps, "steps: SAMPLER_FAST needs 1 to 8 steps, got 20 (sampler unset")) << steps;
   // Named, DDIM takes both; a named sampler's refusal carries no note about the default.
   with_eta.set_sampler(v1::SAMPLER_DDIM);
   with_eta.set_steps(20);
-  StreamResult ddim = Synthesize(with_eta);
-  ASSERT_TRUE(ddim.status.ok()) << ddim.status.error_message();
-  EXPECT_EQ(ddim.header()->sampler(), v1::SAMPLER_DDIM);
+  ExpectWalk(Synthesize(with_eta), v1::SAMPLER_DDIM, 20, 40);
   twenty.set_sampler(v1::SAMPLER_FAST);
-  StreamResult named_steps = Synthesize(twenty);
-  EXPECT_EQ(named_steps.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_FALSE(absl::StrContains(named_steps.status.error_message(), "sampler unset"))
-      << named_steps.status.error_message();
+  const std::string named_steps = refusal(twenty);
+  EXPECT_TRUE(absl::StrContains(named_steps, "steps: SAMPLER_FAST needs 1 to 8 steps, got 20")) << named_steps;
+  EXPECT_FALSE(absl::StrContains(named_steps, "sampler unset")) << named_steps;
   server_.reset();
 
   // Pinned by the operator.
@@ -1241,10 +1239,7 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
     StartServer(o);
     EXPECT_EQ(catalog_defaults(), Samplers(4, proto));
     EXPECT_EQ(served(), Samplers(4, proto));
-    StreamResult pinned = Synthesize(unset);
-    ASSERT_TRUE(pinned.status.ok()) << pinned.status.error_message();
-    EXPECT_EQ(pinned.header()->sampler(), proto);
-    EXPECT_EQ(pinned.header()->steps(), passes);
+    ExpectWalk(Synthesize(unset), proto, passes, 40);
     server_.reset();
   }
   absl::StatusOr<std::shared_ptr<MotionModel>> bare = MakeTestModel({100, 1});
