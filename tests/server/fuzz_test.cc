@@ -144,50 +144,58 @@ TEST(Fuzz, TransferValidationAcceptsOnlyWhatTheModelCanTake) {
   std::printf("%d of 8000 mutated transfers passed validation\n", ok);
 }
 
+// Also on a server with a few-step student, whose default for a fresh walk is the few-step
+// sampler: what an unset sampler resolves to must pass the same bounds.
 TEST(Fuzz, SynthesizeValidationNamesTheField) {
-  const ModelInfo info = Info();
-  std::mt19937_64 rng(11);
-  const std::vector<float> floats = {0.0f, -0.0f, 1.0f, 10.0f, 10.000001f, -1.0f, 1e-45f, 3.4e38f, 1e30f,
-                                     std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
-                                     std::numeric_limits<float>::quiet_NaN(), 4.0f, 20.0f, 0.5f};
-  const std::vector<std::string> names = {"walk", "elderly", "1", "99", "", "-1", "\x1b[31m", "\xe9", "walk ",
-                                          std::string(300, 'w'), "0000000000000000000001", "18446744073709551617"};
-  for (int i = 0; i < 5000; ++i) {
-    v1::SynthesizeRequest r;
-    r.set_content(names[rng() % names.size()]);
-    r.set_style(names[rng() % names.size()]);
-    if (rng() % 2) r.set_frames(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 700));
-    else r.set_seconds(floats[rng() % floats.size()]);
-    r.set_sampler(static_cast<v1::Sampler>(rng() % 4));
-    r.set_steps(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 120));
-    if (rng() % 2) r.set_guidance(floats[rng() % floats.size()]);
-    if (rng() % 3 == 0) r.set_eta(floats[rng() % floats.size()]);
-    if (rng() % 3 == 0) r.set_temperature(floats[rng() % floats.size()]);
-    r.set_preview_every(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 10));
-    absl::StatusOr<ResolvedSynthesize> s = ResolveSynthesize(r, info, {});
-    if (!s.ok()) {
-      EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
-      ExpectPrintable(s.status().message());
-      const absl::string_view m = s.status().message();
-      bool named = false;
-      for (const char* field : {"content: ", "style: ", "frames: ", "seconds: ", "length: ", "sampler: ", "steps: ",
-                                "guidance: ", "eta: ", "temperature: ", "preview_every: "})
-        named = named || absl::StartsWith(m, field);
-      EXPECT_TRUE(named) << m;
-      continue;
+  for (const bool student : {false, true}) {
+    ModelInfo info = Info();
+    if (student) info.student_version = "fuzz-student";
+    std::mt19937_64 rng(11);
+    const std::vector<float> floats = {0.0f, -0.0f, 1.0f, 10.0f, 10.000001f, -1.0f, 1e-45f, 3.4e38f, 1e30f,
+                                       std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
+                                       std::numeric_limits<float>::quiet_NaN(), 4.0f, 20.0f, 0.5f};
+    const std::vector<std::string> names = {"walk", "elderly", "1", "99", "", "-1", "\x1b[31m", "\xe9", "walk ",
+                                            std::string(300, 'w'), "0000000000000000000001", "18446744073709551617"};
+    for (int i = 0; i < 5000; ++i) {
+      v1::SynthesizeRequest r;
+      r.set_content(names[rng() % names.size()]);
+      r.set_style(names[rng() % names.size()]);
+      if (rng() % 2) r.set_frames(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 700));
+      else r.set_seconds(floats[rng() % floats.size()]);
+      r.set_sampler(static_cast<v1::Sampler>(rng() % 4));
+      r.set_steps(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 120));
+      if (rng() % 2) r.set_guidance(floats[rng() % floats.size()]);
+      if (rng() % 3 == 0) r.set_eta(floats[rng() % floats.size()]);
+      if (rng() % 3 == 0) r.set_temperature(floats[rng() % floats.size()]);
+      r.set_preview_every(static_cast<uint32_t>(rng() % 3 == 0 ? rng() : rng() % 10));
+      absl::StatusOr<ResolvedSynthesize> s = ResolveSynthesize(r, info, {});
+      if (!s.ok()) {
+        EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+        ExpectPrintable(s.status().message());
+        const absl::string_view m = s.status().message();
+        bool named = false;
+        for (const char* field : {"content: ", "style: ", "frames: ", "seconds: ", "length: ", "sampler: ", "steps: ",
+                                  "guidance: ", "eta: ", "temperature: ", "preview_every: "})
+          named = named || absl::StartsWith(m, field);
+        EXPECT_TRUE(named) << m;
+        continue;
+      }
+      const SampleSpec& spec = s->spec;
+      EXPECT_GE(spec.frames, info.min_frames);
+      EXPECT_LE(spec.frames, info.max_frames);
+      EXPECT_GE(spec.steps, 1);
+      EXPECT_LE(spec.steps, info.diffusion_steps);
+      EXPECT_TRUE(std::isfinite(spec.guidance) && spec.guidance >= 0 && spec.guidance <= 10);
+      absl::StatusOr<float> eta = ResolveEta(info, spec.sampler, spec.eta);
+      ASSERT_OK(eta);
+      EXPECT_TRUE(*eta >= 0 && *eta <= 1) << *eta;
+      absl::StatusOr<float> temperature = ResolveTemperature(info, spec.sampler, spec.temperature);
+      ASSERT_OK(temperature);
+      EXPECT_TRUE(*temperature >= kMinTemperature && *temperature <= 1) << *temperature;
+      if (r.sampler() == v1::SAMPLER_UNSPECIFIED)
+        EXPECT_EQ(spec.sampler, student ? SamplerKind::kFast : SamplerKind::kDdim);
+      if (spec.sampler == SamplerKind::kFast) EXPECT_LE(spec.steps, info.sampling.max_fast_steps);
     }
-    const SampleSpec& spec = s->spec;
-    EXPECT_GE(spec.frames, info.min_frames);
-    EXPECT_LE(spec.frames, info.max_frames);
-    EXPECT_GE(spec.steps, 1);
-    EXPECT_LE(spec.steps, info.diffusion_steps);
-    EXPECT_TRUE(std::isfinite(spec.guidance) && spec.guidance >= 0 && spec.guidance <= 10);
-    absl::StatusOr<float> eta = ResolveEta(info, spec.sampler, spec.eta);
-    ASSERT_OK(eta);
-    EXPECT_TRUE(*eta >= 0 && *eta <= 1) << *eta;
-    absl::StatusOr<float> temperature = ResolveTemperature(info, spec.sampler, spec.temperature);
-    ASSERT_OK(temperature);
-    EXPECT_TRUE(*temperature >= kMinTemperature && *temperature <= 1) << *temperature;
   }
 }
 
