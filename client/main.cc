@@ -452,7 +452,6 @@ v1::Sampler ParseSampler(Options& opt) {
   return v1::SAMPLER_UNSPECIFIED;
 }
 
-
 struct Job {
   std::string output, preview;
   // A transfer writing BVH: when the server retargeted the input, its Final.bvh (on the

@@ -75,9 +75,9 @@ struct SamplingLimits {
   // at its guidance 2 over three draws, the target style 100%. A continued walk and a
   // partly noised transfer: DDIM 20, which the few-step sampler does not match there
   // (chained continuations' jitter 16.1-16.9k against 13.8-15.1k cm/s^3 over six draws,
-  // real 13.4k; at the free path's strength 0.7 the target style in 65-69% against 72-74%). A model without its student falls back to DDIM
-  // (ModelInfo::DefaultSampler). DDPM 100 (the paper's sampler, FD 180 on one draw) stays
-  // available.
+  // real 13.4k; at the free path's strength 0.7 the target style in 65-69% against
+  // 72-74%). A model without its student falls back to DDIM (ModelInfo::DefaultSampler).
+  // DDPM 100 (the paper's sampler, FD 180 on one draw) stays available.
   SamplerKind default_sampler = SamplerKind::kFast;
   SamplerKind continuation_default_sampler = SamplerKind::kDdim;
   SamplerKind transfer_default_sampler = SamplerKind::kFast;

@@ -48,9 +48,9 @@ struct ServerOptions {
   // What a request that names no sampler gets on this replica, whatever it asks for; unset:
   // the model's rule (ModelInfo::DefaultSampler: with the student attached the few-step
   // sampler for a fresh walk and a transfer at strength 1, DDIM for a continued walk and a
-  // transfer below strength 1; without it DDIM).
-  // Fast without a student fails the start. Applied to the model itself (SetSampling), so a
-  // model shared between servers (`model`) takes the last one's.
+  // transfer below strength 1; without it DDIM). Fast without a student fails the start.
+  // Applied to the model itself (SetSampling), so a model shared between servers (`model`)
+  // takes the last one's.
   std::optional<SamplerKind> default_sampler;
   // on_pass, if set, is called after the metrics hook. Two lanes by default: on 2 cores, two
   // lanes of one thread served 1.03-1.27x the walks/s of one lane of two at 4 to 64 clients,
