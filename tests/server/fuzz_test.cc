@@ -192,9 +192,12 @@ TEST(Fuzz, SynthesizeValidationNamesTheField) {
       absl::StatusOr<float> temperature = ResolveTemperature(info, spec.sampler, spec.temperature);
       ASSERT_OK(temperature);
       EXPECT_TRUE(*temperature >= kMinTemperature && *temperature <= 1) << *temperature;
-      if (r.sampler() == v1::SAMPLER_UNSPECIFIED)
+      if (r.sampler() == v1::SAMPLER_UNSPECIFIED) {
         EXPECT_EQ(spec.sampler, student ? SamplerKind::kFast : SamplerKind::kDdim);
-      if (spec.sampler == SamplerKind::kFast) EXPECT_LE(spec.steps, info.sampling.max_fast_steps);
+      }
+      if (spec.sampler == SamplerKind::kFast) {
+        EXPECT_LE(spec.steps, info.sampling.max_fast_steps);
+      }
     }
   }
 }

@@ -1158,7 +1158,9 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
     // From pure noise the few-step sampler's guidance is 1, the others' 2 along the path and
     // 3 with a free one.
     const bool fast = transfer.status.ok() && transfer.header()->sampler() == v1::SAMPLER_FAST;
-    if (transfer.status.ok()) EXPECT_EQ(transfer.header()->guidance(), fast ? 1.0f : 2.0f);
+    if (transfer.status.ok()) {
+      EXPECT_EQ(transfer.header()->guidance(), fast ? 1.0f : 2.0f);
+    }
     v1::TransferRequest free = t;
     free.set_path(v1::TRANSFER_PATH_FREE);
     free.set_strength(1.0f);
@@ -1178,7 +1180,9 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
       StreamResult noised = Transfer(other);
       EXPECT_TRUE(noised.status.ok()) << noised.status.error_message();
       partial.push_back(noised.status.ok() ? noised.header()->sampler() : v1::SAMPLER_UNSPECIFIED);
-      if (noised.status.ok()) EXPECT_EQ(noised.header()->guidance(), strength > 0 ? 2.0f : 3.0f);
+      if (noised.status.ok()) {
+        EXPECT_EQ(noised.header()->guidance(), strength > 0 ? 2.0f : 3.0f);
+      }
     }
     EXPECT_EQ(partial[0], partial[1]);
     got.push_back(partial[0]);
