@@ -112,7 +112,9 @@ class MotionModelTest : public ::testing::Test {
       absl::StatusOr<GeneratedMotion> other = model_->Generate(Spec(60, 8));
       for (const auto* m : {&off, &on, &other}) ASSERT_OK(*m);
       const double rounding = MaxRootDiff(*off, *on);
-      if (precision == ConvPrecision::kFloat32) EXPECT_GT(MaxTranslationDiff(*off, *on), 0) << path << " did not run";
+      if (precision == ConvPrecision::kFloat32) {
+        EXPECT_GT(MaxTranslationDiff(*off, *on), 0) << path << " did not run";
+      }
       EXPECT_GT(MaxRootDiff(*off, *other), 20 * rounding);
     }
     ASSERT_OK(SetConvPrecision(ConvPrecision::kFloat32));
