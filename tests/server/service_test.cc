@@ -1128,6 +1128,17 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   };
   using Samplers = std::vector<v1::Sampler>;
   const v1::SynthesizeRequest unset = Request("walk", "normal", 5, 40);
+  // A transfer to elderly of a walk the server makes (as BVH).
+  const auto transfer_of_a_walk = [&] {
+    v1::SynthesizeRequest with_bvh = unset;
+    with_bvh.mutable_format()->set_include_bvh(true);
+    const StreamResult source = Synthesize(with_bvh);
+    EXPECT_TRUE(source.status.ok()) << source.status.error_message();
+    v1::TransferRequest t;
+    if (source.final() != nullptr) t.set_bvh(source.final()->bvh());
+    t.set_style("elderly");
+    return t;
+  };
   // What a request of each kind that names no sampler runs with, as its Header says.
   const auto served = [&] {
     Samplers got;
@@ -1144,13 +1155,7 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
     StreamResult continued = Synthesize(next);
     EXPECT_TRUE(continued.status.ok()) << continued.status.error_message();
     got.push_back(continued.status.ok() ? continued.header()->sampler() : v1::SAMPLER_UNSPECIFIED);
-    v1::SynthesizeRequest with_bvh = unset;
-    with_bvh.mutable_format()->set_include_bvh(true);
-    StreamResult source = Synthesize(with_bvh);
-    EXPECT_TRUE(source.status.ok()) << source.status.error_message();
-    v1::TransferRequest t;
-    t.set_bvh(source.final()->bvh());
-    t.set_style("elderly");
+    v1::TransferRequest t = transfer_of_a_walk();
     t.set_seed(3);
     StreamResult transfer = Transfer(t);
     EXPECT_TRUE(transfer.status.ok()) << transfer.status.error_message();
@@ -1200,6 +1205,17 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   const Samplers rule = {v1::SAMPLER_FAST, v1::SAMPLER_DDIM, v1::SAMPLER_FAST, v1::SAMPLER_DDIM};
   EXPECT_EQ(catalog_defaults(), rule);
   EXPECT_EQ(served(), rule);
+  {
+    // DDIM's eta on a transfer from noise that names no sampler: the few-step default refuses it.
+    v1::TransferRequest t = transfer_of_a_walk();
+    t.set_eta(0.5f);
+    StreamResult refused = Transfer(t);
+    EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(absl::StrContains(refused.status.error_message(),
+                                  "eta: only the DDIM sampler takes eta (sampler unset, so this server's default for "
+                                  "the request, SAMPLER_FAST"))
+        << refused.status.error_message();
+  }
   StreamResult fast = Synthesize(unset);
   ExpectWalk(fast, v1::SAMPLER_FAST, 3, 40);
   if (fast.final() == nullptr) return;
