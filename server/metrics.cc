@@ -129,12 +129,12 @@ struct ServerMetrics::Impl {
                                   .Add({}, LatencyBounds());
   Family<Histogram>& request_latency = prometheus::BuildHistogram()
                                            .Name("walkgen_request_latency_seconds")
-                                           .Help("Call start to final message, OK calls, by RPC.")
+                                           .Help("Call start to final message, OK calls, by RPC and sampler.")
                                            .Register(registry);
 
   // Family::Add builds a histogram before looking the labels up; remember the series.
   absl::Mutex latency_mu;
-  std::map<std::string, Histogram*, std::less<>> latency_by_rpc ABSL_GUARDED_BY(latency_mu);
+  std::map<std::pair<std::string, std::string>, Histogram*, std::less<>> latency_series ABSL_GUARDED_BY(latency_mu);
 
   // Held across Render so that the gauges set from the callbacks are the ones serialized.
   mutable absl::Mutex mu;
@@ -161,15 +161,17 @@ void ServerMetrics::CountUnreadCancel(absl::string_view rpc) { impl_->unread_can
 
 void ServerMetrics::CountWatchdogTrip() { impl_->watchdog_trips.Increment(); }
 
-void ServerMetrics::ObserveRequestLatency(absl::string_view rpc, absl::Duration latency) {
+void ServerMetrics::ObserveRequestLatency(absl::string_view rpc, absl::string_view sampler, absl::Duration latency) {
   Histogram* h;
   {
     absl::MutexLock lock(&impl_->latency_mu);
-    auto it = impl_->latency_by_rpc.find(rpc);
-    if (it == impl_->latency_by_rpc.end()) {
+    std::pair<std::string, std::string> key(rpc, sampler);
+    auto it = impl_->latency_series.find(key);
+    if (it == impl_->latency_series.end()) {
       // Series are never removed, so the pointer stays valid.
-      it = impl_->latency_by_rpc.emplace(std::string(rpc), &impl_->request_latency.Add(RpcLabel(rpc), LatencyBounds()))
-               .first;
+      Labels labels = RpcLabel(rpc);
+      labels.emplace("sampler", std::string(sampler));
+      it = impl_->latency_series.emplace(std::move(key), &impl_->request_latency.Add(labels, LatencyBounds())).first;
     }
     h = it->second;
   }

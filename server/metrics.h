@@ -26,7 +26,10 @@
 //   batch_size                       histogram jobs per denoiser pass
 //                                              (le 1, 2, 4, 8, 16, 32, 64, 128)
 //   pass_latency_seconds             histogram wall time of one pass
-//   request_latency_seconds{rpc}     histogram call start to the final message, OK calls only
+//   request_latency_seconds{rpc,sampler}
+//                                    histogram call start to the final message, OK calls only,
+//                                              by the sampler that made the walk (ddpm,
+//                                              ddim, fast: their latencies differ 5-25x)
 //   (latency buckets, seconds: 0.001 0.0025 0.005 0.01 0.025 0.05 0.1 0.25 0.5 1 2.5 5 10 30 60)
 // Labelled families appear once they have a series. Label values are escaped, and labels
 // are written in name order (le last): walkgen_errors_total{code="...",rpc="..."}.
@@ -59,7 +62,7 @@ class ServerMetrics {
   void CountRequest(absl::string_view rpc);
   // `code` is the gRPC code name, e.g. "INVALID_ARGUMENT".
   void CountError(absl::string_view rpc, absl::string_view code);
-  void ObserveRequestLatency(absl::string_view rpc, absl::Duration latency);
+  void ObserveRequestLatency(absl::string_view rpc, absl::string_view sampler, absl::Duration latency);
   void ObservePass(int batch_size, absl::Duration latency);
   void ObservePassCallbacks(absl::Duration d);  // a pass's decoding/encoding time
   void CountFramesGenerated(int frames);

@@ -8,6 +8,7 @@
 #include <string>
 #include <utility>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/synchronization/mutex.h"
@@ -72,8 +73,8 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
   }
 
   // Queues the header and hands the job to the scheduler.
-  void Begin(const std::string& summary, v1::Header header, std::unique_ptr<DenoiseJob> job, int preview_every,
-             const PoseOptions& format, BatchScheduler* scheduler);
+  void Begin(const std::string& summary, v1::Header header, SamplerKind sampler, std::unique_ptr<DenoiseJob> job,
+             int preview_every, const PoseOptions& format, BatchScheduler* scheduler);
 
   // --- called by the sink on the scheduler thread ---
   void OnJobPreview(const DenoiseJob& job) {
@@ -256,7 +257,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
   void Record(const grpc::Status& status) {
     const absl::Duration latency = absl::Now() - start_;
     if (status.ok()) {
-      setup_.metrics->ObserveRequestLatency(setup_.rpc, latency);
+      setup_.metrics->ObserveRequestLatency(setup_.rpc, sampler_label_, latency);
       setup_.metrics->CountFramesGenerated(frames_);
     } else {
       setup_.metrics->CountError(setup_.rpc, CodeName(status.error_code()));
@@ -272,6 +273,7 @@ class StreamCall final : public grpc::ServerWriteReactor<v1::SynthesizeResponse>
   std::string summary_;  // set before the call is started, then read-only
   PoseOptions format_;   // likewise
   int frames_ = 0;       // written on the scheduler thread before the final is queued
+  std::string sampler_label_;  // set in Begin, before any job can finish
 
   absl::Mutex mu_;
   // At most: the header, one preview, the final (see service.h).
@@ -309,9 +311,11 @@ class CallSink final : public RequestSink {
 
 }  // namespace
 
-void StreamCall::Begin(const std::string& summary, v1::Header header, std::unique_ptr<DenoiseJob> job,
-                       int preview_every, const PoseOptions& format, BatchScheduler* scheduler) {
+void StreamCall::Begin(const std::string& summary, v1::Header header, SamplerKind sampler,
+                       std::unique_ptr<DenoiseJob> job, int preview_every, const PoseOptions& format,
+                       BatchScheduler* scheduler) {
   summary_ = summary;
+  sampler_label_ = absl::AsciiStrToLower(SamplerName(sampler));
   format_ = format;
   {
     // Queued before Submit so it is first even if the scheduler reports at once; the
@@ -435,7 +439,7 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Synthesize(grp
       steer.start ? " placed" : "",
       steer.history.num_frames > 0 ? absl::StrCat(" history=", steer.history.num_frames) : "",
       steer.path.empty() ? "" : absl::StrCat(" path=", steer.path.size()));
-  call->Begin(summary, MakeHeader(info, s, total, shape), std::move(job).value(), resolved->preview_every,
+  call->Begin(summary, MakeHeader(info, s, total, shape), s.sampler, std::move(job).value(), resolved->preview_every,
               resolved->format, scheduler_);
   return call.get();
 }
@@ -473,7 +477,7 @@ grpc::ServerWriteReactor<v1::SynthesizeResponse>* WalkGenService::Transfer(grpc:
                      : absl::StrFormat(" retargeted from %d joints (%d mapped) at %.4g fps, scale %.4g",
                                        rig->retargeter.source().NumJoints(), rig->retargeter.map().MappedCount(),
                                        1.0 / rig->input.frame_time, rig->retargeter.scale()));
-  call->Begin(summary, MakeTransferHeader(info, s, s.content, total, frames, rig), std::move(job).value(),
+  call->Begin(summary, MakeTransferHeader(info, s, s.content, total, frames, rig), s.sampler, std::move(job).value(),
               resolved->preview_every, resolved->format, scheduler_);
   return call.get();
 }

@@ -60,7 +60,7 @@ TEST(ServerMetrics, RendersEveryFamily) {
   m.CountRequest("Synthesize");
   m.CountRequest("GetCatalog");
   m.CountError("Synthesize", "INVALID_ARGUMENT");
-  m.ObserveRequestLatency("Synthesize", absl::Milliseconds(300));
+  m.ObserveRequestLatency("Synthesize", "fast", absl::Milliseconds(300));
   m.ObservePass(4, absl::Milliseconds(3));
   m.ObservePass(16, absl::Milliseconds(20));
   m.ObservePassCallbacks(absl::Milliseconds(7));
@@ -91,10 +91,10 @@ TEST(ServerMetrics, RendersEveryFamily) {
         "walkgen_pass_latency_seconds_count 2\n", "# TYPE walkgen_pass_callbacks_seconds histogram\n",
         "walkgen_pass_callbacks_seconds_bucket{le=\"0.005\"} 0\n", "walkgen_pass_callbacks_seconds_bucket{le=\"0.01\"} 1\n",
         "walkgen_pass_callbacks_seconds_count 1\n", "# TYPE walkgen_request_latency_seconds histogram\n",
-        "walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\",le=\"0.25\"} 0\n",
-        "walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\",le=\"0.5\"} 1\n",
-        "walkgen_request_latency_seconds_sum{rpc=\"Synthesize\"} 0.3\n",
-        "walkgen_request_latency_seconds_count{rpc=\"Synthesize\"} 1\n"})
+        "walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\",sampler=\"fast\",le=\"0.25\"} 0\n",
+        "walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\",sampler=\"fast\",le=\"0.5\"} 1\n",
+        "walkgen_request_latency_seconds_sum{rpc=\"Synthesize\",sampler=\"fast\"} 0.3\n",
+        "walkgen_request_latency_seconds_count{rpc=\"Synthesize\",sampler=\"fast\"} 1\n"})
     EXPECT_TRUE(absl::StrContains(text, want)) << "missing " << want << " in\n" << text;
   // Exactly the documented buckets: 8 bounds + Inf for batch size, 15 + Inf for latency.
   auto count = [&](const std::string& needle) {
@@ -105,9 +105,15 @@ TEST(ServerMetrics, RendersEveryFamily) {
   EXPECT_EQ(count("walkgen_batch_size_bucket{"), 9u) << text;
   EXPECT_EQ(count("walkgen_pass_latency_seconds_bucket{"), 16u) << text;
   EXPECT_EQ(count("walkgen_request_latency_seconds_bucket{rpc=\"Synthesize\""), 16u) << text;
-  // A second call to the same RPC lands in the same series.
-  m.ObserveRequestLatency("Synthesize", absl::Seconds(2));
-  EXPECT_TRUE(absl::StrContains(m.Render(), "walkgen_request_latency_seconds_count{rpc=\"Synthesize\"} 2\n"));
+  // A second call to the same RPC and sampler lands in the same series; another sampler's
+  // in a series of its own.
+  m.ObserveRequestLatency("Synthesize", "fast", absl::Seconds(2));
+  m.ObserveRequestLatency("Synthesize", "ddim", absl::Seconds(1));
+  const std::string again = m.Render();
+  EXPECT_TRUE(absl::StrContains(again, "walkgen_request_latency_seconds_count{rpc=\"Synthesize\",sampler=\"fast\"} 2\n"))
+      << again;
+  EXPECT_TRUE(absl::StrContains(again, "walkgen_request_latency_seconds_count{rpc=\"Synthesize\",sampler=\"ddim\"} 1\n"))
+      << again;
 }
 
 TEST(ServerMetrics, RendersDefaultsWithoutCallbacksOrSamples) {
@@ -176,7 +182,7 @@ TEST(ServerMetrics, CountsFromManyThreads) {
     threads.emplace_back([&] {
       for (int i = 0; i < 1000; ++i) {
         m.CountRequest("Synthesize");
-        m.ObserveRequestLatency("Synthesize", absl::Milliseconds(1));
+        m.ObserveRequestLatency("Synthesize", "ddim", absl::Milliseconds(1));
         m.ObservePass(2, absl::Milliseconds(1));
         if (i % 100 == 0) m.Render();
       }
@@ -184,7 +190,8 @@ TEST(ServerMetrics, CountsFromManyThreads) {
   for (std::thread& t : threads) t.join();
   EXPECT_EQ(m.requests("Synthesize"), 4000u);
   EXPECT_EQ(m.passes(), 4000u);
-  EXPECT_TRUE(absl::StrContains(m.Render(), "walkgen_request_latency_seconds_count{rpc=\"Synthesize\"} 4000\n"));
+  EXPECT_TRUE(
+      absl::StrContains(m.Render(), "walkgen_request_latency_seconds_count{rpc=\"Synthesize\",sampler=\"ddim\"} 4000\n"));
 }
 
 TEST(MetricsHttpServer, ServesMetricsHealthAnd404) {

@@ -972,7 +972,7 @@ TEST_F(ServerTest, MetricsEndpointReportsCounters) {
        {"HTTP/1.1 200 OK", "walkgen_requests_total{rpc=\"Synthesize\"} 2",
         "walkgen_errors_total{code=\"INVALID_ARGUMENT\",rpc=\"Synthesize\"} 1", "walkgen_queue_depth 0",
         "walkgen_active_requests 0", "walkgen_batch_size_bucket{le=\"1\"}", "walkgen_pass_latency_seconds_count",
-        "walkgen_request_latency_seconds_count{rpc=\"Synthesize\"} 1", "walkgen_frames_generated_total 40"})
+        "walkgen_request_latency_seconds_count{rpc=\"Synthesize\",sampler=\"ddim\"} 1", "walkgen_frames_generated_total 40"})
     EXPECT_TRUE(absl::StrContains(text, want)) << "missing " << want << " in\n" << text;
   // Warm-up (2 passes) plus the 4-step request.
   EXPECT_GE(server_->metrics()->passes(), 6u);
@@ -1219,6 +1219,14 @@ TEST_F(ServerTest, TheDefaultSamplerFollowsTheRequestAndTheStudent) {
   StreamResult fast = Synthesize(unset);
   ExpectWalk(fast, v1::SAMPLER_FAST, 3, 40);
   if (fast.final() == nullptr) return;
+  // Latencies are kept per sampler: the few-step sampler's and DDIM's differ 5x.
+  const std::string metrics = server_->metrics()->Render();
+  EXPECT_TRUE(absl::StrContains(metrics, "walkgen_request_latency_seconds_count{rpc=\"Synthesize\",sampler=\"fast\"}"))
+      << metrics;
+  EXPECT_TRUE(absl::StrContains(metrics, "walkgen_request_latency_seconds_count{rpc=\"Transfer\",sampler=\"fast\"}"))
+      << metrics;
+  EXPECT_TRUE(absl::StrContains(metrics, "walkgen_request_latency_seconds_count{rpc=\"Transfer\",sampler=\"ddim\"}"))
+      << metrics;
   // The same walk as a request that names the sampler.
   v1::SynthesizeRequest named = unset;
   named.set_sampler(v1::SAMPLER_FAST);
