@@ -18,7 +18,9 @@ ABSL_FLAG(std::string, content, "walk", "content name or id (omit with --input t
 ABSL_FLAG(std::string, style, "normal", "style name or id");
 ABSL_FLAG(int, frames, 120, "length in frames (30 fps)");
 ABSL_FLAG(uint64_t, seed, 0, "random seed");
-ABSL_FLAG(std::string, sampler, "ddim", "ddim (the served default), ddpm or fast (the few-step student)");
+ABSL_FLAG(std::string, sampler, "ddim",
+          "ddim, ddpm or fast (the few-step student; the server's default for a fresh walk and a transfer at "
+          "strength 1, see models/EVAL.md \"The default sampler\")");
 ABSL_FLAG(std::string, fast_model, "auto",
           "few-step student for --sampler fast: a file, \"auto\" (walkgen-fast.pt next to --model) or \"none\"");
 ABSL_FLAG(int, steps, 0, "denoising steps (0: the sampler's default)");
